@@ -1,0 +1,12 @@
+//! Types shared by the gateway, the server and the web app.
+//!
+//! Everything here is plain data: no tokio, no zenoh, no I/O, so the crate compiles to wasm.
+//! Wire messages are encoded as CBOR maps with a schema version field `v` (see
+//! `protocol/README.md`); HTTP bodies use the same types through serde_json.
+
+pub mod condition;
+pub mod keys;
+pub mod wire;
+
+pub use condition::{Behavior, ConditionId, ParseConditionError, TrainerKind};
+pub use wire::*;

@@ -1,0 +1,258 @@
+//! Wire messages between gateways and servers (CBOR over zenoh) and the HTTP view of devices.
+//!
+//! Every zenoh payload is a CBOR map carrying `v` = [`SCHEMA_VERSION`]. Field names are the
+//! same in CBOR and JSON, and every physical quantity says its unit in its name.
+
+use crate::condition::{ConditionId, TrainerKind};
+use serde::{Deserialize, Serialize, de::DeserializeOwned};
+use uuid::Uuid;
+
+/// The schema version written into the `v` field of every zenoh payload.
+pub const SCHEMA_VERSION: u32 = 1;
+
+/// Samples per trace frame: 20 ticks at 1 kHz, published at 50 Hz.
+pub const SAMPLES_PER_FRAME: usize = 20;
+
+/// A batch of consecutive full-rate samples from one device, column-wise.
+/// Sample `i` of every column was taken at tick `first_tick + i`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TraceFrame {
+    pub v: u32,
+    pub device: String,
+    /// The trial these samples belong to, if one is running.
+    pub trial_id: Option<Uuid>,
+    /// Tick number (1 ms each since the gateway's loop started) of the first sample.
+    pub first_tick: u64,
+    pub angle_deg: Vec<f32>,
+    pub velocity_dps: Vec<f32>,
+    pub torque_desired_nm: Vec<f32>,
+    pub torque_user_nm: Vec<f32>,
+    pub torque_estimated_nm: Vec<f32>,
+}
+
+impl TraceFrame {
+    pub fn len(&self) -> usize {
+        self.angle_deg.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.angle_deg.is_empty()
+    }
+}
+
+/// What happened on a device.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EventKind {
+    TrialStarted,
+    TrialEnded,
+    ClonusTriggered,
+    ClonusBeat,
+    ClonusSustained,
+    ValidTap,
+    InvalidTap,
+    Catch,
+    Fault,
+    FaultCleared,
+    EStop,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Event {
+    pub v: u32,
+    pub device: String,
+    pub tick: u64,
+    pub kind: EventKind,
+    pub trial_id: Option<Uuid>,
+    /// Free text for people (the fault's cause, the beat count, ...).
+    pub detail: Option<String>,
+}
+
+/// Answer of the `state` queryable.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DeviceState {
+    pub v: u32,
+    pub site: String,
+    pub device: String,
+    pub trainer: TrainerKind,
+    pub condition: ConditionId,
+    pub parameter_set: String,
+    /// Per-trial random variation of the model parameters, in percent (0 = none).
+    pub jitter_pct: f32,
+    pub trial_id: Option<Uuid>,
+    pub estopped: bool,
+    pub fault: Option<String>,
+    pub tick: u64,
+}
+
+/// A command to a gateway, sent on its `cmd` queryable.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "cmd", rename_all = "snake_case")]
+pub enum Command {
+    SelectCondition {
+        condition: ConditionId,
+        parameter_set: Option<String>,
+    },
+    StartTrial {
+        /// Chosen by the caller so that retries are idempotent; the gateway makes one if absent.
+        trial_id: Option<Uuid>,
+        maneuver: Option<String>,
+    },
+    StopTrial,
+    SetJitter {
+        jitter_pct: f32,
+    },
+    EStop,
+    ResetEStop,
+}
+
+/// The payload a command body carries on the wire: the command plus the schema version.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CommandEnvelope {
+    pub v: u32,
+    #[serde(flatten)]
+    pub command: Command,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CommandReply {
+    pub v: u32,
+    pub ok: bool,
+    /// Why a command was refused (`ok == false`).
+    pub reason: Option<String>,
+    pub trial_id: Option<Uuid>,
+}
+
+/// A device as the server's HTTP API shows it (`GET /api/v1/devices`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DeviceInfo {
+    pub id: String,
+    pub site: String,
+    pub trainer: TrainerKind,
+    pub online: bool,
+    /// RFC 3339 time the device was last seen online, if ever.
+    pub last_seen_at: Option<String>,
+}
+
+/// Why a payload could not be decoded. The server counts these per kind.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum DecodeError {
+    #[error("not valid CBOR: {0}")]
+    Malformed(String),
+    #[error("schema version {found:?} where {SCHEMA_VERSION} was expected")]
+    WrongVersion { found: Option<u64> },
+    #[error("CBOR does not match the message's shape: {0}")]
+    Shape(String),
+}
+
+impl DecodeError {
+    /// A short stable name for counting and logging.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            DecodeError::Malformed(_) => "malformed",
+            DecodeError::WrongVersion { .. } => "wrong_version",
+            DecodeError::Shape(_) => "shape",
+        }
+    }
+}
+
+/// Encodes a message as CBOR.
+pub fn encode<T: Serialize>(msg: &T) -> Vec<u8> {
+    let mut out = Vec::with_capacity(256);
+    // Writing into a Vec cannot fail, and our types always serialise.
+    ciborium::into_writer(msg, &mut out).expect("CBOR encoding into a Vec never fails");
+    out
+}
+
+/// Decodes a CBOR message, checking its schema version first.
+pub fn decode<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, DecodeError> {
+    let value: ciborium::Value =
+        ciborium::from_reader(bytes).map_err(|e| DecodeError::Malformed(e.to_string()))?;
+    let version = value.as_map().and_then(|m| {
+        m.iter()
+            .find(|(k, _)| k.as_text() == Some("v"))
+            .map(|(_, v)| v.as_integer().and_then(|i| u64::try_from(i).ok()))
+    });
+    match version {
+        Some(Some(v)) if v == u64::from(SCHEMA_VERSION) => {}
+        Some(found) => return Err(DecodeError::WrongVersion { found }),
+        None => return Err(DecodeError::WrongVersion { found: None }),
+    }
+    value
+        .deserialized()
+        .map_err(|e| DecodeError::Shape(e.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame() -> TraceFrame {
+        TraceFrame {
+            v: SCHEMA_VERSION,
+            device: "arm-1".into(),
+            trial_id: Some(Uuid::now_v7()),
+            first_tick: 1000,
+            angle_deg: vec![1.0; SAMPLES_PER_FRAME],
+            velocity_dps: vec![2.0; SAMPLES_PER_FRAME],
+            torque_desired_nm: vec![3.0; SAMPLES_PER_FRAME],
+            torque_user_nm: vec![4.0; SAMPLES_PER_FRAME],
+            torque_estimated_nm: vec![5.0; SAMPLES_PER_FRAME],
+        }
+    }
+
+    #[test]
+    fn frames_round_trip() {
+        let f = frame();
+        let back: TraceFrame = decode(&encode(&f)).unwrap();
+        assert_eq!(back, f);
+    }
+
+    #[test]
+    fn commands_round_trip_with_their_tag() {
+        let c = CommandEnvelope {
+            v: SCHEMA_VERSION,
+            command: Command::SelectCondition {
+                condition: ConditionId::SpBiceps(2),
+                parameter_set: Some("arm-default@1".into()),
+            },
+        };
+        let back: CommandEnvelope = decode(&encode(&c)).unwrap();
+        assert_eq!(back, c);
+        let json = serde_json::to_value(&c).unwrap();
+        assert_eq!(json["cmd"], "select_condition");
+        assert_eq!(json["condition"], "sp-biceps-2");
+    }
+
+    #[test]
+    fn bad_payloads_are_classified() {
+        assert_eq!(
+            decode::<TraceFrame>(&[0xff, 0x00, 0x13]).unwrap_err().kind(),
+            "malformed"
+        );
+        let mut f = frame();
+        f.v = 99;
+        assert_eq!(
+            decode::<TraceFrame>(&encode(&f)).unwrap_err().kind(),
+            "wrong_version"
+        );
+        let bytes = encode(&frame());
+        assert_eq!(
+            decode::<TraceFrame>(&bytes[..bytes.len() / 2])
+                .unwrap_err()
+                .kind(),
+            "malformed"
+        );
+        let ev = Event {
+            v: SCHEMA_VERSION,
+            device: "d".into(),
+            tick: 1,
+            kind: EventKind::Catch,
+            trial_id: None,
+            detail: None,
+        };
+        assert_eq!(
+            decode::<TraceFrame>(&encode(&ev)).unwrap_err().kind(),
+            "shape"
+        );
+    }
+}
