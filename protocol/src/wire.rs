@@ -256,3 +256,29 @@ mod tests {
         );
     }
 }
+
+/// One message of the live WebSocket (`GET /api/v1/devices/{id}/live`), sent as JSON text.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum LiveMessage {
+    /// A batch of full-rate samples.
+    Frame(TraceFrame),
+    /// Something happened on the device.
+    Event(Event),
+    /// This client fell behind and `count` frames were dropped for it since the last notice.
+    Lost { count: u64 },
+}
+
+#[cfg(test)]
+mod live_tests {
+    use super::*;
+
+    #[test]
+    fn live_messages_are_tagged_json() {
+        let m = LiveMessage::Lost { count: 3 };
+        let json = serde_json::to_string(&m).unwrap();
+        assert_eq!(json, r#"{"type":"lost","count":3}"#);
+        let back: LiveMessage = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, m);
+    }
+}

@@ -1,1 +1,21 @@
-fn main() {}
+//! The trainer platform's server: REST API, sessions, SQLite storage, zenoh ingest, web app.
+//!
+//! Run with `cargo run -p server --release -- [--port 8080] [--data-dir ./data]
+//! [--zenoh-listen tcp/127.0.0.1:7447] [--seed-demo]`; every flag is also an `NMT_…`
+//! environment variable (see `--help`). Stops cleanly on SIGINT or SIGTERM.
+
+use anyhow::Context;
+use clap::Parser;
+use server::settings::Settings;
+use server::startup::Application;
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    server::telemetry::init();
+    let settings = Settings::parse();
+    let app = Application::build(settings)
+        .await
+        .context("failed to start the server")?;
+    tracing::info!(port = app.port(), "server listening");
+    app.run_until_stopped().await
+}

@@ -1,1 +1,391 @@
-//! e2e helpers
+//! Helpers for the end-to-end tests: start the real server and gateway binaries on loopback,
+//! and drive a real headless Chromium over WebDriver.
+//!
+//! The binaries are found in `NMT_BIN_DIR` (set by `cargo xtask test`) or next to the test
+//! executable's `target/<profile>/`; the web bundle in `NMT_WEB_DIST` or `web/dist`.
+
+use anyhow::{Context, bail};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// The workspace root.
+pub fn workspace_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ is one level below the workspace root")
+        .to_path_buf()
+}
+
+/// Where the test writes screenshots and logs: `target/e2e/`.
+pub fn artifacts_dir() -> PathBuf {
+    let dir = bin_dir()
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| workspace_root().join("target"))
+        .join("e2e");
+    std::fs::create_dir_all(&dir).expect("can create target/e2e");
+    dir
+}
+
+/// Directory holding the `server` and `gateway` binaries.
+pub fn bin_dir() -> PathBuf {
+    if let Some(d) = std::env::var_os("NMT_BIN_DIR") {
+        return PathBuf::from(d);
+    }
+    // target/<profile>/deps/e2e-<hash> → target/<profile>
+    let exe = std::env::current_exe().expect("current_exe");
+    exe.parent()
+        .and_then(Path::parent)
+        .expect("test binary lives in target/<profile>/deps")
+        .to_path_buf()
+}
+
+pub fn binary(name: &str) -> anyhow::Result<PathBuf> {
+    let p = bin_dir().join(name);
+    if !p.is_file() {
+        bail!(
+            "{} not found: build it first (`cargo build -p server -p gateway`; `cargo xtask test` does)",
+            p.display()
+        );
+    }
+    Ok(p)
+}
+
+pub fn web_dist() -> anyhow::Result<PathBuf> {
+    let d = std::env::var_os("NMT_WEB_DIST")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| workspace_root().join("web").join("dist"));
+    if !d.join("index.html").is_file() {
+        bail!(
+            "no web bundle in {}: run `cargo xtask web` first (`cargo xtask test` does)",
+            d.display()
+        );
+    }
+    Ok(d)
+}
+
+/// A TCP port that was free a moment ago on 127.0.0.1.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("can bind an ephemeral port")
+}
+
+/// A child process that is killed when dropped, with its output in a log file.
+pub struct Proc {
+    pub name: String,
+    pub child: Child,
+    pub log: PathBuf,
+}
+
+impl Proc {
+    pub fn spawn(name: &str, cmd: &mut Command) -> anyhow::Result<Proc> {
+        let log = artifacts_dir().join(format!("{name}-{}.log", std::process::id()));
+        let file = std::fs::File::create(&log)?;
+        let child = cmd
+            .stdout(Stdio::from(file.try_clone()?))
+            .stderr(Stdio::from(file))
+            .stdin(Stdio::null())
+            .spawn()
+            .with_context(|| format!("failed to start {name}"))?;
+        Ok(Proc {
+            name: name.to_owned(),
+            child,
+            log,
+        })
+    }
+
+    /// The process's output so far, for failure messages.
+    pub fn log_tail(&self) -> String {
+        let s = std::fs::read_to_string(&self.log).unwrap_or_default();
+        let start = s.len().saturating_sub(4000);
+        let start = (start..s.len())
+            .find(|i| s.is_char_boundary(*i))
+            .unwrap_or(s.len());
+        s[start..].to_owned()
+    }
+
+    pub fn signal(&self, sig: libc::c_int) {
+        // SAFETY: sending a signal to our own child.
+        unsafe {
+            libc::kill(self.child.id() as libc::pid_t, sig);
+        }
+    }
+
+    /// SIGTERM, then wait up to `timeout` for a clean exit.
+    pub fn terminate(&mut self, timeout: Duration) -> anyhow::Result<std::process::ExitStatus> {
+        self.signal(libc::SIGTERM);
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(st) = self.child.try_wait()? {
+                return Ok(st);
+            }
+            if Instant::now() > deadline {
+                bail!("{} did not exit within {timeout:?} of SIGTERM", self.name);
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// A running server on loopback with its own data dir.
+pub struct Server {
+    pub proc: Proc,
+    pub port: u16,
+    pub zenoh_endpoint: String,
+    pub data_dir: PathBuf,
+}
+
+impl Server {
+    pub async fn start(seed_demo: bool) -> anyhow::Result<Server> {
+        let data_dir = artifacts_dir().join(format!(
+            "data-{}-{}",
+            std::process::id(),
+            free_port()
+        ));
+        std::fs::create_dir_all(&data_dir)?;
+        Self::start_in(&data_dir, seed_demo).await
+    }
+
+    pub async fn start_in(data_dir: &Path, seed_demo: bool) -> anyhow::Result<Server> {
+        let port = free_port();
+        let zenoh_endpoint = format!("tcp/127.0.0.1:{}", free_port());
+        let mut cmd = Command::new(binary("server")?);
+        cmd.arg("--port")
+            .arg(port.to_string())
+            .arg("--data-dir")
+            .arg(data_dir)
+            .arg("--zenoh-listen")
+            .arg(&zenoh_endpoint)
+            .arg("--web-dir")
+            .arg(web_dist()?)
+            .env("RUST_LOG", "info,zenoh=warn");
+        if seed_demo {
+            cmd.arg("--seed-demo");
+        }
+        let proc = Proc::spawn(&format!("server-{port}"), &mut cmd)?;
+        let mut server = Server {
+            proc,
+            port,
+            zenoh_endpoint,
+            data_dir: data_dir.to_path_buf(),
+        };
+        server.wait_healthy(Duration::from_secs(60)).await?;
+        Ok(server)
+    }
+
+    pub fn url(&self, path: &str) -> String {
+        format!("http://127.0.0.1:{}{path}", self.port)
+    }
+
+    async fn wait_healthy(&mut self, timeout: Duration) -> anyhow::Result<()> {
+        let client = reqwest::Client::new();
+        let deadline = Instant::now() + timeout;
+        while Instant::now() < deadline {
+            if let Some(st) = self.proc.child.try_wait()? {
+                bail!(
+                    "server exited before it was healthy ({st}):\n{}",
+                    self.proc.log_tail()
+                );
+            }
+            if let Ok(r) = client.get(self.url("/api/health")).send().await
+                && r.status().is_success()
+            {
+                return Ok(());
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        bail!(
+            "server not healthy within {timeout:?}:\n{}",
+            self.proc.log_tail()
+        )
+    }
+}
+
+/// A gateway on a simulated trainer, connected to a server's zenoh listener.
+pub fn start_gateway(
+    server: &Server,
+    site: &str,
+    device: &str,
+    trainer: &str,
+    extra: &[&str],
+) -> anyhow::Result<Proc> {
+    let mut cmd = Command::new(binary("gateway")?);
+    cmd.args([
+        "run",
+        "--site",
+        site,
+        "--device",
+        device,
+        "--trainer",
+        trainer,
+    ])
+    .arg("--connect")
+    .arg(&server.zenoh_endpoint)
+    .arg("--spool")
+    .arg(server.data_dir.join(format!("{device}.spool.sqlite")))
+    .args(extra)
+    .env("RUST_LOG", "info,zenoh=warn");
+    Proc::spawn(&format!("gateway-{device}"), &mut cmd)
+}
+
+/// A logged-in HTTP client (cookie jar + CSRF token).
+pub struct ApiClient {
+    pub http: reqwest::Client,
+    pub base: String,
+    pub csrf: Option<String>,
+}
+
+impl ApiClient {
+    pub async fn login(server: &Server, email: &str, password: &str) -> anyhow::Result<ApiClient> {
+        let http = reqwest::Client::builder().cookie_store(true).build()?;
+        let res = http
+            .post(server.url("/api/v1/auth/login"))
+            .json(&serde_json::json!({"email": email, "password": password}))
+            .send()
+            .await?;
+        let status = res.status();
+        let body: serde_json::Value = res.json().await.unwrap_or_default();
+        if !status.is_success() {
+            bail!("login as {email} failed: {status} {body}");
+        }
+        let csrf = body
+            .get("csrf_token")
+            .and_then(|v| v.as_str())
+            .map(str::to_owned);
+        Ok(ApiClient {
+            http,
+            base: server.url(""),
+            csrf,
+        })
+    }
+
+    pub async fn get_json(&self, path: &str) -> anyhow::Result<serde_json::Value> {
+        let res = self.http.get(format!("{}{path}", self.base)).send().await?;
+        let status = res.status();
+        let body: serde_json::Value = res.json().await?;
+        if !status.is_success() {
+            bail!("GET {path}: {status} {body}");
+        }
+        Ok(body)
+    }
+}
+
+/// Polls `check` until it returns `Some`, or fails after `timeout` with `what`.
+pub async fn eventually<T, F, Fut>(timeout: Duration, what: &str, mut check: F) -> anyhow::Result<T>
+where
+    F: FnMut() -> Fut,
+    Fut: std::future::Future<Output = anyhow::Result<Option<T>>>,
+{
+    let deadline = Instant::now() + timeout;
+    let mut last_err = None;
+    while Instant::now() < deadline {
+        match check().await {
+            Ok(Some(v)) => return Ok(v),
+            Ok(None) => {}
+            Err(e) => last_err = Some(e),
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    match last_err {
+        Some(e) => Err(e.context(format!("timed out waiting for {what}"))),
+        None => bail!("timed out after {timeout:?} waiting for {what}"),
+    }
+}
+
+/// Headless Debian Chromium driven by Debian's chromedriver over WebDriver.
+pub struct Browser {
+    pub client: fantoccini::Client,
+    _driver: Proc,
+    _profile: PathBuf,
+}
+
+impl Browser {
+    pub async fn start() -> anyhow::Result<Browser> {
+        let port = free_port();
+        let driver = Proc::spawn(
+            &format!("chromedriver-{port}"),
+            Command::new("chromedriver").arg(format!("--port={port}")),
+        )
+        .context("chromedriver not installed? `cargo xtask test` installs Debian's chromium-driver")?;
+        let profile = artifacts_dir().join(format!("chrome-profile-{}-{port}", std::process::id()));
+        std::fs::create_dir_all(&profile)?;
+        let args = vec![
+            "--headless".to_string(),
+            "--no-sandbox".into(),
+            "--disable-gpu".into(),
+            "--disable-dev-shm-usage".into(),
+            "--disable-background-networking".into(),
+            "--disable-component-update".into(),
+            "--disable-sync".into(),
+            "--disable-quic".into(),
+            "--no-first-run".into(),
+            "--window-size=1280,900".into(),
+            format!("--user-data-dir={}", profile.display()),
+        ];
+        let mut caps = serde_json::Map::new();
+        caps.insert(
+            "goog:chromeOptions".into(),
+            serde_json::json!({"args": args, "binary": chromium_binary()}),
+        );
+        let url = format!("http://127.0.0.1:{port}");
+        let deadline = Instant::now() + Duration::from_secs(30);
+        let client = loop {
+            match fantoccini::ClientBuilder::new(
+                hyper_util::client::legacy::connect::HttpConnector::new(),
+            )
+                .capabilities(caps.clone())
+                .connect(&url)
+                .await
+            {
+                Ok(c) => break c,
+                Err(e) if Instant::now() < deadline => {
+                    let _ = e;
+                    tokio::time::sleep(Duration::from_millis(200)).await;
+                }
+                Err(e) => {
+                    bail!(
+                        "could not start a Chromium session: {e}\n{}",
+                        driver.log_tail()
+                    )
+                }
+            }
+        };
+        Ok(Browser {
+            client,
+            _driver: driver,
+            _profile: profile,
+        })
+    }
+
+    /// Saves a PNG screenshot under `target/e2e/` and returns its path.
+    pub async fn screenshot(&self, name: &str) -> anyhow::Result<PathBuf> {
+        let png = self.client.screenshot().await?;
+        let path = artifacts_dir().join(format!("{name}.png"));
+        std::fs::write(&path, png)?;
+        Ok(path)
+    }
+
+    pub async fn close(self) -> anyhow::Result<()> {
+        self.client.close().await?;
+        Ok(())
+    }
+}
+
+fn chromium_binary() -> String {
+    for c in ["/usr/bin/chromium", "/usr/bin/chromium-browser"] {
+        if Path::new(c).is_file() {
+            return c.to_owned();
+        }
+    }
+    "chromium".to_owned()
+}

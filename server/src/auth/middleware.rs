@@ -1,0 +1,54 @@
+//! Resolves the session cookie into an [`Actor`] for every API request and enforces CSRF:
+//! a state-changing request (anything but GET, HEAD, OPTIONS) made with a session must carry
+//! `X-CSRF-Token` equal to that session's token. The session cookie is SameSite=Strict as
+//! well; the header is the second, independent defence. Login and accepting an invitation
+//! have no session yet and are exempt (they take JSON only, which a cross-site form cannot
+//! send without a CORS preflight this server never grants).
+
+use super::{Actor, CSRF_HEADER, SESSION_COOKIE, token};
+use crate::api::error::ApiError;
+use crate::state::AppState;
+use axum::extract::{Request, State};
+use axum::http::{Method, header};
+use axum::middleware::Next;
+use axum::response::{IntoResponse, Response};
+
+const CSRF_EXEMPT: &[&str] = &["/api/v1/auth/login", "/api/v1/auth/accept-invite"];
+
+pub async fn resolve_actor(State(state): State<AppState>, mut req: Request, next: Next) -> Response {
+    let Some(cookie_token) = session_cookie(&req) else {
+        return next.run(req).await;
+    };
+    let actor = match crate::db::auth_sessions::lookup(&state.db, &token::digest(&cookie_token)).await {
+        Ok(a) => a,
+        Err(e) => return ApiError::internal(anyhow::Error::new(e).context("failed to look up a session")).into_response(),
+    };
+    if let Some(actor) = actor {
+        let safe = matches!(*req.method(), Method::GET | Method::HEAD | Method::OPTIONS);
+        if !safe && !CSRF_EXEMPT.contains(&req.uri().path()) {
+            let presented = req
+                .headers()
+                .get(CSRF_HEADER)
+                .and_then(|v| v.to_str().ok())
+                .unwrap_or("");
+            if !token::constant_time_eq(presented, &actor.csrf_token) {
+                return ApiError::csrf().into_response();
+            }
+        }
+        req.extensions_mut().insert::<Actor>(actor);
+    }
+    next.run(req).await
+}
+
+/// The value of the session cookie, if the request has one.
+pub fn session_cookie(req: &Request) -> Option<String> {
+    req.headers()
+        .get_all(header::COOKIE)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(';'))
+        .filter_map(|pair| pair.trim().split_once('='))
+        .find(|(name, _)| *name == SESSION_COOKIE)
+        .map(|(_, value)| value.trim().to_owned())
+        .filter(|v| !v.is_empty())
+}

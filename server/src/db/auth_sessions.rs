@@ -1,0 +1,72 @@
+//! Server-side login sessions.
+
+use crate::auth::Actor;
+use crate::domain::Role;
+use sqlx::{FromRow, SqlitePool};
+
+#[derive(FromRow)]
+struct ActorRow {
+    user_id: i64,
+    email: String,
+    name: String,
+    role: String,
+    site_id: i64,
+    site_code: String,
+    csrf_token: String,
+    token_hash: String,
+}
+
+/// Stores a new session for `user_id`.
+pub async fn create(
+    pool: &SqlitePool,
+    token_digest: &str,
+    csrf_token: &str,
+    user_id: i64,
+    now_ms: i64,
+    expires_at_ms: i64,
+) -> Result<(), sqlx::Error> {
+    let mut tx = super::begin_write(pool).await?;
+    // Expired sessions are swept whenever a new one is made.
+    sqlx::query("DELETE FROM auth_sessions WHERE expires_at_ms <= ?").bind(now_ms).execute(&mut *tx).await?;
+    sqlx::query(
+        "INSERT INTO auth_sessions (token_hash, user_id, csrf_token, created_at_ms, expires_at_ms) VALUES (?, ?, ?, ?, ?)",
+    )
+    .bind(token_digest)
+    .bind(user_id)
+    .bind(csrf_token)
+    .bind(now_ms)
+    .bind(expires_at_ms)
+    .execute(&mut *tx)
+    .await?;
+    tx.commit().await
+}
+
+/// The actor of an unexpired session.
+pub async fn lookup(pool: &SqlitePool, token_digest: &str) -> Result<Option<Actor>, sqlx::Error> {
+    let row: Option<ActorRow> = sqlx::query_as(
+        "SELECT u.id AS user_id, u.email, u.name, u.role, u.site_id, s.code AS site_code, a.csrf_token, a.token_hash \
+         FROM auth_sessions a JOIN users u ON u.id = a.user_id JOIN sites s ON s.id = u.site_id \
+         WHERE a.token_hash = ? AND a.expires_at_ms > ?",
+    )
+    .bind(token_digest)
+    .bind(crate::clock::now_ms())
+    .fetch_optional(pool)
+    .await?;
+    Ok(row.and_then(|r| {
+        Some(Actor {
+            user_id: r.user_id,
+            email: r.email,
+            name: r.name,
+            role: Role::parse(&r.role).ok()?,
+            site_id: r.site_id,
+            site_code: r.site_code,
+            csrf_token: r.csrf_token,
+            session_digest: r.token_hash,
+        })
+    }))
+}
+
+pub async fn delete(pool: &SqlitePool, token_digest: &str) -> Result<(), sqlx::Error> {
+    sqlx::query("DELETE FROM auth_sessions WHERE token_hash = ?").bind(token_digest).execute(pool).await?;
+    Ok(())
+}

@@ -1,0 +1,84 @@
+//! Every SQL statement of the server lives under this module; handlers call these functions.
+//! Reads that are scoped to an actor take an [`crate::auth::policy`] scope and push its
+//! condition into the query, so authorization is decided in one place.
+
+pub mod audit;
+pub mod auth_sessions;
+// pub mod cohorts;
+// pub mod curriculum;
+pub mod devices;
+// pub mod instruments;
+// pub mod parameter_sets;
+// pub mod sessions;
+pub mod sites;
+// pub mod studies;
+// pub mod trials;
+pub mod users;
+
+use anyhow::Context;
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::{Sqlite, SqlitePool, Transaction};
+use std::path::Path;
+use std::time::Duration;
+
+/// The database file inside the data directory.
+pub const DB_FILE: &str = "nmt.sqlite";
+
+/// Opens (creating if needed) the database in `data_dir` and applies the migrations.
+pub async fn connect(data_dir: &Path) -> anyhow::Result<SqlitePool> {
+    std::fs::create_dir_all(data_dir)
+        .with_context(|| format!("failed to create the data directory {}", data_dir.display()))?;
+    let options = SqliteConnectOptions::new()
+        .filename(data_dir.join(DB_FILE))
+        .create_if_missing(true)
+        .journal_mode(SqliteJournalMode::Wal)
+        .synchronous(SqliteSynchronous::Normal)
+        .foreign_keys(true)
+        .busy_timeout(Duration::from_secs(5));
+    let pool = SqlitePoolOptions::new()
+        .max_connections(8)
+        .connect_with(options)
+        .await
+        .with_context(|| format!("failed to open the database in {}", data_dir.display()))?;
+    sqlx::migrate!("../migrations")
+        .run(&pool)
+        .await
+        .context("failed to apply the database migrations")?;
+    Ok(pool)
+}
+
+/// Starts a write transaction that takes SQLite's write lock up front (`BEGIN IMMEDIATE`), so
+/// concurrent writers wait on the busy timeout instead of failing on a lock upgrade.
+pub async fn begin_write(pool: &SqlitePool) -> Result<Transaction<'static, Sqlite>, sqlx::Error> {
+    pool.begin_with("BEGIN IMMEDIATE").await
+}
+
+/// Whether an error is a UNIQUE or PRIMARY KEY violation (a duplicate).
+pub fn is_unique_violation(e: &sqlx::Error) -> bool {
+    matches!(e, sqlx::Error::Database(d) if d.is_unique_violation())
+}
+
+/// Whether an error is a FOREIGN KEY violation (a reference to something that is not there).
+pub fn is_foreign_key_violation(e: &sqlx::Error) -> bool {
+    matches!(e, sqlx::Error::Database(d) if d.is_foreign_key_violation())
+}
+
+/// Row counts of every table, for tests that check bad input changed nothing.
+pub async fn row_counts(pool: &SqlitePool) -> anyhow::Result<Vec<(String, i64)>> {
+    let tables: Vec<(String,)> = sqlx::query_as(
+        "SELECT name FROM sqlite_master WHERE type = 'table' AND name NOT LIKE 'sqlite_%' \
+         AND name NOT LIKE '_sqlx%' ORDER BY name",
+    )
+    .fetch_all(pool)
+    .await
+    .context("failed to list the tables")?;
+    let mut out = Vec::with_capacity(tables.len());
+    for (t,) in tables {
+        let (n,): (i64,) = sqlx::query_as(&format!("SELECT COUNT(*) FROM \"{t}\""))
+            .fetch_one(pool)
+            .await
+            .with_context(|| format!("failed to count {t}"))?;
+        out.push((t, n));
+    }
+    Ok(out)
+}

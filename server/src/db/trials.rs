@@ -1,0 +1,333 @@
+//! Trials: one run of a maneuver on a device, with the condition and parameter set that
+//! produced it, and its trace (stored apart, in `trial_traces`).
+//!
+//! [`insert_idempotent`] is the store for trial records arriving from gateways (ids are
+//! UUIDv7 made at the origin, so a re-delivered trial is recognised and ignored).
+
+use crate::auth::policy::Scope;
+use crate::clock::ms_to_rfc3339;
+use crate::domain::{Configuration, Page, SessionMode};
+use protocol::{ConditionId, TrainerKind};
+use serde::Serialize;
+use sqlx::{FromRow, QueryBuilder, Sqlite, SqlitePool};
+use utoipa::ToSchema;
+use uuid::Uuid;
+
+/// A trial to store, as the ingest (or a test) has it.
+#[derive(Debug, Clone)]
+pub struct TrialInsert {
+    pub id: Uuid,
+    /// Site and device codes as in the zenoh key; the device is created when unknown.
+    pub site: String,
+    pub device: String,
+    pub trainer: TrainerKind,
+    /// The practice session the trial belongs to. When `None`, the device's open session (if
+    /// any) is used, and its trainee with it.
+    pub session_id: Option<Uuid>,
+    pub trainee_id: Option<i64>,
+    pub condition: ConditionId,
+    /// `name@version` of the parameter set.
+    pub parameter_set: String,
+    pub jitter_pct: f32,
+    /// The per-trial variation actually drawn.
+    pub jitter: Option<serde_json::Value>,
+    pub attempt: Option<u32>,
+    pub configuration: Option<Configuration>,
+    pub maneuver: Option<String>,
+    /// E.g. the clonus state (`no_clonus|unsustained|sustained`) or `reflex_triggered`.
+    pub outcome: Option<String>,
+    pub metrics: Option<serde_json::Value>,
+    pub started_at_ms: i64,
+    pub ended_at_ms: Option<i64>,
+    pub sample_count: u64,
+    /// Missing ticks in the stored trace.
+    pub tick_gaps: u64,
+    /// `(encoding, bytes)` of the trace, e.g. `("cbor+zstd", …)`.
+    pub trace: Option<(String, Vec<u8>)>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InsertOutcome {
+    Inserted,
+    /// A trial with this id was already stored; nothing changed.
+    Duplicate,
+}
+
+/// Stores a trial exactly once.
+pub async fn insert_idempotent(pool: &SqlitePool, t: &TrialInsert) -> Result<InsertOutcome, sqlx::Error> {
+    let id = t.id.to_string();
+    let mut tx = super::begin_write(pool).await?;
+    let exists: Option<i64> = sqlx::query_scalar("SELECT 1 FROM trials WHERE id = ?").bind(&id).fetch_optional(&mut *tx).await?;
+    if exists.is_some() {
+        return Ok(InsertOutcome::Duplicate);
+    }
+    let site_id = super::sites::ensure(&mut tx, &t.site, None).await?;
+    let now = crate::clock::now_ms();
+    let device_id: i64 = sqlx::query_scalar(
+        "INSERT INTO devices (site_id, code, trainer, first_seen_at_ms, last_seen_at_ms) VALUES (?, ?, ?, ?, ?) \
+         ON CONFLICT (site_id, code) DO UPDATE SET last_seen_at_ms = MAX(COALESCE(last_seen_at_ms, 0), excluded.last_seen_at_ms) \
+         RETURNING id",
+    )
+    .bind(site_id)
+    .bind(&t.device)
+    .bind(t.trainer.as_str())
+    .bind(now)
+    .bind(now)
+    .fetch_one(&mut *tx)
+    .await?;
+
+    let (session_id, trainee_id) = match (t.session_id, t.trainee_id) {
+        (Some(s), trainee) => {
+            let owner: Option<i64> = sqlx::query_scalar("SELECT trainee_id FROM practice_sessions WHERE id = ?")
+                .bind(s.to_string())
+                .fetch_optional(&mut *tx)
+                .await?;
+            match owner {
+                Some(owner) => (Some(s.to_string()), trainee.or(Some(owner))),
+                // A session the server does not know: keep the trial, unattributed.
+                None => (None, trainee),
+            }
+        }
+        (None, trainee) => {
+            let open: Option<(String, i64)> = sqlx::query_as(
+                "SELECT id, trainee_id FROM practice_sessions WHERE device_id = ? AND status = 'open' \
+                 ORDER BY started_at_ms DESC LIMIT 1",
+            )
+            .bind(device_id)
+            .fetch_optional(&mut *tx)
+            .await?;
+            match open {
+                Some((s, owner)) => (Some(s), trainee.or(Some(owner))),
+                None => (None, trainee),
+            }
+        }
+    };
+
+    sqlx::query(
+        "INSERT INTO trials (id, device_id, site_id, session_id, trainee_id, condition, parameter_set, jitter_pct, \
+         jitter_json, attempt, configuration, maneuver, outcome, metrics_json, started_at_ms, ended_at_ms, \
+         sample_count, tick_gaps, created_at_ms) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+    )
+    .bind(&id)
+    .bind(device_id)
+    .bind(site_id)
+    .bind(&session_id)
+    .bind(trainee_id)
+    .bind(t.condition.to_string())
+    .bind(&t.parameter_set)
+    .bind(f64::from(t.jitter_pct))
+    .bind(t.jitter.as_ref().map(|j| j.to_string()))
+    .bind(t.attempt.map(i64::from))
+    .bind(t.configuration.map(|c| c.as_str()))
+    .bind(&t.maneuver)
+    .bind(&t.outcome)
+    .bind(t.metrics.as_ref().map(|m| m.to_string()))
+    .bind(t.started_at_ms)
+    .bind(t.ended_at_ms)
+    .bind(i64::try_from(t.sample_count).unwrap_or(i64::MAX))
+    .bind(i64::try_from(t.tick_gaps).unwrap_or(i64::MAX))
+    .bind(now)
+    .execute(&mut *tx)
+    .await?;
+    if let Some((encoding, data)) = &t.trace {
+        sqlx::query("INSERT INTO trial_traces (trial_id, encoding, data) VALUES (?, ?, ?)")
+            .bind(&id)
+            .bind(encoding)
+            .bind(data)
+            .execute(&mut *tx)
+            .await?;
+    }
+    let summary = serde_json::json!({
+        "site": t.site, "device": t.device, "condition": t.condition.to_string(),
+        "parameter_set": t.parameter_set, "session_id": session_id, "trainee_id": trainee_id,
+        "sample_count": t.sample_count, "tick_gaps": t.tick_gaps,
+    });
+    super::audit::record(&mut tx, None, "create", "trial", &id, super::audit::NONE, Some(&summary)).await?;
+    // A trial in a test fills the next unanswered item that has no trial yet.
+    if let Some(s) = &session_id {
+        sqlx::query(
+            "UPDATE test_items SET trial_id = ? WHERE session_id = ? AND trial_id IS NULL AND position = \
+             (SELECT MIN(position) FROM test_items WHERE session_id = ? AND trial_id IS NULL AND presented_at_ms IS NOT NULL)",
+        )
+        .bind(&id)
+        .bind(s)
+        .bind(s)
+        .execute(&mut *tx)
+        .await?;
+    }
+    tx.commit().await?;
+    Ok(InsertOutcome::Inserted)
+}
+
+/// A trial as the API shows it. While its session is an open blind or classification test,
+/// the trainee sees `hidden: true` and no condition, parameter set, jitter, outcome or
+/// metrics (any of them could give the answer away).
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct Trial {
+    pub id: String,
+    /// Device code and site code.
+    pub device: String,
+    pub site: String,
+    pub session_id: Option<String>,
+    /// The trainee's user id; null for researchers (see `participant`) and for trials with no
+    /// trainee.
+    pub trainee_id: Option<i64>,
+    /// The trainee's study pseudonym (researchers only).
+    pub participant: Option<String>,
+    pub mode: Option<String>,
+    /// Null while hidden.
+    pub condition: Option<String>,
+    pub parameter_set: Option<String>,
+    pub jitter_pct: Option<f64>,
+    pub jitter: Option<serde_json::Value>,
+    pub attempt: Option<i64>,
+    pub configuration: Option<String>,
+    pub maneuver: Option<String>,
+    pub outcome: Option<String>,
+    pub metrics: Option<serde_json::Value>,
+    pub judgment: Option<String>,
+    /// RFC 3339.
+    pub started_at: String,
+    pub ended_at: Option<String>,
+    pub sample_count: i64,
+    pub tick_gaps: i64,
+    /// True while the condition is withheld from this reader.
+    pub hidden: bool,
+}
+
+#[derive(Debug, FromRow)]
+struct TrialRow {
+    id: String,
+    device: String,
+    site: String,
+    session_id: Option<String>,
+    trainee_id: Option<i64>,
+    participant: Option<String>,
+    mode: Option<String>,
+    condition: String,
+    parameter_set: String,
+    jitter_pct: f64,
+    jitter_json: Option<String>,
+    attempt: Option<i64>,
+    configuration: Option<String>,
+    maneuver: Option<String>,
+    outcome: Option<String>,
+    metrics_json: Option<String>,
+    judgment: Option<String>,
+    started_at_ms: i64,
+    ended_at_ms: Option<i64>,
+    sample_count: i64,
+    tick_gaps: i64,
+    hidden: bool,
+}
+
+impl TrialRow {
+    fn into_view(self, identifies: bool) -> Trial {
+        let h = self.hidden;
+        let json = |s: Option<String>| s.and_then(|s| serde_json::from_str(&s).ok());
+        Trial {
+            id: self.id,
+            device: self.device,
+            site: self.site,
+            session_id: self.session_id,
+            trainee_id: if identifies { self.trainee_id } else { None },
+            participant: self.participant,
+            mode: self.mode,
+            condition: (!h).then_some(self.condition),
+            parameter_set: (!h).then_some(self.parameter_set),
+            jitter_pct: (!h).then_some(self.jitter_pct),
+            jitter: if h { None } else { json(self.jitter_json) },
+            attempt: self.attempt,
+            configuration: self.configuration,
+            maneuver: self.maneuver,
+            outcome: if h { None } else { self.outcome },
+            metrics: if h { None } else { json(self.metrics_json) },
+            judgment: self.judgment,
+            started_at: ms_to_rfc3339(self.started_at_ms),
+            ended_at: self.ended_at_ms.map(ms_to_rfc3339),
+            sample_count: self.sample_count,
+            tick_gaps: self.tick_gaps,
+            hidden: h,
+        }
+    }
+}
+
+/// Filters of the trial history.
+#[derive(Debug, Clone, Default)]
+pub struct TrialFilter {
+    pub device_ids: Option<Vec<i64>>,
+    pub trainee_id: Option<i64>,
+    pub session_id: Option<String>,
+    pub condition: Option<ConditionId>,
+    pub mode: Option<SessionMode>,
+    pub from_ms: Option<i64>,
+    pub to_ms: Option<i64>,
+}
+
+fn push_select(q: &mut QueryBuilder<'_, Sqlite>, scope: &Scope) {
+    q.push(
+        "SELECT t.id, d.code AS device, s.code AS site, t.session_id, t.trainee_id, ",
+    );
+    scope.push_pseudonym_expr(q, "t.trainee_id");
+    q.push(
+        " AS participant, ps.mode, t.condition, t.parameter_set, t.jitter_pct, t.jitter_json, t.attempt, \
+         t.configuration, t.maneuver, t.outcome, t.metrics_json, t.judgment, t.started_at_ms, t.ended_at_ms, \
+         t.sample_count, t.tick_gaps, \
+         (ps.mode IN ('blind', 'classification') AND ps.status = 'open' AND t.trainee_id = ",
+    );
+    q.push_bind(scope.user_id);
+    q.push(
+        ") IS 1 AS hidden \
+         FROM trials t JOIN devices d ON d.id = t.device_id JOIN sites s ON s.id = t.site_id \
+         LEFT JOIN practice_sessions ps ON ps.id = t.session_id WHERE ",
+    );
+    scope.push_trainee_filter(q, "t.trainee_id", "t.site_id");
+}
+
+/// The trial history the scope may see, newest first.
+pub async fn list(pool: &SqlitePool, scope: &Scope, f: &TrialFilter, page: Page) -> Result<Vec<Trial>, sqlx::Error> {
+    let mut q = QueryBuilder::<Sqlite>::new("");
+    push_select(&mut q, scope);
+    if let Some(ids) = &f.device_ids {
+        q.push(" AND t.device_id IN (");
+        let mut sep = q.separated(", ");
+        for id in ids {
+            sep.push_bind(*id);
+        }
+        q.push(")");
+    }
+    if let Some(t) = f.trainee_id {
+        q.push(" AND t.trainee_id = ").push_bind(t);
+    }
+    if let Some(s) = &f.session_id {
+        q.push(" AND t.session_id = ").push_bind(s.clone());
+    }
+    if let Some(c) = f.condition {
+        // Filtering by condition must not reveal hidden trials' conditions either.
+        q.push(" AND t.condition = ").push_bind(c.to_string());
+        q.push(" AND NOT ((ps.mode IN ('blind', 'classification') AND ps.status = 'open' AND t.trainee_id = ");
+        q.push_bind(scope.user_id).push(") IS 1)");
+    }
+    if let Some(m) = f.mode {
+        q.push(" AND ps.mode = ").push_bind(m.as_str());
+    }
+    if let Some(from) = f.from_ms {
+        q.push(" AND t.started_at_ms >= ").push_bind(from);
+    }
+    if let Some(to) = f.to_ms {
+        q.push(" AND t.started_at_ms < ").push_bind(to);
+    }
+    q.push(" ORDER BY t.started_at_ms DESC, t.id DESC LIMIT ").push_bind(page.limit);
+    q.push(" OFFSET ").push_bind(page.offset);
+    let rows: Vec<TrialRow> = q.build_query_as().fetch_all(pool).await?;
+    let identifies = scope.identifies_trainees();
+    Ok(rows.into_iter().map(|r| r.into_view(identifies)).collect())
+}
+
+pub async fn get(pool: &SqlitePool, scope: &Scope, id: &str) -> Result<Option<Trial>, sqlx::Error> {
+    let mut q = QueryBuilder::<Sqlite>::new("");
+    push_select(&mut q, scope);
+    q.push(" AND t.id = ").push_bind(id.to_owned());
+    let row: Option<TrialRow> = q.build_query_as().fetch_optional(pool).await?;
+    Ok(row.map(|r| r.into_view(scope.identifies_trainees())))
+}

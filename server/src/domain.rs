@@ -1,0 +1,362 @@
+//! Domain types, parsed once at the edge: a value of one of these types is valid by
+//! construction. Each deserialises through its `parse`, so a JSON rejection names the field.
+
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use utoipa::ToSchema;
+
+/// Why a raw value is not a valid domain value. The field is filled in by the caller (serde's
+/// path, or the extractor) so the message itself stays field-agnostic.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct DomainError(pub String);
+
+fn err(msg: impl Into<String>) -> DomainError {
+    DomainError(msg.into())
+}
+
+macro_rules! string_newtype {
+    ($name:ident) => {
+        impl $name {
+            pub fn as_str(&self) -> &str {
+                &self.0
+            }
+        }
+        impl fmt::Display for $name {
+            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str(&self.0)
+            }
+        }
+        impl TryFrom<String> for $name {
+            type Error = DomainError;
+            fn try_from(s: String) -> Result<Self, DomainError> {
+                $name::parse(&s)
+            }
+        }
+        impl From<$name> for String {
+            fn from(v: $name) -> String {
+                v.0
+            }
+        }
+    };
+}
+
+/// A lower-cased e-mail address with one `@`, a non-empty local part and a dotted domain.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]
+#[serde(try_from = "String", into = "String")]
+#[schema(value_type = String, format = "email")]
+pub struct Email(String);
+string_newtype!(Email);
+
+impl Email {
+    pub fn parse(raw: &str) -> Result<Self, DomainError> {
+        let s = raw.trim().to_lowercase();
+        let bad = || err(format!("`{raw}` is not an e-mail address"));
+        if s.len() > 254 || s.chars().any(|c| c.is_whitespace() || c.is_control()) {
+            return Err(bad());
+        }
+        let (local, domain) = s.split_once('@').ok_or_else(bad)?;
+        if local.is_empty()
+            || domain.contains('@')
+            || !domain.contains('.')
+            || domain.starts_with('.')
+            || domain.ends_with('.')
+        {
+            return Err(bad());
+        }
+        Ok(Email(s))
+    }
+}
+
+/// A password as typed: 1–1024 bytes (the upper bound keeps hashing cheap to refuse).
+#[derive(Clone, Deserialize, ToSchema)]
+#[serde(try_from = "String")]
+#[schema(value_type = String, format = Password)]
+pub struct Password(String);
+
+impl Password {
+    pub fn parse(raw: &str) -> Result<Self, DomainError> {
+        if raw.is_empty() {
+            return Err(err("the password is empty"));
+        }
+        if raw.len() > 1024 {
+            return Err(err("the password is longer than 1024 bytes"));
+        }
+        Ok(Password(raw.to_owned()))
+    }
+    pub fn expose(&self) -> &str {
+        &self.0
+    }
+}
+
+impl TryFrom<String> for Password {
+    type Error = DomainError;
+    fn try_from(s: String) -> Result<Self, DomainError> {
+        Password::parse(&s)
+    }
+}
+
+impl fmt::Debug for Password {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("Password(***)")
+    }
+}
+
+/// A new password chosen by a user: at least 8 characters.
+#[derive(Clone, Deserialize, ToSchema)]
+#[serde(try_from = "String")]
+#[schema(value_type = String, format = Password, min_length = 8, max_length = 1024)]
+pub struct NewPassword(Password);
+
+impl NewPassword {
+    pub fn parse(raw: &str) -> Result<Self, DomainError> {
+        if raw.chars().count() < 8 {
+            return Err(err("choose a password of at least 8 characters"));
+        }
+        Ok(NewPassword(Password::parse(raw)?))
+    }
+    pub fn expose(&self) -> &str {
+        self.0.expose()
+    }
+}
+
+impl TryFrom<String> for NewPassword {
+    type Error = DomainError;
+    fn try_from(s: String) -> Result<Self, DomainError> {
+        NewPassword::parse(&s)
+    }
+}
+
+/// A site or device code: the zenoh key chunk rules (1–64 of `a-z 0-9 - _`).
+#[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]
+#[serde(try_from = "String", into = "String")]
+#[schema(value_type = String, pattern = "^[a-z0-9_-]{1,64}$")]
+pub struct SiteCode(String);
+string_newtype!(SiteCode);
+
+fn is_key_chunk(s: &str) -> bool {
+    !s.is_empty()
+        && s.len() <= 64
+        && s.bytes()
+            .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-' || b == b'_')
+}
+
+impl SiteCode {
+    pub fn parse(raw: &str) -> Result<Self, DomainError> {
+        if is_key_chunk(raw) {
+            Ok(SiteCode(raw.to_owned()))
+        } else {
+            Err(err(format!(
+                "`{raw}` is not a code: use 1–64 characters from a–z, 0–9, `-` and `_`"
+            )))
+        }
+    }
+}
+
+/// A short code for an instrument, item, study or parameter set (same rules as [`SiteCode`]).
+#[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]
+#[serde(try_from = "String", into = "String")]
+#[schema(value_type = String, pattern = "^[a-z0-9_-]{1,64}$")]
+pub struct Code(String);
+string_newtype!(Code);
+
+impl Code {
+    pub fn parse(raw: &str) -> Result<Self, DomainError> {
+        SiteCode::parse(raw).map(|c| Code(c.0))
+    }
+}
+
+/// Free text shown to people (names, titles, prompts): trimmed, 1–500 characters, no control
+/// characters.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(try_from = "String", into = "String")]
+#[schema(value_type = String, min_length = 1, max_length = 500)]
+pub struct Text(String);
+string_newtype!(Text);
+
+impl Text {
+    pub fn parse(raw: &str) -> Result<Self, DomainError> {
+        let s = raw.trim();
+        if s.is_empty() {
+            return Err(err("must not be empty"));
+        }
+        if s.chars().count() > 500 {
+            return Err(err("must be at most 500 characters"));
+        }
+        if s.chars().any(|c| c.is_control() && c != '\n') {
+            return Err(err("must not contain control characters"));
+        }
+        Ok(Text(s.to_owned()))
+    }
+}
+
+/// A point on a five-point Likert scale, 1–5.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(try_from = "i64", into = "i64")]
+#[schema(value_type = i64, minimum = 1, maximum = 5)]
+pub struct LikertScore(u8);
+
+impl LikertScore {
+    pub fn parse(raw: i64) -> Result<Self, DomainError> {
+        match u8::try_from(raw) {
+            Ok(v @ 1..=5) => Ok(LikertScore(v)),
+            _ => Err(err(format!("a Likert score is 1–5, not {raw}"))),
+        }
+    }
+    pub fn get(self) -> u8 {
+        self.0
+    }
+}
+
+impl TryFrom<i64> for LikertScore {
+    type Error = DomainError;
+    fn try_from(v: i64) -> Result<Self, DomainError> {
+        LikertScore::parse(v)
+    }
+}
+
+impl From<LikertScore> for i64 {
+    fn from(v: LikertScore) -> i64 {
+        i64::from(v.0)
+    }
+}
+
+/// Generates a closed enum stored and serialised as its kebab/snake-case name.
+macro_rules! text_enum {
+    ($(#[$m:meta])* $name:ident { $($variant:ident => $s:literal),+ $(,)? }) => {
+        $(#[$m])*
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]
+        pub enum $name {
+            $(#[serde(rename = $s)] $variant),+
+        }
+        impl $name {
+            pub const ALL: &'static [$name] = &[$($name::$variant),+];
+            pub fn as_str(self) -> &'static str {
+                match self { $($name::$variant => $s),+ }
+            }
+            pub fn parse(raw: &str) -> Result<Self, DomainError> {
+                match raw {
+                    $($s => Ok($name::$variant),)+
+                    other => Err(err(format!(
+                        "unknown value `{other}` (expected one of: {})",
+                        [$($s),+].join(", ")
+                    ))),
+                }
+            }
+        }
+        impl fmt::Display for $name {
+            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str(self.as_str())
+            }
+        }
+    };
+}
+
+text_enum!(
+    /// What a user may do; authorization derives from this in `auth::policy` only.
+    Role { Student => "student", Instructor => "instructor", Researcher => "researcher", Admin => "admin" }
+);
+text_enum!(
+    /// Job title, as the research breaks results down by it.
+    JobTitle {
+        Student => "student", Resident => "resident", Physician => "physician",
+        PhysicalTherapist => "physical_therapist", Nurse => "nurse", Other => "other"
+    }
+);
+text_enum!(
+    Degree { None => "none", Bachelor => "bachelor", Master => "master", Doctorate => "doctorate", Other => "other" }
+);
+text_enum!(
+    /// How a practice session runs: free practice, or one of the research's tests.
+    SessionMode { Practice => "practice", Blind => "blind", Disclosed => "disclosed", Classification => "classification" }
+);
+text_enum!(
+    /// The trainee's position for the ankle trainer.
+    Configuration { Seated => "seated", Supine => "supine" }
+);
+text_enum!(
+    /// The test protocols of shared/models.md §5.
+    TestProtocol {
+        ArmClassification => "arm-classification",
+        DtrBlind => "dtr-blind",
+        ClonusInduction => "clonus-induction"
+    }
+);
+
+/// Page parameters shared by every list endpoint: `limit` 1–500 (default 50), `offset` ≥ 0.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Page {
+    pub limit: i64,
+    pub offset: i64,
+}
+
+impl Page {
+    pub const DEFAULT_LIMIT: i64 = 50;
+    pub const MAX_LIMIT: i64 = 500;
+
+    pub fn parse(limit: Option<i64>, offset: Option<i64>) -> Result<Self, (&'static str, DomainError)> {
+        let limit = limit.unwrap_or(Self::DEFAULT_LIMIT);
+        if !(1..=Self::MAX_LIMIT).contains(&limit) {
+            return Err(("limit", err(format!("limit is 1–{}, not {limit}", Self::MAX_LIMIT))));
+        }
+        let offset = offset.unwrap_or(0);
+        if offset < 0 {
+            return Err(("offset", err(format!("offset is ≥ 0, not {offset}"))));
+        }
+        Ok(Page { limit, offset })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn check<T: std::fmt::Debug>(r: Result<T, DomainError>, ok: bool) {
+        assert_eq!(r.is_ok(), ok, "{r:?}");
+    }
+
+    #[test]
+    fn emails() {
+        check(Email::parse("Student@Demo.Local"), true);
+        assert_eq!(Email::parse(" A@b.co ").unwrap().as_str(), "a@b.co");
+        for bad in ["", "a", "@b.co", "a@b", "a@@b.co", "a b@c.de", "a@.com", "a@com."] {
+            check(Email::parse(bad), false);
+        }
+    }
+
+    #[test]
+    fn likert_scores_are_one_to_five() {
+        for v in 1..=5 {
+            check(LikertScore::parse(v), true);
+        }
+        for v in [0, 6, -1, 256, i64::MAX] {
+            check(LikertScore::parse(v), false);
+        }
+    }
+
+    #[test]
+    fn codes_follow_key_chunk_rules() {
+        check(SiteCode::parse("demo-1_a"), true);
+        for bad in ["", "Demo", "a/b", "*", "a b", &"x".repeat(65)] {
+            check(SiteCode::parse(bad), false);
+        }
+    }
+
+    #[test]
+    fn enums_parse_their_names_only() {
+        assert_eq!(Role::parse("admin").unwrap(), Role::Admin);
+        check(Role::parse("root"), false);
+        assert_eq!(
+            serde_json::to_string(&JobTitle::PhysicalTherapist).unwrap(),
+            "\"physical_therapist\""
+        );
+    }
+
+    #[test]
+    fn pages_are_bounded() {
+        assert!(Page::parse(None, None).is_ok());
+        assert_eq!(Page::parse(Some(0), None).unwrap_err().0, "limit");
+        assert_eq!(Page::parse(Some(501), None).unwrap_err().0, "limit");
+        assert_eq!(Page::parse(Some(10), Some(-1)).unwrap_err().0, "offset");
+    }
+}

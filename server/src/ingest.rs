@@ -1,0 +1,226 @@
+//! The zenoh side of the server: which devices are alive, and what they are.
+//!
+//! A liveliness subscriber on `nmt/v1/*/*/alive` (with history, so gateways that were up
+//! before the server are seen too) learns of devices coming and going. For each new one the
+//! server queries its `state` queryable (a CBOR `DeviceState`) to learn its trainer kind,
+//! upserts it into the database (creating the site when unknown) and marks it online; when
+//! the token goes away the device is marked offline and its `last_seen_at` updated.
+//! Malformed payloads are counted by kind and logged, never fatal.
+//!
+//! Trial records and trace frames (issue 4) hook in here: the trial store is
+//! `db::trials::insert_idempotent`.
+
+use anyhow::Context;
+use protocol::keys::{self, DeviceKey, leaf};
+use protocol::{DecodeError, DeviceState};
+use sqlx::SqlitePool;
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use zenoh::sample::SampleKind;
+
+/// Devices currently online, shared between ingest and the API.
+#[derive(Clone, Default)]
+pub struct Presence {
+    inner: Arc<Mutex<HashMap<DeviceKey, DeviceSeen>>>,
+    pub counters: Arc<IngestCounters>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct DeviceSeen {
+    /// Bumped on every liveliness change, so a slow state query cannot mark online a device
+    /// that left meanwhile.
+    generation: u64,
+    online: bool,
+}
+
+/// Counts of payloads that were dropped, by cause.
+#[derive(Debug, Default)]
+pub struct IngestCounters {
+    pub malformed: AtomicU64,
+    pub wrong_version: AtomicU64,
+    pub shape: AtomicU64,
+    pub bad_key: AtomicU64,
+    pub mismatched_state: AtomicU64,
+    pub state_unanswered: AtomicU64,
+}
+
+impl IngestCounters {
+    pub fn count_decode_error(&self, e: &DecodeError) {
+        let c = match e {
+            DecodeError::Malformed(_) => &self.malformed,
+            DecodeError::WrongVersion { .. } => &self.wrong_version,
+            DecodeError::Shape(_) => &self.shape,
+        };
+        c.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Total dropped payloads.
+    pub fn dropped(&self) -> u64 {
+        [&self.malformed, &self.wrong_version, &self.shape, &self.bad_key, &self.mismatched_state]
+            .iter()
+            .map(|c| c.load(Ordering::Relaxed))
+            .sum()
+    }
+}
+
+impl Presence {
+    pub fn is_online(&self, site: &str, device: &str) -> bool {
+        let Ok(key) = DeviceKey::new(site, device) else { return false };
+        self.lock().get(&key).is_some_and(|s| s.online)
+    }
+
+    /// A liveliness token appeared: a new generation, not yet online.
+    fn appeared(&self, key: &DeviceKey) -> u64 {
+        let mut map = self.lock();
+        let entry = map.entry(key.clone()).or_insert(DeviceSeen { generation: 0, online: false });
+        entry.generation += 1;
+        entry.online = false;
+        entry.generation
+    }
+
+    /// Marks the device online if no liveliness change happened since `generation`.
+    fn confirm(&self, key: &DeviceKey, generation: u64) -> bool {
+        let mut map = self.lock();
+        match map.get_mut(key) {
+            Some(s) if s.generation == generation => {
+                s.online = true;
+                true
+            }
+            _ => false,
+        }
+    }
+
+    fn gone(&self, key: &DeviceKey) {
+        let mut map = self.lock();
+        let entry = map.entry(key.clone()).or_insert(DeviceSeen { generation: 0, online: false });
+        entry.generation += 1;
+        entry.online = false;
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<DeviceKey, DeviceSeen>> {
+        self.inner.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+/// Opens the server's zenoh peer: listening on `listen`, connecting to `connect`, with
+/// multicast scouting off (endpoints are always explicit).
+pub async fn open_session(listen: &str, connect: &[String]) -> anyhow::Result<zenoh::Session> {
+    let mut config = zenoh::Config::default();
+    let set = |c: &mut zenoh::Config, k: &str, v: String| {
+        c.insert_json5(k, &v).map_err(|e| anyhow::anyhow!("failed to set zenoh {k} = {v}: {e}"))
+    };
+    set(&mut config, "mode", "\"peer\"".into())?;
+    set(&mut config, "scouting/multicast/enabled", "false".into())?;
+    let listen_list = if listen.is_empty() { Vec::new() } else { vec![listen.to_owned()] };
+    set(&mut config, "listen/endpoints", serde_json::to_string(&listen_list)?)?;
+    set(&mut config, "connect/endpoints", serde_json::to_string(connect)?)?;
+    zenoh::open(config)
+        .await
+        .map_err(|e| anyhow::anyhow!("failed to open the zenoh session (listen {listen}): {e}"))
+}
+
+/// Follows liveliness until the session closes.
+pub async fn run(session: zenoh::Session, db: SqlitePool, presence: Presence, state_timeout: Duration) -> anyhow::Result<()> {
+    let subscriber = session
+        .liveliness()
+        .declare_subscriber(keys::ALL_ALIVE)
+        .history(true)
+        .await
+        .map_err(|e| anyhow::anyhow!("failed to subscribe to liveliness: {e}"))?;
+    tracing::info!(key = keys::ALL_ALIVE, "following device liveliness");
+    while let Ok(sample) = subscriber.recv_async().await {
+        let key_str = sample.key_expr().as_str();
+        let Some((device, "alive")) = DeviceKey::parse(key_str) else {
+            presence.counters.bad_key.fetch_add(1, Ordering::Relaxed);
+            tracing::warn!(key = key_str, "ignoring a liveliness token outside the device key space");
+            continue;
+        };
+        match sample.kind() {
+            SampleKind::Put => {
+                let generation = presence.appeared(&device);
+                let (session, db, presence) = (session.clone(), db.clone(), presence.clone());
+                tokio::spawn(async move {
+                    if let Err(e) = on_alive(&session, &db, &presence, &device, generation, state_timeout).await {
+                        tracing::warn!(site = device.site, device = device.device, error = ?e, "could not register a device");
+                    }
+                });
+            }
+            SampleKind::Delete => {
+                presence.gone(&device);
+                tracing::info!(site = device.site, device = device.device, "device offline");
+                if let Err(e) = crate::db::devices::touch(&db, &device.site, &device.device, crate::clock::now_ms()).await {
+                    tracing::warn!(error = ?e, "failed to record when a device was last seen");
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A device's token appeared: ask what it is (a few tries), store it, mark it online.
+async fn on_alive(
+    session: &zenoh::Session,
+    db: &SqlitePool,
+    presence: &Presence,
+    device: &DeviceKey,
+    generation: u64,
+    timeout: Duration,
+) -> anyhow::Result<()> {
+    let mut delay = Duration::from_millis(200);
+    for attempt in 1..=5 {
+        match query_state(session, presence, device, timeout).await? {
+            Some(state) => {
+                let now = crate::clock::now_ms();
+                crate::db::devices::upsert(db, &device.site, &device.device, state.trainer, now)
+                    .await
+                    .context("failed to store the device")?;
+                if presence.confirm(device, generation) {
+                    tracing::info!(site = device.site, device = device.device, trainer = %state.trainer, "device online");
+                }
+                return Ok(());
+            }
+            None => {
+                tracing::debug!(attempt, site = device.site, device = device.device, "no usable state reply yet");
+                tokio::time::sleep(delay).await;
+                delay *= 2;
+            }
+        }
+    }
+    presence.counters.state_unanswered.fetch_add(1, Ordering::Relaxed);
+    anyhow::bail!("the device never answered its state query with a usable DeviceState")
+}
+
+/// Queries `.../state`; `None` when no reply decoded into a matching `DeviceState`.
+async fn query_state(
+    session: &zenoh::Session,
+    presence: &Presence,
+    device: &DeviceKey,
+    timeout: Duration,
+) -> anyhow::Result<Option<DeviceState>> {
+    let replies = session
+        .get(device.key(leaf::STATE))
+        .timeout(timeout)
+        .await
+        .map_err(|e| anyhow::anyhow!("failed to query the device state: {e}"))?;
+    while let Ok(reply) = replies.recv_async().await {
+        let Ok(sample) = reply.result() else { continue };
+        match protocol::decode::<DeviceState>(&sample.payload().to_bytes()) {
+            Ok(state) if state.site == device.site && state.device == device.device => return Ok(Some(state)),
+            Ok(state) => {
+                presence.counters.mismatched_state.fetch_add(1, Ordering::Relaxed);
+                tracing::warn!(
+                    expected = %format!("{}/{}", device.site, device.device),
+                    got = %format!("{}/{}", state.site, state.device),
+                    "a state reply names another device; dropped"
+                );
+            }
+            Err(e) => {
+                presence.counters.count_decode_error(&e);
+                tracing::warn!(kind = e.kind(), error = %e, key = %device.key(leaf::STATE), "dropped a malformed state payload");
+            }
+        }
+    }
+    Ok(None)
+}

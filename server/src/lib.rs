@@ -1,0 +1,17 @@
+//! The record of practice: people, sessions, trials, questionnaires and blind tests, with the
+//! roles that scope them. `startup` wires the pieces; `api` is the HTTP edge, `auth` the
+//! sessions and the actor, `db` every SQL statement, `ingest` the zenoh side.
+
+pub mod api;
+pub mod auth;
+pub mod clock;
+pub mod db;
+pub mod domain;
+pub mod ingest;
+pub mod link;
+pub mod seed;
+pub mod settings;
+pub mod startup;
+pub mod state;
+pub mod telemetry;
+// pub mod testrun;

@@ -1,0 +1,74 @@
+//! `--seed-demo`: the demo site and its four users (password `demo`). Idempotent: users that
+//! exist are left as they are.
+
+use crate::auth::password::{self, HashParams};
+use crate::db;
+use crate::domain::{Email, Role};
+use anyhow::Context;
+use sqlx::SqlitePool;
+
+pub const DEMO_SITE: &str = "demo";
+pub const DEMO_PASSWORD: &str = "demo";
+
+/// `(e-mail, name, role)` of the demo users.
+pub const DEMO_USERS: &[(&str, &str, Role)] = &[
+    ("student@demo.local", "Demo Student", Role::Student),
+    ("instructor@demo.local", "Demo Instructor", Role::Instructor),
+    ("researcher@demo.local", "Demo Researcher", Role::Researcher),
+    ("admin@demo.local", "Demo Admin", Role::Admin),
+];
+
+pub async fn seed_demo(pool: &SqlitePool, params: HashParams) -> anyhow::Result<()> {
+    let hash = password::hash(DEMO_PASSWORD.to_owned(), params).await?;
+    let mut tx = db::begin_write(pool).await.context("failed to begin the seeding transaction")?;
+    let site_id = db::sites::ensure(&mut tx, DEMO_SITE, None).await.context("failed to seed the demo site")?;
+    sqlx::query("UPDATE sites SET name = 'Demo site' WHERE id = ? AND name = code")
+        .bind(site_id)
+        .execute(&mut *tx)
+        .await
+        .context("failed to name the demo site")?;
+    let mut ids = Vec::new();
+    for (email, name, role) in DEMO_USERS {
+        let email = Email::parse(email).map_err(|e| anyhow::anyhow!("bad demo e-mail: {e}"))?;
+        let existing: Option<i64> = sqlx::query_scalar("SELECT id FROM users WHERE email = ?")
+            .bind(email.as_str())
+            .fetch_optional(&mut *tx)
+            .await?;
+        let id = match existing {
+            Some(id) => id,
+            None => {
+                db::users::create(&mut tx, &email, name, *role, site_id, Some(&hash), &Default::default(), None, None)
+                    .await
+                    .with_context(|| format!("failed to seed {email}"))?
+                    .id
+            }
+        };
+        ids.push((*role, id));
+    }
+    // The demo instructor teaches a cohort with the demo student in it.
+    let instructor = ids.iter().find(|(r, _)| *r == Role::Instructor).map(|x| x.1);
+    let student = ids.iter().find(|(r, _)| *r == Role::Student).map(|x| x.1);
+    if let (Some(instructor), Some(student)) = (instructor, student) {
+        let now = crate::clock::now_ms();
+        let cohort: i64 = sqlx::query_scalar(
+            "INSERT INTO cohorts (site_id, name, instructor_id, created_at_ms) VALUES (?, 'Demo cohort', ?, ?) \
+             ON CONFLICT (site_id, name) DO UPDATE SET name = excluded.name RETURNING id",
+        )
+        .bind(site_id)
+        .bind(instructor)
+        .bind(now)
+        .fetch_one(&mut *tx)
+        .await
+        .context("failed to seed the demo cohort")?;
+        sqlx::query("INSERT OR IGNORE INTO cohort_members (cohort_id, user_id, added_at_ms) VALUES (?, ?, ?)")
+            .bind(cohort)
+            .bind(student)
+            .bind(now)
+            .execute(&mut *tx)
+            .await
+            .context("failed to seed the demo cohort's member")?;
+    }
+    tx.commit().await.context("failed to commit the demo seed")?;
+    tracing::info!(site = DEMO_SITE, users = DEMO_USERS.len(), "demo site seeded (password `demo`)");
+    Ok(())
+}

@@ -1,0 +1,119 @@
+//! Typed settings: command-line flags, each also an `NMT_…` environment variable.
+
+use clap::Parser;
+use std::net::IpAddr;
+use std::path::PathBuf;
+
+#[derive(Debug, Clone, Parser)]
+#[command(name = "server", version, about = "The trainer platform's server")]
+pub struct Settings {
+    /// HTTP port (0 picks a free one).
+    #[arg(long, env = "NMT_PORT", default_value_t = 8080)]
+    pub port: u16,
+
+    /// Address the HTTP server binds to.
+    #[arg(long, env = "NMT_HOST", default_value = "127.0.0.1")]
+    pub host: IpAddr,
+
+    /// Directory of the SQLite database (`nmt.sqlite`), created when missing.
+    #[arg(long, env = "NMT_DATA_DIR", default_value = "./data")]
+    pub data_dir: PathBuf,
+
+    /// The web bundle to serve (index.html, js, wasm; `.gz` siblings are served when present).
+    #[arg(long, env = "NMT_WEB_DIR", default_value = "web/dist")]
+    pub web_dir: PathBuf,
+
+    /// Zenoh endpoint the server's peer listens on; gateways connect here.
+    #[arg(long, env = "NMT_ZENOH_LISTEN", default_value = "tcp/127.0.0.1:7447")]
+    pub zenoh_listen: String,
+
+    /// Zenoh endpoints to connect to as well (a site router, for instance), comma separated.
+    #[arg(long, env = "NMT_ZENOH_CONNECT", value_delimiter = ',')]
+    pub zenoh_connect: Vec<String>,
+
+    /// Run without zenoh (no ingest; commands to devices fail). For API-only use and tests.
+    #[arg(long, env = "NMT_NO_ZENOH")]
+    pub no_zenoh: bool,
+
+    /// Seed the demo site and its four users (password `demo`). Idempotent.
+    #[arg(long, env = "NMT_SEED_DEMO")]
+    pub seed_demo: bool,
+
+    /// Lifetime of a login session, in hours.
+    #[arg(long, env = "NMT_SESSION_TTL_HOURS", default_value_t = 12)]
+    pub session_ttl_hours: u32,
+
+    /// Mark the session cookie `Secure` (set this when serving over HTTPS).
+    #[arg(long, env = "NMT_SECURE_COOKIES")]
+    pub secure_cookies: bool,
+
+    /// Failed logins allowed per e-mail address and per client address within the window.
+    #[arg(long, env = "NMT_LOGIN_MAX_FAILURES", default_value_t = 5)]
+    pub login_max_failures: u32,
+
+    /// The login rate-limit window, in seconds.
+    #[arg(long, env = "NMT_LOGIN_WINDOW_SECS", default_value_t = 300)]
+    pub login_window_secs: u64,
+
+    /// Argon2id memory cost in KiB (19 MiB is OWASP's minimum; tests use less).
+    #[arg(long, env = "NMT_ARGON2_MEMORY_KIB", default_value_t = 19 * 1024)]
+    pub argon2_memory_kib: u32,
+
+    /// Argon2id iterations.
+    #[arg(long, env = "NMT_ARGON2_ITERATIONS", default_value_t = 2)]
+    pub argon2_iterations: u32,
+
+    /// Largest request body accepted, in bytes.
+    #[arg(long, env = "NMT_MAX_BODY_BYTES", default_value_t = 1024 * 1024)]
+    pub max_body_bytes: usize,
+
+    /// Time a device gets to answer a command or a state query, in milliseconds.
+    #[arg(long, env = "NMT_DEVICE_TIMEOUT_MS", default_value_t = 3000)]
+    pub device_timeout_ms: u64,
+}
+
+impl Settings {
+    /// Defaults as if no flag was given (no environment either): the base for tests.
+    pub fn defaults() -> Self {
+        Settings::parse_from_defaults()
+    }
+
+    fn parse_from_defaults() -> Self {
+        Settings {
+            port: 8080,
+            host: IpAddr::from([127, 0, 0, 1]),
+            data_dir: PathBuf::from("./data"),
+            web_dir: PathBuf::from("web/dist"),
+            zenoh_listen: "tcp/127.0.0.1:7447".into(),
+            zenoh_connect: Vec::new(),
+            no_zenoh: false,
+            seed_demo: false,
+            session_ttl_hours: 12,
+            secure_cookies: false,
+            login_max_failures: 5,
+            login_window_secs: 300,
+            argon2_memory_kib: 19 * 1024,
+            argon2_iterations: 2,
+            max_body_bytes: 1024 * 1024,
+            device_timeout_ms: 3000,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_match_the_command_line_defaults() {
+        let parsed = Settings::try_parse_from(["server"]).unwrap();
+        let d = Settings::defaults();
+        // Environment variables may be set where tests run; compare what they cannot change.
+        if std::env::vars().all(|(k, _)| !k.starts_with("NMT_")) {
+            assert_eq!(format!("{parsed:?}"), format!("{d:?}"));
+        }
+        let p = Settings::try_parse_from(["server", "--port", "9000", "--seed-demo"]).unwrap();
+        assert_eq!(p.port, 9000);
+        assert!(p.seed_demo);
+    }
+}

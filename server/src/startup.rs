@@ -1,0 +1,139 @@
+//! Builds the application from [`Settings`]: database (migrated), optional demo seed, zenoh
+//! peer and ingest, HTTP listener. `port()` tells where it listens (tests bind port 0), and
+//! `run_until_stopped()` serves until SIGINT/SIGTERM or [`Application::stop_handle`] fires,
+//! then shuts down cleanly.
+
+use crate::auth::limiter::LoginLimiter;
+use crate::auth::password::HashParams;
+use crate::ingest::{self, Presence};
+use crate::link::{DeviceLink, DisabledLink, ZenohLink};
+use crate::settings::Settings;
+use crate::state::{AppState, AuthConfig};
+use anyhow::Context;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::net::TcpListener;
+use tokio::sync::Notify;
+
+pub struct Application {
+    port: u16,
+    listener: TcpListener,
+    router: axum::Router,
+    state: AppState,
+    zenoh: Option<zenoh::Session>,
+    stop: Arc<Notify>,
+}
+
+impl Application {
+    pub async fn build(settings: Settings) -> anyhow::Result<Self> {
+        Self::build_with_link(settings, None).await
+    }
+
+    /// Like [`Application::build`], with a device link chosen by the caller (tests pass a
+    /// fake gateway); `None` uses zenoh, or no link with `--no-zenoh`.
+    pub async fn build_with_link(settings: Settings, link: Option<Arc<dyn DeviceLink>>) -> anyhow::Result<Self> {
+        let db = crate::db::connect(&settings.data_dir).await?;
+        let hash_params = HashParams { memory_kib: settings.argon2_memory_kib, iterations: settings.argon2_iterations };
+        if settings.seed_demo {
+            crate::seed::seed_demo(&db, hash_params).await.context("failed to seed the demo data")?;
+        }
+        let presence = Presence::default();
+        let device_timeout = Duration::from_millis(settings.device_timeout_ms);
+
+        let zenoh = if settings.no_zenoh {
+            None
+        } else {
+            let session = ingest::open_session(&settings.zenoh_listen, &settings.zenoh_connect).await?;
+            tracing::info!(listen = settings.zenoh_listen, "zenoh peer open");
+            let (s, d, p) = (session.clone(), db.clone(), presence.clone());
+            tokio::spawn(async move {
+                if let Err(e) = ingest::run(s, d, p, device_timeout).await {
+                    tracing::error!(error = ?e, "the zenoh ingest stopped");
+                }
+            });
+            Some(session)
+        };
+        let link: Arc<dyn DeviceLink> = match (link, &zenoh) {
+            (Some(l), _) => l,
+            (None, Some(session)) => Arc::new(ZenohLink::new(session.clone(), device_timeout)),
+            (None, None) => Arc::new(DisabledLink),
+        };
+
+        let state = AppState {
+            db,
+            auth: Arc::new(AuthConfig {
+                session_ttl: Duration::from_secs(u64::from(settings.session_ttl_hours) * 3600),
+                secure_cookies: settings.secure_cookies,
+                hash_params,
+            }),
+            limiter: Arc::new(LoginLimiter::new(settings.login_max_failures, Duration::from_secs(settings.login_window_secs))),
+            presence,
+            link,
+        };
+        let router = crate::api::router(state.clone(), &settings.web_dir, settings.max_body_bytes);
+        let addr = SocketAddr::new(settings.host, settings.port);
+        let listener = TcpListener::bind(addr).await.with_context(|| format!("failed to bind {addr}"))?;
+        let port = listener.local_addr().context("failed to read the bound address")?.port();
+        Ok(Application { port, listener, router, state, zenoh, stop: Arc::new(Notify::new()) })
+    }
+
+    pub fn port(&self) -> u16 {
+        self.port
+    }
+
+    pub fn state(&self) -> &AppState {
+        &self.state
+    }
+
+    /// Notifying this stops the server as a signal would.
+    pub fn stop_handle(&self) -> Arc<Notify> {
+        self.stop.clone()
+    }
+
+    pub async fn run_until_stopped(self) -> anyhow::Result<()> {
+        let stop = self.stop.clone();
+        let service = self.router.into_make_service_with_connect_info::<SocketAddr>();
+        axum::serve(self.listener, service)
+            .with_graceful_shutdown(async move {
+                tokio::select! {
+                    () = shutdown_signal() => {}
+                    () = stop.notified() => {}
+                }
+                tracing::info!("shutting down");
+            })
+            .await
+            .context("the HTTP server failed")?;
+        if let Some(session) = self.zenoh {
+            if let Err(e) = session.close().await {
+                tracing::warn!(error = %e, "failed to close the zenoh session");
+            }
+        }
+        self.state.db.close().await;
+        tracing::info!("stopped");
+        Ok(())
+    }
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        if tokio::signal::ctrl_c().await.is_err() {
+            std::future::pending::<()>().await;
+        }
+    };
+    #[cfg(unix)]
+    let terminate = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let terminate = std::future::pending::<()>();
+    tokio::select! {
+        () = ctrl_c => {}
+        () = terminate => {}
+    }
+}

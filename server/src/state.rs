@@ -1,0 +1,39 @@
+//! The application state every handler can reach: pools and shared services, cheap to clone.
+
+use crate::auth::limiter::LoginLimiter;
+use crate::auth::password::HashParams;
+use crate::ingest::Presence;
+use crate::link::DeviceLink;
+use axum::extract::FromRef;
+use sqlx::SqlitePool;
+use std::sync::Arc;
+use std::time::Duration;
+
+#[derive(Clone)]
+pub struct AppState {
+    pub db: SqlitePool,
+    pub auth: Arc<AuthConfig>,
+    pub limiter: Arc<LoginLimiter>,
+    pub presence: Presence,
+    pub link: Arc<dyn DeviceLink>,
+}
+
+/// How sessions and passwords are made.
+#[derive(Debug, Clone)]
+pub struct AuthConfig {
+    pub session_ttl: Duration,
+    pub secure_cookies: bool,
+    pub hash_params: HashParams,
+}
+
+impl FromRef<AppState> for SqlitePool {
+    fn from_ref(s: &AppState) -> Self {
+        s.db.clone()
+    }
+}
+
+impl FromRef<AppState> for Presence {
+    fn from_ref(s: &AppState) -> Self {
+        s.presence.clone()
+    }
+}

@@ -1,0 +1,124 @@
+//! `cargo xtask test`: every check and test the project has, in the order that fails fastest.
+//! Installs what the tests need when it is missing (the wasm target; Debian's `chromium` and
+//! `chromium-driver` for the browser tests) and says so.
+
+use crate::run::{cargo, have, run_cmd};
+use crate::{say, target_dir, web, workspace_root};
+use anyhow::{Context, bail};
+use clap::Args;
+use std::process::Command;
+
+#[derive(Debug, Clone, Args)]
+pub struct TestArgs {
+    /// Extra arguments passed to the test runner (e.g. a test name filter).
+    #[arg(trailing_var_arg = true)]
+    pub runner_args: Vec<String>,
+}
+
+pub fn run(args: &TestArgs) -> anyhow::Result<()> {
+    let root = workspace_root();
+    let started = std::time::Instant::now();
+
+    say("step 1/6: making sure the test tools are installed");
+    web::ensure_wasm_target()?;
+    ensure_browser()?;
+
+    say("step 2/6: formatting (cargo fmt --check)");
+    run_cmd(cargo().current_dir(&root).args(["fmt", "--all", "--check"]))?;
+
+    say("step 3/6: lints (clippy -D warnings, host and wasm32)");
+    run_cmd(cargo().current_dir(&root).args([
+        "clippy",
+        "--workspace",
+        "--all-targets",
+        "--",
+        "-D",
+        "warnings",
+    ]))?;
+    run_cmd(cargo().current_dir(&root).args([
+        "clippy",
+        "-p",
+        "web",
+        "--target",
+        "wasm32-unknown-unknown",
+        "--",
+        "-D",
+        "warnings",
+    ]))?;
+
+    say("step 4/6: the web bundle the browser tests load");
+    web::build(&web::WebArgs { no_opt: false })?;
+
+    say("step 5/6: the server and gateway binaries the end-to-end tests start");
+    run_cmd(cargo()
+        .current_dir(&root)
+        .args(["build", "-p", "server", "-p", "gateway"]))?;
+
+    say("step 6/6: all workspace tests");
+    let bin_dir = target_dir().join("debug");
+    let dist = root.join("web").join("dist");
+    let mut runner = if have("cargo-nextest") {
+        let mut c = cargo();
+        c.args(["nextest", "run", "--workspace", "--no-fail-fast"]);
+        c
+    } else {
+        say("cargo-nextest not found; falling back to cargo test");
+        let mut c = cargo();
+        c.args(["test", "--workspace", "--no-fail-fast"]);
+        c
+    };
+    runner
+        .current_dir(&root)
+        .env("NMT_BIN_DIR", &bin_dir)
+        .env("NMT_WEB_DIST", &dist)
+        .args(&args.runner_args);
+    run_cmd(&mut runner)?;
+    if have("cargo-nextest") && args.runner_args.is_empty() {
+        say("doc tests (nextest does not run them)");
+        run_cmd(cargo()
+            .current_dir(&root)
+            .args(["test", "--workspace", "--doc", "--quiet"]))?;
+    }
+    say(format!(
+        "all checks and tests passed in {:.0} s",
+        started.elapsed().as_secs_f64()
+    ));
+    Ok(())
+}
+
+/// Chromium and ChromeDriver from Debian's packages, installed with apt-get when missing.
+fn ensure_browser() -> anyhow::Result<()> {
+    if have("chromium") && have("chromedriver") {
+        return Ok(());
+    }
+    let root_user = unsafe_geteuid() == 0;
+    if !root_user {
+        bail!(
+            "the browser tests need Debian's chromium and chromium-driver; install them with \
+             `sudo apt-get install chromium chromium-driver` and run again"
+        );
+    }
+    say("chromium or chromedriver missing; installing Debian's chromium and chromium-driver");
+    run_cmd(Command::new("apt-get").args(["update", "-q"]))
+        .context("apt-get update failed")?;
+    run_cmd(Command::new("apt-get")
+        .env("DEBIAN_FRONTEND", "noninteractive")
+        .args([
+            "install",
+            "-y",
+            "-q",
+            "--no-install-recommends",
+            "chromium",
+            "chromium-driver",
+        ]))
+    .context("apt-get install chromium chromium-driver failed")?;
+    if !(have("chromium") && have("chromedriver")) {
+        bail!("chromium or chromedriver still missing after apt-get install");
+    }
+    Ok(())
+}
+
+fn unsafe_geteuid() -> u32 {
+    // SAFETY: geteuid has no preconditions and cannot fail.
+    unsafe { libc::geteuid() }
+}
