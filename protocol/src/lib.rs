@@ -6,7 +6,9 @@
 
 pub mod condition;
 pub mod keys;
+pub mod trial;
 pub mod wire;
 
 pub use condition::{Behavior, ConditionId, ParseConditionError, TrainerKind};
+pub use trial::*;
 pub use wire::*;

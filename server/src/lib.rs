@@ -14,4 +14,4 @@ pub mod settings;
 pub mod startup;
 pub mod state;
 pub mod telemetry;
-// pub mod testrun;
+pub mod testrun;

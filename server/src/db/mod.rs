@@ -9,10 +9,10 @@ pub mod auth_sessions;
 pub mod devices;
 // pub mod instruments;
 // pub mod parameter_sets;
-// pub mod sessions;
+pub mod sessions;
 pub mod sites;
 // pub mod studies;
-// pub mod trials;
+pub mod trials;
 pub mod users;
 
 use anyhow::Context;
