@@ -1,2 +1,109 @@
-// Placeholder so the workspace loads; the gateway engineer replaces it with the criterion bench.
-fn main() {}
+//! Per-tick compute of each behaviour model, the controller, the plant, and the whole
+//! `tick_once` (read → safety → estimate → model → controller → limits → write).
+//! Run: `CARGO_TARGET_DIR=/work/target-gw cargo bench -p gateway --bench tick`.
+
+use criterion::{Criterion, black_box, criterion_group, criterion_main};
+use gateway::behavior::{Model, ModelInput};
+use gateway::control::{ControllerKind, Estimate, SeaController};
+use gateway::hw::{SimTrainer, Trainer};
+use gateway::params::{default_behavior, sim_hardware};
+use gateway::plant::{Hand, SeaPlant};
+use gateway::plant::trainee::Maneuver;
+use gateway::rt::{Engine, EngineConfig, RtCommand, RtEvent, tick_once};
+use protocol::{ConditionId, TrainerKind};
+
+fn models(c: &mut Criterion) {
+    for condition in [
+        ConditionId::Clonus,
+        ConditionId::Dtr(4),
+        ConditionId::Healthy,
+        ConditionId::LeadPipe(2),
+        ConditionId::Cogwheel(2),
+        ConditionId::SpBiceps(4),
+    ] {
+        let set = default_behavior(condition.trainer()).unwrap();
+        let mut m = Model::new(condition, &set.behavior, 1e-3).unwrap();
+        let mut k = 0u64;
+        c.bench_function(&format!("model/{condition}"), |b| {
+            b.iter(|| {
+                k += 1;
+                let t = k as f64 * 1e-3;
+                let input = ModelInput {
+                    t_s: t,
+                    angle_deg: 90.0 + 50.0 * (t * 3.0).sin(),
+                    velocity_dps: 150.0 * (t * 3.0).cos(),
+                    interaction_torque_nm: 3.5,
+                    max_fsr_n: 3.0,
+                    ..Default::default()
+                };
+                black_box(m.step(black_box(&input)))
+            })
+        });
+    }
+}
+
+fn controller_and_plant(c: &mut Criterion) {
+    let hw = sim_hardware(TrainerKind::Arm).unwrap().hw;
+    for kind in ControllerKind::ALL {
+        let mut ctl = SeaController::new(kind, &hw.control, &hw.plant, 1e-3);
+        let e = Estimate {
+            q_rad: 1.0,
+            qd_rad_s: 2.0,
+            qdd_rad_s2: 3.0,
+            motor_rad_s: 2.1,
+            spring_torque_nm: 1.5,
+            interaction_torque_nm: 1.4,
+        };
+        c.bench_function(&format!("controller/{kind}"), |b| {
+            b.iter(|| black_box(ctl.step(black_box(2.0), black_box(&e))))
+        });
+    }
+    let mut plant = SeaPlant::new(hw.plant, 1e-3, 90.0, true, 1);
+    let hand = Hand {
+        target_q_rad: 1.5,
+        stiffness_nm_per_rad: 57.0,
+        damping_nm_s_per_rad: 1.0,
+        limit_nm: 8.0,
+        ..Default::default()
+    };
+    c.bench_function("plant/arm step (10 substeps) + read", |b| {
+        b.iter(|| {
+            plant.step(black_box(0.5), &hand);
+            black_box(plant.read())
+        })
+    });
+}
+
+fn whole_tick(c: &mut Criterion) {
+    for (condition, maneuver) in [
+        (ConditionId::SpBiceps(4), Maneuver::PassiveStretch),
+        (ConditionId::Clonus, Maneuver::FastDorsiflexHold),
+    ] {
+        let trainer = condition.trainer();
+        let hw = sim_hardware(trainer).unwrap().hw;
+        let set = default_behavior(trainer).unwrap();
+        let cfg = EngineConfig {
+            trainer,
+            hw,
+            controller: ControllerKind::FbFfDobHg,
+            seed: 1,
+        };
+        let mut engine = Engine::new(cfg, condition, &set).unwrap();
+        let mut sim = SimTrainer::new(trainer, hw, maneuver.start_deg(), true, 1);
+        sim.start().unwrap();
+        let mut events: Vec<RtEvent> = Vec::with_capacity(1 << 20);
+        let id = engine.new_trial_id();
+        engine.command(RtCommand::StartTrial { trial_id: id, maneuver: Some(maneuver) }, &mut sim, &mut events);
+        c.bench_function(&format!("tick_once/{condition}"), |b| {
+            b.iter(|| {
+                if events.len() > (1 << 19) {
+                    events.clear();
+                }
+                black_box(tick_once(&mut engine, &mut sim, 0.0, &mut events))
+            })
+        });
+    }
+}
+
+criterion_group!(benches, models, controller_and_plant, whole_tick);
+criterion_main!(benches);

@@ -308,6 +308,8 @@ pub struct PlantParams {
     pub angle_noise_deg: f64,
     pub deflection_noise_rad: f64,
     pub current_noise_a: f64,
+    /// Load-cell sensitivity (ADC counts per newton of tap force).
+    pub load_cell_counts_per_n: f64,
     /// Integration sub-steps per 1 ms tick.
     pub substeps: u32,
 }
@@ -710,6 +712,7 @@ impl Check<'_> {
         self.range("plant.angle_noise_deg", p.angle_noise_deg, 0.0, 5.0)?;
         self.range("plant.deflection_noise_rad", p.deflection_noise_rad, 0.0, 0.1)?;
         self.range("plant.current_noise_a", p.current_noise_a, 0.0, 10.0)?;
+        self.range("plant.load_cell_counts_per_n", p.load_cell_counts_per_n, 0.0, 1e4)?;
         self.count("plant.substeps", p.substeps, 1, 100)?;
         let t = &h.trainee;
         self.range("trainee.hand_stiffness_nm_per_deg", t.hand_stiffness_nm_per_deg, 0.0, 50.0)?;

@@ -103,9 +103,9 @@ impl fmt::Debug for Password {
 }
 
 /// A new password chosen by a user: at least 8 characters.
-#[derive(Clone, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Deserialize, ToSchema)]
 #[serde(try_from = "String")]
-#[schema(value_type = String, format = Password, min_length = 8, max_length = 1024)]
+#[schema(value_type = String, format = Password)]
 pub struct NewPassword(Password);
 
 impl NewPassword {
@@ -170,7 +170,7 @@ impl Code {
 /// characters.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(try_from = "String", into = "String")]
-#[schema(value_type = String, min_length = 1, max_length = 500)]
+#[schema(value_type = String)]
 pub struct Text(String);
 string_newtype!(Text);
 
@@ -193,7 +193,7 @@ impl Text {
 /// A point on a five-point Likert scale, 1–5.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(try_from = "i64", into = "i64")]
-#[schema(value_type = i64, minimum = 1, maximum = 5)]
+#[schema(value_type = i64)]
 pub struct LikertScore(u8);
 
 impl LikertScore {
@@ -294,10 +294,16 @@ impl Page {
     pub const DEFAULT_LIMIT: i64 = 50;
     pub const MAX_LIMIT: i64 = 500;
 
-    pub fn parse(limit: Option<i64>, offset: Option<i64>) -> Result<Self, (&'static str, DomainError)> {
+    pub fn parse(
+        limit: Option<i64>,
+        offset: Option<i64>,
+    ) -> Result<Self, (&'static str, DomainError)> {
         let limit = limit.unwrap_or(Self::DEFAULT_LIMIT);
         if !(1..=Self::MAX_LIMIT).contains(&limit) {
-            return Err(("limit", err(format!("limit is 1–{}, not {limit}", Self::MAX_LIMIT))));
+            return Err((
+                "limit",
+                err(format!("limit is 1–{}, not {limit}", Self::MAX_LIMIT)),
+            ));
         }
         let offset = offset.unwrap_or(0);
         if offset < 0 {
@@ -319,7 +325,9 @@ mod tests {
     fn emails() {
         check(Email::parse("Student@Demo.Local"), true);
         assert_eq!(Email::parse(" A@b.co ").unwrap().as_str(), "a@b.co");
-        for bad in ["", "a", "@b.co", "a@b", "a@@b.co", "a b@c.de", "a@.com", "a@com."] {
+        for bad in [
+            "", "a", "@b.co", "a@b", "a@@b.co", "a b@c.de", "a@.com", "a@com.",
+        ] {
             check(Email::parse(bad), false);
         }
     }

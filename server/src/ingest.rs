@@ -58,23 +58,34 @@ impl IngestCounters {
 
     /// Total dropped payloads.
     pub fn dropped(&self) -> u64 {
-        [&self.malformed, &self.wrong_version, &self.shape, &self.bad_key, &self.mismatched_state]
-            .iter()
-            .map(|c| c.load(Ordering::Relaxed))
-            .sum()
+        [
+            &self.malformed,
+            &self.wrong_version,
+            &self.shape,
+            &self.bad_key,
+            &self.mismatched_state,
+        ]
+        .iter()
+        .map(|c| c.load(Ordering::Relaxed))
+        .sum()
     }
 }
 
 impl Presence {
     pub fn is_online(&self, site: &str, device: &str) -> bool {
-        let Ok(key) = DeviceKey::new(site, device) else { return false };
+        let Ok(key) = DeviceKey::new(site, device) else {
+            return false;
+        };
         self.lock().get(&key).is_some_and(|s| s.online)
     }
 
     /// A liveliness token appeared: a new generation, not yet online.
     fn appeared(&self, key: &DeviceKey) -> u64 {
         let mut map = self.lock();
-        let entry = map.entry(key.clone()).or_insert(DeviceSeen { generation: 0, online: false });
+        let entry = map.entry(key.clone()).or_insert(DeviceSeen {
+            generation: 0,
+            online: false,
+        });
         entry.generation += 1;
         entry.online = false;
         entry.generation
@@ -94,7 +105,10 @@ impl Presence {
 
     fn gone(&self, key: &DeviceKey) {
         let mut map = self.lock();
-        let entry = map.entry(key.clone()).or_insert(DeviceSeen { generation: 0, online: false });
+        let entry = map.entry(key.clone()).or_insert(DeviceSeen {
+            generation: 0,
+            online: false,
+        });
         entry.generation += 1;
         entry.online = false;
     }
@@ -109,20 +123,38 @@ impl Presence {
 pub async fn open_session(listen: &str, connect: &[String]) -> anyhow::Result<zenoh::Session> {
     let mut config = zenoh::Config::default();
     let set = |c: &mut zenoh::Config, k: &str, v: String| {
-        c.insert_json5(k, &v).map_err(|e| anyhow::anyhow!("failed to set zenoh {k} = {v}: {e}"))
+        c.insert_json5(k, &v)
+            .map_err(|e| anyhow::anyhow!("failed to set zenoh {k} = {v}: {e}"))
     };
     set(&mut config, "mode", "\"peer\"".into())?;
     set(&mut config, "scouting/multicast/enabled", "false".into())?;
-    let listen_list = if listen.is_empty() { Vec::new() } else { vec![listen.to_owned()] };
-    set(&mut config, "listen/endpoints", serde_json::to_string(&listen_list)?)?;
-    set(&mut config, "connect/endpoints", serde_json::to_string(connect)?)?;
+    let listen_list = if listen.is_empty() {
+        Vec::new()
+    } else {
+        vec![listen.to_owned()]
+    };
+    set(
+        &mut config,
+        "listen/endpoints",
+        serde_json::to_string(&listen_list)?,
+    )?;
+    set(
+        &mut config,
+        "connect/endpoints",
+        serde_json::to_string(connect)?,
+    )?;
     zenoh::open(config)
         .await
         .map_err(|e| anyhow::anyhow!("failed to open the zenoh session (listen {listen}): {e}"))
 }
 
 /// Follows liveliness until the session closes.
-pub async fn run(session: zenoh::Session, db: SqlitePool, presence: Presence, state_timeout: Duration) -> anyhow::Result<()> {
+pub async fn run(
+    session: zenoh::Session,
+    db: SqlitePool,
+    presence: Presence,
+    state_timeout: Duration,
+) -> anyhow::Result<()> {
     let subscriber = session
         .liveliness()
         .declare_subscriber(keys::ALL_ALIVE)
@@ -134,7 +166,10 @@ pub async fn run(session: zenoh::Session, db: SqlitePool, presence: Presence, st
         let key_str = sample.key_expr().as_str();
         let Some((device, "alive")) = DeviceKey::parse(key_str) else {
             presence.counters.bad_key.fetch_add(1, Ordering::Relaxed);
-            tracing::warn!(key = key_str, "ignoring a liveliness token outside the device key space");
+            tracing::warn!(
+                key = key_str,
+                "ignoring a liveliness token outside the device key space"
+            );
             continue;
         };
         match sample.kind() {
@@ -142,7 +177,9 @@ pub async fn run(session: zenoh::Session, db: SqlitePool, presence: Presence, st
                 let generation = presence.appeared(&device);
                 let (session, db, presence) = (session.clone(), db.clone(), presence.clone());
                 tokio::spawn(async move {
-                    if let Err(e) = on_alive(&session, &db, &presence, &device, generation, state_timeout).await {
+                    if let Err(e) =
+                        on_alive(&session, &db, &presence, &device, generation, state_timeout).await
+                    {
                         tracing::warn!(site = device.site, device = device.device, error = ?e, "could not register a device");
                     }
                 });
@@ -150,7 +187,14 @@ pub async fn run(session: zenoh::Session, db: SqlitePool, presence: Presence, st
             SampleKind::Delete => {
                 presence.gone(&device);
                 tracing::info!(site = device.site, device = device.device, "device offline");
-                if let Err(e) = crate::db::devices::touch(&db, &device.site, &device.device, crate::clock::now_ms()).await {
+                if let Err(e) = crate::db::devices::touch(
+                    &db,
+                    &device.site,
+                    &device.device,
+                    crate::clock::now_ms(),
+                )
+                .await
+                {
                     tracing::warn!(error = ?e, "failed to record when a device was last seen");
                 }
             }
@@ -182,13 +226,21 @@ async fn on_alive(
                 return Ok(());
             }
             None => {
-                tracing::debug!(attempt, site = device.site, device = device.device, "no usable state reply yet");
+                tracing::debug!(
+                    attempt,
+                    site = device.site,
+                    device = device.device,
+                    "no usable state reply yet"
+                );
                 tokio::time::sleep(delay).await;
                 delay *= 2;
             }
         }
     }
-    presence.counters.state_unanswered.fetch_add(1, Ordering::Relaxed);
+    presence
+        .counters
+        .state_unanswered
+        .fetch_add(1, Ordering::Relaxed);
     anyhow::bail!("the device never answered its state query with a usable DeviceState")
 }
 
@@ -207,9 +259,14 @@ async fn query_state(
     while let Ok(reply) = replies.recv_async().await {
         let Ok(sample) = reply.result() else { continue };
         match protocol::decode::<DeviceState>(&sample.payload().to_bytes()) {
-            Ok(state) if state.site == device.site && state.device == device.device => return Ok(Some(state)),
+            Ok(state) if state.site == device.site && state.device == device.device => {
+                return Ok(Some(state));
+            }
             Ok(state) => {
-                presence.counters.mismatched_state.fetch_add(1, Ordering::Relaxed);
+                presence
+                    .counters
+                    .mismatched_state
+                    .fetch_add(1, Ordering::Relaxed);
                 tracing::warn!(
                     expected = %format!("{}/{}", device.site, device.device),
                     got = %format!("{}/{}", state.site, state.device),

@@ -24,7 +24,11 @@ pub enum LinkError {
 
 /// Sends one command to one device and waits for its acknowledgement.
 pub trait DeviceLink: Send + Sync + 'static {
-    fn send<'a>(&'a self, device: &'a DeviceKey, command: Command) -> BoxFuture<'a, Result<CommandReply, LinkError>>;
+    fn send<'a>(
+        &'a self,
+        device: &'a DeviceKey,
+        command: Command,
+    ) -> BoxFuture<'a, Result<CommandReply, LinkError>>;
 }
 
 /// The real link: a zenoh query to the device's `cmd` queryable.
@@ -40,9 +44,16 @@ impl ZenohLink {
 }
 
 impl DeviceLink for ZenohLink {
-    fn send<'a>(&'a self, device: &'a DeviceKey, command: Command) -> BoxFuture<'a, Result<CommandReply, LinkError>> {
+    fn send<'a>(
+        &'a self,
+        device: &'a DeviceKey,
+        command: Command,
+    ) -> BoxFuture<'a, Result<CommandReply, LinkError>> {
         Box::pin(async move {
-            let envelope = CommandEnvelope { v: SCHEMA_VERSION, command };
+            let envelope = CommandEnvelope {
+                v: SCHEMA_VERSION,
+                command,
+            };
             let replies = self
                 .session
                 .get(device.key(leaf::CMD))
@@ -51,12 +62,16 @@ impl DeviceLink for ZenohLink {
                 .await
                 .map_err(|e| LinkError::Zenoh(e.to_string()))?;
             let name = format!("{}/{}", device.site, device.device);
-            while let Ok(reply) = replies.recv_async().await {
+            // The first reply decides: a device answers its own `cmd` once.
+            if let Ok(reply) = replies.recv_async().await {
                 match reply.result() {
                     Ok(sample) => {
                         let bytes = sample.payload().to_bytes();
-                        let reply: CommandReply = protocol::decode(&bytes)
-                            .map_err(|e| LinkError::BadReply { device: name.clone(), detail: e.to_string() })?;
+                        let reply: CommandReply =
+                            protocol::decode(&bytes).map_err(|e| LinkError::BadReply {
+                                device: name.clone(),
+                                detail: e.to_string(),
+                            })?;
                         if !reply.ok {
                             return Err(LinkError::Refused {
                                 device: name,
@@ -67,7 +82,10 @@ impl DeviceLink for ZenohLink {
                     }
                     Err(e) => {
                         let detail = String::from_utf8_lossy(&e.payload().to_bytes()).into_owned();
-                        return Err(LinkError::Refused { device: name, reason: detail });
+                        return Err(LinkError::Refused {
+                            device: name,
+                            reason: detail,
+                        });
                     }
                 }
             }
@@ -80,7 +98,11 @@ impl DeviceLink for ZenohLink {
 pub struct DisabledLink;
 
 impl DeviceLink for DisabledLink {
-    fn send<'a>(&'a self, _device: &'a DeviceKey, _command: Command) -> BoxFuture<'a, Result<CommandReply, LinkError>> {
+    fn send<'a>(
+        &'a self,
+        _device: &'a DeviceKey,
+        _command: Command,
+    ) -> BoxFuture<'a, Result<CommandReply, LinkError>> {
         Box::pin(async { Err(LinkError::Disabled) })
     }
 }
@@ -98,14 +120,28 @@ impl RecordingLink {
 }
 
 impl DeviceLink for RecordingLink {
-    fn send<'a>(&'a self, device: &'a DeviceKey, command: Command) -> BoxFuture<'a, Result<CommandReply, LinkError>> {
+    fn send<'a>(
+        &'a self,
+        device: &'a DeviceKey,
+        command: Command,
+    ) -> BoxFuture<'a, Result<CommandReply, LinkError>> {
         Box::pin(async move {
             let trial_id = match &command {
-                Command::StartTrial { trial_id, .. } => Some(trial_id.unwrap_or_else(uuid::Uuid::now_v7)),
+                Command::StartTrial { trial_id, .. } => {
+                    Some(trial_id.unwrap_or_else(uuid::Uuid::now_v7))
+                }
                 _ => None,
             };
-            self.sent.lock().unwrap_or_else(|p| p.into_inner()).push((device.clone(), command));
-            Ok(CommandReply { v: SCHEMA_VERSION, ok: true, reason: None, trial_id })
+            self.sent
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .push((device.clone(), command));
+            Ok(CommandReply {
+                v: SCHEMA_VERSION,
+                ok: true,
+                reason: None,
+                trial_id,
+            })
         })
     }
 }

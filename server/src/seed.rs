@@ -20,8 +20,12 @@ pub const DEMO_USERS: &[(&str, &str, Role)] = &[
 
 pub async fn seed_demo(pool: &SqlitePool, params: HashParams) -> anyhow::Result<()> {
     let hash = password::hash(DEMO_PASSWORD.to_owned(), params).await?;
-    let mut tx = db::begin_write(pool).await.context("failed to begin the seeding transaction")?;
-    let site_id = db::sites::ensure(&mut tx, DEMO_SITE, None).await.context("failed to seed the demo site")?;
+    let mut tx = db::begin_write(pool)
+        .await
+        .context("failed to begin the seeding transaction")?;
+    let site_id = db::sites::ensure(&mut tx, DEMO_SITE, None)
+        .await
+        .context("failed to seed the demo site")?;
     sqlx::query("UPDATE sites SET name = 'Demo site' WHERE id = ? AND name = code")
         .bind(site_id)
         .execute(&mut *tx)
@@ -37,16 +41,29 @@ pub async fn seed_demo(pool: &SqlitePool, params: HashParams) -> anyhow::Result<
         let id = match existing {
             Some(id) => id,
             None => {
-                db::users::create(&mut tx, &email, name, *role, site_id, Some(&hash), &Default::default(), None, None)
-                    .await
-                    .with_context(|| format!("failed to seed {email}"))?
-                    .id
+                db::users::create(
+                    &mut tx,
+                    &email,
+                    name,
+                    *role,
+                    site_id,
+                    Some(&hash),
+                    &Default::default(),
+                    None,
+                    None,
+                )
+                .await
+                .with_context(|| format!("failed to seed {email}"))?
+                .id
             }
         };
         ids.push((*role, id));
     }
     // The demo instructor teaches a cohort with the demo student in it.
-    let instructor = ids.iter().find(|(r, _)| *r == Role::Instructor).map(|x| x.1);
+    let instructor = ids
+        .iter()
+        .find(|(r, _)| *r == Role::Instructor)
+        .map(|x| x.1);
     let student = ids.iter().find(|(r, _)| *r == Role::Student).map(|x| x.1);
     if let (Some(instructor), Some(student)) = (instructor, student) {
         let now = crate::clock::now_ms();
@@ -68,7 +85,13 @@ pub async fn seed_demo(pool: &SqlitePool, params: HashParams) -> anyhow::Result<
             .await
             .context("failed to seed the demo cohort's member")?;
     }
-    tx.commit().await.context("failed to commit the demo seed")?;
-    tracing::info!(site = DEMO_SITE, users = DEMO_USERS.len(), "demo site seeded (password `demo`)");
+    tx.commit()
+        .await
+        .context("failed to commit the demo seed")?;
+    tracing::info!(
+        site = DEMO_SITE,
+        users = DEMO_USERS.len(),
+        "demo site seeded (password `demo`)"
+    );
     Ok(())
 }

@@ -32,11 +32,19 @@ impl Application {
 
     /// Like [`Application::build`], with a device link chosen by the caller (tests pass a
     /// fake gateway); `None` uses zenoh, or no link with `--no-zenoh`.
-    pub async fn build_with_link(settings: Settings, link: Option<Arc<dyn DeviceLink>>) -> anyhow::Result<Self> {
+    pub async fn build_with_link(
+        settings: Settings,
+        link: Option<Arc<dyn DeviceLink>>,
+    ) -> anyhow::Result<Self> {
         let db = crate::db::connect(&settings.data_dir).await?;
-        let hash_params = HashParams { memory_kib: settings.argon2_memory_kib, iterations: settings.argon2_iterations };
+        let hash_params = HashParams {
+            memory_kib: settings.argon2_memory_kib,
+            iterations: settings.argon2_iterations,
+        };
         if settings.seed_demo {
-            crate::seed::seed_demo(&db, hash_params).await.context("failed to seed the demo data")?;
+            crate::seed::seed_demo(&db, hash_params)
+                .await
+                .context("failed to seed the demo data")?;
         }
         let presence = Presence::default();
         let device_timeout = Duration::from_millis(settings.device_timeout_ms);
@@ -44,7 +52,8 @@ impl Application {
         let zenoh = if settings.no_zenoh {
             None
         } else {
-            let session = ingest::open_session(&settings.zenoh_listen, &settings.zenoh_connect).await?;
+            let session =
+                ingest::open_session(&settings.zenoh_listen, &settings.zenoh_connect).await?;
             tracing::info!(listen = settings.zenoh_listen, "zenoh peer open");
             let (s, d, p) = (session.clone(), db.clone(), presence.clone());
             tokio::spawn(async move {
@@ -67,15 +76,30 @@ impl Application {
                 secure_cookies: settings.secure_cookies,
                 hash_params,
             }),
-            limiter: Arc::new(LoginLimiter::new(settings.login_max_failures, Duration::from_secs(settings.login_window_secs))),
+            limiter: Arc::new(LoginLimiter::new(
+                settings.login_max_failures,
+                Duration::from_secs(settings.login_window_secs),
+            )),
             presence,
             link,
         };
         let router = crate::api::router(state.clone(), &settings.web_dir, settings.max_body_bytes);
         let addr = SocketAddr::new(settings.host, settings.port);
-        let listener = TcpListener::bind(addr).await.with_context(|| format!("failed to bind {addr}"))?;
-        let port = listener.local_addr().context("failed to read the bound address")?.port();
-        Ok(Application { port, listener, router, state, zenoh, stop: Arc::new(Notify::new()) })
+        let listener = TcpListener::bind(addr)
+            .await
+            .with_context(|| format!("failed to bind {addr}"))?;
+        let port = listener
+            .local_addr()
+            .context("failed to read the bound address")?
+            .port();
+        Ok(Application {
+            port,
+            listener,
+            router,
+            state,
+            zenoh,
+            stop: Arc::new(Notify::new()),
+        })
     }
 
     pub fn port(&self) -> u16 {
@@ -93,7 +117,9 @@ impl Application {
 
     pub async fn run_until_stopped(self) -> anyhow::Result<()> {
         let stop = self.stop.clone();
-        let service = self.router.into_make_service_with_connect_info::<SocketAddr>();
+        let service = self
+            .router
+            .into_make_service_with_connect_info::<SocketAddr>();
         axum::serve(self.listener, service)
             .with_graceful_shutdown(async move {
                 tokio::select! {
@@ -104,10 +130,10 @@ impl Application {
             })
             .await
             .context("the HTTP server failed")?;
-        if let Some(session) = self.zenoh {
-            if let Err(e) = session.close().await {
-                tracing::warn!(error = %e, "failed to close the zenoh session");
-            }
+        if let Some(session) = self.zenoh
+            && let Err(e) = session.close().await
+        {
+            tracing::warn!(error = %e, "failed to close the zenoh session");
         }
         self.state.db.close().await;
         tracing::info!("stopped");

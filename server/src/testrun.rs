@@ -38,7 +38,9 @@ impl TestProtocol {
 pub fn draw_sequence(protocol: TestProtocol, rng: &mut impl Rng) -> Vec<ConditionId> {
     let mut seq = match protocol {
         TestProtocol::ArmClassification => TrainerKind::Arm.conditions(),
-        TestProtocol::DtrBlind => (2..=4).flat_map(|l| std::iter::repeat_n(ConditionId::Dtr(l), 3)).collect(),
+        TestProtocol::DtrBlind => (2..=4)
+            .flat_map(|l| std::iter::repeat_n(ConditionId::Dtr(l), 3))
+            .collect(),
         TestProtocol::ClonusInduction => Vec::new(),
     };
     seq.shuffle(rng);
@@ -70,7 +72,10 @@ pub struct TestResults {
 }
 
 fn behavior_name(b: Behavior) -> String {
-    serde_json::to_value(b).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default()
+    serde_json::to_value(b)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_owned))
+        .unwrap_or_default()
 }
 
 pub fn score(items: &[Scored]) -> TestResults {
@@ -78,7 +83,10 @@ pub fn score(items: &[Scored]) -> TestResults {
     let mut by_behavior: BTreeMap<String, (usize, usize)> = BTreeMap::new();
     let (mut judged, mut correct) = (0, 0);
     for it in items {
-        let answer = it.judgment.as_deref().and_then(|j| j.parse::<ConditionId>().ok());
+        let answer = it
+            .judgment
+            .as_deref()
+            .and_then(|j| j.parse::<ConditionId>().ok());
         if it.judgment.is_some() {
             judged += 1;
         }
@@ -86,21 +94,36 @@ pub fn score(items: &[Scored]) -> TestResults {
             correct += 1;
         }
         let col = it.judgment.clone().unwrap_or_else(|| "none".into());
-        *confusion.entry(it.truth.to_string()).or_default().entry(col).or_default() += 1;
-        let e = by_behavior.entry(behavior_name(it.truth.behavior())).or_default();
+        *confusion
+            .entry(it.truth.to_string())
+            .or_default()
+            .entry(col)
+            .or_default() += 1;
+        let e = by_behavior
+            .entry(behavior_name(it.truth.behavior()))
+            .or_default();
         e.1 += 1;
         if answer.map(|a| a.behavior()) == Some(it.truth.behavior()) {
             e.0 += 1;
         }
     }
-    let pct = |n: usize, d: usize| if d == 0 { 0.0 } else { 100.0 * n as f64 / d as f64 };
+    let pct = |n: usize, d: usize| {
+        if d == 0 {
+            0.0
+        } else {
+            100.0 * n as f64 / d as f64
+        }
+    };
     TestResults {
         items: items.len(),
         judged,
         correct,
         agreement_pct: pct(correct, items.len()),
         confusion,
-        behavior_classified_pct: by_behavior.into_iter().map(|(k, (ok, n))| (k, pct(ok, n))).collect(),
+        behavior_classified_pct: by_behavior
+            .into_iter()
+            .map(|(k, (ok, n))| (k, pct(ok, n)))
+            .collect(),
     }
 }
 
@@ -127,7 +150,10 @@ pub fn clonus_progress(attempts: &[(Configuration, Option<String>)]) -> Vec<Clon
                 configuration: c.to_string(),
                 attempts: mine.len(),
                 sustained,
-                attempts_to_first_success: mine.iter().position(|(_, o)| is_sustained(o)).map(|i| i + 1),
+                attempts_to_first_success: mine
+                    .iter()
+                    .position(|(_, o)| is_sustained(o))
+                    .map(|i| i + 1),
                 done: sustained >= SUSTAINED_PER_CONFIGURATION,
             }
         })
@@ -162,22 +188,47 @@ mod tests {
     fn check(items: &[(&str, Option<&str>)], agreement_pct: f64, behavior: &[(&str, f64)]) {
         let scored: Vec<Scored> = items
             .iter()
-            .map(|(t, j)| Scored { truth: t.parse().unwrap(), judgment: j.map(str::to_owned) })
+            .map(|(t, j)| Scored {
+                truth: t.parse().unwrap(),
+                judgment: j.map(str::to_owned),
+            })
             .collect();
         let r = score(&scored);
         assert!((r.agreement_pct - agreement_pct).abs() < 1e-9, "{r:?}");
         for (b, pct) in behavior {
-            assert!((r.behavior_classified_pct[*b] - pct).abs() < 1e-9, "{b}: {r:?}");
+            assert!(
+                (r.behavior_classified_pct[*b] - pct).abs() < 1e-9,
+                "{b}: {r:?}"
+            );
         }
     }
 
     #[test]
     fn scoring() {
-        check(&[("lr-1", Some("lr-1")), ("lr-2", Some("lr-3")), ("cr-1", None), ("healthy", Some("healthy"))], 50.0,
-            &[("lead_pipe", 100.0), ("cogwheel", 0.0), ("healthy", 100.0)]);
-        check(&[("dtr-2", Some("dtr-2")), ("dtr-3", Some("dtr-3")), ("dtr-4", Some("bogus"))], 200.0 / 3.0, &[("tendon_reflex", 200.0 / 3.0)]);
+        check(
+            &[
+                ("lr-1", Some("lr-1")),
+                ("lr-2", Some("lr-3")),
+                ("cr-1", None),
+                ("healthy", Some("healthy")),
+            ],
+            50.0,
+            &[("lead_pipe", 100.0), ("cogwheel", 0.0), ("healthy", 100.0)],
+        );
+        check(
+            &[
+                ("dtr-2", Some("dtr-2")),
+                ("dtr-3", Some("dtr-3")),
+                ("dtr-4", Some("bogus")),
+            ],
+            200.0 / 3.0,
+            &[("tendon_reflex", 200.0 / 3.0)],
+        );
         check(&[], 0.0, &[]);
-        let r = score(&[Scored { truth: ConditionId::Cogwheel(2), judgment: Some("lr-2".into()) }]);
+        let r = score(&[Scored {
+            truth: ConditionId::Cogwheel(2),
+            judgment: Some("lr-2".into()),
+        }]);
         assert_eq!(r.confusion["cr-2"]["lr-2"], 1);
     }
 
@@ -186,10 +237,24 @@ mod tests {
         use Configuration::*;
         let s = |c, o: &str| (c, Some(o.to_owned()));
         let p = clonus_progress(&[
-            s(Seated, "no_clonus"), s(Seated, "sustained"), s(Seated, "unsustained"), s(Seated, "sustained"),
-            s(Seated, "sustained"), s(Supine, "sustained"), (Supine, None),
+            s(Seated, "no_clonus"),
+            s(Seated, "sustained"),
+            s(Seated, "unsustained"),
+            s(Seated, "sustained"),
+            s(Seated, "sustained"),
+            s(Supine, "sustained"),
+            (Supine, None),
         ]);
-        assert_eq!(p[0], ClonusProgress { configuration: "seated".into(), attempts: 5, sustained: 3, attempts_to_first_success: Some(2), done: true });
+        assert_eq!(
+            p[0],
+            ClonusProgress {
+                configuration: "seated".into(),
+                attempts: 5,
+                sustained: 3,
+                attempts_to_first_success: Some(2),
+                done: true
+            }
+        );
         assert_eq!(p[1].attempts, 2);
         assert_eq!(p[1].sustained, 1);
         assert!(!p[1].done);

@@ -12,6 +12,7 @@ pub mod auth;
 pub mod components;
 pub mod pages;
 pub mod plot;
+pub mod time;
 
 /// Mounts the app into `<body>`. Called by `main` in the browser.
 pub fn start() {

@@ -159,7 +159,7 @@ impl Clonus {
     }
 
     pub fn step(&mut self, i: &ClonusInput) -> (Rendered, Option<ModelEvent>) {
-        let p = &self.p;
+        let p = self.p;
         let mut event = None;
         // Table 2.1: dorsiflexion (negative velocity) faster than the threshold opens the
         // trigger window.

@@ -2,12 +2,18 @@
 //! and the trial spool. The only gateway module that touches the network; the rt thread never
 //! waits on anything here.
 
+pub mod deliver;
+pub mod device;
+pub mod frames;
+pub mod spool;
+
 use anyhow::Context;
 use clap::Args;
 use protocol::keys::{DeviceKey, leaf};
-use protocol::{ConditionId, DeviceState, SCHEMA_VERSION, TrainerKind};
+use protocol::{CommandEnvelope, CommandReply, ConditionId, DeviceState, SCHEMA_VERSION, TrainerKind};
 use std::sync::{Arc, Mutex};
 use tokio::signal::unix::{SignalKind, signal};
+use tokio::sync::Notify;
 
 #[derive(Debug, Clone, Args)]
 pub struct RunArgs {
@@ -50,11 +56,6 @@ pub fn zenoh_config(connect: &[String], listen: &[String]) -> anyhow::Result<zen
     Ok(config)
 }
 
-/// What the async side knows of the device, answered on the `state` queryable.
-struct Shared {
-    state: DeviceState,
-}
-
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let key = DeviceKey::new(&args.site, &args.device).context("invalid --site or --device")?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -70,38 +71,56 @@ async fn run_async(args: RunArgs, key: DeviceKey) -> anyhow::Result<()> {
         TrainerKind::Ankle => ConditionId::Clonus,
         TrainerKind::Arm => ConditionId::Healthy,
     };
-    let shared = Arc::new(Mutex::new(Shared {
-        state: DeviceState {
-            v: SCHEMA_VERSION,
-            site: key.site.clone(),
-            device: key.device.clone(),
-            trainer: args.trainer,
-            condition: default_condition,
-            parameter_set: format!("{}-default", args.trainer),
-            jitter_pct: 0.0,
-            trial_id: None,
-            estopped: false,
-            fault: None,
-            tick: 0,
-        },
+    let config = crate::rt::RtConfig::simulated(args.trainer, default_condition)
+        .context("failed to load the built-in parameter sets")?
+        .with_autopilot(args.autopilot);
+    let parameter_set = config.params.id().as_str().to_owned();
+    let state = Arc::new(Mutex::new(DeviceState {
+        v: SCHEMA_VERSION,
+        site: key.site.clone(),
+        device: key.device.clone(),
+        trainer: args.trainer,
+        condition: default_condition,
+        parameter_set,
+        jitter_pct: 0.0,
+        trial_id: None,
+        estopped: false,
+        fault: None,
+        tick: 0,
     }));
 
-    let config = zenoh_config(std::slice::from_ref(&args.connect), &[])?;
-    let session = zenoh::open(config)
+    let spool_path = args
+        .spool
+        .clone()
+        .unwrap_or_else(|| format!("{}.spool.sqlite", key.device).into());
+    let spool = spool::Spool::open(&spool_path).await?;
+    let backlog = spool.count().await?;
+    if backlog > 0 {
+        tracing::info!(backlog, spool = %spool_path.display(), "undelivered trials in the spool; delivering them");
+    }
+
+    let zconfig = zenoh_config(std::slice::from_ref(&args.connect), &[])?;
+    let session = zenoh::open(zconfig)
         .await
         .map_err(|e| anyhow::anyhow!("failed to open the zenoh session: {e}"))?;
     tracing::info!(device = %key.key(""), connect = %args.connect, "zenoh session open");
 
+    let outputs = device::Outputs {
+        trace: declare_publisher(&session, key.key(leaf::TRACE), false).await?,
+        event: declare_publisher(&session, key.key(leaf::EVENT), true).await?,
+    };
+
+    // The state queryable answers from the pump's mirror; it never touches the rt thread.
     let state_q = session
         .declare_queryable(key.key(leaf::STATE))
         .await
         .map_err(|e| anyhow::anyhow!("failed to declare the state queryable: {e}"))?;
-    let shared_q = shared.clone();
+    let state_for_q = state.clone();
     let state_task = tokio::spawn(async move {
         while let Ok(query) = state_q.recv_async().await {
             let bytes = {
-                let s = shared_q.lock().expect("state lock poisoned");
-                protocol::encode(&s.state)
+                let s = state_for_q.lock().unwrap_or_else(|p| p.into_inner());
+                protocol::encode(&*s)
             };
             if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
                 tracing::warn!("failed to answer a state query: {e}");
@@ -109,25 +128,144 @@ async fn run_async(args: RunArgs, key: DeviceKey) -> anyhow::Result<()> {
         }
     });
 
+    let (cmd_tx, cmd_rx) = tokio::sync::mpsc::channel::<device::CommandRequest>(16);
+    let cmd_q = session
+        .declare_queryable(key.key(leaf::CMD))
+        .await
+        .map_err(|e| anyhow::anyhow!("failed to declare the cmd queryable: {e}"))?;
+    let cmd_task = tokio::spawn(async move {
+        while let Ok(query) = cmd_q.recv_async().await {
+            let reply = match query.payload().map(|p| p.to_bytes()) {
+                None => nack("the command has no payload".into()),
+                Some(bytes) => match protocol::decode::<CommandEnvelope>(&bytes) {
+                    Err(e) => nack(format!("undecodable command: {e}")),
+                    Ok(env) => {
+                        let (tx, rx) = tokio::sync::oneshot::channel();
+                        let req = device::CommandRequest {
+                            command: env.command,
+                            reply: tx,
+                        };
+                        if cmd_tx.send(req).await.is_err() {
+                            nack("the gateway is shutting down".into())
+                        } else {
+                            rx.await
+                                .unwrap_or_else(|_| nack("the gateway is shutting down".into()))
+                        }
+                    }
+                },
+            };
+            if let Err(e) = query
+                .reply(query.key_expr().clone(), protocol::encode(&reply))
+                .await
+            {
+                tracing::warn!("failed to answer a command: {e}");
+            }
+        }
+    });
+
+    let rt = crate::rt::spawn(config).context("failed to start the 1 kHz loop")?;
+    let wake = Arc::new(Notify::new());
+    let stats = Arc::new(deliver::DeliveryStats::default());
+    let delivery_task = tokio::spawn(deliver::run(
+        session.clone(),
+        key.key(leaf::TRIAL),
+        spool.clone(),
+        wake.clone(),
+        stats.clone(),
+        std::time::Duration::from_secs(5),
+    ));
+    wake.notify_one();
+
+    let pump = device::Pump::new(
+        &key.site,
+        &key.device,
+        args.trainer,
+        rt,
+        state.clone(),
+        spool.clone(),
+        wake.clone(),
+        cmd_rx,
+        outputs,
+    );
+    let stop = Arc::new(Notify::new());
+    let pump_task = tokio::spawn(pump.run(stop.clone()));
+
     // Declared last, so that whoever sees us alive can already query our state.
     let token = session
         .liveliness()
         .declare_token(key.key(leaf::ALIVE))
         .await
         .map_err(|e| anyhow::anyhow!("failed to declare the liveliness token: {e}"))?;
-    tracing::info!("gateway {} is alive", key.key(leaf::ALIVE));
+    tracing::info!(autopilot = args.autopilot, "gateway {} is alive", key.key(""));
 
     let mut term = signal(SignalKind::terminate()).context("failed to watch SIGTERM")?;
     let mut int = signal(SignalKind::interrupt()).context("failed to watch SIGINT")?;
     tokio::select! {
-        _ = term.recv() => tracing::info!("SIGTERM: shutting down"),
-        _ = int.recv() => tracing::info!("SIGINT: shutting down"),
+        _ = term.recv() => tracing::info!("SIGTERM: finishing the trial in progress"),
+        _ = int.recv() => tracing::info!("SIGINT: finishing the trial in progress"),
     }
+    stop.notify_one();
+    let pump = pump_task.await.context("the pump task failed")?;
+    cmd_task.abort();
+    let report = pump.rt.stop().context("the rt thread failed")?;
+    tracing::info!(
+        ticks = report.stats.ticks,
+        misses = report.stats.deadline_misses,
+        late_p99_us = report.stats.late_p99_us,
+        trials = pump.trials_finished,
+        "1 kHz loop stopped"
+    );
+
+    // Give delivery a moment to hand over what is spooled; what is left stays for next time.
+    let deadline = tokio::time::Instant::now() + std::time::Duration::from_secs(5);
+    while spool.count().await.unwrap_or(0) > 0 && tokio::time::Instant::now() < deadline {
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+    let left = spool.count().await.unwrap_or(-1);
+    delivery_task.abort();
+    tracing::info!(
+        delivered = stats.delivered.load(std::sync::atomic::Ordering::Relaxed),
+        left_in_spool = left,
+        "shutting down"
+    );
     drop(token);
     state_task.abort();
+    spool.close().await;
     session
         .close()
         .await
         .map_err(|e| anyhow::anyhow!("failed to close the zenoh session: {e}"))?;
     Ok(())
+}
+
+fn nack(reason: String) -> CommandReply {
+    CommandReply {
+        v: SCHEMA_VERSION,
+        ok: false,
+        reason: Some(reason),
+        trial_id: None,
+    }
+}
+
+/// Traces are best effort (dropped under congestion rather than delaying newer ones); events
+/// are reliable and never dropped.
+async fn declare_publisher(
+    session: &zenoh::Session,
+    key: String,
+    reliable: bool,
+) -> anyhow::Result<zenoh::pubsub::Publisher<'static>> {
+    use zenoh::qos::{CongestionControl, Priority};
+    let builder = session.declare_publisher(key.clone());
+    let builder = if reliable {
+        builder
+            .congestion_control(CongestionControl::Block)
+            .priority(Priority::InteractiveHigh)
+    } else {
+        builder
+            .congestion_control(CongestionControl::Drop)
+            .priority(Priority::DataHigh)
+    };
+    builder
+        .await
+        .map_err(|e| anyhow::anyhow!("failed to declare the publisher on {key}: {e}"))
 }

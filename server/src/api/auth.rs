@@ -61,7 +61,12 @@ pub struct ClientAddr(pub Option<IpAddr>);
 impl<S: Send + Sync> FromRequestParts<S> for ClientAddr {
     type Rejection = std::convert::Infallible;
     async fn from_request_parts(parts: &mut Parts, _: &S) -> Result<Self, Self::Rejection> {
-        Ok(ClientAddr(parts.extensions.get::<ConnectInfo<SocketAddr>>().map(|c| c.0.ip())))
+        Ok(ClientAddr(
+            parts
+                .extensions
+                .get::<ConnectInfo<SocketAddr>>()
+                .map(|c| c.0.ip()),
+        ))
     }
 }
 
@@ -69,7 +74,11 @@ impl<S: Send + Sync> FromRequestParts<S> for ClientAddr {
     responses((status = 200, body = Me, description = "Logged in; sets the `nmt_session` cookie"),
               (status = 401, body = super::error::ErrorBody), (status = 422, body = super::error::ErrorBody),
               (status = 429, body = super::error::ErrorBody)))]
-pub async fn login(State(state): State<AppState>, ClientAddr(ip): ClientAddr, ApiJson(req): ApiJson<LoginRequest>) -> ApiResult<Response> {
+pub async fn login(
+    State(state): State<AppState>,
+    ClientAddr(ip): ClientAddr,
+    ApiJson(req): ApiJson<LoginRequest>,
+) -> ApiResult<Response> {
     let email_key = format!("email:{}", req.email);
     let mut keys = vec![email_key.clone()];
     if let Some(ip) = ip {
@@ -82,7 +91,12 @@ pub async fn login(State(state): State<AppState>, ClientAddr(ip): ClientAddr, Ap
         Some((id, hash)) => (Some(id), hash),
         None => (None, None),
     };
-    let ok = password::verify(req.password.expose().to_owned(), stored, state.auth.hash_params).await?;
+    let ok = password::verify(
+        req.password.expose().to_owned(),
+        stored,
+        state.auth.hash_params,
+    )
+    .await?;
     let Some(user_id) = user_id.filter(|_| ok) else {
         state.limiter.record_failure(&keys);
         return Err(ApiError::bad_credentials());
@@ -93,12 +107,26 @@ pub async fn login(State(state): State<AppState>, ClientAddr(ip): ClientAddr, Ap
     let csrf = token::random_token();
     let now = now_ms();
     let ttl_ms = i64::try_from(state.auth.session_ttl.as_millis()).unwrap_or(i64::MAX);
-    db::auth_sessions::create(&state.db, &token::digest(&session_token), &csrf, user_id, now, now.saturating_add(ttl_ms)).await?;
+    db::auth_sessions::create(
+        &state.db,
+        &token::digest(&session_token),
+        &csrf,
+        user_id,
+        now,
+        now.saturating_add(ttl_ms),
+    )
+    .await?;
     let actor = db::auth_sessions::lookup(&state.db, &token::digest(&session_token))
         .await?
-        .ok_or_else(|| ApiError::internal(anyhow::anyhow!("a session just created was not found")))?;
+        .ok_or_else(|| {
+            ApiError::internal(anyhow::anyhow!("a session just created was not found"))
+        })?;
 
-    let cookie = session_cookie(&session_token, state.auth.session_ttl.as_secs(), state.auth.secure_cookies);
+    let cookie = session_cookie(
+        &session_token,
+        state.auth.session_ttl.as_secs(),
+        state.auth.secure_cookies,
+    );
     let mut headers = HeaderMap::new();
     headers.insert(header::SET_COOKIE, cookie);
     headers.insert(header::CACHE_CONTROL, HeaderValue::from_static("no-store"));
@@ -107,8 +135,11 @@ pub async fn login(State(state): State<AppState>, ClientAddr(ip): ClientAddr, Ap
 
 fn session_cookie(value: &str, max_age_secs: u64, secure: bool) -> HeaderValue {
     let secure = if secure { "; Secure" } else { "" };
-    let s = format!("{SESSION_COOKIE}={value}; HttpOnly; SameSite=Strict; Path=/; Max-Age={max_age_secs}{secure}");
-    HeaderValue::from_str(&s).unwrap_or_else(|_| HeaderValue::from_static("nmt_session=; Max-Age=0; Path=/"))
+    let s = format!(
+        "{SESSION_COOKIE}={value}; HttpOnly; SameSite=Strict; Path=/; Max-Age={max_age_secs}{secure}"
+    );
+    HeaderValue::from_str(&s)
+        .unwrap_or_else(|_| HeaderValue::from_static("nmt_session=; Max-Age=0; Path=/"))
 }
 
 #[utoipa::path(post, path = "/api/v1/auth/logout", tag = "auth",
@@ -117,7 +148,10 @@ fn session_cookie(value: &str, max_age_secs: u64, secure: bool) -> HeaderValue {
 pub async fn logout(State(state): State<AppState>, actor: Actor) -> ApiResult<Response> {
     db::auth_sessions::delete(&state.db, &actor.session_digest).await?;
     let mut headers = HeaderMap::new();
-    headers.insert(header::SET_COOKIE, session_cookie("", 0, state.auth.secure_cookies));
+    headers.insert(
+        header::SET_COOKIE,
+        session_cookie("", 0, state.auth.secure_cookies),
+    );
     Ok((StatusCode::NO_CONTENT, headers).into_response())
 }
 
@@ -138,15 +172,23 @@ pub struct AcceptInvitation {
 #[utoipa::path(post, path = "/api/v1/auth/accept-invite", tag = "auth", request_body = AcceptInvitation,
     responses((status = 200, body = db::users::User), (status = 404, body = super::error::ErrorBody),
               (status = 422, body = super::error::ErrorBody)))]
-pub async fn accept_invite(State(state): State<AppState>, ApiJson(req): ApiJson<AcceptInvitation>) -> ApiResult<Json<db::users::User>> {
+pub async fn accept_invite(
+    State(state): State<AppState>,
+    ApiJson(req): ApiJson<AcceptInvitation>,
+) -> ApiResult<Json<db::users::User>> {
     if req.token.len() != 64 {
-        return Err(ApiError::invalid("token", "an invitation token has 64 characters"));
+        return Err(ApiError::invalid(
+            "token",
+            "an invitation token has 64 characters",
+        ));
     }
     let hash = password::hash(req.password.expose().to_owned(), state.auth.hash_params).await?;
     let mut tx = db::begin_write(&state.db).await?;
     let user = db::users::accept_invitation(&mut tx, &token::digest(&req.token), &hash, now_ms())
         .await?
-        .ok_or_else(|| ApiError::not_found("invitation (it may have expired or been used)").with_field("token"))?;
+        .ok_or_else(|| {
+            ApiError::not_found("invitation (it may have expired or been used)").with_field("token")
+        })?;
     tx.commit().await?;
     Ok(Json(user))
 }

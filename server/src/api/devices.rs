@@ -25,7 +25,8 @@ pub struct PageQuery {
 
 impl PageQuery {
     pub fn page(&self) -> ApiResult<Page> {
-        Page::parse(self.limit, self.offset).map_err(|(f, e)| super::error::ApiError::invalid(f, e.0))
+        Page::parse(self.limit, self.offset)
+            .map_err(|(f, e)| super::error::ApiError::invalid(f, e.0))
     }
 }
 
@@ -44,8 +45,83 @@ pub struct DeviceInfoDoc {
 
 #[utoipa::path(get, path = "/api/v1/devices", tag = "devices", params(PageQuery),
     responses((status = 200, body = [DeviceInfoDoc]), (status = 401, body = super::error::ErrorBody)))]
-pub async fn list(State(state): State<AppState>, actor: Actor, ApiQuery(q): ApiQuery<PageQuery>) -> ApiResult<Json<Vec<DeviceInfo>>> {
+pub async fn list(
+    State(state): State<AppState>,
+    actor: Actor,
+    ApiQuery(q): ApiQuery<PageQuery>,
+) -> ApiResult<Json<Vec<DeviceInfo>>> {
     let page = q.page()?;
     let rows = db::devices::list(&state.db, &actor.scope(), page.limit, page.offset).await?;
-    Ok(Json(rows.iter().map(|d| d.info(state.presence.is_online(&d.site, &d.code))).collect()))
+    Ok(Json(
+        rows.iter()
+            .map(|d| d.info(state.presence.is_online(&d.site, &d.code)))
+            .collect(),
+    ))
+}
+
+/// A command to a device, as `protocol::Command` in JSON (`{"cmd": "e_stop"}`,
+/// `{"cmd": "select_condition", "condition": "lr-2", "parameter_set": null}`, ...).
+#[derive(ToSchema)]
+#[allow(dead_code)]
+pub struct CommandDoc {
+    /// select_condition, start_trial, stop_trial, set_jitter, e_stop, reset_e_stop.
+    cmd: String,
+}
+
+/// The device's acknowledgement.
+#[derive(serde::Serialize, ToSchema)]
+pub struct CommandAck {
+    pub ok: bool,
+    pub trial_id: Option<String>,
+}
+
+#[utoipa::path(post, path = "/api/v1/devices/{site}/{device}/commands", tag = "devices",
+    params(("site" = String, Path), ("device" = String, Path)), request_body = CommandDoc,
+    responses((status = 200, body = CommandAck), (status = 403, body = super::error::ErrorBody), (status = 404, body = super::error::ErrorBody),
+              (status = 409, body = super::error::ErrorBody), (status = 503, body = super::error::ErrorBody)))]
+pub async fn command(
+    State(state): State<AppState>,
+    actor: Actor,
+    super::extract::ApiPath((site, device)): super::extract::ApiPath<(String, String)>,
+    super::extract::ApiJson(cmd): super::extract::ApiJson<protocol::Command>,
+) -> ApiResult<Json<CommandAck>> {
+    use super::error::ApiError;
+    use protocol::Command;
+    let row = db::devices::find_by_code(&state.db, &actor.scope(), &device, Some(&site))
+        .await?
+        .into_iter()
+        .next()
+        .ok_or_else(|| ApiError::not_found("device"))?;
+    crate::auth::policy::authorize(
+        &actor,
+        crate::auth::policy::Action::CommandDevice {
+            site_id: row.site_id,
+        },
+    )?;
+    let safety = matches!(
+        cmd,
+        Command::EStop | Command::ResetEStop | Command::StopTrial
+    );
+    if !safety && db::sessions::device_has_open_test(&state.db, row.id).await? {
+        return Err(ApiError::conflict(
+            "cmd",
+            "a test runs on this device; only stop and e-stop are accepted",
+        ));
+    }
+    let key = protocol::keys::DeviceKey::new(&row.site, &row.code)
+        .map_err(|e| ApiError::internal(anyhow::anyhow!(e)))?;
+    let reply = state.link.send(&key, cmd).await.map_err(|e| match e {
+        crate::link::LinkError::Refused { .. } | crate::link::LinkError::BadReply { .. } => {
+            ApiError::new(
+                axum::http::StatusCode::BAD_GATEWAY,
+                "device_refused",
+                e.to_string(),
+            )
+        }
+        other => ApiError::unavailable("device_unavailable", other.to_string()),
+    })?;
+    Ok(Json(CommandAck {
+        ok: reply.ok,
+        trial_id: reply.trial_id.map(|t| t.to_string()),
+    }))
 }

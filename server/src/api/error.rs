@@ -37,7 +37,14 @@ pub struct ErrorDetail {
 
 impl ApiError {
     pub fn new(status: StatusCode, code: &'static str, message: impl Into<String>) -> Self {
-        ApiError { status, code, message: message.into(), field: None, source: None, retry_after: None }
+        ApiError {
+            status,
+            code,
+            message: message.into(),
+            field: None,
+            source: None,
+            retry_after: None,
+        }
     }
 
     pub fn with_field(mut self, field: impl Into<String>) -> Self {
@@ -60,7 +67,11 @@ impl ApiError {
     }
 
     pub fn bad_credentials() -> Self {
-        Self::new(StatusCode::UNAUTHORIZED, "bad_credentials", "wrong e-mail address or password")
+        Self::new(
+            StatusCode::UNAUTHORIZED,
+            "bad_credentials",
+            "wrong e-mail address or password",
+        )
     }
 
     pub fn csrf() -> Self {
@@ -77,7 +88,11 @@ impl ApiError {
     }
 
     pub fn not_found(what: &str) -> Self {
-        Self::new(StatusCode::NOT_FOUND, "not_found", format!("no such {what}"))
+        Self::new(
+            StatusCode::NOT_FOUND,
+            "not_found",
+            format!("no such {what}"),
+        )
     }
 
     pub fn conflict(field: impl Into<String>, message: impl Into<String>) -> Self {
@@ -88,14 +103,21 @@ impl ApiError {
         let mut e = Self::new(
             StatusCode::TOO_MANY_REQUESTS,
             "rate_limited",
-            format!("too many failed logins; try again in {} s", retry_after.as_secs().max(1)),
+            format!(
+                "too many failed logins; try again in {} s",
+                retry_after.as_secs().max(1)
+            ),
         );
         e.retry_after = Some(retry_after);
         e
     }
 
     pub fn internal(source: anyhow::Error) -> Self {
-        let mut e = Self::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", "the server failed; the cause is logged");
+        let mut e = Self::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            "internal",
+            "the server failed; the cause is logged",
+        );
         e.source = Some(source);
         e
     }
@@ -123,13 +145,17 @@ impl IntoResponse for ApiError {
             tracing::error!(status = %self.status, error = ?source, "request failed");
         }
         let body = ErrorBody {
-            error: ErrorDetail { code: self.code.to_owned(), message: self.message, field: self.field },
+            error: ErrorDetail {
+                code: self.code.to_owned(),
+                message: self.message,
+                field: self.field,
+            },
         };
         let mut resp = (self.status, axum::Json(body)).into_response();
-        if let Some(wait) = self.retry_after {
-            if let Ok(v) = HeaderValue::from_str(&wait.as_secs().max(1).to_string()) {
-                resp.headers_mut().insert(header::RETRY_AFTER, v);
-            }
+        if let Some(wait) = self.retry_after
+            && let Ok(v) = HeaderValue::from_str(&wait.as_secs().max(1).to_string())
+        {
+            resp.headers_mut().insert(header::RETRY_AFTER, v);
         }
         resp
     }

@@ -42,7 +42,9 @@ where
                 "send the body as JSON with `Content-Type: application/json`",
             ));
         }
-        let bytes = Bytes::from_request(req, state).await.map_err(body_rejection)?;
+        let bytes = Bytes::from_request(req, state)
+            .await
+            .map_err(body_rejection)?;
         parse_json(&bytes).map(ApiJson)
     }
 }
@@ -66,9 +68,10 @@ fn json_error(path: &str, e: &serde_json::Error) -> ApiError {
     // serde_json appends " at line L column C"; people need the field, not the column.
     let clean = msg.split(" at line ").next().unwrap_or(&msg).to_owned();
     match e.classify() {
-        Category::Syntax | Category::Eof => {
-            ApiError::bad_request("malformed_json", format!("the body is not valid JSON: {clean}"))
-        }
+        Category::Syntax | Category::Eof => ApiError::bad_request(
+            "malformed_json",
+            format!("the body is not valid JSON: {clean}"),
+        ),
         Category::Io => ApiError::bad_request("malformed_json", clean),
         Category::Data => {
             let field = data_error_field(path, &clean);
@@ -85,6 +88,8 @@ fn data_error_field(path: &str, msg: &str) -> String {
         .find_map(|p| msg.strip_prefix(p))
         .and_then(|rest| rest.split('`').next());
     let parent = if path == "." { "" } else { path };
+    // serde_path_to_error already ends the path with an unknown field's name.
+    let named = named.filter(|n| parent != *n && !parent.ends_with(&format!(".{n}")));
     match named {
         Some(name) if parent.is_empty() => name.to_owned(),
         Some(name) => format!("{parent}.{name}"),
@@ -95,8 +100,12 @@ fn data_error_field(path: &str, msg: &str) -> String {
 
 fn body_rejection(r: BytesRejection) -> ApiError {
     if r.status() == StatusCode::PAYLOAD_TOO_LARGE {
-        ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "payload_too_large", "the request body is too large")
-            .with_field("body")
+        ApiError::new(
+            StatusCode::PAYLOAD_TOO_LARGE,
+            "payload_too_large",
+            "the request body is too large",
+        )
+        .with_field("body")
     } else {
         ApiError::bad_request("unreadable_body", r.body_text())
     }
@@ -121,11 +130,13 @@ where
     async fn from_request_parts(parts: &mut Parts, _state: &S) -> Result<Self, Self::Rejection> {
         let raw = parts.uri.query().unwrap_or("");
         let de = serde_urlencoded::Deserializer::new(form_urlencoded_parse(raw));
-        serde_path_to_error::deserialize::<_, T>(de).map(ApiQuery).map_err(|e| {
-            let path = e.path().to_string();
-            let msg = e.into_inner().to_string();
-            ApiError::invalid(data_error_field(&path, &msg), msg)
-        })
+        serde_path_to_error::deserialize::<_, T>(de)
+            .map(ApiQuery)
+            .map_err(|e| {
+                let path = e.path().to_string();
+                let msg = e.into_inner().to_string();
+                ApiError::invalid(data_error_field(&path, &msg), msg)
+            })
     }
 }
 
@@ -185,13 +196,29 @@ mod tests {
     #[test]
     fn rejections_name_the_field() {
         check(r#"{"name":"a","answers":[{"score":3}]}"#, 200, None);
-        check(r#"{"name":"a","answers":[{"score":6}]}"#, 422, Some("answers[0].score"));
-        check(r#"{"name":"a","answers":[{"score":3},{"score":0}]}"#, 422, Some("answers[1].score"));
-        check(r#"{"name":"a","answers":[{"score":"3"}]}"#, 422, Some("answers[0].score"));
+        check(
+            r#"{"name":"a","answers":[{"score":6}]}"#,
+            422,
+            Some("answers[0].score"),
+        );
+        check(
+            r#"{"name":"a","answers":[{"score":3},{"score":0}]}"#,
+            422,
+            Some("answers[1].score"),
+        );
+        check(
+            r#"{"name":"a","answers":[{"score":"3"}]}"#,
+            422,
+            Some("answers[0].score"),
+        );
         check(r#"{"name":1,"answers":[]}"#, 422, Some("name"));
         check(r#"{"answers":[]}"#, 422, Some("name"));
         check(r#"{"name":"a","answers":[],"extra":1}"#, 422, Some("extra"));
-        check(r#"{"name":"a","answers":[{"score":3,"x":1}]}"#, 422, Some("answers[0].x"));
+        check(
+            r#"{"name":"a","answers":[{"score":3,"x":1}]}"#,
+            422,
+            Some("answers[0].x"),
+        );
         check(r#"{"name":"a""#, 400, None);
         check(r#"[]"#, 422, Some("body"));
     }

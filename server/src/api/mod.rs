@@ -1,17 +1,27 @@
 //! The HTTP edge: one module per resource, all routes assembled here.
 
+pub mod audit;
 pub mod auth;
+pub mod cohorts;
+pub mod curriculum;
 pub mod devices;
 pub mod error;
 pub mod extract;
 pub mod health;
+pub mod instruments;
 pub mod openapi;
+pub mod parameter_sets;
+pub mod sessions;
+pub mod sites;
+pub mod studies;
+pub mod trials;
+pub mod users;
 
 use crate::state::AppState;
 use axum::Router;
 use axum::extract::DefaultBodyLimit;
 use axum::http::{StatusCode, Uri};
-use axum::routing::{get, post};
+use axum::routing::{delete, get, patch, post};
 use error::ApiError;
 use std::path::Path;
 use tower_http::services::{ServeDir, ServeFile};
@@ -24,7 +34,53 @@ pub fn router(state: AppState, web_dir: &Path, max_body_bytes: usize) -> Router 
         .route("/auth/logout", post(auth::logout))
         .route("/auth/me", get(auth::me))
         .route("/auth/accept-invite", post(auth::accept_invite))
+        .route("/sites", get(sites::list).post(sites::create))
+        .route("/sites/{id}", get(sites::get))
+        .route("/users", get(users::list).post(users::invite))
+        .route("/users/me", patch(users::update_me))
+        .route("/users/{id}", get(users::get))
+        .route("/cohorts", get(cohorts::list).post(cohorts::create))
+        .route("/cohorts/{id}", get(cohorts::get))
+        .route("/cohorts/{id}/members", post(cohorts::add_member))
+        .route(
+            "/cohorts/{id}/members/{user_id}",
+            delete(cohorts::remove_member),
+        )
         .route("/devices", get(devices::list))
+        .route("/devices/{site}/{device}/commands", post(devices::command))
+        .route(
+            "/parameter-sets",
+            get(parameter_sets::list).post(parameter_sets::create),
+        )
+        .route("/parameter-sets/{id}", get(parameter_sets::get))
+        .route("/sessions", get(sessions::list).post(sessions::create))
+        .route("/sessions/{id}", get(sessions::get))
+        .route("/sessions/{id}/next", post(sessions::next))
+        .route("/sessions/{id}/judgments", post(sessions::judge))
+        .route("/sessions/{id}/end", post(sessions::end))
+        .route("/trials", get(trials::list))
+        .route("/trials/{id}", get(trials::get))
+        .route(
+            "/instruments",
+            get(instruments::list).post(instruments::create),
+        )
+        .route("/instruments/{id}", get(instruments::get))
+        .route("/instruments/{id}/versions", post(instruments::new_version))
+        .route("/instruments/{id}/summary", get(instruments::summary))
+        .route(
+            "/responses",
+            get(instruments::list_responses).post(instruments::submit),
+        )
+        .route("/responses/{id}", get(instruments::get_response))
+        .route("/curriculum", get(curriculum::modules))
+        .route("/curriculum/progress", get(curriculum::progress))
+        .route("/studies", get(studies::list).post(studies::create))
+        .route("/studies/{id}", get(studies::get))
+        .route("/studies/{id}/sites", post(studies::add_site))
+        .route("/studies/{id}/researchers", post(studies::add_researcher))
+        .route("/studies/{id}/participants", post(studies::enrol))
+        .route("/studies/{id}/participants/me", delete(studies::withdraw))
+        .route("/audit", get(audit::list))
         .route("/openapi.json", get(openapi::document));
 
     let api = Router::new()
@@ -35,7 +91,10 @@ pub fn router(state: AppState, web_dir: &Path, max_body_bytes: usize) -> Router 
         .route("/api", axum::routing::any(api_not_found))
         .route("/api/{*rest}", axum::routing::any(api_not_found))
         .method_not_allowed_fallback(method_not_allowed)
-        .layer(axum::middleware::from_fn_with_state(state.clone(), crate::auth::middleware::resolve_actor))
+        .layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            crate::auth::middleware::resolve_actor,
+        ))
         .layer(DefaultBodyLimit::max(max_body_bytes));
 
     let index = web_dir.join("index.html");
@@ -43,13 +102,23 @@ pub fn router(state: AppState, web_dir: &Path, max_body_bytes: usize) -> Router 
         .precompressed_gzip()
         .fallback(ServeFile::new(index).precompressed_gzip());
 
-    api.fallback_service(web).layer(TraceLayer::new_for_http()).with_state(state)
+    api.fallback_service(web)
+        .layer(TraceLayer::new_for_http())
+        .with_state(state)
 }
 
 async fn api_not_found(uri: Uri) -> ApiError {
-    ApiError::new(StatusCode::NOT_FOUND, "not_found", format!("no API endpoint at {}", uri.path()))
+    ApiError::new(
+        StatusCode::NOT_FOUND,
+        "not_found",
+        format!("no API endpoint at {}", uri.path()),
+    )
 }
 
 async fn method_not_allowed(uri: Uri) -> ApiError {
-    ApiError::new(StatusCode::METHOD_NOT_ALLOWED, "method_not_allowed", format!("{} does not take this method", uri.path()))
+    ApiError::new(
+        StatusCode::METHOD_NOT_ALLOWED,
+        "method_not_allowed",
+        format!("{} does not take this method", uri.path()),
+    )
 }

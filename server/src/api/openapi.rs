@@ -5,17 +5,58 @@ use utoipa::OpenApi;
 
 #[derive(OpenApi)]
 #[openapi(
-    info(title = "Neurologic-exam trainer platform API", description = "Sites, users, cohorts, devices, sessions, trials, questionnaires, curriculum and studies. Errors are `{\"error\": {\"code\", \"message\", \"field\"}}`. Writes need the `X-CSRF-Token` header of the session."),
+    info(
+        title = "Neurologic-exam trainer platform API",
+        description = "Sites, users, cohorts, devices, sessions, trials, questionnaires, curriculum and studies. Errors are `{\"error\": {\"code\", \"message\", \"field\"}}`. Writes need the `X-CSRF-Token` header of the session."
+    ),
     paths(
         super::health::health,
-        super::auth::login, super::auth::logout, super::auth::me, super::auth::accept_invite,
-        super::devices::list,
+        super::auth::login,
+        super::auth::logout,
+        super::auth::me,
+        super::auth::accept_invite,
+        super::devices::list, super::devices::command,
+        super::sites::list, super::sites::get, super::sites::create,
+        super::users::list, super::users::get, super::users::invite, super::users::update_me,
+        super::cohorts::list, super::cohorts::get, super::cohorts::create, super::cohorts::add_member, super::cohorts::remove_member,
+        super::parameter_sets::list, super::parameter_sets::get, super::parameter_sets::create,
+        super::sessions::list, super::sessions::get, super::sessions::create, super::sessions::next, super::sessions::judge, super::sessions::end,
+        super::trials::list, super::trials::get,
+        super::instruments::list, super::instruments::get, super::instruments::create, super::instruments::new_version, super::instruments::summary,
+        super::instruments::submit, super::instruments::list_responses, super::instruments::get_response,
+        super::curriculum::modules, super::curriculum::progress,
+        super::studies::list, super::studies::get, super::studies::create, super::studies::add_site, super::studies::add_researcher,
+        super::studies::enrol, super::studies::withdraw,
+        super::audit::list,
+        document,
     ),
-    components(schemas(super::error::ErrorBody, super::error::ErrorDetail))
+    components(schemas(super::error::ErrorBody, super::error::ErrorDetail)),
+    modifiers(&SessionCookie),
+    security(("session_cookie" = []))
 )]
 pub struct ApiDoc;
 
 #[utoipa::path(get, path = "/api/v1/openapi.json", tag = "meta", responses((status = 200, description = "This document")))]
 pub async fn document() -> Json<utoipa::openapi::OpenApi> {
     Json(ApiDoc::openapi())
+}
+
+/// Declares the session cookie as the API's security scheme.
+struct SessionCookie;
+
+impl utoipa::Modify for SessionCookie {
+    fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::security::{ApiKey, ApiKeyValue, SecurityScheme};
+        let components = openapi.components.get_or_insert_with(Default::default);
+        components.add_security_scheme(
+            "session_cookie",
+            SecurityScheme::ApiKey(ApiKey::Cookie(ApiKeyValue::new(
+                crate::auth::SESSION_COOKIE,
+            ))),
+        );
+        components.add_security_scheme(
+            "csrf_header",
+            SecurityScheme::ApiKey(ApiKey::Header(ApiKeyValue::new("X-CSRF-Token"))),
+        );
+    }
 }

@@ -25,7 +25,11 @@ pub struct Actor {
 impl Actor {
     /// The read scope this actor's queries run under.
     pub fn scope(&self) -> Scope {
-        Scope { user_id: self.user_id, role: self.role, site_id: self.site_id }
+        Scope {
+            user_id: self.user_id,
+            role: self.role,
+            site_id: self.site_id,
+        }
     }
 }
 

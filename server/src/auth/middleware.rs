@@ -15,14 +15,24 @@ use axum::response::{IntoResponse, Response};
 
 const CSRF_EXEMPT: &[&str] = &["/api/v1/auth/login", "/api/v1/auth/accept-invite"];
 
-pub async fn resolve_actor(State(state): State<AppState>, mut req: Request, next: Next) -> Response {
+pub async fn resolve_actor(
+    State(state): State<AppState>,
+    mut req: Request,
+    next: Next,
+) -> Response {
     let Some(cookie_token) = session_cookie(&req) else {
         return next.run(req).await;
     };
-    let actor = match crate::db::auth_sessions::lookup(&state.db, &token::digest(&cookie_token)).await {
-        Ok(a) => a,
-        Err(e) => return ApiError::internal(anyhow::Error::new(e).context("failed to look up a session")).into_response(),
-    };
+    let actor =
+        match crate::db::auth_sessions::lookup(&state.db, &token::digest(&cookie_token)).await {
+            Ok(a) => a,
+            Err(e) => {
+                return ApiError::internal(
+                    anyhow::Error::new(e).context("failed to look up a session"),
+                )
+                .into_response();
+            }
+        };
     if let Some(actor) = actor {
         let safe = matches!(*req.method(), Method::GET | Method::HEAD | Method::OPTIONS);
         if !safe && !CSRF_EXEMPT.contains(&req.uri().path()) {

@@ -35,7 +35,11 @@ pub async fn hash(password: String, params: HashParams) -> anyhow::Result<String
 
 /// Checks a password against a stored PHC string. With no stored hash (unknown user, or an
 /// invitation not yet accepted) a dummy hash is checked instead, so timing does not tell.
-pub async fn verify(password: String, stored: Option<String>, params: HashParams) -> anyhow::Result<bool> {
+pub async fn verify(
+    password: String,
+    stored: Option<String>,
+    params: HashParams,
+) -> anyhow::Result<bool> {
     tokio::task::spawn_blocking(move || {
         let hasher = params.hasher()?;
         match stored {
@@ -62,13 +66,20 @@ pub async fn verify(password: String, stored: Option<String>, params: HashParams
 mod tests {
     use super::*;
 
-    const CHEAP: HashParams = HashParams { memory_kib: 256, iterations: 1 };
+    const CHEAP: HashParams = HashParams {
+        memory_kib: 256,
+        iterations: 1,
+    };
 
     #[tokio::test]
     async fn hashes_verify_only_their_password() {
         let h = hash("correct horse".into(), CHEAP).await.unwrap();
         assert!(h.starts_with("$argon2id$"));
-        assert!(verify("correct horse".into(), Some(h.clone()), CHEAP).await.unwrap());
+        assert!(
+            verify("correct horse".into(), Some(h.clone()), CHEAP)
+                .await
+                .unwrap()
+        );
         assert!(!verify("wrong".into(), Some(h), CHEAP).await.unwrap());
         assert!(!verify("x".into(), None, CHEAP).await.unwrap());
     }

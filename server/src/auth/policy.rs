@@ -37,6 +37,12 @@ impl Scope {
         self.role == Role::Admin
     }
 
+    /// The same actor reading only their own records (a respondent reading back what they
+    /// just submitted, whatever their role's wider scope).
+    pub fn own_records_only(&self) -> Scope {
+        Scope { role: Role::Student, ..*self }
+    }
+
     /// Whether reads should name trainees (false for researchers: pseudonyms only).
     pub fn identifies_trainees(&self) -> bool {
         self.role != Role::Researcher
@@ -52,7 +58,12 @@ impl Scope {
     }
 
     /// Users (as people, with names and e-mails) the actor may see.
-    pub fn push_user_filter(&self, q: &mut QueryBuilder<'_, Sqlite>, user_col: &str, site_col: &str) {
+    pub fn push_user_filter(
+        &self,
+        q: &mut QueryBuilder<'_, Sqlite>,
+        user_col: &str,
+        site_col: &str,
+    ) {
         match self.role {
             Role::Admin => {
                 q.push("1 = 1");
@@ -68,12 +79,21 @@ impl Scope {
 
     /// Records that belong to a trainee (sessions, trials, responses, progress).
     /// `site_col` is the record's site, used for records with no trainee.
-    pub fn push_trainee_filter(&self, q: &mut QueryBuilder<'_, Sqlite>, trainee_col: &str, site_col: &str) {
+    pub fn push_trainee_filter(
+        &self,
+        q: &mut QueryBuilder<'_, Sqlite>,
+        trainee_col: &str,
+        site_col: &str,
+    ) {
         if self.is_admin() {
             q.push("1 = 1");
             return;
         }
-        q.push("((").push(trainee_col).push(" IS NULL AND ").push(site_col).push(" = ");
+        q.push("((")
+            .push(trainee_col)
+            .push(" IS NULL AND ")
+            .push(site_col)
+            .push(" = ");
         q.push_bind(self.site_id).push(") OR ");
         match self.role {
             Role::Student => {
@@ -81,7 +101,10 @@ impl Scope {
             }
             Role::Instructor => {
                 q.push(trainee_col).push(" = ").push_bind(self.user_id);
-                q.push(" OR ").push(trainee_col).push(" IN (").push(COHORT_MEMBERS_OF);
+                q.push(" OR ")
+                    .push(trainee_col)
+                    .push(" IN (")
+                    .push(COHORT_MEMBERS_OF);
                 q.push_bind(self.user_id).push(")");
             }
             Role::Researcher => {
@@ -103,8 +126,14 @@ impl Scope {
                 q.push(trainee_col).push(" = ").push_bind(self.user_id);
             }
             Role::Instructor => {
-                q.push("(").push(trainee_col).push(" = ").push_bind(self.user_id);
-                q.push(" OR ").push(trainee_col).push(" IN (").push(COHORT_MEMBERS_OF);
+                q.push("(")
+                    .push(trainee_col)
+                    .push(" = ")
+                    .push_bind(self.user_id);
+                q.push(" OR ")
+                    .push(trainee_col)
+                    .push(" IN (")
+                    .push(COHORT_MEMBERS_OF);
                 q.push_bind(self.user_id).push("))");
             }
             Role::Researcher => {
@@ -117,12 +146,14 @@ impl Scope {
     /// The researcher's pseudonym for a trainee, as an SQL expression (NULL for others).
     pub fn push_pseudonym_expr(&self, q: &mut QueryBuilder<'_, Sqlite>, trainee_col: &str) {
         if self.role == Role::Researcher {
-            q.push("(SELECT sp.pseudonym FROM study_participants sp JOIN study_researchers sr \
-                    ON sr.study_id = sp.study_id WHERE sp.user_id = ")
-                .push(trainee_col)
-                .push(" AND sr.user_id = ")
-                .push_bind(self.user_id)
-                .push(" ORDER BY sp.study_id LIMIT 1)");
+            q.push(
+                "(SELECT sp.pseudonym FROM study_participants sp JOIN study_researchers sr \
+                    ON sr.study_id = sp.study_id WHERE sp.user_id = ",
+            )
+            .push(trainee_col)
+            .push(" AND sr.user_id = ")
+            .push_bind(self.user_id)
+            .push(" ORDER BY sp.study_id LIMIT 1)");
         } else {
             q.push("NULL");
         }
@@ -136,7 +167,9 @@ impl Scope {
                 q.push("1 = 1");
             }
             Role::Instructor => {
-                q.push(cohort_alias).push(".instructor_id = ").push_bind(self.user_id);
+                q.push(cohort_alias)
+                    .push(".instructor_id = ")
+                    .push_bind(self.user_id);
             }
             Role::Student => {
                 q.push(cohort_alias)
@@ -187,24 +220,44 @@ fn unreachable_admin(q: &mut QueryBuilder<'_, Sqlite>) {
 pub enum Action {
     CreateSite,
     /// Invite a user with `role` to `site_id`.
-    InviteUser { role: Role, site_id: i64 },
+    InviteUser {
+        role: Role,
+        site_id: i64,
+    },
     /// Create a cohort at `site_id`.
-    CreateCohort { site_id: i64 },
+    CreateCohort {
+        site_id: i64,
+    },
     /// Change the membership of a cohort instructed by `instructor_id` at `site_id`.
-    ManageCohort { instructor_id: i64, site_id: i64 },
+    ManageCohort {
+        instructor_id: i64,
+        site_id: i64,
+    },
     CreateParameterSet,
     CreateInstrument,
     /// Run a session (practice or test) for `trainee_id`; `in_my_cohort` is whether the
     /// trainee is a member of a cohort the actor instructs.
-    RunSession { trainee_id: i64, trainee_site_id: i64, in_my_cohort: bool },
+    RunSession {
+        trainee_id: i64,
+        trainee_site_id: i64,
+        in_my_cohort: bool,
+    },
     /// Send a command to a device at `site_id`.
-    CommandDevice { site_id: i64 },
+    CommandDevice {
+        site_id: i64,
+    },
     CreateStudy,
     /// Change a study; `is_researcher` says whether the actor belongs to it.
-    ManageStudy { is_researcher: bool },
+    ManageStudy {
+        is_researcher: bool,
+    },
     /// Enrol `user_id` of `user_site_id` in a study; `site_in_study` says whether that site
     /// takes part.
-    EnrolParticipant { user_id: i64, user_site_id: i64, site_in_study: bool },
+    EnrolParticipant {
+        user_id: i64,
+        user_site_id: i64,
+        site_in_study: bool,
+    },
     ReadAudit,
 }
 
@@ -214,7 +267,10 @@ pub fn authorize(actor: &Actor, action: Action) -> Result<(), ApiError> {
     let role = actor.role;
     let allowed = match action {
         Action::CreateSite | Action::ReadAudit => role == Admin,
-        Action::InviteUser { role: invited, site_id } => match role {
+        Action::InviteUser {
+            role: invited,
+            site_id,
+        } => match role {
             Admin => true,
             Instructor => invited == Student && site_id == actor.site_id,
             Student | Researcher => false,
@@ -224,15 +280,24 @@ pub fn authorize(actor: &Actor, action: Action) -> Result<(), ApiError> {
             Instructor => site_id == actor.site_id,
             Student | Researcher => false,
         },
-        Action::ManageCohort { instructor_id, site_id } => match role {
+        Action::ManageCohort {
+            instructor_id,
+            site_id,
+        } => match role {
             Admin => true,
             Instructor => instructor_id == actor.user_id && site_id == actor.site_id,
             Student | Researcher => false,
         },
         Action::CreateParameterSet | Action::CreateInstrument => matches!(role, Admin | Instructor),
-        Action::RunSession { trainee_id, trainee_site_id, in_my_cohort } => match role {
+        Action::RunSession {
+            trainee_id,
+            trainee_site_id,
+            in_my_cohort,
+        } => match role {
             Admin => true,
-            Instructor => trainee_site_id == actor.site_id && (in_my_cohort || trainee_id == actor.user_id),
+            Instructor => {
+                trainee_site_id == actor.site_id && (in_my_cohort || trainee_id == actor.user_id)
+            }
             Student => trainee_id == actor.user_id,
             Researcher => false,
         },
@@ -242,8 +307,14 @@ pub fn authorize(actor: &Actor, action: Action) -> Result<(), ApiError> {
             Researcher => false,
         },
         Action::CreateStudy => matches!(role, Admin | Researcher),
-        Action::ManageStudy { is_researcher } => role == Admin || (role == Researcher && is_researcher),
-        Action::EnrolParticipant { user_id, user_site_id, site_in_study } => {
+        Action::ManageStudy { is_researcher } => {
+            role == Admin || (role == Researcher && is_researcher)
+        }
+        Action::EnrolParticipant {
+            user_id,
+            user_site_id,
+            site_in_study,
+        } => {
             site_in_study
                 && match role {
                     Admin => true,

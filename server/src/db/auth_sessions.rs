@@ -27,7 +27,10 @@ pub async fn create(
 ) -> Result<(), sqlx::Error> {
     let mut tx = super::begin_write(pool).await?;
     // Expired sessions are swept whenever a new one is made.
-    sqlx::query("DELETE FROM auth_sessions WHERE expires_at_ms <= ?").bind(now_ms).execute(&mut *tx).await?;
+    sqlx::query("DELETE FROM auth_sessions WHERE expires_at_ms <= ?")
+        .bind(now_ms)
+        .execute(&mut *tx)
+        .await?;
     sqlx::query(
         "INSERT INTO auth_sessions (token_hash, user_id, csrf_token, created_at_ms, expires_at_ms) VALUES (?, ?, ?, ?, ?)",
     )
@@ -67,6 +70,9 @@ pub async fn lookup(pool: &SqlitePool, token_digest: &str) -> Result<Option<Acto
 }
 
 pub async fn delete(pool: &SqlitePool, token_digest: &str) -> Result<(), sqlx::Error> {
-    sqlx::query("DELETE FROM auth_sessions WHERE token_hash = ?").bind(token_digest).execute(pool).await?;
+    sqlx::query("DELETE FROM auth_sessions WHERE token_hash = ?")
+        .bind(token_digest)
+        .execute(pool)
+        .await?;
     Ok(())
 }

@@ -4,14 +4,14 @@
 
 pub mod audit;
 pub mod auth_sessions;
-// pub mod cohorts;
-// pub mod curriculum;
+pub mod cohorts;
+pub mod curriculum;
 pub mod devices;
-// pub mod instruments;
-// pub mod parameter_sets;
+pub mod instruments;
+pub mod parameter_sets;
 pub mod sessions;
 pub mod sites;
-// pub mod studies;
+pub mod studies;
 pub mod trials;
 pub mod users;
 

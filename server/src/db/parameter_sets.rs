@@ -1,1 +1,121 @@
-//! (filled in below)
+//! Parameter sets: named, versioned, immutable once used (a trigger refuses changes).
+
+use crate::domain::Page;
+use serde::Serialize;
+use sqlx::{FromRow, SqliteConnection, SqlitePool};
+use utoipa::ToSchema;
+
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct ParameterSet {
+    pub id: i64,
+    pub name: String,
+    pub version: i64,
+    /// `name@version`, as gateways report it and trials record it.
+    pub label: String,
+    pub trainer: String,
+    #[schema(value_type = Object)]
+    pub params: serde_json::Value,
+    pub description: Option<String>,
+    /// Whether a trial used this set (it can then never change).
+    pub in_use: bool,
+}
+
+#[derive(FromRow)]
+struct Row {
+    id: i64,
+    name: String,
+    version: i64,
+    label: String,
+    trainer: String,
+    params_json: String,
+    description: Option<String>,
+    in_use: bool,
+}
+
+impl From<Row> for ParameterSet {
+    fn from(r: Row) -> Self {
+        ParameterSet {
+            id: r.id,
+            name: r.name,
+            version: r.version,
+            label: r.label,
+            trainer: r.trainer,
+            params: serde_json::from_str(&r.params_json).unwrap_or(serde_json::Value::Null),
+            description: r.description,
+            in_use: r.in_use,
+        }
+    }
+}
+
+const SELECT: &str = "SELECT p.id, p.name, p.version, p.label, p.trainer, p.params_json, p.description, \
+     EXISTS (SELECT 1 FROM trials t WHERE t.parameter_set = p.label) AS in_use FROM parameter_sets p";
+
+pub async fn list(
+    pool: &SqlitePool,
+    name: Option<&str>,
+    page: Page,
+) -> Result<Vec<ParameterSet>, sqlx::Error> {
+    let rows: Vec<Row> = sqlx::query_as(&format!(
+        "{SELECT} WHERE (?1 IS NULL OR p.name = ?1) ORDER BY p.name, p.version LIMIT ?2 OFFSET ?3"
+    ))
+    .bind(name)
+    .bind(page.limit)
+    .bind(page.offset)
+    .fetch_all(pool)
+    .await?;
+    Ok(rows.into_iter().map(Into::into).collect())
+}
+
+pub async fn get(
+    conn: &mut SqliteConnection,
+    id: i64,
+) -> Result<Option<ParameterSet>, sqlx::Error> {
+    let row: Option<Row> = sqlx::query_as(&format!("{SELECT} WHERE p.id = ?"))
+        .bind(id)
+        .fetch_optional(conn)
+        .await?;
+    Ok(row.map(Into::into))
+}
+
+/// Creates the next version of `name` (1 when new).
+pub async fn create_version(
+    conn: &mut SqliteConnection,
+    name: &str,
+    trainer: &str,
+    params: &serde_json::Value,
+    description: Option<&str>,
+    actor_id: i64,
+) -> Result<ParameterSet, sqlx::Error> {
+    let version: i64 = sqlx::query_scalar(
+        "SELECT COALESCE(MAX(version), 0) + 1 FROM parameter_sets WHERE name = ?",
+    )
+    .bind(name)
+    .fetch_one(&mut *conn)
+    .await?;
+    let id: i64 = sqlx::query_scalar(
+        "INSERT INTO parameter_sets (name, version, label, trainer, params_json, description, created_by, created_at_ms) \
+         VALUES (?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
+    )
+    .bind(name)
+    .bind(version)
+    .bind(format!("{name}@{version}"))
+    .bind(trainer)
+    .bind(params.to_string())
+    .bind(description)
+    .bind(actor_id)
+    .bind(crate::clock::now_ms())
+    .fetch_one(&mut *conn)
+    .await?;
+    let set = get(conn, id).await?.ok_or(sqlx::Error::RowNotFound)?;
+    super::audit::record(
+        conn,
+        Some(actor_id),
+        "create",
+        "parameter_set",
+        &id.to_string(),
+        super::audit::NONE,
+        Some(&set),
+    )
+    .await?;
+    Ok(set)
+}

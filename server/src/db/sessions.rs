@@ -29,7 +29,9 @@ pub struct SessionRow {
 
 impl SessionRow {
     pub fn protocol(&self) -> Option<TestProtocol> {
-        self.protocol.as_deref().and_then(|p| TestProtocol::parse(p).ok())
+        self.protocol
+            .as_deref()
+            .and_then(|p| TestProtocol::parse(p).ok())
     }
     pub fn is_open(&self) -> bool {
         self.status == "open"
@@ -56,7 +58,11 @@ pub struct NewSession<'a> {
     pub sequence: &'a [ConditionId],
 }
 
-pub async fn create(conn: &mut SqliteConnection, s: &NewSession<'_>, actor_id: i64) -> Result<SessionRow, sqlx::Error> {
+pub async fn create(
+    conn: &mut SqliteConnection,
+    s: &NewSession<'_>,
+    actor_id: i64,
+) -> Result<SessionRow, sqlx::Error> {
     let now = crate::clock::now_ms();
     sqlx::query(
         "INSERT INTO practice_sessions (id, site_id, trainee_id, instructor_id, device_id, study_id, mode, configuration, \
@@ -83,32 +89,59 @@ pub async fn create(conn: &mut SqliteConnection, s: &NewSession<'_>, actor_id: i
             .execute(&mut *conn)
             .await?;
     }
-    let row = get_unscoped(conn, s.id).await?.ok_or(sqlx::Error::RowNotFound)?;
+    let row = get_unscoped(conn, s.id)
+        .await?
+        .ok_or(sqlx::Error::RowNotFound)?;
     // The hidden sequence is audited as a count only; the log is readable by admins, but the
     // answer key has no business in it before the end.
     let after = serde_json::json!({"session": &row, "items": s.sequence.len()});
-    super::audit::record(conn, Some(actor_id), "create", "practice_session", s.id, super::audit::NONE, Some(&after)).await?;
+    super::audit::record(
+        conn,
+        Some(actor_id),
+        "create",
+        "practice_session",
+        s.id,
+        super::audit::NONE,
+        Some(&after),
+    )
+    .await?;
     Ok(row)
 }
 
-pub async fn get_unscoped(conn: &mut SqliteConnection, id: &str) -> Result<Option<SessionRow>, sqlx::Error> {
-    sqlx::query_as(&format!("{SELECT} ps.id = ?")).bind(id).fetch_optional(conn).await
+pub async fn get_unscoped(
+    conn: &mut SqliteConnection,
+    id: &str,
+) -> Result<Option<SessionRow>, sqlx::Error> {
+    sqlx::query_as(&format!("{SELECT} ps.id = ?"))
+        .bind(id)
+        .fetch_optional(conn)
+        .await
 }
 
-pub async fn get(pool: &SqlitePool, scope: &Scope, id: &str) -> Result<Option<SessionRow>, sqlx::Error> {
+pub async fn get(
+    pool: &SqlitePool,
+    scope: &Scope,
+    id: &str,
+) -> Result<Option<SessionRow>, sqlx::Error> {
     let mut q = QueryBuilder::<Sqlite>::new(SELECT);
     q.push("ps.id = ").push_bind(id.to_owned()).push(" AND ");
     scope.push_own_records_filter(&mut q, "ps.trainee_id");
     q.build_query_as().fetch_optional(pool).await
 }
 
-pub async fn list(pool: &SqlitePool, scope: &Scope, trainee: Option<i64>, page: Page) -> Result<Vec<SessionRow>, sqlx::Error> {
+pub async fn list(
+    pool: &SqlitePool,
+    scope: &Scope,
+    trainee: Option<i64>,
+    page: Page,
+) -> Result<Vec<SessionRow>, sqlx::Error> {
     let mut q = QueryBuilder::<Sqlite>::new(SELECT);
     scope.push_own_records_filter(&mut q, "ps.trainee_id");
     if let Some(t) = trainee {
         q.push(" AND ps.trainee_id = ").push_bind(t);
     }
-    q.push(" ORDER BY ps.started_at_ms DESC, ps.id DESC LIMIT ").push_bind(page.limit);
+    q.push(" ORDER BY ps.started_at_ms DESC, ps.id DESC LIMIT ")
+        .push_bind(page.limit);
     q.push(" OFFSET ").push_bind(page.offset);
     q.build_query_as().fetch_all(pool).await
 }
@@ -126,7 +159,10 @@ pub struct ItemRow {
     pub outcome: Option<String>,
 }
 
-pub async fn items(conn: &mut SqliteConnection, session_id: &str) -> Result<Vec<ItemRow>, sqlx::Error> {
+pub async fn items(
+    conn: &mut SqliteConnection,
+    session_id: &str,
+) -> Result<Vec<ItemRow>, sqlx::Error> {
     sqlx::query_as(
         "SELECT i.position, i.condition, i.configuration, i.trial_id, i.presented_at_ms, i.judgment, i.judged_at_ms, \
          t.outcome FROM test_items i LEFT JOIN trials t ON t.id = i.trial_id WHERE i.session_id = ? ORDER BY i.position",
@@ -137,7 +173,12 @@ pub async fn items(conn: &mut SqliteConnection, session_id: &str) -> Result<Vec<
 }
 
 /// Appends an item (clonus-induction attempts are not drawn in advance).
-pub async fn append_item(conn: &mut SqliteConnection, session_id: &str, condition: ConditionId, configuration: Option<Configuration>) -> Result<i64, sqlx::Error> {
+pub async fn append_item(
+    conn: &mut SqliteConnection,
+    session_id: &str,
+    condition: ConditionId,
+    configuration: Option<Configuration>,
+) -> Result<i64, sqlx::Error> {
     sqlx::query_scalar(
         "INSERT INTO test_items (session_id, position, condition, configuration) \
          VALUES (?, (SELECT COALESCE(MAX(position), 0) + 1 FROM test_items WHERE session_id = ?), ?, ?) RETURNING position",
@@ -150,7 +191,13 @@ pub async fn append_item(conn: &mut SqliteConnection, session_id: &str, conditio
     .await
 }
 
-pub async fn mark_presented(conn: &mut SqliteConnection, session_id: &str, position: i64, trial_id: &str, actor_id: i64) -> Result<(), sqlx::Error> {
+pub async fn mark_presented(
+    conn: &mut SqliteConnection,
+    session_id: &str,
+    position: i64,
+    trial_id: &str,
+    actor_id: i64,
+) -> Result<(), sqlx::Error> {
     sqlx::query("UPDATE test_items SET presented_at_ms = ?, trial_id = ? WHERE session_id = ? AND position = ?")
         .bind(crate::clock::now_ms())
         .bind(trial_id)
@@ -159,10 +206,25 @@ pub async fn mark_presented(conn: &mut SqliteConnection, session_id: &str, posit
         .execute(&mut *conn)
         .await?;
     let after = serde_json::json!({"position": position, "trial_id": trial_id});
-    super::audit::record(conn, Some(actor_id), "present", "test_item", &format!("{session_id}/{position}"), super::audit::NONE, Some(&after)).await
+    super::audit::record(
+        conn,
+        Some(actor_id),
+        "present",
+        "test_item",
+        &format!("{session_id}/{position}"),
+        super::audit::NONE,
+        Some(&after),
+    )
+    .await
 }
 
-pub async fn record_judgment(conn: &mut SqliteConnection, session_id: &str, position: i64, judgment: &str, actor_id: i64) -> Result<(), sqlx::Error> {
+pub async fn record_judgment(
+    conn: &mut SqliteConnection,
+    session_id: &str,
+    position: i64,
+    judgment: &str,
+    actor_id: i64,
+) -> Result<(), sqlx::Error> {
     sqlx::query("UPDATE test_items SET judgment = ?, judged_at_ms = ? WHERE session_id = ? AND position = ? AND judgment IS NULL")
         .bind(judgment)
         .bind(crate::clock::now_ms())
@@ -177,10 +239,23 @@ pub async fn record_judgment(conn: &mut SqliteConnection, session_id: &str, posi
         .execute(&mut *conn)
         .await?;
     let after = serde_json::json!({"position": position, "judgment": judgment});
-    super::audit::record(conn, Some(actor_id), "judge", "test_item", &format!("{session_id}/{position}"), super::audit::NONE, Some(&after)).await
+    super::audit::record(
+        conn,
+        Some(actor_id),
+        "judge",
+        "test_item",
+        &format!("{session_id}/{position}"),
+        super::audit::NONE,
+        Some(&after),
+    )
+    .await
 }
 
-pub async fn end(conn: &mut SqliteConnection, session_id: &str, actor_id: i64) -> Result<bool, sqlx::Error> {
+pub async fn end(
+    conn: &mut SqliteConnection,
+    session_id: &str,
+    actor_id: i64,
+) -> Result<bool, sqlx::Error> {
     let before = get_unscoped(conn, session_id).await?;
     let n = sqlx::query("UPDATE practice_sessions SET status = 'ended', ended_at_ms = ? WHERE id = ? AND status = 'open'")
         .bind(crate::clock::now_ms())
@@ -190,7 +265,32 @@ pub async fn end(conn: &mut SqliteConnection, session_id: &str, actor_id: i64) -
         .rows_affected();
     if n == 1 {
         let after = get_unscoped(conn, session_id).await?;
-        super::audit::record(conn, Some(actor_id), "end", "practice_session", session_id, before.as_ref(), after.as_ref()).await?;
+        super::audit::record(
+            conn,
+            Some(actor_id),
+            "end",
+            "practice_session",
+            session_id,
+            before.as_ref(),
+            after.as_ref(),
+        )
+        .await?;
     }
     Ok(n == 1)
+}
+
+/// Whether a test (a session with a protocol) is open on the device.
+pub async fn device_has_open_test(pool: &SqlitePool, device_id: i64) -> Result<bool, sqlx::Error> {
+    sqlx::query_scalar("SELECT EXISTS (SELECT 1 FROM practice_sessions WHERE device_id = ? AND status = 'open' AND protocol IS NOT NULL)")
+        .bind(device_id)
+        .fetch_one(pool)
+        .await
+}
+
+/// Open sessions on a device (at most one is allowed).
+pub async fn open_on_device(conn: &mut SqliteConnection, device_id: i64) -> Result<i64, sqlx::Error> {
+    sqlx::query_scalar("SELECT COUNT(*) FROM practice_sessions WHERE device_id = ? AND status = 'open'")
+        .bind(device_id)
+        .fetch_one(conn)
+        .await
 }

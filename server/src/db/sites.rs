@@ -14,7 +14,11 @@ pub struct Site {
 }
 
 /// The site's id, creating the row (named after its code) when it is unknown.
-pub async fn ensure(conn: &mut SqliteConnection, code: &str, actor_id: Option<i64>) -> Result<i64, sqlx::Error> {
+pub async fn ensure(
+    conn: &mut SqliteConnection,
+    code: &str,
+    actor_id: Option<i64>,
+) -> Result<i64, sqlx::Error> {
     if let Some((id,)) = sqlx::query_as::<_, (i64,)>("SELECT id FROM sites WHERE code = ?")
         .bind(code)
         .fetch_optional(&mut *conn)
@@ -30,12 +34,30 @@ pub async fn ensure(conn: &mut SqliteConnection, code: &str, actor_id: Option<i6
     .bind(crate::clock::now_ms())
     .fetch_one(&mut *conn)
     .await?;
-    let after = Site { id, code: code.to_owned(), name: code.to_owned() };
-    super::audit::record(conn, actor_id, "create", "site", &id.to_string(), super::audit::NONE, Some(&after)).await?;
+    let after = Site {
+        id,
+        code: code.to_owned(),
+        name: code.to_owned(),
+    };
+    super::audit::record(
+        conn,
+        actor_id,
+        "create",
+        "site",
+        &id.to_string(),
+        super::audit::NONE,
+        Some(&after),
+    )
+    .await?;
     Ok(id)
 }
 
-pub async fn create(conn: &mut SqliteConnection, code: &str, name: &str, actor_id: i64) -> Result<Site, sqlx::Error> {
+pub async fn create(
+    conn: &mut SqliteConnection,
+    code: &str,
+    name: &str,
+    actor_id: i64,
+) -> Result<Site, sqlx::Error> {
     let site: Site = sqlx::query_as(
         "INSERT INTO sites (code, name, created_at_ms) VALUES (?, ?, ?) RETURNING id, code, name",
     )
@@ -44,19 +66,32 @@ pub async fn create(conn: &mut SqliteConnection, code: &str, name: &str, actor_i
     .bind(crate::clock::now_ms())
     .fetch_one(&mut *conn)
     .await?;
-    super::audit::record(conn, Some(actor_id), "create", "site", &site.id.to_string(), super::audit::NONE, Some(&site)).await?;
+    super::audit::record(
+        conn,
+        Some(actor_id),
+        "create",
+        "site",
+        &site.id.to_string(),
+        super::audit::NONE,
+        Some(&site),
+    )
+    .await?;
     Ok(site)
 }
 
 pub async fn list(pool: &SqlitePool, scope: &Scope, page: Page) -> Result<Vec<Site>, sqlx::Error> {
     let mut q = QueryBuilder::<Sqlite>::new("SELECT s.id, s.code, s.name FROM sites s WHERE ");
     scope.push_site_filter(&mut q, "s.id");
-    q.push(" ORDER BY s.id LIMIT ").push_bind(page.limit).push(" OFFSET ").push_bind(page.offset);
+    q.push(" ORDER BY s.id LIMIT ")
+        .push_bind(page.limit)
+        .push(" OFFSET ")
+        .push_bind(page.offset);
     q.build_query_as().fetch_all(pool).await
 }
 
 pub async fn get(pool: &SqlitePool, scope: &Scope, id: i64) -> Result<Option<Site>, sqlx::Error> {
-    let mut q = QueryBuilder::<Sqlite>::new("SELECT s.id, s.code, s.name FROM sites s WHERE s.id = ");
+    let mut q =
+        QueryBuilder::<Sqlite>::new("SELECT s.id, s.code, s.name FROM sites s WHERE s.id = ");
     q.push_bind(id).push(" AND ");
     scope.push_site_filter(&mut q, "s.id");
     q.build_query_as().fetch_optional(pool).await

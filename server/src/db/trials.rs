@@ -46,6 +46,67 @@ pub struct TrialInsert {
     pub trace: Option<(String, Vec<u8>)>,
 }
 
+/// Why a gateway's trial record cannot be stored (the ingest counts and drops it).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RecordError {
+    #[error("`started_at` is not an RFC 3339 time: {0}")]
+    StartedAt(String),
+    #[error("{0}")]
+    Key(#[from] protocol::keys::KeyError),
+    #[error("`last_tick` {last} is before `first_tick` {first}")]
+    Ticks { first: u64, last: u64 },
+}
+
+impl TrialInsert {
+    /// Maps a gateway's `protocol::TrialRecord` to a row: the summary becomes `metrics` (and
+    /// `outcome`: the clonus state, or `reflex_triggered`/`no_reflex`), the trace is stored as
+    /// `cbor+zstd`. The session and trainee come from the device's open session, if any.
+    pub fn from_record(r: &protocol::TrialRecord) -> Result<TrialInsert, RecordError> {
+        protocol::keys::DeviceKey::new(&r.site, &r.device)?;
+        let started_at_ms = crate::clock::rfc3339_to_ms(&r.started_at)
+            .ok_or_else(|| RecordError::StartedAt(r.started_at.clone()))?;
+        if r.last_tick < r.first_tick {
+            return Err(RecordError::Ticks {
+                first: r.first_tick,
+                last: r.last_tick,
+            });
+        }
+        // One tick is one millisecond.
+        let duration_ms = i64::try_from(r.last_tick - r.first_tick).unwrap_or(i64::MAX);
+        let outcome = r.summary.clonus_state.clone().or_else(|| {
+            r.summary.reflex_triggered.map(|t| {
+                if t {
+                    "reflex_triggered".to_owned()
+                } else {
+                    "no_reflex".to_owned()
+                }
+            })
+        });
+        Ok(TrialInsert {
+            id: r.trial_id,
+            site: r.site.clone(),
+            device: r.device.clone(),
+            trainer: r.trainer,
+            session_id: None,
+            trainee_id: None,
+            condition: r.condition,
+            parameter_set: r.parameter_set.clone(),
+            jitter_pct: r.jitter_pct,
+            jitter: serde_json::to_value(&r.jitter).ok(),
+            attempt: None,
+            configuration: None,
+            maneuver: r.maneuver.clone(),
+            outcome,
+            metrics: serde_json::to_value(&r.summary).ok(),
+            started_at_ms,
+            ended_at_ms: Some(started_at_ms.saturating_add(duration_ms)),
+            sample_count: r.sample_count,
+            tick_gaps: r.tick_gaps,
+            trace: Some(("cbor+zstd".to_owned(), r.trace_zstd.clone())),
+        })
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum InsertOutcome {
     Inserted,
@@ -54,10 +115,16 @@ pub enum InsertOutcome {
 }
 
 /// Stores a trial exactly once.
-pub async fn insert_idempotent(pool: &SqlitePool, t: &TrialInsert) -> Result<InsertOutcome, sqlx::Error> {
+pub async fn insert_idempotent(
+    pool: &SqlitePool,
+    t: &TrialInsert,
+) -> Result<InsertOutcome, sqlx::Error> {
     let id = t.id.to_string();
     let mut tx = super::begin_write(pool).await?;
-    let exists: Option<i64> = sqlx::query_scalar("SELECT 1 FROM trials WHERE id = ?").bind(&id).fetch_optional(&mut *tx).await?;
+    let exists: Option<i64> = sqlx::query_scalar("SELECT 1 FROM trials WHERE id = ?")
+        .bind(&id)
+        .fetch_optional(&mut *tx)
+        .await?;
     if exists.is_some() {
         return Ok(InsertOutcome::Duplicate);
     }
@@ -78,10 +145,11 @@ pub async fn insert_idempotent(pool: &SqlitePool, t: &TrialInsert) -> Result<Ins
 
     let (session_id, trainee_id) = match (t.session_id, t.trainee_id) {
         (Some(s), trainee) => {
-            let owner: Option<i64> = sqlx::query_scalar("SELECT trainee_id FROM practice_sessions WHERE id = ?")
-                .bind(s.to_string())
-                .fetch_optional(&mut *tx)
-                .await?;
+            let owner: Option<i64> =
+                sqlx::query_scalar("SELECT trainee_id FROM practice_sessions WHERE id = ?")
+                    .bind(s.to_string())
+                    .fetch_optional(&mut *tx)
+                    .await?;
             match owner {
                 Some(owner) => (Some(s.to_string()), trainee.or(Some(owner))),
                 // A session the server does not know: keep the trial, unattributed.
@@ -142,7 +210,16 @@ pub async fn insert_idempotent(pool: &SqlitePool, t: &TrialInsert) -> Result<Ins
         "parameter_set": t.parameter_set, "session_id": session_id, "trainee_id": trainee_id,
         "sample_count": t.sample_count, "tick_gaps": t.tick_gaps,
     });
-    super::audit::record(&mut tx, None, "create", "trial", &id, super::audit::NONE, Some(&summary)).await?;
+    super::audit::record(
+        &mut tx,
+        None,
+        "create",
+        "trial",
+        &id,
+        super::audit::NONE,
+        Some(&summary),
+    )
+    .await?;
     // A trial in a test fills the next unanswered item that has no trial yet.
     if let Some(s) = &session_id {
         sqlx::query(
@@ -265,9 +342,7 @@ pub struct TrialFilter {
 }
 
 fn push_select(q: &mut QueryBuilder<'_, Sqlite>, scope: &Scope) {
-    q.push(
-        "SELECT t.id, d.code AS device, s.code AS site, t.session_id, t.trainee_id, ",
-    );
+    q.push("SELECT t.id, d.code AS device, s.code AS site, t.session_id, t.trainee_id, ");
     scope.push_pseudonym_expr(q, "t.trainee_id");
     q.push(
         " AS participant, ps.mode, t.condition, t.parameter_set, t.jitter_pct, t.jitter_json, t.attempt, \
@@ -285,7 +360,12 @@ fn push_select(q: &mut QueryBuilder<'_, Sqlite>, scope: &Scope) {
 }
 
 /// The trial history the scope may see, newest first.
-pub async fn list(pool: &SqlitePool, scope: &Scope, f: &TrialFilter, page: Page) -> Result<Vec<Trial>, sqlx::Error> {
+pub async fn list(
+    pool: &SqlitePool,
+    scope: &Scope,
+    f: &TrialFilter,
+    page: Page,
+) -> Result<Vec<Trial>, sqlx::Error> {
     let mut q = QueryBuilder::<Sqlite>::new("");
     push_select(&mut q, scope);
     if let Some(ids) = &f.device_ids {
@@ -317,7 +397,8 @@ pub async fn list(pool: &SqlitePool, scope: &Scope, f: &TrialFilter, page: Page)
     if let Some(to) = f.to_ms {
         q.push(" AND t.started_at_ms < ").push_bind(to);
     }
-    q.push(" ORDER BY t.started_at_ms DESC, t.id DESC LIMIT ").push_bind(page.limit);
+    q.push(" ORDER BY t.started_at_ms DESC, t.id DESC LIMIT ")
+        .push_bind(page.limit);
     q.push(" OFFSET ").push_bind(page.offset);
     let rows: Vec<TrialRow> = q.build_query_as().fetch_all(pool).await?;
     let identifies = scope.identifies_trainees();

@@ -39,15 +39,24 @@ pub struct Profile {
 }
 
 /// Id and password hash for a login.
-pub async fn credentials(pool: &SqlitePool, email: &Email) -> Result<Option<(i64, Option<String>)>, sqlx::Error> {
+pub async fn credentials(
+    pool: &SqlitePool,
+    email: &Email,
+) -> Result<Option<(i64, Option<String>)>, sqlx::Error> {
     sqlx::query_as("SELECT id, password_hash FROM users WHERE email = ?")
         .bind(email.as_str())
         .fetch_optional(pool)
         .await
 }
 
-pub async fn get_unscoped(conn: &mut SqliteConnection, id: i64) -> Result<Option<User>, sqlx::Error> {
-    sqlx::query_as(&format!("{SELECT} u.id = ?")).bind(id).fetch_optional(conn).await
+pub async fn get_unscoped(
+    conn: &mut SqliteConnection,
+    id: i64,
+) -> Result<Option<User>, sqlx::Error> {
+    sqlx::query_as(&format!("{SELECT} u.id = ?"))
+        .bind(id)
+        .fetch_optional(conn)
+        .await
 }
 
 pub async fn get(pool: &SqlitePool, scope: &Scope, id: i64) -> Result<Option<User>, sqlx::Error> {
@@ -57,13 +66,21 @@ pub async fn get(pool: &SqlitePool, scope: &Scope, id: i64) -> Result<Option<Use
     q.build_query_as().fetch_optional(pool).await
 }
 
-pub async fn list(pool: &SqlitePool, scope: &Scope, role: Option<Role>, page: Page) -> Result<Vec<User>, sqlx::Error> {
+pub async fn list(
+    pool: &SqlitePool,
+    scope: &Scope,
+    role: Option<Role>,
+    page: Page,
+) -> Result<Vec<User>, sqlx::Error> {
     let mut q = QueryBuilder::<Sqlite>::new(SELECT);
     scope.push_user_filter(&mut q, "u.id", "u.site_id");
     if let Some(role) = role {
         q.push(" AND u.role = ").push_bind(role.as_str());
     }
-    q.push(" ORDER BY u.id LIMIT ").push_bind(page.limit).push(" OFFSET ").push_bind(page.offset);
+    q.push(" ORDER BY u.id LIMIT ")
+        .push_bind(page.limit)
+        .push(" OFFSET ")
+        .push_bind(page.offset);
     q.build_query_as().fetch_all(pool).await
 }
 
@@ -100,14 +117,33 @@ pub async fn create(
     .bind(crate::clock::now_ms())
     .fetch_one(&mut *conn)
     .await?;
-    let user = get_unscoped(conn, id).await?.ok_or(sqlx::Error::RowNotFound)?;
-    super::audit::record(conn, invited_by, "create", "user", &id.to_string(), super::audit::NONE, Some(&user)).await?;
+    let user = get_unscoped(conn, id)
+        .await?
+        .ok_or(sqlx::Error::RowNotFound)?;
+    super::audit::record(
+        conn,
+        invited_by,
+        "create",
+        "user",
+        &id.to_string(),
+        super::audit::NONE,
+        Some(&user),
+    )
+    .await?;
     Ok(user)
 }
 
 /// Replaces the research profile of `id`.
-pub async fn update_profile(conn: &mut SqliteConnection, id: i64, name: Option<&str>, profile: &Profile, actor_id: i64) -> Result<User, sqlx::Error> {
-    let before = get_unscoped(conn, id).await?.ok_or(sqlx::Error::RowNotFound)?;
+pub async fn update_profile(
+    conn: &mut SqliteConnection,
+    id: i64,
+    name: Option<&str>,
+    profile: &Profile,
+    actor_id: i64,
+) -> Result<User, sqlx::Error> {
+    let before = get_unscoped(conn, id)
+        .await?
+        .ok_or(sqlx::Error::RowNotFound)?;
     sqlx::query(
         "UPDATE users SET name = COALESCE(?, name), job_title = ?, degree = ?, experience_years = ?, \
          assessments_per_month = ? WHERE id = ?",
@@ -120,13 +156,29 @@ pub async fn update_profile(conn: &mut SqliteConnection, id: i64, name: Option<&
     .bind(id)
     .execute(&mut *conn)
     .await?;
-    let after = get_unscoped(conn, id).await?.ok_or(sqlx::Error::RowNotFound)?;
-    super::audit::record(conn, Some(actor_id), "update", "user", &id.to_string(), Some(&before), Some(&after)).await?;
+    let after = get_unscoped(conn, id)
+        .await?
+        .ok_or(sqlx::Error::RowNotFound)?;
+    super::audit::record(
+        conn,
+        Some(actor_id),
+        "update",
+        "user",
+        &id.to_string(),
+        Some(&before),
+        Some(&after),
+    )
+    .await?;
     Ok(after)
 }
 
 /// Accepts an invitation: sets the password of the user holding this unexpired token.
-pub async fn accept_invitation(conn: &mut SqliteConnection, token_digest: &str, password_hash: &str, now_ms: i64) -> Result<Option<User>, sqlx::Error> {
+pub async fn accept_invitation(
+    conn: &mut SqliteConnection,
+    token_digest: &str,
+    password_hash: &str,
+    now_ms: i64,
+) -> Result<Option<User>, sqlx::Error> {
     let id: Option<i64> = sqlx::query_scalar(
         "UPDATE users SET password_hash = ?, invite_token_hash = NULL, invite_expires_at_ms = NULL \
          WHERE invite_token_hash = ? AND invite_expires_at_ms > ? AND password_hash IS NULL RETURNING id",
@@ -138,6 +190,38 @@ pub async fn accept_invitation(conn: &mut SqliteConnection, token_digest: &str, 
     .await?;
     let Some(id) = id else { return Ok(None) };
     let user = get_unscoped(conn, id).await?;
-    super::audit::record(conn, Some(id), "accept_invitation", "user", &id.to_string(), super::audit::NONE, user.as_ref()).await?;
+    super::audit::record(
+        conn,
+        Some(id),
+        "accept_invitation",
+        "user",
+        &id.to_string(),
+        super::audit::NONE,
+        user.as_ref(),
+    )
+    .await?;
     Ok(user)
+}
+
+/// Whether the scope may see `user_id`'s records as a trainee (policy's own-records rule).
+pub async fn trainee_visible(
+    pool: &SqlitePool,
+    scope: &Scope,
+    user_id: i64,
+) -> Result<bool, sqlx::Error> {
+    let mut q = QueryBuilder::<Sqlite>::new("SELECT EXISTS (SELECT 1 FROM users u WHERE u.id = ");
+    q.push_bind(user_id).push(" AND ");
+    scope.push_own_records_filter(&mut q, "u.id");
+    q.push(")");
+    q.build_query_scalar().fetch_one(pool).await
+}
+
+/// The site of a user, unscoped (for authorization decisions, never shown).
+pub async fn site_of(pool: &SqlitePool, user_id: i64) -> Result<Option<i64>, sqlx::Error> {
+    sqlx::query_scalar("SELECT site_id FROM users WHERE id = ?").bind(user_id).fetch_optional(pool).await
+}
+
+/// The role of a user, unscoped (for authorization decisions, never shown).
+pub async fn role_of(pool: &SqlitePool, user_id: i64) -> Result<Option<String>, sqlx::Error> {
+    sqlx::query_scalar("SELECT role FROM users WHERE id = ?").bind(user_id).fetch_optional(pool).await
 }

@@ -6,15 +6,24 @@ use reqwest::StatusCode;
 async fn devices_are_listed_for_the_actors_site_only_and_admins_see_all() {
     let app = spawn_app().await;
     let now = server::clock::now_ms();
-    server::db::devices::upsert(&app.db, "demo", "arm-1", TrainerKind::Arm, now).await.unwrap();
-    server::db::devices::upsert(&app.db, "demo", "ankle-1", TrainerKind::Ankle, now).await.unwrap();
-    server::db::devices::upsert(&app.db, "other", "arm-9", TrainerKind::Arm, now).await.unwrap();
+    server::db::devices::upsert(&app.db, "demo", "arm-1", TrainerKind::Arm, now)
+        .await
+        .unwrap();
+    server::db::devices::upsert(&app.db, "demo", "ankle-1", TrainerKind::Ankle, now)
+        .await
+        .unwrap();
+    server::db::devices::upsert(&app.db, "other", "arm-9", TrainerKind::Arm, now)
+        .await
+        .unwrap();
 
     let student = app.login_demo(STUDENT).await;
     let r = student.get("/api/v1/devices").await;
     assert_eq!(r.status(), 200);
     let list: Vec<protocol::DeviceInfo> = r.json().await.unwrap();
-    let ids: Vec<_> = list.iter().map(|d| (d.site.as_str(), d.id.as_str())).collect();
+    let ids: Vec<_> = list
+        .iter()
+        .map(|d| (d.site.as_str(), d.id.as_str()))
+        .collect();
     assert_eq!(ids, [("demo", "ankle-1"), ("demo", "arm-1")]);
     assert!(list.iter().all(|d| !d.online), "nothing is alive");
     assert!(list.iter().all(|d| d.last_seen_at.is_some()));
@@ -28,7 +37,11 @@ async fn devices_are_listed_for_the_actors_site_only_and_admins_see_all() {
 #[tokio::test]
 async fn devices_need_a_login() {
     let app = spawn_app().await;
-    let (code, _) = error_of(app.anonymous().get("/api/v1/devices").await, StatusCode::UNAUTHORIZED).await;
+    let (code, _) = error_of(
+        app.anonymous().get("/api/v1/devices").await,
+        StatusCode::UNAUTHORIZED,
+    )
+    .await;
     assert_eq!(code, "unauthenticated");
 }
 
@@ -36,10 +49,22 @@ async fn devices_need_a_login() {
 async fn device_pages_are_bounded() {
     let app = spawn_app().await;
     let s = app.login_demo(STUDENT).await;
-    let (_, field) = error_of(s.get("/api/v1/devices?limit=0").await, StatusCode::UNPROCESSABLE_ENTITY).await;
+    let (_, field) = error_of(
+        s.get("/api/v1/devices?limit=0").await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
     assert_eq!(field.as_deref(), Some("limit"));
-    let (_, field) = error_of(s.get("/api/v1/devices?limit=abc").await, StatusCode::UNPROCESSABLE_ENTITY).await;
+    let (_, field) = error_of(
+        s.get("/api/v1/devices?limit=abc").await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
     assert_eq!(field.as_deref(), Some("limit"));
-    let (_, field) = error_of(s.get("/api/v1/devices?colour=red").await, StatusCode::UNPROCESSABLE_ENTITY).await;
+    let (_, field) = error_of(
+        s.get("/api/v1/devices?colour=red").await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
     assert_eq!(field.as_deref(), Some("colour"));
 }

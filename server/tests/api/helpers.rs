@@ -13,7 +13,7 @@ pub struct TestApp {
     pub base: String,
     pub db: SqlitePool,
     pub link: Arc<RecordingLink>,
-    pub dir: TempDir,
+    pub _dir: TempDir,
     pub stop: Arc<tokio::sync::Notify>,
     pub presence: server::ingest::Presence,
 }
@@ -56,18 +56,31 @@ pub async fn spawn_app_with(tweak: impl FnOnce(&mut Settings)) -> TestApp {
     write_web_bundle(&settings.web_dir);
     tweak(&mut settings);
     let link = Arc::new(RecordingLink::default());
-    let app = Application::build_with_link(settings, Some(link.clone())).await.expect("the app builds");
+    let app = Application::build_with_link(settings, Some(link.clone()))
+        .await
+        .expect("the app builds");
     let base = format!("http://127.0.0.1:{}", app.port());
     let db = app.state().db.clone();
     let presence = app.state().presence.clone();
     let stop = app.stop_handle();
     tokio::spawn(app.run_until_stopped());
-    TestApp { base, db, link, dir, stop, presence }
+    TestApp {
+        base,
+        db,
+        link,
+        _dir: dir,
+        stop,
+        presence,
+    }
 }
 
 fn write_web_bundle(dir: &std::path::Path) {
     std::fs::create_dir_all(dir).unwrap();
-    std::fs::write(dir.join("index.html"), "<!doctype html><title>nmt</title><p>index</p>").unwrap();
+    std::fs::write(
+        dir.join("index.html"),
+        "<!doctype html><title>nmt</title><p>index</p>",
+    )
+    .unwrap();
     std::fs::write(dir.join("app.js"), "console.log('plain');").unwrap();
     // A precompressed sibling whose content differs, so tests can tell which one was served.
     let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
@@ -77,13 +90,23 @@ fn write_web_bundle(dir: &std::path::Path) {
 
 impl TestApp {
     pub fn anonymous(&self) -> Session {
-        Session { client: client(), base: self.base.clone(), csrf: None, me: Value::Null }
+        Session {
+            client: client(),
+            base: self.base.clone(),
+            csrf: None,
+            me: Value::Null,
+        }
     }
 
     /// Logs in and panics unless it worked.
     pub async fn login(&self, email: &str, password: &str) -> Session {
         let mut s = self.anonymous();
-        let r = s.post("/api/v1/auth/login", &serde_json::json!({"email": email, "password": password})).await;
+        let r = s
+            .post(
+                "/api/v1/auth/login",
+                &serde_json::json!({"email": email, "password": password}),
+            )
+            .await;
         assert_eq!(r.status(), StatusCode::OK, "login of {email}");
         let me: Value = r.json().await.unwrap();
         s.csrf = me["csrf_token"].as_str().map(str::to_owned);
@@ -118,7 +141,12 @@ impl Session {
         self.send(reqwest::Method::POST, path, Some(body)).await
     }
 
-    pub async fn send(&self, method: reqwest::Method, path: &str, body: Option<&Value>) -> Response {
+    pub async fn send(
+        &self,
+        method: reqwest::Method,
+        path: &str,
+        body: Option<&Value>,
+    ) -> Response {
         let mut rb = self.client.request(method, self.url(path));
         if let Some(csrf) = &self.csrf {
             rb = rb.header("X-CSRF-Token", csrf);
@@ -131,7 +159,11 @@ impl Session {
 
     /// Sends a raw body with a content type.
     pub async fn post_raw(&self, path: &str, content_type: &str, body: Vec<u8>) -> Response {
-        let mut rb = self.client.post(self.url(path)).header("content-type", content_type).body(body);
+        let mut rb = self
+            .client
+            .post(self.url(path))
+            .header("content-type", content_type)
+            .body(body);
         if let Some(csrf) = &self.csrf {
             rb = rb.header("X-CSRF-Token", csrf);
         }
@@ -149,5 +181,8 @@ pub async fn error_of(r: Response, status: StatusCode) -> (String, Option<String
     let v: Value = r.json().await.expect("an error body is JSON");
     let e = &v["error"];
     assert!(e["message"].is_string(), "error has a message: {v}");
-    (e["code"].as_str().unwrap().to_owned(), e["field"].as_str().map(str::to_owned))
+    (
+        e["code"].as_str().unwrap().to_owned(),
+        e["field"].as_str().map(str::to_owned),
+    )
 }

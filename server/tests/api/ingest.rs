@@ -7,20 +7,30 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
 }
 
 async fn gateway_session(port: u16) -> zenoh::Session {
     let mut c = zenoh::Config::default();
     c.insert_json5("mode", "\"peer\"").unwrap();
-    c.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    c.insert_json5("scouting/multicast/enabled", "false")
+        .unwrap();
     c.insert_json5("listen/endpoints", "[]").unwrap();
-    c.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]")).unwrap();
+    c.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
+        .unwrap();
     zenoh::open(c).await.unwrap()
 }
 
 /// Serves `state` for `dk` with `payload` until the session closes.
-async fn serve_state(session: &zenoh::Session, dk: &DeviceKey, payload: Vec<u8>) -> zenoh::query::Queryable<()> {
+async fn serve_state(
+    session: &zenoh::Session,
+    dk: &DeviceKey,
+    payload: Vec<u8>,
+) -> zenoh::query::Queryable<()> {
     let key = dk.key(leaf::STATE);
     session
         .declare_queryable(key.clone())
@@ -65,7 +75,7 @@ async fn devices(s: &Session) -> Vec<protocol::DeviceInfo> {
     s.get("/api/v1/devices").await.json().await.unwrap()
 }
 
-#[tokio::test]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn devices_come_online_and_go_offline_with_their_liveliness() {
     let port = free_port();
     let app = spawn_app_with(|s| {
@@ -78,32 +88,58 @@ async fn devices_come_online_and_go_offline_with_their_liveliness() {
     let gw = gateway_session(port).await;
     let arm = DeviceKey::new("demo", "arm-7").unwrap();
     let _q = serve_state(&gw, &arm, state(&arm, TrainerKind::Arm)).await;
-    let token = gw.liveliness().declare_token(arm.key(leaf::ALIVE)).await.unwrap();
+    let token = gw
+        .liveliness()
+        .declare_token(arm.key(leaf::ALIVE))
+        .await
+        .unwrap();
 
-    wait_for("arm-7 online", async || devices(&student).await.iter().any(|d| d.id == "arm-7" && d.online)).await;
-    let d = devices(&student).await.into_iter().find(|d| d.id == "arm-7").unwrap();
+    wait_for("arm-7 online", async || {
+        devices(&student)
+            .await
+            .iter()
+            .any(|d| d.id == "arm-7" && d.online)
+    })
+    .await;
+    let d = devices(&student)
+        .await
+        .into_iter()
+        .find(|d| d.id == "arm-7")
+        .unwrap();
     assert_eq!(d.trainer, TrainerKind::Arm);
     assert_eq!(d.site, "demo");
 
     token.undeclare().await.unwrap();
-    wait_for("arm-7 offline", async || devices(&student).await.iter().any(|d| d.id == "arm-7" && !d.online)).await;
+    wait_for("arm-7 offline", async || {
+        devices(&student)
+            .await
+            .iter()
+            .any(|d| d.id == "arm-7" && !d.online)
+    })
+    .await;
     gw.close().await.unwrap();
 }
 
-#[tokio::test]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn gateways_up_before_the_server_are_seen_and_unknown_sites_created() {
     let port = free_port();
     // The gateway listens; the server connects to it and must catch its existing token.
     let gw = {
         let mut c = zenoh::Config::default();
         c.insert_json5("mode", "\"peer\"").unwrap();
-        c.insert_json5("scouting/multicast/enabled", "false").unwrap();
-        c.insert_json5("listen/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]")).unwrap();
+        c.insert_json5("scouting/multicast/enabled", "false")
+            .unwrap();
+        c.insert_json5("listen/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
+            .unwrap();
         zenoh::open(c).await.unwrap()
     };
     let ankle = DeviceKey::new("clinic-b", "ankle-3").unwrap();
     let _q = serve_state(&gw, &ankle, state(&ankle, TrainerKind::Ankle)).await;
-    let _token = gw.liveliness().declare_token(ankle.key(leaf::ALIVE)).await.unwrap();
+    let _token = gw
+        .liveliness()
+        .declare_token(ankle.key(leaf::ALIVE))
+        .await
+        .unwrap();
 
     let server_port = free_port();
     let app = spawn_app_with(|s| {
@@ -114,10 +150,16 @@ async fn gateways_up_before_the_server_are_seen_and_unknown_sites_created() {
     .await;
     let admin = app.login_demo(ADMIN).await;
     wait_for("ankle-3 online", async || {
-        devices(&admin).await.iter().any(|d| d.id == "ankle-3" && d.site == "clinic-b" && d.online)
+        devices(&admin)
+            .await
+            .iter()
+            .any(|d| d.id == "ankle-3" && d.site == "clinic-b" && d.online)
     })
     .await;
-    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM sites WHERE code = 'clinic-b'").fetch_one(&app.db).await.unwrap();
+    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM sites WHERE code = 'clinic-b'")
+        .fetch_one(&app.db)
+        .await
+        .unwrap();
     assert_eq!(n, 1);
     // A student of another site does not see it.
     let student = app.login_demo(STUDENT).await;
@@ -125,7 +167,7 @@ async fn gateways_up_before_the_server_are_seen_and_unknown_sites_created() {
     gw.close().await.unwrap();
 }
 
-#[tokio::test]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn malformed_state_payloads_are_counted_not_fatal() {
     let port = free_port();
     let app = spawn_app_with(|s| {
@@ -137,20 +179,38 @@ async fn malformed_state_payloads_are_counted_not_fatal() {
     let gw = gateway_session(port).await;
     let bad = DeviceKey::new("demo", "bad-1").unwrap();
     let _q = serve_state(&gw, &bad, vec![0xff, 0x00, 0x13]).await;
-    let _t = gw.liveliness().declare_token(bad.key(leaf::ALIVE)).await.unwrap();
+    let _t = gw
+        .liveliness()
+        .declare_token(bad.key(leaf::ALIVE))
+        .await
+        .unwrap();
     let wrong = DeviceKey::new("demo", "liar-1").unwrap();
     // Claims to be another device.
-    let _q2 = serve_state(&gw, &wrong, state(&DeviceKey::new("demo", "arm-1").unwrap(), TrainerKind::Arm)).await;
-    let _t2 = gw.liveliness().declare_token(wrong.key(leaf::ALIVE)).await.unwrap();
+    let _q2 = serve_state(
+        &gw,
+        &wrong,
+        state(&DeviceKey::new("demo", "arm-1").unwrap(), TrainerKind::Arm),
+    )
+    .await;
+    let _t2 = gw
+        .liveliness()
+        .declare_token(wrong.key(leaf::ALIVE))
+        .await
+        .unwrap();
 
     let counters = app.presence.counters.clone();
     wait_for("malformed counted", async || {
-        counters.malformed.load(Ordering::Relaxed) >= 1 && counters.mismatched_state.load(Ordering::Relaxed) >= 1
+        counters.malformed.load(Ordering::Relaxed) >= 1
+            && counters.mismatched_state.load(Ordering::Relaxed) >= 1
     })
     .await;
     // The server still answers, and neither device was stored.
     let admin = app.login_demo(ADMIN).await;
     let list = devices(&admin).await;
-    assert!(list.iter().all(|d| d.id != "bad-1" && d.id != "liar-1" && d.id != "arm-1"), "{list:?}");
+    assert!(
+        list.iter()
+            .all(|d| d.id != "bad-1" && d.id != "liar-1" && d.id != "arm-1"),
+        "{list:?}"
+    );
     gw.close().await.unwrap();
 }

@@ -1,9 +1,14 @@
 //! API integration tests: each test spawns the server on port 0 with a fresh SQLite file.
 
 mod auth;
+mod authz;
+mod bad_input;
 mod devices;
 mod errors;
+mod fixture;
 mod health;
 mod helpers;
 mod ingest;
+mod testrun;
+mod trials;
 mod web;

@@ -22,7 +22,12 @@ async fn precompressed_files_are_served_when_accepted() {
     assert_eq!(r.status(), 200);
     assert!(r.headers().get("content-encoding").is_none());
     assert_eq!(r.text().await.unwrap(), "console.log('plain');");
-    let r = plain.get(&url).header("accept-encoding", "gzip").send().await.unwrap();
+    let r = plain
+        .get(&url)
+        .header("accept-encoding", "gzip")
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.headers().get("content-encoding").unwrap(), "gzip");
     let bytes = r.bytes().await.unwrap();
     let mut out = String::new();

@@ -11,6 +11,39 @@ pub const LOGIN_PATH: &str = "/api/v1/auth/login";
 pub const LOGOUT_PATH: &str = "/api/v1/auth/logout";
 pub const ME_PATH: &str = "/api/v1/auth/me";
 pub const DEVICES_PATH: &str = "/api/v1/devices";
+pub const SESSIONS_PATH: &str = "/api/v1/sessions";
+pub const TRIALS_PATH: &str = "/api/v1/trials";
+
+/// `POST /api/v1/devices/{site}/{device}/commands` takes a `protocol::Command` and answers
+/// with a [`CommandAck`]. Device codes are unique per site only, hence the site.
+pub fn device_commands_path(site: &str, device: &str) -> String {
+    format!(
+        "/api/v1/devices/{}/{}/commands",
+        crate::api::encode_component(site),
+        crate::api::encode_component(device)
+    )
+}
+
+/// The live WebSocket of a device (`protocol::LiveMessage` JSON text messages), addressed
+/// like its commands.
+pub fn device_live_path(site: &str, device: &str) -> String {
+    format!(
+        "/api/v1/devices/{}/{}/live",
+        crate::api::encode_component(site),
+        crate::api::encode_component(device)
+    )
+}
+
+/// The server's answer to a command: the device's acknowledgement (`protocol::CommandReply`
+/// without its schema version). A refusal normally arrives as an error status instead.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct CommandAck {
+    pub ok: bool,
+    #[serde(default)]
+    pub trial_id: Option<String>,
+    #[serde(default)]
+    pub reason: Option<String>,
+}
 
 /// `{"error": {"code", "message", "field"}}`, the server's error body for every 4xx/5xx.
 #[derive(Debug, Clone, Deserialize)]
@@ -105,6 +138,295 @@ pub fn value_label(v: &serde_json::Value) -> String {
         serde_json::Value::Null => String::new(),
         other => other.to_string(),
     }
+}
+
+/// `POST /api/v1/sessions`: a practice session, or a blind / classification test.
+#[derive(Debug, Clone, Serialize)]
+pub struct CreateSession {
+    /// The trainee; the server takes the logged-in user when absent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub trainee_id: Option<i64>,
+    /// Device code at the trainee's site.
+    pub device: String,
+    /// `practice`, `blind`, `disclosed` or `classification`.
+    pub mode: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub configuration: Option<String>,
+    /// `arm-classification`, `dtr-blind` or `clonus-induction`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub protocol: Option<String>,
+}
+
+/// A session as `GET/POST /api/v1/sessions…` return it (the fields the pages read).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct SessionView {
+    pub id: String,
+    pub trainee_id: i64,
+    #[serde(default)]
+    pub device: Option<String>,
+    pub mode: String,
+    #[serde(default)]
+    pub protocol: Option<String>,
+    /// `open` or `ended`.
+    pub status: String,
+    #[serde(default)]
+    pub started_at: Option<String>,
+    #[serde(default)]
+    pub items: Vec<ItemView>,
+    /// The score, once a blind or classification test has ended.
+    #[serde(default)]
+    pub results: Option<serde_json::Value>,
+}
+
+impl SessionView {
+    pub fn is_open(&self) -> bool {
+        self.status == "open"
+    }
+}
+
+/// One item of a test; `condition` is null while it is hidden from the reader.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct ItemView {
+    pub position: i64,
+    pub presented: bool,
+    #[serde(default)]
+    pub trial_id: Option<String>,
+    #[serde(default)]
+    pub judgment: Option<String>,
+    #[serde(default)]
+    pub condition: Option<String>,
+    #[serde(default)]
+    pub correct: Option<bool>,
+    #[serde(default)]
+    pub outcome: Option<String>,
+}
+
+/// `POST /api/v1/sessions/{id}/next`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct Presented {
+    pub position: i64,
+    #[serde(default)]
+    pub total: Option<i64>,
+    pub trial_id: String,
+}
+
+/// `POST /api/v1/sessions/{id}/judgments`.
+#[derive(Debug, Clone, Serialize)]
+pub struct JudgmentRequest {
+    pub position: i64,
+    pub judgment: protocol::ConditionId,
+}
+
+/// A stored trial as `GET /api/v1/trials` and `GET /api/v1/trials/{id}` return it.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct TrialView {
+    pub id: String,
+    pub device: String,
+    pub site: String,
+    #[serde(default)]
+    pub session_id: Option<String>,
+    #[serde(default)]
+    pub trainee_id: Option<i64>,
+    #[serde(default)]
+    pub mode: Option<String>,
+    /// Null while the condition is withheld from this reader (blind tests).
+    #[serde(default)]
+    pub condition: Option<String>,
+    #[serde(default)]
+    pub parameter_set: Option<String>,
+    #[serde(default)]
+    pub maneuver: Option<String>,
+    #[serde(default)]
+    pub outcome: Option<String>,
+    /// The gateway's `protocol::TrialSummary`, as stored.
+    #[serde(default)]
+    pub metrics: Option<serde_json::Value>,
+    #[serde(default)]
+    pub judgment: Option<String>,
+    pub started_at: String,
+    #[serde(default)]
+    pub ended_at: Option<String>,
+    #[serde(default)]
+    pub sample_count: i64,
+    #[serde(default)]
+    pub tick_gaps: i64,
+    #[serde(default)]
+    pub hidden: bool,
+}
+
+impl TrialView {
+    /// The trial's summary with its technique feedback, when the server has it.
+    pub fn summary(&self) -> Option<protocol::TrialSummary> {
+        self.metrics
+            .as_ref()
+            .and_then(|m| serde_json::from_value(m.clone()).ok())
+    }
+
+    /// The condition as people read it, or why it is not shown.
+    pub fn condition_label(&self) -> String {
+        match self.condition.as_deref() {
+            Some(c) => c
+                .parse::<protocol::ConditionId>()
+                .map(|c| c.label())
+                .unwrap_or_else(|_| c.to_string()),
+            None if self.hidden => "hidden until the test ends".into(),
+            None => "unknown".into(),
+        }
+    }
+}
+
+pub const INSTRUMENTS_PATH: &str = "/api/v1/instruments";
+pub const RESPONSES_PATH: &str = "/api/v1/responses";
+pub const CURRICULUM_PATH: &str = "/api/v1/curriculum";
+pub const PROGRESS_PATH: &str = "/api/v1/curriculum/progress";
+pub const USERS_PATH: &str = "/api/v1/users";
+pub const PARAMETER_SETS_PATH: &str = "/api/v1/parameter-sets";
+pub const COHORTS_PATH: &str = "/api/v1/cohorts";
+pub const STUDIES_PATH: &str = "/api/v1/studies";
+
+/// A questionnaire as `GET /api/v1/instruments` lists it.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct InstrumentRow {
+    pub id: i64,
+    pub code: String,
+    pub version: i64,
+    pub title: String,
+    #[serde(default)]
+    pub description: Option<String>,
+    pub scale_min: i64,
+    pub scale_max: i64,
+}
+
+/// `GET /api/v1/instruments/{id}`: the questionnaire with its items and scale labels.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct Instrument {
+    #[serde(flatten)]
+    pub instrument: InstrumentRow,
+    pub items: Vec<InstrumentItem>,
+    #[serde(default)]
+    pub scale_labels: Vec<ScaleLabel>,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct InstrumentItem {
+    pub id: i64,
+    pub position: i64,
+    pub code: String,
+    pub prompt: String,
+    #[serde(default)]
+    pub item_group: Option<String>,
+    pub required: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct ScaleLabel {
+    pub value: i64,
+    pub label: String,
+}
+
+/// `POST /api/v1/responses`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SubmitResponse {
+    /// Made once per filled-in form, so a retried submission is recognised as one.
+    pub submission_id: String,
+    pub instrument_id: i64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub session_id: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub configuration: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub parameter_set: Option<String>,
+    pub answers: Vec<Answer>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Answer {
+    /// The item's code.
+    pub item: String,
+    pub score: i64,
+}
+
+/// A stored response (`POST`/`GET /api/v1/responses`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct ResponseView {
+    pub id: i64,
+    pub instrument_id: i64,
+    pub submitted_at: String,
+    #[serde(default)]
+    pub answers: Vec<Answer>,
+}
+
+/// `GET /api/v1/instruments/{id}/summary`: per item, over the responses the reader may see.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct ItemSummary {
+    pub item: String,
+    pub n: i64,
+    #[serde(default)]
+    pub mean: Option<f64>,
+    #[serde(default)]
+    pub sd: Option<f64>,
+    #[serde(default)]
+    pub se: Option<f64>,
+}
+
+/// `GET /api/v1/curriculum`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct Curriculum {
+    pub modules: Vec<Module>,
+    pub criteria: Vec<Criterion>,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct Module {
+    pub id: i64,
+    pub code: String,
+    pub title: String,
+    pub trainer: String,
+    pub position: i64,
+    pub description: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct Criterion {
+    pub id: i64,
+    pub module_id: i64,
+    pub code: String,
+    pub description: String,
+    pub metric: String,
+    #[serde(default)]
+    pub protocol: Option<String>,
+    pub threshold: f64,
+}
+
+/// `GET /api/v1/curriculum/progress`: one row per mastery criterion.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct Progress {
+    pub criterion_id: i64,
+    pub module: String,
+    pub criterion: String,
+    pub value: f64,
+    pub threshold: f64,
+    pub met: bool,
+}
+
+/// A user as `GET /api/v1/users` lists them.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct UserView {
+    pub id: i64,
+    pub email: String,
+    pub name: String,
+    pub role: Role,
+    pub site: String,
+}
+
+/// `GET /api/v1/parameter-sets`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct ParameterSetView {
+    pub id: i64,
+    pub label: String,
+    pub trainer: protocol::TrainerKind,
+    #[serde(default)]
+    pub description: Option<String>,
 }
 
 #[cfg(test)]

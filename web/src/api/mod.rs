@@ -39,6 +39,16 @@ impl ApiError {
         }
     }
 
+    /// A refusal made here, before any request: in the server's words and format.
+    pub fn local(code: &str, message: impl Into<String>, field: Option<&str>) -> Self {
+        ApiError {
+            status: 0,
+            code: code.into(),
+            message: message.into(),
+            field: field.map(Into::into),
+        }
+    }
+
     fn bad_response(status: u16, cause: impl fmt::Display) -> Self {
         ApiError {
             status,
@@ -125,32 +135,41 @@ fn unauthorized() {
     }
 }
 
-pub async fn get<T: DeserializeOwned>(path: &str) -> Result<T, ApiError> {
-    send(Method::GET, path, None::<&()>).await
+// Paths are taken as `impl AsRef<str>` so that a `String` built in a resource's fetcher
+// moves into the request's future instead of being borrowed from the closure.
+
+pub async fn get<T: DeserializeOwned>(path: impl AsRef<str>) -> Result<T, ApiError> {
+    send(Method::GET, path.as_ref(), None::<&()>).await
 }
 
-pub async fn post<B: Serialize, T: DeserializeOwned>(path: &str, body: &B) -> Result<T, ApiError> {
-    send(Method::POST, path, Some(body)).await
+pub async fn post<B: Serialize, T: DeserializeOwned>(
+    path: impl AsRef<str>,
+    body: &B,
+) -> Result<T, ApiError> {
+    send(Method::POST, path.as_ref(), Some(body)).await
 }
 
 /// A POST without a body (logout, end of a session, ...).
-pub async fn post_empty<T: DeserializeOwned>(path: &str) -> Result<T, ApiError> {
-    send(Method::POST, path, None::<&()>).await
+pub async fn post_empty<T: DeserializeOwned>(path: impl AsRef<str>) -> Result<T, ApiError> {
+    send(Method::POST, path.as_ref(), None::<&()>).await
 }
 
-pub async fn put<B: Serialize, T: DeserializeOwned>(path: &str, body: &B) -> Result<T, ApiError> {
-    send(Method::PUT, path, Some(body)).await
+pub async fn put<B: Serialize, T: DeserializeOwned>(
+    path: impl AsRef<str>,
+    body: &B,
+) -> Result<T, ApiError> {
+    send(Method::PUT, path.as_ref(), Some(body)).await
 }
 
 pub async fn patch<B: Serialize, T: DeserializeOwned>(
-    path: &str,
+    path: impl AsRef<str>,
     body: &B,
 ) -> Result<T, ApiError> {
-    send(Method::PATCH, path, Some(body)).await
+    send(Method::PATCH, path.as_ref(), Some(body)).await
 }
 
-pub async fn delete<T: DeserializeOwned>(path: &str) -> Result<T, ApiError> {
-    send(Method::DELETE, path, None::<&()>).await
+pub async fn delete<T: DeserializeOwned>(path: impl AsRef<str>) -> Result<T, ApiError> {
+    send(Method::DELETE, path.as_ref(), None::<&()>).await
 }
 
 async fn send<B: Serialize, T: DeserializeOwned>(
@@ -239,7 +258,13 @@ mod tests {
 
     #[test]
     fn other_bodies_still_read_in_words() {
-        check_error(502, "<html>bad gateway</html>", "http_502", "The server failed; try again.", None);
+        check_error(
+            502,
+            "<html>bad gateway</html>",
+            "http_502",
+            "The server failed; try again.",
+            None,
+        );
         check_error(404, "", "http_404", "Not found.", None);
     }
 

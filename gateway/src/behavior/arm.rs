@@ -1,0 +1,79 @@
+//! The arm trainer's conditions: healthy, lead-pipe, cogwheel, biceps and triceps spasticity,
+//! each on top of the rendered human forearm: `τuser_d = τmuscle + τdyn` (4.8).
+
+use super::cogwheel::Cogwheel;
+use super::forearm::Forearm;
+use super::lead_pipe::LeadPipe;
+use super::spasticity::{Muscle, SpPhase, Spasticity};
+use super::{ModelEvent, ModelInput, Phase, Rendered};
+use crate::params::ArmParams;
+use protocol::ConditionId;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Tone {
+    Healthy,
+    LeadPipe(LeadPipe),
+    Cogwheel(Cogwheel),
+    Spasticity(Spasticity),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmModel {
+    forearm: Forearm,
+    tone: Tone,
+}
+
+impl ArmModel {
+    /// `condition` must be an arm condition; ankle ones render as healthy.
+    pub fn new(condition: ConditionId, p: &ArmParams, dt_s: f64) -> Self {
+        let tone = match condition {
+            ConditionId::LeadPipe(s) => Tone::LeadPipe(LeadPipe::new(p.lead_pipe, s)),
+            ConditionId::Cogwheel(s) => Tone::Cogwheel(Cogwheel::new(p.cogwheel, p.lead_pipe, s)),
+            ConditionId::SpBiceps(s) => {
+                Tone::Spasticity(Spasticity::new(p.spasticity, Muscle::Biceps, s, dt_s))
+            }
+            ConditionId::SpTriceps(s) => {
+                Tone::Spasticity(Spasticity::new(p.spasticity, Muscle::Triceps, s, dt_s))
+            }
+            _ => Tone::Healthy,
+        };
+        Self {
+            forearm: Forearm::new(p.forearm),
+            tone,
+        }
+    }
+
+    pub fn step(&mut self, i: &ModelInput) -> (Rendered, Option<ModelEvent>) {
+        let mut event = None;
+        let (muscle, phase) = match &mut self.tone {
+            Tone::Healthy => (0.0, Phase::Passive),
+            Tone::LeadPipe(m) => (m.torque_nm(i.velocity_dps), Phase::Rigid),
+            Tone::Cogwheel(m) => (m.step(i.t_s, i.velocity_dps), Phase::Rigid),
+            Tone::Spasticity(m) => {
+                let (tau, onset) = m.step(i.t_s, i.angle_deg, i.velocity_dps);
+                if let Some(o) = onset {
+                    event = Some(ModelEvent::Catch {
+                        angle_deg: o.angle_deg,
+                        velocity_dps: o.stretch_velocity_dps,
+                    });
+                }
+                let phase = match m.phase() {
+                    SpPhase::PreCatch => Phase::PreCatch,
+                    SpPhase::Catch => Phase::Catch,
+                    SpPhase::PostCatch => Phase::PostCatch,
+                    SpPhase::Reset => Phase::Reset,
+                };
+                (tau, phase)
+            }
+        };
+        let dyn_nm = self.forearm.torque_nm(i.angle_deg, i.accel_dps2);
+        (
+            Rendered {
+                torque_nm: muscle + dyn_nm, // (4.8)
+                muscle_torque_nm: muscle,
+                phase,
+            },
+            event,
+        )
+    }
+}

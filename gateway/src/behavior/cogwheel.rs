@@ -1,0 +1,87 @@
+//! Cogwheel rigidity (4.2): the lead-pipe tone switched on and off by a rectified sinusoid,
+//! `τmuscle = τLR · |sin(ωt)|`, smoothed by an exponential moving average (forgetting 0.75).
+//!
+//! **[choice]** `frequency_hz` counts cogs: `|sin(π f t)|` has `f` bumps per second, so the
+//! torque is modulated at the seed's 6 Hz tremor frequency.
+
+use super::lead_pipe::LeadPipe;
+use crate::dsp::Ema;
+use crate::params::{CogwheelParams, LeadPipeParams};
+use std::f64::consts::PI;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Cogwheel {
+    lead_pipe: LeadPipe,
+    frequency_hz: f64,
+    scale: f64,
+    ema: Ema,
+}
+
+impl Cogwheel {
+    pub fn new(p: CogwheelParams, lp: LeadPipeParams, updrs: u8) -> Self {
+        let level = usize::from(updrs.clamp(1, 3) - 1);
+        Self {
+            lead_pipe: LeadPipe::new(lp, updrs),
+            frequency_hz: p.frequency_hz,
+            scale: p.scale[level],
+            ema: Ema::new(p.ema_forgetting),
+        }
+    }
+
+    /// Muscle torque (limb on hand) at time `t_s` and elbow velocity `velocity_dps`.
+    pub fn step(&mut self, t_s: f64, velocity_dps: f64) -> f64 {
+        let raw = self.scale
+            * self.lead_pipe.torque_nm(velocity_dps)
+            * (PI * self.frequency_hz * t_s).sin().abs(); // (4.2)
+        self.ema.step(raw)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The dominant frequency of a signal by a direct DFT scan between 1 and 20 Hz.
+    pub(crate) fn dominant_hz(x: &[f64], dt: f64) -> f64 {
+        let mean = x.iter().sum::<f64>() / x.len() as f64;
+        let mut best = (0.0, 0.0);
+        let mut f = 1.0;
+        while f <= 20.0 {
+            let (mut re, mut im) = (0.0, 0.0);
+            for (k, v) in x.iter().enumerate() {
+                let w = 2.0 * PI * f * k as f64 * dt;
+                re += (v - mean) * w.cos();
+                im += (v - mean) * w.sin();
+            }
+            let p = re * re + im * im;
+            if p > best.1 {
+                best = (f, p);
+            }
+            f += 0.05;
+        }
+        best.0
+    }
+
+    #[test]
+    fn torque_is_modulated_at_6_hz() {
+        let lp = LeadPipeParams {
+            velocity_threshold_dps: 66.0,
+            flexion_nm: [1.2, 2.0, 2.6],
+            extension_nm: [2.0, 2.5, 3.2],
+        };
+        let cp = CogwheelParams {
+            frequency_hz: 6.0,
+            ema_forgetting: 0.75,
+            scale: [1.0; 3],
+        };
+        let mut m = Cogwheel::new(cp, lp, 2);
+        let dt = 1e-3;
+        let trace: Vec<f64> = (0..2000).map(|k| m.step(k as f64 * dt, 120.0)).collect();
+        let f = dominant_hz(&trace, dt);
+        assert!((f - 6.0).abs() < 0.2, "modulation at {f} Hz");
+        // The EMA smooths but keeps most of the depth.
+        let max = trace[500..].iter().cloned().fold(f64::MIN, f64::max);
+        let min = trace[500..].iter().cloned().fold(f64::MAX, f64::min);
+        assert!(max > 2.0 && min < 0.5, "{min}..{max}");
+    }
+}

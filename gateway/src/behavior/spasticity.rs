@@ -1,0 +1,317 @@
+//! Spasticity (Park et al.'s model with the seed's parameters, (4.3)–(4.7), table 4.1).
+//!
+//! Phases: pre-catch `τ = bpre θ̇` (4.3); a catch at θcatch only if the mean pre-catch stretch
+//! speed reached vL (4.4); the catch `τ = τpre_end + H θ̇catch_init δ(t)` with δ = 1 for
+//! ΔT = D / θ̇pre_avg and Q afterwards (4.5); post-catch `τ = kpost(θ − θpost_init) + bpost θ̇ +
+//! τcatch_end` plus a ROM bumper beyond θROM (4.6); and, once the motion reverses, a reset
+//! `τ = τterminal e^(−βt)` (4.7).
+//!
+//! The model runs in *stretch coordinates*: for the biceps the elbow angle itself (felt on
+//! extension), for the triceps the mirrored angle `mirror_sum − θ` (felt on flexion). The
+//! returned torque is limb on hand, positive toward flexion: positive for the biceps, negative
+//! for the triceps. **[choice]** H multiplies the catch speed in rad/s (models.md), and the
+//! catch and release edges rise over `edge_ms` because a muscle cannot step its torque.
+
+use crate::params::SpasticityParams;
+
+/// Which muscle is spastic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Muscle {
+    Biceps,
+    Triceps,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum State {
+    /// Waiting for a stretch to start.
+    Rest,
+    /// Stretching, before the catch angle.
+    Pre { start_s: f64, start_deg: f64, gated_out: bool },
+    Catch { start_s: f64, duration_s: f64, pre_end_nm: f64, amplitude_nm: f64 },
+    Post { start_deg: f64, catch_end_nm: f64 },
+    Reset { start_s: f64, terminal_nm: f64 },
+}
+
+/// The spasticity phase, for the trace.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SpPhase {
+    PreCatch,
+    Catch,
+    PostCatch,
+    Reset,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Spasticity {
+    p: SpasticityParams,
+    muscle: Muscle,
+    level: usize,
+    dt_s: f64,
+    state: State,
+    /// The smoothed catch/release component (edge-limited).
+    edge_nm: f64,
+    last_nm: f64,
+}
+
+/// A catch this tick: the clinical angle and stretch speed at its onset.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CatchOnset {
+    pub angle_deg: f64,
+    pub stretch_velocity_dps: f64,
+}
+
+impl Spasticity {
+    /// `mas` is the Modified Ashworth score 1–4 (clamped).
+    pub fn new(p: SpasticityParams, muscle: Muscle, mas: u8, dt_s: f64) -> Self {
+        Self {
+            p,
+            muscle,
+            level: usize::from(mas.clamp(1, 4) - 1),
+            dt_s,
+            state: State::Rest,
+            edge_nm: 0.0,
+            last_nm: 0.0,
+        }
+    }
+
+    fn stretch(&self, elbow_deg: f64, elbow_dps: f64) -> (f64, f64) {
+        match self.muscle {
+            Muscle::Biceps => (elbow_deg, elbow_dps),
+            Muscle::Triceps => (self.p.mirror_sum_deg - elbow_deg, -elbow_dps),
+        }
+    }
+
+    pub fn phase(&self) -> SpPhase {
+        match self.state {
+            State::Rest | State::Pre { .. } => SpPhase::PreCatch,
+            State::Catch { .. } => SpPhase::Catch,
+            State::Post { .. } => SpPhase::PostCatch,
+            State::Reset { .. } => SpPhase::Reset,
+        }
+    }
+
+    /// One tick: limb-on-hand muscle torque and, on the catch's first tick, its onset.
+    pub fn step(&mut self, t_s: f64, elbow_deg: f64, elbow_dps: f64) -> (f64, Option<CatchOnset>) {
+        let p = self.p;
+        let i = self.level;
+        let (s, v) = self.stretch(elbow_deg, elbow_dps);
+        let mut onset = None;
+        let reversed = v < -p.reversal_dps;
+        // Transitions.
+        self.state = match self.state {
+            State::Rest if v > p.motion_start_dps => State::Pre {
+                start_s: t_s,
+                start_deg: s,
+                gated_out: false,
+            },
+            State::Pre { .. } | State::Catch { .. } | State::Post { .. } if reversed => {
+                State::Reset {
+                    start_s: t_s,
+                    terminal_nm: self.last_nm,
+                }
+            }
+            State::Pre {
+                start_s,
+                start_deg,
+                gated_out: false,
+            } if s >= p.catch_angle_deg[i] => {
+                let avg_dps = (s - start_deg) / (t_s - start_s).max(self.dt_s);
+                if avg_dps >= p.velocity_gate_dps {
+                    // (4.4): fast enough — catch.
+                    onset = Some(CatchOnset {
+                        angle_deg: elbow_deg,
+                        stretch_velocity_dps: v,
+                    });
+                    State::Catch {
+                        start_s: t_s,
+                        duration_s: p.d_deg[i] / avg_dps, // ΔTcatch = D / θ̇pre_avg
+                        pre_end_nm: p.pre_damping_nm_per_dps * v,
+                        amplitude_nm: p.h_nm_per_rad_s[i] * v.to_radians(),
+                    }
+                } else {
+                    // Too slow: no catch on this stretch.
+                    State::Pre {
+                        start_s,
+                        start_deg,
+                        gated_out: true,
+                    }
+                }
+            }
+            State::Catch {
+                start_s,
+                duration_s,
+                pre_end_nm,
+                amplitude_nm,
+            } if t_s - start_s >= duration_s => State::Post {
+                start_deg: s,
+                catch_end_nm: pre_end_nm + p.q[i] * amplitude_nm,
+            },
+            State::Reset { .. } if v > p.motion_start_dps => State::Pre {
+                start_s: t_s,
+                start_deg: s,
+                gated_out: false,
+            },
+            other => other,
+        };
+
+        // Torque of the (new) phase, in stretch coordinates.
+        let edge_alpha = if p.edge_ms > 0.0 {
+            self.dt_s / (p.edge_ms * 1e-3 / 3.0 + self.dt_s)
+        } else {
+            1.0
+        };
+        let mut tau = match self.state {
+            State::Rest | State::Pre { .. } => {
+                self.edge_nm = 0.0;
+                p.pre_damping_nm_per_dps * v // (4.3)
+            }
+            State::Catch {
+                pre_end_nm,
+                amplitude_nm,
+                ..
+            } => {
+                self.edge_nm += (amplitude_nm - self.edge_nm) * edge_alpha;
+                pre_end_nm + self.edge_nm // (4.5), δ = 1
+            }
+            State::Post {
+                start_deg,
+                catch_end_nm,
+            } => {
+                // (4.5) δ = Q, then (4.6); the edge smooths the release.
+                let target = catch_end_nm;
+                self.edge_nm += (target - self.edge_nm) * edge_alpha;
+                p.k_post_nm_per_deg[i] * (s - start_deg) + p.b_post_nm_per_dps * v + self.edge_nm
+            }
+            State::Reset {
+                start_s,
+                terminal_nm,
+            } => terminal_nm * (-p.beta_per_s * (t_s - start_s)).exp(), // (4.7)
+        };
+        // (4.6) software ROM bumper beyond θROM, whatever the phase.
+        let rom = p.rom_deg[i];
+        if s > rom {
+            tau += p.k_rom_nm_per_deg * (s - rom) + p.b_rom_nm_per_dps * v.max(0.0);
+        }
+        if !matches!(self.state, State::Reset { .. }) {
+            self.last_nm = tau;
+        }
+        let sign = match self.muscle {
+            Muscle::Biceps => 1.0,
+            Muscle::Triceps => -1.0,
+        };
+        (sign * tau, onset)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::{BehaviorParams, behavior_set};
+    use std::f64::consts::PI;
+
+    const DT: f64 = 1e-3;
+
+    fn params() -> SpasticityParams {
+        match behavior_set("arm-default").unwrap().behavior {
+            BehaviorParams::Arm(a) => a.spasticity,
+            BehaviorParams::Ankle(_) => unreachable!("arm set"),
+        }
+    }
+
+    /// Drives the model along a raised-cosine stretch from `from` to `to` in `secs`, then
+    /// back; returns the catch onsets and the torque trace (one entry per tick).
+    fn stretch(
+        muscle: Muscle,
+        mas: u8,
+        from: f64,
+        to: f64,
+        secs: f64,
+    ) -> (Vec<CatchOnset>, Vec<f64>) {
+        let (onsets, torque, _) = stretch_legs(muscle, mas, from, to, secs, 2.0);
+        (onsets, torque)
+    }
+
+    fn stretch_legs(
+        muscle: Muscle,
+        mas: u8,
+        from: f64,
+        to: f64,
+        secs: f64,
+        legs: f64,
+    ) -> (Vec<CatchOnset>, Vec<f64>, Vec<f64>) {
+        let mut m = Spasticity::new(params(), muscle, mas, DT);
+        let (mut onsets, mut torque, mut angle) = (vec![], vec![], vec![]);
+        let n = (legs * secs / DT) as usize;
+        for k in 0..n {
+            let t = k as f64 * DT;
+            let u = (t / secs).min(2.0);
+            let (pos, vel) = if u <= 1.0 {
+                (
+                    from + (to - from) * (1.0 - (PI * u).cos()) / 2.0,
+                    (to - from) * PI / (2.0 * secs) * (PI * u).sin(),
+                )
+            } else {
+                (
+                    to + (from - to) * (1.0 - (PI * (u - 1.0)).cos()) / 2.0,
+                    (from - to) * PI / (2.0 * secs) * (PI * (u - 1.0)).sin(),
+                )
+            };
+            let (tau, onset) = m.step(t, pos, vel);
+            torque.push(tau);
+            angle.push(pos);
+            onsets.extend(onset);
+        }
+        (onsets, torque, angle)
+    }
+
+    #[test]
+    fn catches_at_the_catch_angle_only_when_fast() {
+        let p = params();
+        for mas in 1..=4u8 {
+            let (onsets, torque) = stretch(Muscle::Biceps, mas, 45.0, 150.0, 1.0);
+            assert_eq!(onsets.len(), 1, "MAS {mas}");
+            let want = p.catch_angle_deg[usize::from(mas - 1)];
+            assert!((onsets[0].angle_deg - want).abs() <= 3.0, "MAS {mas}: {:?}", onsets[0]);
+            // The catch lifts the torque well above the pre-catch damping.
+            let peak = torque.iter().cloned().fold(f64::MIN, f64::max);
+            assert!(peak > 3.0, "MAS {mas} peak {peak}");
+            // A slow stretch (< 60 °/s on average) never catches: inside the ROM only the
+            // pre-catch damping is felt (beyond θROM the bumper pushes back).
+            let (onsets, torque, angle) = stretch_legs(Muscle::Biceps, mas, 45.0, 150.0, 4.0, 2.0);
+            assert!(onsets.is_empty(), "MAS {mas} slow");
+            let rom = p.rom_deg[usize::from(mas - 1)];
+            let peak = torque
+                .iter()
+                .zip(&angle)
+                .filter(|(_, a)| **a < rom)
+                .map(|(t, _)| *t)
+                .fold(f64::MIN, f64::max);
+            assert!(peak < 1.0, "MAS {mas} slow peak {peak}");
+        }
+    }
+
+    #[test]
+    fn triceps_catches_on_flexion_with_negative_torque() {
+        let (onsets, torque) = stretch(Muscle::Triceps, 2, 150.0, 45.0, 1.0);
+        assert_eq!(onsets.len(), 1);
+        assert!((onsets[0].angle_deg - (195.0 - 80.0)).abs() <= 3.0, "{:?}", onsets[0]);
+        let min = torque.iter().cloned().fold(f64::MAX, f64::min);
+        assert!(min < -3.0);
+        // Extension does not stretch the triceps (only the way back would).
+        let (onsets, _, _) = stretch_legs(Muscle::Triceps, 2, 45.0, 150.0, 1.0, 1.0);
+        assert!(onsets.is_empty());
+    }
+
+    #[test]
+    fn release_drops_to_q_and_reset_decays() {
+        let p = params();
+        let (_, torque) = stretch(Muscle::Biceps, 3, 45.0, 150.0, 1.0);
+        let peak = torque.iter().cloned().fold(f64::MIN, f64::max);
+        // After the catch (MAS 3: Q = 0.4, ΔT = D/θ̇avg ≈ 0.33 s) the tone is released.
+        let after = torque[850];
+        assert!(after < 0.6 * peak, "after {after} peak {peak}");
+        // Once the arm reverses, the torque decays to nothing within ~5/β.
+        let back = torque[1000 + (5.0 / p.beta_per_s / DT) as usize + 20];
+        assert!(back.abs() < 0.05, "{back}");
+    }
+}

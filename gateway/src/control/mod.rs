@@ -1,0 +1,362 @@
+//! Low-level SEA torque control (seed 2.2C, 4.2C), each piece a pure struct with a `step`:
+//! - [`TorqueEstimator`]: spring torque (2.4) and the interaction torque estimate (4.18);
+//! - [`CascadedPi`]: the velocity-sourced feedback `C_FB` — a torque loop that commands a
+//!   *change* of motor velocity on top of the measured motion, a PI velocity loop around the
+//!   motor, and the motor driver's own PI current loop (simulated in the plant);
+//! - [`Feedforward`]: the model-based `C_FF` (4.13);
+//! - [`Dob`]: the disturbance observer `C_DOB` with the nominal plant (4.15) and the low-pass
+//!   (4.16), discretised at 1 kHz;
+//! - [`SeaController`]: the four settings of the seed's ablation (table 4.4) on top of them.
+//!
+//! Torques are limb on hand (the sign convention of `behavior`), joint-side units. Motor
+//! quantities are reflected to the joint.
+
+use crate::dsp::{Biquad, FilteredDerivative};
+use crate::params::{ControlParams, PlantParams};
+use std::fmt;
+use std::str::FromStr;
+
+const G: f64 = 9.81;
+
+/// The four controller settings of the seed's ablation (table 4.4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
+pub enum ControllerKind {
+    #[serde(rename = "fb")]
+    Fb,
+    #[serde(rename = "fb-ff")]
+    FbFf,
+    #[serde(rename = "fb-ff-dob")]
+    FbFfDob,
+    #[serde(rename = "fb-ff-dob-hg")]
+    FbFfDobHg,
+}
+
+impl ControllerKind {
+    pub const ALL: [ControllerKind; 4] = [
+        ControllerKind::Fb,
+        ControllerKind::FbFf,
+        ControllerKind::FbFfDob,
+        ControllerKind::FbFfDobHg,
+    ];
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ControllerKind::Fb => "fb",
+            ControllerKind::FbFf => "fb-ff",
+            ControllerKind::FbFfDob => "fb-ff-dob",
+            ControllerKind::FbFfDobHg => "fb-ff-dob-hg",
+        }
+    }
+    pub fn feedforward(self) -> bool {
+        self != ControllerKind::Fb
+    }
+    pub fn dob(self) -> bool {
+        matches!(self, ControllerKind::FbFfDob | ControllerKind::FbFfDobHg)
+    }
+}
+
+impl fmt::Display for ControllerKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown controller `{0}` (expected fb, fb-ff, fb-ff-dob or fb-ff-dob-hg)")]
+pub struct UnknownController(pub String);
+
+impl FromStr for ControllerKind {
+    type Err = UnknownController;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        ControllerKind::ALL
+            .into_iter()
+            .find(|c| c.as_str() == s)
+            .ok_or_else(|| UnknownController(s.to_string()))
+    }
+}
+
+/// The estimator's view of the trainer this tick.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Estimate {
+    pub q_rad: f64,
+    pub qd_rad_s: f64,
+    pub qdd_rad_s2: f64,
+    pub motor_rad_s: f64,
+    /// (2.4): spring torque on the limb, from the measured deflection.
+    pub spring_torque_nm: f64,
+    /// (4.18): interaction torque, limb on hand.
+    pub interaction_torque_nm: f64,
+}
+
+/// Velocities, accelerations and the interaction torque from the raw encoders.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TorqueEstimator {
+    ks: f64,
+    gravity_sign: f64,
+    link_inertia: f64,
+    link_mass: f64,
+    link_com: f64,
+    link_vel: FilteredDerivative,
+    link_acc: FilteredDerivative,
+    motor_vel: FilteredDerivative,
+}
+
+impl TorqueEstimator {
+    pub fn new(c: &ControlParams, plant: &PlantParams, dt_s: f64) -> Self {
+        Self {
+            ks: plant.spring_stiffness_nm_per_rad,
+            gravity_sign: plant.gravity_sign,
+            link_inertia: c.nominal_link_inertia_kgm2,
+            link_mass: c.nominal_link_mass_kg,
+            link_com: c.nominal_link_com_m,
+            link_vel: FilteredDerivative::new(c.link_velocity_filter_hz, dt_s),
+            link_acc: FilteredDerivative::new(c.link_accel_filter_hz, dt_s),
+            motor_vel: FilteredDerivative::new(c.motor_velocity_filter_hz, dt_s),
+        }
+    }
+
+    pub fn reset(&mut self) {
+        self.link_vel.reset();
+        self.link_acc.reset();
+        self.motor_vel.reset();
+    }
+
+    pub fn step(&mut self, joint_rad: f64, motor_rad: f64, deflection_rad: f64) -> Estimate {
+        let qd = self.link_vel.step(joint_rad);
+        let qdd = self.link_acc.step(qd);
+        let wm = self.motor_vel.step(motor_rad);
+        let spring = self.ks * deflection_rad; // (2.4) τ = ks·R·ΔL, joint side
+        // (4.18) τ̂user = τs + IT θ̈F + mT g l cos θF, with τs = ks(θF − θm) the seed's
+        // trainee-side spring torque; limb on hand it is the negative of that sum.
+        let gravity = self.gravity_sign * self.link_mass * G * self.link_com * joint_rad.cos();
+        let interaction = spring + gravity - self.link_inertia * qdd;
+        Estimate {
+            q_rad: joint_rad,
+            qd_rad_s: qd,
+            qdd_rad_s2: qdd,
+            motor_rad_s: wm,
+            spring_torque_nm: spring,
+            interaction_torque_nm: interaction,
+        }
+    }
+}
+
+/// Velocity-sourced cascaded PI feedback `C_FB`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CascadedPi {
+    kp_torque: f64,
+    ki_torque: f64,
+    kp_vel: f64,
+    ki_vel: f64,
+    dt_s: f64,
+    int_torque: f64,
+    int_vel: f64,
+    int_vel_limit_a: f64,
+}
+
+/// What the feedback computed this tick.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct FeedbackOut {
+    pub current_a: f64,
+    pub motor_velocity_ref_rad_s: f64,
+}
+
+impl CascadedPi {
+    pub fn new(kp_torque: f64, ki_torque: f64, kp_vel: f64, ki_vel: f64, current_limit_a: f64, dt_s: f64) -> Self {
+        Self {
+            kp_torque,
+            ki_torque,
+            kp_vel,
+            ki_vel,
+            dt_s,
+            int_torque: 0.0,
+            int_vel: 0.0,
+            int_vel_limit_a: current_limit_a,
+        }
+    }
+
+    pub fn reset(&mut self) {
+        self.int_torque = 0.0;
+        self.int_vel = 0.0;
+    }
+
+    /// `torque_error_nm` = desired − estimated interaction torque.
+    pub fn step(&mut self, torque_error_nm: f64, link_rad_s: f64, motor_rad_s: f64) -> FeedbackOut {
+        // Torque loop: a change of motor velocity on top of the measured motion (load motion
+        // compensation): the spring's deflection rate is what changes the torque.
+        self.int_torque += self.ki_torque * torque_error_nm * self.dt_s;
+        self.int_torque = self.int_torque.clamp(-50.0, 50.0);
+        let delta_w = self.kp_torque * torque_error_nm + self.int_torque;
+        let w_ref = link_rad_s + delta_w;
+        // Velocity loop around the motor (fights stiction and backlash).
+        let ev = w_ref - motor_rad_s;
+        self.int_vel = (self.int_vel + self.ki_vel * ev * self.dt_s)
+            .clamp(-self.int_vel_limit_a, self.int_vel_limit_a);
+        FeedbackOut {
+            current_a: self.kp_vel * ev + self.int_vel,
+            motor_velocity_ref_rad_s: w_ref,
+        }
+    }
+}
+
+/// Model-based feedforward `C_FF` (4.13).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Feedforward {
+    motor_inertia: f64,
+    link_inertia: f64,
+    link_mass: f64,
+    link_com: f64,
+    gravity_sign: f64,
+    dt_s: f64,
+    prev_w_ref: Option<f64>,
+    accel_lp: Biquad,
+}
+
+impl Feedforward {
+    pub fn new(c: &ControlParams, plant: &PlantParams, dt_s: f64) -> Self {
+        Self {
+            motor_inertia: c.nominal_motor_inertia_kgm2,
+            link_inertia: c.nominal_link_inertia_kgm2,
+            link_mass: c.nominal_link_mass_kg,
+            link_com: c.nominal_link_com_m,
+            gravity_sign: plant.gravity_sign,
+            dt_s,
+            prev_w_ref: None,
+            accel_lp: Biquad::lowpass(c.link_accel_filter_hz, std::f64::consts::FRAC_1_SQRT_2, dt_s),
+        }
+    }
+
+    pub fn reset(&mut self) {
+        self.prev_w_ref = None;
+        self.accel_lp.reset();
+    }
+
+    /// Feedforward motor torque for desired interaction torque `desired_nm`.
+    ///
+    /// (4.13) `τm_ff = −IΔ θ̈F − mΔ g l cos θF + Im θ̈m_ref − τmuscle`: with the rendered
+    /// dynamics already inside `desired_nm` (4.8) this is the spring torque that makes the
+    /// trainee feel `desired_nm` — `desired + IT θ̈F − (gravity on the trainer's own link)` —
+    /// plus the motor's inertia along the reference velocity. That spring torque is also the
+    /// seed's "previous spring torque" term: the motor holds the spring where it is wanted.
+    pub fn step(&mut self, desired_nm: f64, e: &Estimate, motor_velocity_ref_rad_s: f64) -> f64 {
+        let gravity = self.gravity_sign * self.link_mass * G * self.link_com * e.q_rad.cos();
+        let spring_wanted = desired_nm - gravity + self.link_inertia * e.qdd_rad_s2;
+        let acc = match self.prev_w_ref {
+            Some(w) => (motor_velocity_ref_rad_s - w) / self.dt_s,
+            None => 0.0,
+        };
+        self.prev_w_ref = Some(motor_velocity_ref_rad_s);
+        let acc_ref = self.accel_lp.step(acc);
+        spring_wanted + self.motor_inertia * acc_ref // (4.13)
+    }
+}
+
+/// Disturbance observer `C_DOB`: `d̂ = Q·(Pn⁻¹ τs − u)`, subtracted from the next command.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Dob {
+    q: Biquad,
+    q_pn_inv: Biquad,
+    limit_nm: f64,
+    d_hat: f64,
+}
+
+impl Dob {
+    pub fn new(c: &ControlParams, dt_s: f64) -> Self {
+        let [pn_k, pn_d1, pn_d0] = c.dob_nominal; // (4.15) Pn = k / (s² + d1 s + d0)
+        let [q_k, q_d1, q_d0] = c.dob_filter; // (4.16) Q = k / (s² + d1 s + d0)
+        Self {
+            q: Biquad::from_s([0.0, 0.0, q_k], [1.0, q_d1, q_d0], dt_s),
+            // Q·Pn⁻¹ = (k_Q / k_Pn)(s² + d1 s + d0)_Pn / (s² + d1 s + d0)_Q: proper, realisable.
+            q_pn_inv: Biquad::from_s(
+                [q_k / pn_k, q_k / pn_k * pn_d1, q_k / pn_k * pn_d0],
+                [1.0, q_d1, q_d0],
+                dt_s,
+            ),
+            limit_nm: c.dob_limit_nm,
+            d_hat: 0.0,
+        }
+    }
+
+    pub fn reset(&mut self) {
+        self.q.reset();
+        self.q_pn_inv.reset();
+        self.d_hat = 0.0;
+    }
+
+    /// Updates the estimate from the motor torque `u_nm` commanded last tick and the spring
+    /// torque measured now; returns the compensation to subtract.
+    pub fn step(&mut self, u_nm: f64, spring_torque_nm: f64) -> f64 {
+        let d = self.q_pn_inv.step(spring_torque_nm) - self.q.step(u_nm);
+        self.d_hat = d.clamp(-self.limit_nm, self.limit_nm);
+        self.d_hat
+    }
+}
+
+/// Output of one controller tick.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ControlOut {
+    pub current_a: f64,
+    pub motor_torque_nm: f64,
+}
+
+/// The full low-level controller in one of the four ablation settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SeaController {
+    kind: ControllerKind,
+    fb: CascadedPi,
+    ff: Feedforward,
+    dob: Dob,
+    kt: f64,
+    last_u_nm: f64,
+}
+
+impl SeaController {
+    pub fn new(kind: ControllerKind, c: &ControlParams, plant: &PlantParams, dt_s: f64) -> Self {
+        let (kp, ki) = if kind == ControllerKind::FbFfDobHg {
+            (c.hg_torque_kp_rad_s_per_nm, c.hg_torque_ki_rad_s2_per_nm)
+        } else {
+            (c.torque_kp_rad_s_per_nm, c.torque_ki_rad_s2_per_nm)
+        };
+        Self {
+            kind,
+            fb: CascadedPi::new(kp, ki, c.velocity_kp_a_s_per_rad, c.velocity_ki_a_per_rad, plant.current_limit_a, dt_s),
+            ff: Feedforward::new(c, plant, dt_s),
+            dob: Dob::new(c, dt_s),
+            kt: c.nominal_torque_constant_nm_per_a,
+            last_u_nm: 0.0,
+        }
+    }
+
+    pub fn kind(&self) -> ControllerKind {
+        self.kind
+    }
+
+    pub fn reset(&mut self) {
+        self.fb.reset();
+        self.ff.reset();
+        self.dob.reset();
+        self.last_u_nm = 0.0;
+    }
+
+    pub fn step(&mut self, desired_nm: f64, e: &Estimate) -> ControlOut {
+        let err = desired_nm - e.interaction_torque_nm;
+        let fb = self.fb.step(err, e.qd_rad_s, e.motor_rad_s);
+        let mut u_nm = fb.current_a * self.kt;
+        if self.kind.feedforward() {
+            u_nm += self.ff.step(desired_nm, e, fb.motor_velocity_ref_rad_s);
+        }
+        if self.kind.dob() {
+            u_nm -= self.dob.step(self.last_u_nm, e.spring_torque_nm);
+        }
+        self.last_u_nm = u_nm;
+        ControlOut {
+            current_a: u_nm / self.kt,
+            motor_torque_nm: u_nm,
+        }
+    }
+
+    /// Tells the controller what was actually applied (after safety), so the observer and the
+    /// integrators do not wind up against a clamp.
+    pub fn applied(&mut self, motor_torque_nm: f64) {
+        self.last_u_nm = motor_torque_nm;
+    }
+}

@@ -1,0 +1,147 @@
+//! Delivering spooled trials to the server, exactly once.
+//!
+//! The loop takes the oldest spooled records, offers each with a zenoh query on the device's
+//! `trial` key (the record is the payload), and deletes a record only when the server replies
+//! `stored: true`. No reply, a refusal or an error leaves it spooled and backs off
+//! exponentially (0.5 s doubling to 30 s); a new record, or a server coming back, wakes the
+//! loop early. The server's insert is idempotent, so a record offered twice is stored once.
+
+use super::spool::Spool;
+use protocol::TrialAck;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+use tokio::sync::Notify;
+
+/// Delivery figures, for logs and the state queryable.
+#[derive(Debug, Default)]
+pub struct DeliveryStats {
+    pub delivered: AtomicU64,
+    pub failed_attempts: AtomicU64,
+}
+
+pub struct Backoff {
+    current: Duration,
+    min: Duration,
+    max: Duration,
+}
+
+impl Backoff {
+    pub fn new(min: Duration, max: Duration) -> Self {
+        Backoff {
+            current: min,
+            min,
+            max,
+        }
+    }
+    /// The wait after a failure; each failure doubles it up to the maximum.
+    pub fn fail(&mut self) -> Duration {
+        let d = self.current;
+        self.current = (self.current * 2).min(self.max);
+        d
+    }
+    pub fn reset(&mut self) {
+        self.current = self.min;
+    }
+}
+
+pub async fn run(
+    session: zenoh::Session,
+    key: String,
+    spool: Spool,
+    wake: Arc<Notify>,
+    stats: Arc<DeliveryStats>,
+    reply_timeout: Duration,
+) {
+    let mut backoff = Backoff::new(Duration::from_millis(500), Duration::from_secs(30));
+    loop {
+        let batch = match spool.pending(16).await {
+            Ok(b) => b,
+            Err(e) => {
+                tracing::error!(error = ?e, "cannot read the spool");
+                tokio::time::sleep(backoff.fail()).await;
+                continue;
+            }
+        };
+        if batch.is_empty() {
+            backoff.reset();
+            wake.notified().await;
+            continue;
+        }
+        let mut failed = false;
+        for item in batch {
+            match offer(&session, &key, &item.payload, reply_timeout).await {
+                Ok(ack) if ack.stored && ack.trial_id == item.trial_id => {
+                    if let Err(e) = spool.remove(item.trial_id).await {
+                        tracing::error!(error = ?e, "delivered but could not unspool");
+                        failed = true;
+                        break;
+                    }
+                    stats.delivered.fetch_add(1, Ordering::Relaxed);
+                    tracing::info!(trial = %item.trial_id, "trial delivered");
+                }
+                Ok(ack) => {
+                    tracing::warn!(trial = %item.trial_id, reason = ?ack.reason, "server did not store the trial; will retry");
+                    failed = true;
+                }
+                Err(e) => {
+                    tracing::debug!(trial = %item.trial_id, "trial offer failed: {e}");
+                    failed = true;
+                }
+            }
+            if failed {
+                stats.failed_attempts.fetch_add(1, Ordering::Relaxed);
+                let _ = spool.record_attempt(item.trial_id).await;
+                break;
+            }
+        }
+        if failed {
+            let wait = backoff.fail();
+            // A new trial does not cut a back-off short: the server is what we wait for.
+            tokio::time::sleep(wait).await;
+        } else {
+            backoff.reset();
+        }
+    }
+}
+
+async fn offer(
+    session: &zenoh::Session,
+    key: &str,
+    payload: &[u8],
+    timeout: Duration,
+) -> anyhow::Result<TrialAck> {
+    let replies = session
+        .get(key)
+        .payload(payload.to_vec())
+        .timeout(timeout)
+        .await
+        .map_err(|e| anyhow::anyhow!("query failed: {e}"))?;
+    match replies.recv_async().await {
+        Ok(reply) => match reply.result() {
+            Ok(sample) => Ok(protocol::decode(&sample.payload().to_bytes())?),
+            Err(err) => anyhow::bail!(
+                "server replied with an error: {}",
+                String::from_utf8_lossy(&err.payload().to_bytes())
+            ),
+        },
+        Err(_) => anyhow::bail!("no reply within {timeout:?} (server down or unreachable)"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn backoff_doubles_to_its_cap_and_resets() {
+        let mut b = Backoff::new(Duration::from_millis(500), Duration::from_secs(30));
+        let waits: Vec<_> = (0..9).map(|_| b.fail().as_millis()).collect();
+        assert_eq!(
+            waits,
+            vec![500, 1000, 2000, 4000, 8000, 16000, 30000, 30000, 30000]
+        );
+        b.reset();
+        assert_eq!(b.fail().as_millis(), 500);
+    }
+}

@@ -1,0 +1,323 @@
+//! The virtual trainee: scripted maneuvers (the contract's names) executed by a hand of finite
+//! impedance. The trainee sets where its hand wants the limb to be; the plant decides where
+//! the limb actually goes, so a catch slows the stretch and a clonus shakes the hand.
+//!
+//! Every maneuver first moves the limb from wherever it is to its start angle
+//! ([`APPROACH_S`]), runs its script, and returns to its start angle; `duration_s` covers it
+//! all. Angles are clinical (ankle DF negative; elbow 45° flexed … 150° extended).
+
+use crate::params::TraineeParams;
+use std::f64::consts::PI;
+use std::fmt;
+use std::str::FromStr;
+
+/// Time spent moving to a maneuver's start angle before its script begins.
+pub const APPROACH_S: f64 = 0.4;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Maneuver {
+    /// Arm: through the ROM (45° → 150°) in 1 s and back in 1 s.
+    PassiveStretch,
+    /// Arm: the same stretch slower than 30 °/s.
+    SlowStretch,
+    /// Ankle: dorsiflex faster than 200 °/s, then hold more than 3 Nm for 3 s.
+    FastDorsiflexHold,
+    /// Ankle: dorsiflex faster than 200 °/s, then let go.
+    FastDorsiflexRelease,
+    /// Ankle: dorsiflex slowly (≈16 °/s peak) and hold.
+    SlowDorsiflex,
+    /// Ankle: the fast stroke and hold with the hand off the forefoot FSRs.
+    FastDorsiflexNoContact,
+    /// Ankle: the fast stroke and hold with the foot inverted 5°.
+    FastDorsiflexInverted,
+    /// Ankle: a valid tap at t = 0.5 s with the foot held at −5°.
+    Tap,
+    /// Ankle: a 9 N tap with the foot at −5°.
+    TapWeak,
+    /// Ankle: a valid-force tap with the foot at +5° (plantarflexed).
+    TapOffAngle,
+    /// Ankle: a valid-force tap 15 mm off the sweet spot.
+    TapOffSpot,
+    /// Hand resting on the limb without moving it.
+    Rest,
+}
+
+impl Maneuver {
+    pub const ALL: [Maneuver; 12] = [
+        Maneuver::PassiveStretch,
+        Maneuver::SlowStretch,
+        Maneuver::FastDorsiflexHold,
+        Maneuver::FastDorsiflexRelease,
+        Maneuver::SlowDorsiflex,
+        Maneuver::FastDorsiflexNoContact,
+        Maneuver::FastDorsiflexInverted,
+        Maneuver::Tap,
+        Maneuver::TapWeak,
+        Maneuver::TapOffAngle,
+        Maneuver::TapOffSpot,
+        Maneuver::Rest,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Maneuver::PassiveStretch => "passive-stretch",
+            Maneuver::SlowStretch => "slow-stretch",
+            Maneuver::FastDorsiflexHold => "fast-dorsiflex-hold",
+            Maneuver::FastDorsiflexRelease => "fast-dorsiflex-release",
+            Maneuver::SlowDorsiflex => "slow-dorsiflex",
+            Maneuver::FastDorsiflexNoContact => "fast-dorsiflex-no-contact",
+            Maneuver::FastDorsiflexInverted => "fast-dorsiflex-inverted",
+            Maneuver::Tap => "tap",
+            Maneuver::TapWeak => "tap-weak",
+            Maneuver::TapOffAngle => "tap-off-angle",
+            Maneuver::TapOffSpot => "tap-off-spot",
+            Maneuver::Rest => "rest",
+        }
+    }
+
+    /// Whether the maneuver is meant for this trainer.
+    pub fn is_for(self, trainer: protocol::TrainerKind) -> bool {
+        use protocol::TrainerKind::*;
+        match self {
+            Maneuver::PassiveStretch | Maneuver::SlowStretch => trainer == Arm,
+            Maneuver::Rest => true,
+            _ => trainer == Ankle,
+        }
+    }
+
+    /// The maneuvers the autopilot cycles through for a condition.
+    pub fn autopilot_cycle(condition: protocol::ConditionId) -> &'static [Maneuver] {
+        use protocol::ConditionId as C;
+        match condition {
+            C::Clonus => &[
+                Maneuver::FastDorsiflexHold,
+                Maneuver::FastDorsiflexRelease,
+                Maneuver::SlowDorsiflex,
+            ],
+            C::Dtr(_) => &[Maneuver::Tap, Maneuver::Tap, Maneuver::TapWeak, Maneuver::TapOffAngle],
+            _ => &[Maneuver::PassiveStretch, Maneuver::PassiveStretch, Maneuver::SlowStretch],
+        }
+    }
+
+    /// Start (and end) angle of the maneuver.
+    pub fn start_deg(self) -> f64 {
+        match self {
+            Maneuver::PassiveStretch | Maneuver::SlowStretch => 45.0,
+            Maneuver::Tap | Maneuver::TapWeak | Maneuver::TapOffSpot => -5.0,
+            Maneuver::TapOffAngle => 5.0,
+            _ => 0.0,
+        }
+    }
+
+    /// Total length including the approach and the return.
+    pub fn duration_s(self) -> f64 {
+        APPROACH_S
+            + match self {
+                Maneuver::PassiveStretch => 2.4,
+                Maneuver::SlowStretch => 12.4,
+                Maneuver::FastDorsiflexHold | Maneuver::FastDorsiflexNoContact | Maneuver::FastDorsiflexInverted => 4.0,
+                Maneuver::FastDorsiflexRelease => 2.0,
+                Maneuver::SlowDorsiflex => 4.5,
+                Maneuver::Tap | Maneuver::TapWeak | Maneuver::TapOffAngle | Maneuver::TapOffSpot => 2.0,
+                Maneuver::Rest => 1.0,
+            }
+    }
+}
+
+impl fmt::Display for Maneuver {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown maneuver `{0}` (expected one of: passive-stretch, slow-stretch, fast-dorsiflex-hold, fast-dorsiflex-release, slow-dorsiflex, fast-dorsiflex-no-contact, fast-dorsiflex-inverted, tap, tap-weak, tap-off-angle, tap-off-spot, rest)")]
+pub struct UnknownManeuver(pub String);
+
+impl FromStr for Maneuver {
+    type Err = UnknownManeuver;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Maneuver::ALL
+            .into_iter()
+            .find(|m| m.as_str() == s)
+            .ok_or_else(|| UnknownManeuver(s.to_string()))
+    }
+}
+
+/// What the trainee does this tick, in clinical units.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Action {
+    pub target_deg: f64,
+    pub target_dps: f64,
+    pub stiffness_nm_per_deg: f64,
+    pub damping_nm_per_dps: f64,
+    pub limit_nm: f64,
+    /// Force on each of the 8 forefoot FSRs.
+    pub fsr_n: f64,
+    pub inversion_deg: f64,
+    /// Hammer force on the tendon this tick.
+    pub tap_force_n: f64,
+    pub tap_position_mm: [f64; 2],
+}
+
+/// A raised-cosine move from `a` to `b` over `secs`, evaluated at `t` in [0, secs].
+fn cosine_move(a: f64, b: f64, secs: f64, t: f64) -> (f64, f64) {
+    let u = (t / secs).clamp(0.0, 1.0);
+    let pos = a + (b - a) * (1.0 - (PI * u).cos()) / 2.0;
+    let vel = if (0.0..=secs).contains(&t) {
+        (b - a) * PI / (2.0 * secs) * (PI * u).sin()
+    } else {
+        0.0
+    };
+    (pos, vel)
+}
+
+/// The scripted trainee.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Trainee {
+    p: TraineeParams,
+    maneuver: Maneuver,
+    from_deg: f64,
+    start_s: f64,
+}
+
+impl Trainee {
+    pub fn new(p: TraineeParams, angle_deg: f64) -> Self {
+        Self {
+            p,
+            maneuver: Maneuver::Rest,
+            from_deg: angle_deg,
+            start_s: 0.0,
+        }
+    }
+
+    pub fn maneuver(&self) -> Maneuver {
+        self.maneuver
+    }
+
+    /// Starts `m` at time `t_s` from the limb's current angle.
+    pub fn begin(&mut self, m: Maneuver, t_s: f64, angle_deg: f64) {
+        self.maneuver = m;
+        self.start_s = t_s;
+        self.from_deg = angle_deg;
+    }
+
+    /// Seconds into the running maneuver's script (negative during the approach).
+    pub fn script_time_s(&self, t_s: f64) -> f64 {
+        t_s - self.start_s - APPROACH_S
+    }
+
+    /// The trainee's action at time `t_s`.
+    pub fn act(&self, t_s: f64) -> Action {
+        let p = &self.p;
+        let m = self.maneuver;
+        let start = m.start_deg();
+        let t = self.script_time_s(t_s);
+        let contact = p.contact_force_n;
+        let mut a = Action {
+            target_deg: start,
+            target_dps: 0.0,
+            stiffness_nm_per_deg: p.hold_stiffness_nm_per_deg,
+            damping_nm_per_dps: p.hand_damping_nm_per_dps,
+            limit_nm: p.push_limit_nm,
+            fsr_n: contact,
+            ..Default::default()
+        };
+        if t < 0.0 {
+            let (pos, vel) = cosine_move(self.from_deg, start, APPROACH_S, t + APPROACH_S);
+            a.target_deg = pos;
+            a.target_dps = vel;
+            if m == Maneuver::Rest {
+                a.stiffness_nm_per_deg = 0.0;
+                a.damping_nm_per_dps = 0.0;
+            }
+            return a;
+        }
+        let stroke = |a: &mut Action, stroke_s: f64, to: f64, hold_s: f64| {
+            let (pos, vel) = if t < stroke_s {
+                cosine_move(start, to, stroke_s, t)
+            } else if t < stroke_s + hold_s {
+                (to, 0.0)
+            } else {
+                cosine_move(to, start, 0.4, t - stroke_s - hold_s)
+            };
+            a.target_deg = pos;
+            a.target_dps = vel;
+            // A firm grip for the stroke, the clinician's finite impedance while holding.
+            if t >= stroke_s {
+                a.stiffness_nm_per_deg = p.hand_stiffness_nm_per_deg;
+            }
+        };
+        match m {
+            Maneuver::PassiveStretch | Maneuver::SlowStretch => {
+                let secs = if m == Maneuver::PassiveStretch { 1.0 } else { 6.0 };
+                let (pos, vel) = if t < secs {
+                    cosine_move(45.0, 150.0, secs, t)
+                } else {
+                    cosine_move(150.0, 45.0, secs, t - secs)
+                };
+                a.target_deg = pos;
+                a.target_dps = vel;
+                a.stiffness_nm_per_deg = p.hand_stiffness_nm_per_deg;
+            }
+            Maneuver::FastDorsiflexHold => stroke(&mut a, 0.12, -20.0, 3.2),
+            Maneuver::FastDorsiflexNoContact => {
+                stroke(&mut a, 0.12, -20.0, 3.2);
+                a.fsr_n = 0.0;
+            }
+            Maneuver::FastDorsiflexInverted => {
+                stroke(&mut a, 0.12, -20.0, 3.2);
+                a.inversion_deg = -5.0;
+            }
+            Maneuver::FastDorsiflexRelease => {
+                stroke(&mut a, 0.12, -20.0, 1.4);
+                if (0.17..1.5).contains(&t) {
+                    // Let go: the hand leaves the foot.
+                    a.stiffness_nm_per_deg = 0.0;
+                    a.damping_nm_per_dps = 0.0;
+                    a.fsr_n = 0.0;
+                }
+            }
+            Maneuver::SlowDorsiflex => stroke(&mut a, 2.0, -20.0, 2.0),
+            Maneuver::Tap | Maneuver::TapWeak | Maneuver::TapOffAngle | Maneuver::TapOffSpot => {
+                let force = if m == Maneuver::TapWeak {
+                    p.weak_tap_force_n
+                } else {
+                    p.tap_force_n
+                };
+                let dt = t - 0.5;
+                let dur = p.tap_duration_ms * 1e-3;
+                if (0.0..dur).contains(&dt) {
+                    a.tap_force_n = force * (PI * dt / dur).sin();
+                }
+                if m == Maneuver::TapOffSpot {
+                    a.tap_position_mm = [15.0, 0.0];
+                }
+            }
+            Maneuver::Rest => {
+                a.stiffness_nm_per_deg = 0.0;
+                a.damping_nm_per_dps = 0.0;
+            }
+        }
+        a
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip_and_strokes_are_fast_enough() {
+        for m in Maneuver::ALL {
+            assert_eq!(m.as_str().parse::<Maneuver>().unwrap(), m);
+        }
+        assert!("jump".parse::<Maneuver>().is_err());
+        // Fast dorsiflexion: 20° in 0.12 s with a raised cosine peaks at 262 °/s.
+        let (_, v) = cosine_move(0.0, -20.0, 0.12, 0.06);
+        assert!(v < -200.0);
+        // The slow stretch stays under 30 °/s.
+        let (_, v) = cosine_move(45.0, 150.0, 6.0, 3.0);
+        assert!(v < 30.0);
+    }
+}

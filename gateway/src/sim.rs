@@ -1,0 +1,347 @@
+//! Faster-than-real-time runs of the rt code path ([`tick_once`]) against the simulated
+//! trainer: the `simulate` and `ablation` commands and the tests that measure traces.
+
+use crate::behavior::clonus::ClonusState;
+use crate::control::ControllerKind;
+use crate::hw::{SimTrainer, Trainer};
+use crate::params::{self, HwParams, ParamSet};
+use crate::plant::trainee::{APPROACH_S, Maneuver};
+use crate::rt::{Engine, EngineConfig, RtCommand, RtEvent, RtEventKind, Sample, TrialSummary, tick_once};
+use protocol::{ConditionId, TrainerKind};
+use serde::Serialize;
+
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error(transparent)]
+    Params(#[from] params::ParamError),
+    #[error(transparent)]
+    Engine(#[from] crate::rt::EngineError),
+    #[error("maneuver `{maneuver}` is for the other trainer, not the {trainer}")]
+    ManeuverForOtherTrainer { maneuver: Maneuver, trainer: TrainerKind },
+    #[error("the trial did not end (no summary)")]
+    NoSummary,
+    #[error("--seconds must be positive and at most 600, got {0}")]
+    BadSeconds(f64),
+}
+
+/// One simulated trial.
+#[derive(Debug, Clone)]
+pub struct SimSpec {
+    pub condition: ConditionId,
+    pub maneuver: Maneuver,
+    pub controller: ControllerKind,
+    /// Defaults to the maneuver's duration.
+    pub seconds: Option<f64>,
+    pub seed: u64,
+    pub jitter_pct: f64,
+    pub imperfect: bool,
+    pub params: ParamSet,
+    pub hw: HwParams,
+}
+
+impl SimSpec {
+    /// The built-in default behaviour set and simulated hardware of the condition's trainer.
+    pub fn new(condition: ConditionId, maneuver: Maneuver, controller: ControllerKind) -> Result<Self, SimError> {
+        let trainer = condition.trainer();
+        Ok(Self {
+            condition,
+            maneuver,
+            controller,
+            seconds: None,
+            seed: 1,
+            jitter_pct: 0.0,
+            imperfect: true,
+            params: params::default_behavior(trainer)?,
+            hw: params::sim_hardware(trainer)?.hw,
+        })
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct SimRun {
+    pub summary: TrialSummary,
+    pub events: Vec<RtEvent>,
+    pub samples: Vec<Sample>,
+}
+
+/// Runs one trial: start at tick 0 with the maneuver, stop after `seconds`.
+pub fn run(spec: &SimSpec) -> Result<SimRun, SimError> {
+    let trainer_kind = spec.condition.trainer();
+    if !spec.maneuver.is_for(trainer_kind) {
+        return Err(SimError::ManeuverForOtherTrainer {
+            maneuver: spec.maneuver,
+            trainer: trainer_kind,
+        });
+    }
+    let seconds = spec.seconds.unwrap_or_else(|| spec.maneuver.duration_s());
+    if !(seconds > 0.0 && seconds <= 600.0) {
+        return Err(SimError::BadSeconds(seconds));
+    }
+    let mut engine = Engine::new(
+        EngineConfig {
+            trainer: trainer_kind,
+            hw: spec.hw,
+            controller: spec.controller,
+            seed: spec.seed,
+        },
+        spec.condition,
+        &spec.params,
+    )?;
+    let mut trainer = SimTrainer::new(trainer_kind, spec.hw, spec.maneuver.start_deg(), spec.imperfect, spec.seed);
+    trainer.start().map_err(|_| SimError::NoSummary)?;
+    let mut events: Vec<RtEvent> = vec![];
+    engine.command(RtCommand::SetJitter { jitter_pct: spec.jitter_pct }, &mut trainer, &mut events);
+    let trial_id = engine.new_trial_id();
+    engine.command(
+        RtCommand::StartTrial {
+            trial_id,
+            maneuver: Some(spec.maneuver),
+        },
+        &mut trainer,
+        &mut events,
+    );
+    let n = (seconds * 1000.0).round() as usize;
+    let mut samples = Vec::with_capacity(n);
+    for _ in 0..n {
+        samples.push(tick_once(&mut engine, &mut trainer, 0.0, &mut events));
+    }
+    engine.command(RtCommand::StopTrial, &mut trainer, &mut events);
+    let summary = events
+        .iter()
+        .rev()
+        .find_map(|e| match e.kind {
+            RtEventKind::TrialEnded { summary } => Some(summary),
+            _ => None,
+        })
+        .ok_or(SimError::NoSummary)?;
+    Ok(SimRun {
+        summary,
+        events,
+        samples,
+    })
+}
+
+/// A technique-feedback entry (the contract's `technique` list).
+#[derive(Debug, Clone, Serialize)]
+pub struct Technique {
+    pub metric: String,
+    pub value: f64,
+    pub threshold: f64,
+    pub unit: String,
+    pub ok: bool,
+    pub hint: String,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct EventJson {
+    pub tick: u64,
+    pub kind: &'static str,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub detail: Option<String>,
+}
+
+/// The contract's summary object.
+#[derive(Debug, Clone, Serialize)]
+pub struct SummaryJson {
+    pub condition: ConditionId,
+    pub maneuver: Option<String>,
+    pub controller: ControllerKind,
+    pub parameter_set: String,
+    pub trial_id: String,
+    pub jitter_pct: f64,
+    pub jitter: Vec<(String, f64)>,
+    pub samples: u64,
+    pub rmse_nm: f64,
+    pub max_abs_torque_nm: f64,
+    pub clonus_state: Option<ClonusState>,
+    pub clonus_beats: Option<u32>,
+    pub clonus_frequency_hz: Option<f64>,
+    pub reflex_triggered: Option<bool>,
+    pub reflex_peak_torque_nm: Option<f64>,
+    pub reflex_peak_time_ms: Option<f64>,
+    pub reflex_duration_ms: Option<f64>,
+    pub catch_angle_deg: Option<f64>,
+    pub events: Vec<EventJson>,
+    pub technique: Vec<Technique>,
+}
+
+/// Technique feedback computable from the summary (ankle: tap angle and force).
+pub fn technique(s: &TrialSummary, p: &ParamSet) -> Vec<Technique> {
+    let mut out = vec![];
+    if let (ConditionId::Dtr(level), params::BehaviorParams::Ankle(a)) = (s.condition, &p.behavior) {
+        if let Some(angle) = s.tap_angle_deg {
+            let ok = (a.dtr.tap_angle_min_deg..=a.dtr.tap_angle_max_deg).contains(&angle);
+            out.push(Technique {
+                metric: "ankle_angle_at_tap".into(),
+                value: angle,
+                threshold: a.dtr.tap_angle_min_deg,
+                unit: "deg".into(),
+                ok,
+                hint: if ok {
+                    "ankle position good".into()
+                } else {
+                    "hold the ankle between 10° dorsiflexion and neutral".into()
+                },
+            });
+        }
+        if let Some(force) = s.tap_force_n {
+            let thr = a.dtr.tap_threshold_n[usize::from(level.clamp(2, 4) - 2)];
+            out.push(Technique {
+                metric: "peak_tap_force".into(),
+                value: force,
+                threshold: thr,
+                unit: "N".into(),
+                ok: force > thr,
+                hint: if force > thr {
+                    "tap force good".into()
+                } else {
+                    "tap more firmly".into()
+                },
+            });
+        }
+    }
+    out
+}
+
+impl SummaryJson {
+    pub fn new(run: &SimRun, p: &ParamSet) -> Self {
+        let s = &run.summary;
+        let keys = crate::behavior::jitter::keys(s.condition);
+        Self {
+            condition: s.condition,
+            maneuver: s.maneuver.map(|m| m.to_string()),
+            controller: s.controller,
+            parameter_set: s.parameter_set.to_string(),
+            trial_id: s.trial_id.to_string(),
+            jitter_pct: s.jitter_pct,
+            jitter: keys
+                .iter()
+                .zip(s.jitter_factors)
+                .filter(|(k, _)| !k.is_empty())
+                .map(|(k, f)| (k.to_string(), f))
+                .collect(),
+            samples: s.samples,
+            rmse_nm: s.rmse_nm,
+            max_abs_torque_nm: s.max_abs_torque_nm,
+            clonus_state: s.clonus_state,
+            clonus_beats: s.clonus_beats,
+            clonus_frequency_hz: s.clonus_frequency_hz,
+            reflex_triggered: s.reflex_triggered,
+            reflex_peak_torque_nm: s.reflex_peak_torque_nm,
+            reflex_peak_time_ms: s.reflex_peak_time_ms,
+            reflex_duration_ms: s.reflex_duration_ms,
+            catch_angle_deg: s.catch_angle_deg,
+            events: run
+                .events
+                .iter()
+                .map(|e| EventJson {
+                    tick: e.tick,
+                    kind: e.kind.name(),
+                    detail: e.kind.detail(),
+                })
+                .collect(),
+            technique: technique(s, p),
+        }
+    }
+}
+
+/// The conditions of the seed's table 4.4, with its values (FB, FB+FF, FB+FF+DOB, HG).
+pub const SEED_TABLE_4_4: [(ConditionId, [f64; 4]); 10] = [
+    (ConditionId::SpBiceps(1), [0.357, 0.268, 0.190, 0.122]),
+    (ConditionId::SpBiceps(2), [0.336, 0.263, 0.188, 0.122]),
+    (ConditionId::SpBiceps(3), [0.469, 0.388, 0.293, 0.212]),
+    (ConditionId::SpBiceps(4), [0.662, 0.410, 0.314, 0.236]),
+    (ConditionId::LeadPipe(1), [0.135, 0.098, 0.084, 0.069]),
+    (ConditionId::LeadPipe(2), [0.162, 0.108, 0.090, 0.070]),
+    (ConditionId::LeadPipe(3), [0.156, 0.106, 0.103, 0.087]),
+    (ConditionId::Cogwheel(1), [0.333, 0.170, 0.122, 0.094]),
+    (ConditionId::Cogwheel(2), [0.293, 0.237, 0.163, 0.111]),
+    (ConditionId::Cogwheel(3), [0.396, 0.335, 0.192, 0.132]),
+];
+
+/// The torque-tracking RMSE of a passive-stretch trial "throughout the ROM": extension only
+/// for spasticity, extension and flexion for rigidity (seed 4.2D).
+pub fn tracking_rmse_nm(condition: ConditionId, samples: &[Sample]) -> f64 {
+    let end_s = match condition {
+        ConditionId::SpBiceps(_) | ConditionId::SpTriceps(_) => 1.0,
+        _ => 2.0,
+    };
+    let (mut sum, mut n) = (0.0, 0usize);
+    for s in samples {
+        let script = s.t_s - APPROACH_S;
+        if (0.0..end_s).contains(&script) {
+            let e = s.torque_desired_nm - s.torque_user_nm;
+            sum += e * e;
+            n += 1;
+        }
+    }
+    if n == 0 { f64::NAN } else { (sum / n as f64).sqrt() }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct AblationRow {
+    pub condition: ConditionId,
+    pub controller: ControllerKind,
+    pub rmse_mean_nm: f64,
+    pub rmse_se_nm: f64,
+    pub seed_rmse_nm: f64,
+}
+
+/// The seed's table 4.4 experiment: `trials` passive stretches per condition × controller,
+/// each trial with its own noise seed. `conditions` defaults to all ten.
+pub fn ablation(trials: u32, conditions: Option<&[ConditionId]>) -> Result<Vec<AblationRow>, SimError> {
+    let mut rows = vec![];
+    for (condition, seed_values) in SEED_TABLE_4_4 {
+        if conditions.is_some_and(|c| !c.contains(&condition)) {
+            continue;
+        }
+        for (ci, controller) in ControllerKind::ALL.into_iter().enumerate() {
+            let mut rmses = vec![];
+            for trial in 0..trials.max(1) {
+                let mut spec = SimSpec::new(condition, Maneuver::PassiveStretch, controller)?;
+                spec.seed = 1000 + u64::from(trial) * 7919;
+                let r = run(&spec)?;
+                rmses.push(tracking_rmse_nm(condition, &r.samples));
+            }
+            let n = rmses.len() as f64;
+            let mean = rmses.iter().sum::<f64>() / n;
+            let sd = if rmses.len() > 1 {
+                (rmses.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+            } else {
+                0.0
+            };
+            rows.push(AblationRow {
+                condition,
+                controller,
+                rmse_mean_nm: mean,
+                rmse_se_nm: sd / n.sqrt(),
+                seed_rmse_nm: seed_values[ci],
+            });
+        }
+    }
+    Ok(rows)
+}
+
+/// Renders the ablation as the seed's table, ours beside theirs.
+pub fn ablation_table(rows: &[AblationRow]) -> String {
+    let mut out = String::from(
+        "condition      | FB                  | FB+FF               | FB+FF+DOB           | FB+FF+DOB (HG)\n\
+         ---------------+---------------------+---------------------+---------------------+--------------------\n",
+    );
+    let mut conditions: Vec<ConditionId> = rows.iter().map(|r| r.condition).collect();
+    conditions.dedup();
+    for c in conditions {
+        out.push_str(&format!("{:<15}", c.to_string()));
+        for k in ControllerKind::ALL {
+            if let Some(r) = rows.iter().find(|r| r.condition == c && r.controller == k) {
+                out.push_str(&format!(
+                    "| {:.3}({:.3}) s {:.3} ",
+                    r.rmse_mean_nm, r.rmse_se_nm, r.seed_rmse_nm
+                ));
+            }
+        }
+        out.push('\n');
+    }
+    out.push_str("(ours: mean(SE) over trials, Nm; s = the seed's table 4.4 value)\n");
+    out
+}

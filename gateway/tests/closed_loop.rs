@@ -1,0 +1,123 @@
+//! Closed-loop checks: the behaviour models rendered through the controller on the simulated
+//! trainer (imperfections on), measured from the traces the way a bench engineer would.
+
+use gateway::behavior::clonus::{BeatCounter, ClonusState};
+use gateway::control::ControllerKind;
+use gateway::plant::trainee::{APPROACH_S, Maneuver};
+use gateway::rt::{RtEventKind, Sample};
+use gateway::sim::{SimRun, SimSpec, run};
+use protocol::ConditionId;
+
+fn check(condition: ConditionId, maneuver: Maneuver, set: Option<&str>) -> SimRun {
+    let mut spec = SimSpec::new(condition, maneuver, ControllerKind::FbFfDobHg).unwrap();
+    if let Some(s) = set {
+        spec.params = gateway::params::behavior_set(s).unwrap();
+    }
+    run(&spec).unwrap()
+}
+
+fn beats_from_angle(samples: &[Sample]) -> (u32, Option<f64>) {
+    let mut c = BeatCounter::new(0.3, samples[0].angle_deg);
+    for s in samples {
+        c.step(s.t_s, s.angle_deg);
+    }
+    (c.beats, c.frequency_hz())
+}
+
+#[test]
+fn clonus_sustains_at_6_hz_when_held_and_not_otherwise() {
+    for set in ["ankle-day1", "ankle-day2"] {
+        let r = check(ConditionId::Clonus, Maneuver::FastDorsiflexHold, Some(set));
+        assert_eq!(r.summary.clonus_state, Some(ClonusState::Sustained), "{set}: {:?}", r.summary);
+        // Measure the oscillation from the angle trace during the hold.
+        let hold: Vec<Sample> = r
+            .samples
+            .iter()
+            .filter(|s| (APPROACH_S + 0.4..APPROACH_S + 3.2).contains(&s.t_s))
+            .copied()
+            .collect();
+        let (beats, f) = beats_from_angle(&hold);
+        assert!(beats >= 5, "{set}: {beats} beats");
+        let f = f.unwrap();
+        assert!((f - 6.0).abs() <= 0.3, "{set}: {f} Hz");
+    }
+    let cases = [
+        (Maneuver::FastDorsiflexRelease, ClonusState::Unsustained),
+        (Maneuver::SlowDorsiflex, ClonusState::NoClonus),
+        (Maneuver::FastDorsiflexNoContact, ClonusState::NoClonus),
+        (Maneuver::FastDorsiflexInverted, ClonusState::NoClonus),
+    ];
+    for (m, want) in cases {
+        let r = check(ConditionId::Clonus, m, Some("ankle-day1"));
+        assert_eq!(r.summary.clonus_state, Some(want), "{m}: {:?}", r.summary);
+    }
+}
+
+#[test]
+fn tendon_taps_render_the_reflex_only_when_valid() {
+    let r = check(ConditionId::Dtr(2), Maneuver::Tap, None);
+    assert_eq!(r.summary.reflex_triggered, Some(true));
+    let peak = r.summary.reflex_peak_torque_nm.unwrap();
+    // Felt through the SEA (not just commanded): within 10 % of the model's 2.0 Nm.
+    assert!((peak - 2.0).abs() < 0.2, "felt DTR 2 peak {peak}");
+    let t = r.summary.reflex_peak_time_ms.unwrap();
+    assert!((200.0..320.0).contains(&t), "peak {t} ms after the tap");
+    let r4 = check(ConditionId::Dtr(4), Maneuver::Tap, None);
+    assert!(r4.summary.reflex_peak_torque_nm.unwrap() > 2.5 * peak);
+    for m in [Maneuver::TapWeak, Maneuver::TapOffAngle, Maneuver::TapOffSpot] {
+        let r = check(ConditionId::Dtr(3), m, None);
+        assert_eq!(r.summary.reflex_triggered, Some(false), "{m}");
+        assert!(r.events.iter().any(|e| matches!(e.kind, RtEventKind::InvalidTap { .. })), "{m}");
+    }
+}
+
+#[test]
+fn spasticity_catches_at_its_angle_and_mas4_stops_at_130() {
+    for (mas, catch) in [(1u8, 110.0), (2, 80.0), (4, 80.0)] {
+        let r = check(ConditionId::SpBiceps(mas), Maneuver::PassiveStretch, None);
+        let got = r.summary.catch_angle_deg.unwrap_or(f64::NAN);
+        assert!((got - catch).abs() <= 3.0, "MAS {mas}: catch at {got}");
+        let slow = check(ConditionId::SpBiceps(mas), Maneuver::SlowStretch, None);
+        assert_eq!(slow.summary.catch_angle_deg, None, "MAS {mas} slow stretch");
+    }
+    let r = check(ConditionId::SpBiceps(4), Maneuver::PassiveStretch, None);
+    let max = r.samples.iter().map(|s| s.angle_deg).fold(f64::MIN, f64::max);
+    assert!((max - 130.0).abs() <= 3.0, "MAS 4 reached {max}°");
+    let r = check(ConditionId::SpBiceps(2), Maneuver::PassiveStretch, None);
+    let max = r.samples.iter().map(|s| s.angle_deg).fold(f64::MIN, f64::max);
+    assert!(max > 145.0, "MAS 2 reaches the full ROM, got {max}°");
+}
+
+/// Dominant frequency (1–20 Hz) of a signal, by a direct DFT scan.
+fn dominant_hz(x: &[f64]) -> f64 {
+    let mean = x.iter().sum::<f64>() / x.len() as f64;
+    let mut best = (0.0, 0.0);
+    let mut f = 1.0;
+    while f <= 20.0 {
+        let (mut re, mut im) = (0.0, 0.0);
+        for (k, v) in x.iter().enumerate() {
+            let w = 2.0 * std::f64::consts::PI * f * k as f64 * 1e-3;
+            re += (v - mean) * w.cos();
+            im += (v - mean) * w.sin();
+        }
+        if re * re + im * im > best.1 {
+            best = (f, re * re + im * im);
+        }
+        f += 0.05;
+    }
+    best.0
+}
+
+#[test]
+fn cogwheel_torque_felt_by_the_trainee_is_modulated_at_6_hz() {
+    let r = check(ConditionId::Cogwheel(2), Maneuver::SlowStretch, None);
+    // During the slow stretch the velocity is steady for seconds: look at the felt torque.
+    let felt: Vec<f64> = r
+        .samples
+        .iter()
+        .filter(|s| (APPROACH_S + 1.5..APPROACH_S + 4.5).contains(&s.t_s))
+        .map(|s| s.torque_user_nm)
+        .collect();
+    let f = dominant_hz(&felt);
+    assert!((f - 6.0).abs() <= 0.2, "cogwheel modulation at {f} Hz");
+}

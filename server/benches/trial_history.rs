@@ -1,0 +1,163 @@
+//! Load figure for the trial-history read: `GET /api/v1/trials?device=arm-1&limit=50` by a
+//! logged-in student, at concurrency 64, over 100 000 stored trials, on loopback.
+//!
+//! `cargo bench -p server --bench trial_history` (release build). Bounded: it stops after
+//! `NMT_BENCH_SECONDS` (default 10) or `NMT_BENCH_MAX_REQUESTS` (default 200 000), whichever
+//! comes first, and talks only to the server it started on 127.0.0.1.
+
+use hdrhistogram::Histogram;
+use server::settings::Settings;
+use server::startup::Application;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+const TRIALS: usize = 100_000;
+const CONCURRENCY: usize = 64;
+
+fn env_u64(name: &str, default: u64) -> u64 {
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    let seconds = env_u64("NMT_BENCH_SECONDS", 10);
+    let max_requests = env_u64("NMT_BENCH_MAX_REQUESTS", 200_000);
+    let dir = tempfile::tempdir()?;
+    let mut settings = Settings::defaults();
+    settings.port = 0;
+    settings.data_dir = dir.path().join("data");
+    settings.web_dir = dir.path().join("web");
+    settings.no_zenoh = true;
+    settings.seed_demo = true;
+    settings.argon2_memory_kib = 1024;
+    settings.argon2_iterations = 1;
+    let app = Application::build(settings).await?;
+    let db = app.state().db.clone();
+    let port = app.port();
+
+    // 100k trials on one device: half the student's, half with no trainee (site-level).
+    let t0 = Instant::now();
+    server::db::devices::upsert(
+        &db,
+        "demo",
+        "arm-1",
+        protocol::TrainerKind::Arm,
+        server::clock::now_ms(),
+    )
+    .await?;
+    let (device_id, site_id): (i64, i64) =
+        sqlx::query_as("SELECT id, site_id FROM devices WHERE code = 'arm-1'")
+            .fetch_one(&db)
+            .await?;
+    let student: i64 =
+        sqlx::query_scalar("SELECT id FROM users WHERE email = 'student@demo.local'")
+            .fetch_one(&db)
+            .await?;
+    let conditions: Vec<String> = protocol::TrainerKind::Arm
+        .conditions()
+        .iter()
+        .map(|c| c.to_string())
+        .collect();
+    let mut tx = server::db::begin_write(&db).await?;
+    let base_ms = 1_700_000_000_000_i64;
+    for i in 0..TRIALS {
+        sqlx::query(
+            "INSERT INTO trials (id, device_id, site_id, trainee_id, condition, parameter_set, jitter_pct, started_at_ms, \
+             sample_count, tick_gaps, metrics_json, created_at_ms) VALUES (?, ?, ?, ?, ?, 'arm-default@1', 10, ?, 2000, 0, '{\"rmse_nm\":0.12}', ?)",
+        )
+        .bind(uuid::Uuid::now_v7().to_string())
+        .bind(device_id)
+        .bind(site_id)
+        .bind(if i % 2 == 0 { Some(student) } else { None })
+        .bind(&conditions[i % conditions.len()])
+        .bind(base_ms + i as i64 * 1000)
+        .bind(base_ms)
+        .execute(&mut *tx)
+        .await?;
+    }
+    tx.commit().await?;
+    sqlx::query("ANALYZE").execute(&db).await?;
+    println!(
+        "seeded {TRIALS} trials in {:.1} s",
+        t0.elapsed().as_secs_f64()
+    );
+
+    tokio::spawn(app.run_until_stopped());
+    let base = format!("http://127.0.0.1:{port}");
+    let client = reqwest::Client::builder()
+        .cookie_store(true)
+        .pool_max_idle_per_host(CONCURRENCY)
+        .build()?;
+    let r = client
+        .post(format!("{base}/api/v1/auth/login"))
+        .json(&serde_json::json!({"email": "student@demo.local", "password": "demo"}))
+        .send()
+        .await?;
+    anyhow::ensure!(r.status() == 200, "login failed: {}", r.status());
+    let url = format!("{base}/api/v1/trials?device=arm-1&limit=50");
+    let check: Vec<serde_json::Value> = client.get(&url).send().await?.json().await?;
+    anyhow::ensure!(
+        check.len() == 50,
+        "expected a full page, got {}",
+        check.len()
+    );
+
+    // Warm-up, then the measured run.
+    for _ in 0..200 {
+        client.get(&url).send().await?.bytes().await?;
+    }
+    let issued = Arc::new(AtomicU64::new(0));
+    let errors = Arc::new(AtomicU64::new(0));
+    let deadline = Instant::now() + Duration::from_secs(seconds);
+    let start = Instant::now();
+    let mut workers = Vec::new();
+    for _ in 0..CONCURRENCY {
+        let (client, url, issued, errors) =
+            (client.clone(), url.clone(), issued.clone(), errors.clone());
+        workers.push(tokio::spawn(async move {
+            let mut h =
+                Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).expect("histogram bounds");
+            while Instant::now() < deadline && issued.fetch_add(1, Ordering::Relaxed) < max_requests
+            {
+                let t = Instant::now();
+                match client.get(&url).send().await {
+                    Ok(r) if r.status() == 200 => {
+                        if r.bytes().await.is_err() {
+                            errors.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
+                    _ => {
+                        errors.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+                let _ = h.record(
+                    u64::try_from(t.elapsed().as_micros())
+                        .unwrap_or(u64::MAX)
+                        .max(1),
+                );
+            }
+            h
+        }));
+    }
+    let mut all = Histogram::<u64>::new_with_bounds(1, 60_000_000, 3)?;
+    for w in workers {
+        all.add(w.await?)?;
+    }
+    let elapsed = start.elapsed().as_secs_f64();
+    let n = all.len();
+    println!(
+        "trial history (limit=50, {TRIALS} trials, concurrency {CONCURRENCY}): {n} requests in {elapsed:.1} s = {:.0} req/s; \
+         latency p50 {:.2} ms, p99 {:.2} ms, p99.9 {:.2} ms, max {:.2} ms; errors {}",
+        n as f64 / elapsed,
+        all.value_at_quantile(0.50) as f64 / 1000.0,
+        all.value_at_quantile(0.99) as f64 / 1000.0,
+        all.value_at_quantile(0.999) as f64 / 1000.0,
+        all.max() as f64 / 1000.0,
+        errors.load(Ordering::Relaxed),
+    );
+    Ok(())
+}

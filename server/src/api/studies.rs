@@ -1,0 +1,224 @@
+//! `/api/v1/studies`: multi-site protocols, their sites, researchers and participants.
+
+use super::devices::PageQuery;
+use super::error::{ApiError, ApiResult};
+use super::extract::{ApiJson, ApiPath, ApiQuery};
+use crate::auth::Actor;
+use crate::auth::policy::{Action, authorize};
+use crate::db;
+use crate::db::studies::{Enrolment, Membership, Study};
+use crate::domain::{Code, Role, Text};
+use crate::state::AppState;
+use axum::Json;
+use axum::extract::State;
+use axum::http::StatusCode;
+use serde::Deserialize;
+use utoipa::ToSchema;
+
+#[utoipa::path(get, path = "/api/v1/studies", tag = "studies", params(PageQuery), responses((status = 200, body = [Study])))]
+pub async fn list(
+    State(state): State<AppState>,
+    actor: Actor,
+    ApiQuery(q): ApiQuery<PageQuery>,
+) -> ApiResult<Json<Vec<Study>>> {
+    Ok(Json(
+        db::studies::list(&state.db, &actor.scope(), q.page()?).await?,
+    ))
+}
+
+#[utoipa::path(get, path = "/api/v1/studies/{id}", tag = "studies", params(("id" = i64, Path)),
+    responses((status = 200, body = Study), (status = 404, body = super::error::ErrorBody)))]
+pub async fn get(
+    State(state): State<AppState>,
+    actor: Actor,
+    ApiPath(id): ApiPath<i64>,
+) -> ApiResult<Json<Study>> {
+    db::studies::get(&state.db, &actor.scope(), id)
+        .await?
+        .map(Json)
+        .ok_or_else(|| ApiError::not_found("study"))
+}
+
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CreateStudy {
+    pub code: Code,
+    pub title: Text,
+}
+
+#[utoipa::path(post, path = "/api/v1/studies", tag = "studies", request_body = CreateStudy,
+    responses((status = 201, body = Study), (status = 403, body = super::error::ErrorBody), (status = 409, body = super::error::ErrorBody)))]
+pub async fn create(
+    State(state): State<AppState>,
+    actor: Actor,
+    ApiJson(req): ApiJson<CreateStudy>,
+) -> ApiResult<(StatusCode, Json<Study>)> {
+    authorize(&actor, Action::CreateStudy)?;
+    let mut tx = db::begin_write(&state.db).await?;
+    let id = match db::studies::create(
+        &mut tx,
+        req.code.as_str(),
+        req.title.as_str(),
+        actor.site_id,
+        actor.user_id,
+        actor.role == Role::Researcher,
+    )
+    .await
+    {
+        Err(e) if db::is_unique_violation(&e) => {
+            return Err(ApiError::conflict("code", "a study with this code exists"));
+        }
+        r => r?,
+    };
+    tx.commit().await?;
+    let study = db::studies::get(&state.db, &actor.scope(), id)
+        .await?
+        .ok_or_else(|| ApiError::internal(anyhow::anyhow!("a new study was not found")))?;
+    Ok((StatusCode::CREATED, Json(study)))
+}
+
+async fn managed(state: &AppState, actor: &Actor, id: i64) -> ApiResult<Study> {
+    let study = db::studies::get(&state.db, &actor.scope(), id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("study"))?;
+    let is_researcher = db::studies::is_researcher(&state.db, id, actor.user_id).await?;
+    authorize(actor, Action::ManageStudy { is_researcher })?;
+    Ok(study)
+}
+
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct AddSite {
+    pub site_id: i64,
+}
+
+#[utoipa::path(post, path = "/api/v1/studies/{id}/sites", tag = "studies", params(("id" = i64, Path)), request_body = AddSite,
+    responses((status = 204), (status = 403, body = super::error::ErrorBody), (status = 409, body = super::error::ErrorBody)))]
+pub async fn add_site(
+    State(state): State<AppState>,
+    actor: Actor,
+    ApiPath(id): ApiPath<i64>,
+    ApiJson(req): ApiJson<AddSite>,
+) -> ApiResult<StatusCode> {
+    managed(&state, &actor, id).await?;
+    let mut tx = db::begin_write(&state.db).await?;
+    match db::studies::add_member(&mut tx, Membership::Site, id, req.site_id, actor.user_id).await {
+        Err(e) if db::is_unique_violation(&e) => {
+            return Err(ApiError::conflict("site_id", "the site takes part already"));
+        }
+        Err(e) if db::is_foreign_key_violation(&e) => {
+            return Err(ApiError::invalid("site_id", "no such site"));
+        }
+        r => r?,
+    }
+    tx.commit().await?;
+    Ok(StatusCode::NO_CONTENT)
+}
+
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct AddResearcher {
+    pub user_id: i64,
+}
+
+#[utoipa::path(post, path = "/api/v1/studies/{id}/researchers", tag = "studies", params(("id" = i64, Path)), request_body = AddResearcher,
+    responses((status = 204), (status = 403, body = super::error::ErrorBody), (status = 422, body = super::error::ErrorBody)))]
+pub async fn add_researcher(
+    State(state): State<AppState>,
+    actor: Actor,
+    ApiPath(id): ApiPath<i64>,
+    ApiJson(req): ApiJson<AddResearcher>,
+) -> ApiResult<StatusCode> {
+    managed(&state, &actor, id).await?;
+    let role = db::users::role_of(&state.db, req.user_id).await?;
+    if role.as_deref() != Some(Role::Researcher.as_str()) {
+        return Err(ApiError::invalid("user_id", "not a researcher"));
+    }
+    let mut tx = db::begin_write(&state.db).await?;
+    match db::studies::add_member(
+        &mut tx,
+        Membership::Researcher,
+        id,
+        req.user_id,
+        actor.user_id,
+    )
+    .await
+    {
+        Err(e) if db::is_unique_violation(&e) => {
+            return Err(ApiError::conflict(
+                "user_id",
+                "already a researcher of this study",
+            ));
+        }
+        r => r?,
+    }
+    tx.commit().await?;
+    Ok(StatusCode::NO_CONTENT)
+}
+
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Enrol {
+    /// Default: the actor (self-enrolment with consent).
+    pub user_id: Option<i64>,
+    /// The consent form's version the participant agreed to.
+    pub consent_version: Code,
+}
+
+#[utoipa::path(post, path = "/api/v1/studies/{id}/participants", tag = "studies", params(("id" = i64, Path)), request_body = Enrol,
+    responses((status = 201, body = Enrolment), (status = 403, body = super::error::ErrorBody), (status = 409, body = super::error::ErrorBody)))]
+pub async fn enrol(
+    State(state): State<AppState>,
+    actor: Actor,
+    ApiPath(id): ApiPath<i64>,
+    ApiJson(req): ApiJson<Enrol>,
+) -> ApiResult<(StatusCode, Json<Enrolment>)> {
+    db::studies::get(&state.db, &actor.scope(), id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("study"))?;
+    let user_id = req.user_id.unwrap_or(actor.user_id);
+    let user = db::users::get(&state.db, &actor.scope(), user_id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("user").with_field("user_id"))?;
+    let site_in_study = db::studies::has_site(&state.db, id, user.site_id).await?;
+    authorize(
+        &actor,
+        Action::EnrolParticipant {
+            user_id,
+            user_site_id: user.site_id,
+            site_in_study,
+        },
+    )?;
+    let mut tx = db::begin_write(&state.db).await?;
+    let e = match db::studies::enrol(
+        &mut tx,
+        id,
+        user_id,
+        req.consent_version.as_str(),
+        actor.user_id,
+    )
+    .await
+    {
+        Err(e) if db::is_unique_violation(&e) => {
+            return Err(ApiError::conflict("user_id", "already enrolled"));
+        }
+        r => r?,
+    };
+    tx.commit().await?;
+    Ok((StatusCode::CREATED, Json(e)))
+}
+
+#[utoipa::path(delete, path = "/api/v1/studies/{id}/participants/me", tag = "studies", params(("id" = i64, Path)),
+    responses((status = 204), (status = 404, body = super::error::ErrorBody)))]
+pub async fn withdraw(
+    State(state): State<AppState>,
+    actor: Actor,
+    ApiPath(id): ApiPath<i64>,
+) -> ApiResult<StatusCode> {
+    let mut tx = db::begin_write(&state.db).await?;
+    if !db::studies::withdraw(&mut tx, id, actor.user_id).await? {
+        return Err(ApiError::not_found("consent"));
+    }
+    tx.commit().await?;
+    Ok(StatusCode::NO_CONTENT)
+}

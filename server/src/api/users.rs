@@ -1,0 +1,219 @@
+//! `/api/v1/users`: who the actor may see (policy), invitations by admins and instructors,
+//! and each user's own research profile.
+
+use super::error::{ApiError, ApiResult};
+use super::extract::{ApiJson, ApiPath, ApiQuery};
+use crate::auth::policy::{Action, authorize};
+use crate::auth::{Actor, token};
+use crate::db;
+use crate::db::users::{Profile, User};
+use crate::domain::{Degree, Email, JobTitle, Page, Role, Text};
+use crate::state::AppState;
+use axum::Json;
+use axum::extract::State;
+use axum::http::StatusCode;
+use serde::{Deserialize, Serialize};
+use utoipa::{IntoParams, ToSchema};
+
+/// Invitations are valid for a week.
+const INVITE_TTL_MS: i64 = 7 * 24 * 3600 * 1000;
+
+#[derive(Debug, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct UserQuery {
+    /// student, instructor, researcher or admin.
+    pub role: Option<String>,
+    pub limit: Option<i64>,
+    pub offset: Option<i64>,
+}
+
+#[utoipa::path(get, path = "/api/v1/users", tag = "users", params(UserQuery), responses((status = 200, body = [User])))]
+pub async fn list(
+    State(state): State<AppState>,
+    actor: Actor,
+    ApiQuery(q): ApiQuery<UserQuery>,
+) -> ApiResult<Json<Vec<User>>> {
+    let page = Page::parse(q.limit, q.offset).map_err(|(f, e)| ApiError::invalid(f, e.0))?;
+    let role = q
+        .role
+        .as_deref()
+        .map(Role::parse)
+        .transpose()
+        .map_err(|e| ApiError::invalid("role", e.0))?;
+    Ok(Json(
+        db::users::list(&state.db, &actor.scope(), role, page).await?,
+    ))
+}
+
+#[utoipa::path(get, path = "/api/v1/users/{id}", tag = "users", params(("id" = i64, Path)),
+    responses((status = 200, body = User), (status = 404, body = super::error::ErrorBody)))]
+pub async fn get(
+    State(state): State<AppState>,
+    actor: Actor,
+    ApiPath(id): ApiPath<i64>,
+) -> ApiResult<Json<User>> {
+    db::users::get(&state.db, &actor.scope(), id)
+        .await?
+        .map(Json)
+        .ok_or_else(|| ApiError::not_found("user"))
+}
+
+/// The research profile fields; all optional.
+#[derive(Debug, Default, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ProfileFields {
+    pub job_title: Option<JobTitle>,
+    pub degree: Option<Degree>,
+    /// Years of experience assessing patients, 0–80.
+    pub experience_years: Option<u8>,
+    /// Assessments per month, 0–10000.
+    pub assessments_per_month: Option<u16>,
+}
+
+impl ProfileFields {
+    fn parse(&self) -> ApiResult<Profile> {
+        if self.experience_years.is_some_and(|y| y > 80) {
+            return Err(ApiError::invalid(
+                "experience_years",
+                "years of experience are 0–80",
+            ));
+        }
+        if self.assessments_per_month.is_some_and(|n| n > 10_000) {
+            return Err(ApiError::invalid(
+                "assessments_per_month",
+                "assessments per month are 0–10000",
+            ));
+        }
+        Ok(Profile {
+            job_title: self.job_title,
+            degree: self.degree,
+            experience_years: self.experience_years,
+            assessments_per_month: self.assessments_per_month,
+        })
+    }
+}
+
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct InviteUser {
+    pub email: Email,
+    pub name: Text,
+    pub role: Role,
+    /// Default: the actor's site.
+    pub site_id: Option<i64>,
+    #[serde(default)]
+    pub job_title: Option<JobTitle>,
+    #[serde(default)]
+    pub degree: Option<Degree>,
+    #[serde(default)]
+    pub experience_years: Option<u8>,
+    #[serde(default)]
+    pub assessments_per_month: Option<u16>,
+}
+
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Invitation {
+    pub user: User,
+    /// Shown once: the invitee sets a password with it at `POST /api/v1/auth/accept-invite`.
+    pub invite_token: String,
+    pub expires_at: String,
+}
+
+#[utoipa::path(post, path = "/api/v1/users", tag = "users", request_body = InviteUser,
+    responses((status = 201, body = Invitation), (status = 403, body = super::error::ErrorBody),
+              (status = 409, body = super::error::ErrorBody), (status = 422, body = super::error::ErrorBody)))]
+pub async fn invite(
+    State(state): State<AppState>,
+    actor: Actor,
+    ApiJson(req): ApiJson<InviteUser>,
+) -> ApiResult<(StatusCode, Json<Invitation>)> {
+    let site_id = req.site_id.unwrap_or(actor.site_id);
+    authorize(
+        &actor,
+        Action::InviteUser {
+            role: req.role,
+            site_id,
+        },
+    )?;
+    let profile = ProfileFields {
+        job_title: req.job_title,
+        degree: req.degree,
+        experience_years: req.experience_years,
+        assessments_per_month: req.assessments_per_month,
+    }
+    .parse()?;
+    let invite_token = token::random_token();
+    let expires = crate::clock::now_ms() + INVITE_TTL_MS;
+    let mut tx = db::begin_write(&state.db).await?;
+    let created = db::users::create(
+        &mut tx,
+        &req.email,
+        req.name.as_str(),
+        req.role,
+        site_id,
+        None,
+        &profile,
+        Some(actor.user_id),
+        Some((&token::digest(&invite_token), expires)),
+    )
+    .await;
+    let user = match created {
+        Err(e) if db::is_unique_violation(&e) => {
+            return Err(ApiError::conflict(
+                "email",
+                "a user with this e-mail address exists",
+            ));
+        }
+        Err(e) if db::is_foreign_key_violation(&e) => {
+            return Err(ApiError::invalid("site_id", "no such site"));
+        }
+        r => r?,
+    };
+    tx.commit().await?;
+    Ok((
+        StatusCode::CREATED,
+        Json(Invitation {
+            user,
+            invite_token,
+            expires_at: crate::clock::ms_to_rfc3339(expires),
+        }),
+    ))
+}
+
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct UpdateMe {
+    pub name: Option<Text>,
+    pub job_title: Option<JobTitle>,
+    pub degree: Option<Degree>,
+    pub experience_years: Option<u8>,
+    pub assessments_per_month: Option<u16>,
+}
+
+#[utoipa::path(patch, path = "/api/v1/users/me", tag = "users", request_body = UpdateMe,
+    responses((status = 200, body = User), (status = 422, body = super::error::ErrorBody)))]
+pub async fn update_me(
+    State(state): State<AppState>,
+    actor: Actor,
+    ApiJson(req): ApiJson<UpdateMe>,
+) -> ApiResult<Json<User>> {
+    let profile = ProfileFields {
+        job_title: req.job_title,
+        degree: req.degree,
+        experience_years: req.experience_years,
+        assessments_per_month: req.assessments_per_month,
+    }
+    .parse()?;
+    let mut tx = db::begin_write(&state.db).await?;
+    let user = db::users::update_profile(
+        &mut tx,
+        actor.user_id,
+        req.name.as_ref().map(Text::as_str),
+        &profile,
+        actor.user_id,
+    )
+    .await?;
+    tx.commit().await?;
+    Ok(Json(user))
+}

@@ -1,0 +1,258 @@
+//! Live fan-out: trace frames and events from zenoh to WebSocket clients, per device.
+//!
+//! One subscriber per key space (`nmt/v1/*/*/trace`, `nmt/v1/*/*/event`) decodes each payload
+//! once, turns it into the JSON text of a `protocol::LiveMessage` once, and hands the shared
+//! text to a per-device `tokio::sync::broadcast` channel. Each WebSocket client reads from its
+//! own receiver: a slow client falls behind on its own, loses the oldest frames (the channel
+//! overwrites them), and is told how many with a `{"type":"lost","count":n}` message. It never
+//! slows the subscriber or the other clients.
+
+use crate::ingest::IngestCounters;
+use protocol::keys::{DeviceKey, leaf};
+use protocol::{Event, LiveMessage, TraceFrame};
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use tokio::sync::broadcast;
+
+/// How many messages a client may fall behind before it loses some: 256 frames ≈ 5 s of trace.
+pub const CLIENT_BUFFER: usize = 256;
+
+/// The per-device channels. Cheap to clone.
+#[derive(Clone, Default)]
+pub struct LiveHub {
+    channels: Arc<Mutex<HashMap<DeviceKey, broadcast::Sender<Arc<str>>>>>,
+    /// Frames and events received from zenoh and passed on.
+    pub forwarded: Arc<AtomicU64>,
+}
+
+impl LiveHub {
+    fn sender(&self, key: &DeviceKey) -> broadcast::Sender<Arc<str>> {
+        let mut map = self.channels.lock().unwrap_or_else(|p| p.into_inner());
+        map.entry(key.clone())
+            .or_insert_with(|| broadcast::channel(CLIENT_BUFFER).0)
+            .clone()
+    }
+
+    /// A receiver of the device's live messages (JSON text), from now on.
+    pub fn subscribe(&self, key: &DeviceKey) -> broadcast::Receiver<Arc<str>> {
+        self.sender(key).subscribe()
+    }
+
+    /// Publishes one message to the device's clients. Without clients it is dropped at once.
+    pub fn publish(&self, key: &DeviceKey, msg: &LiveMessage) {
+        let sender = self.sender(key);
+        if sender.receiver_count() == 0 {
+            return;
+        }
+        // Serialising our own types to JSON cannot fail (no maps with non-string keys).
+        let text: Arc<str> = serde_json::to_string(msg)
+            .expect("live messages serialise")
+            .into();
+        let _ = sender.send(text);
+        self.forwarded.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// Subscribes to traces and events until the session closes. Malformed payloads are counted
+/// by kind and logged once per kind, then dropped.
+pub async fn run(
+    session: zenoh::Session,
+    hub: LiveHub,
+    counters: Arc<IngestCounters>,
+) -> anyhow::Result<()> {
+    let traces = session
+        .declare_subscriber(format!("{}/*/*/{}", protocol::keys::PREFIX, leaf::TRACE))
+        .await
+        .map_err(|e| anyhow::anyhow!("failed to subscribe to traces: {e}"))?;
+    let events = session
+        .declare_subscriber(format!("{}/*/*/{}", protocol::keys::PREFIX, leaf::EVENT))
+        .await
+        .map_err(|e| anyhow::anyhow!("failed to subscribe to events: {e}"))?;
+    let logged = LogOnce::default();
+    loop {
+        tokio::select! {
+            s = traces.recv_async() => {
+                let Ok(sample) = s else { break };
+                let Some((key, _)) = DeviceKey::parse(sample.key_expr().as_str()) else {
+                    counters.bad_key.fetch_add(1, Ordering::Relaxed);
+                    continue;
+                };
+                match protocol::decode::<TraceFrame>(&sample.payload().to_bytes()) {
+                    Ok(frame) if frame.device == key.device && consistent(&frame) => {
+                        hub.publish(&key, &LiveMessage::Frame(frame))
+                    }
+                    Ok(_) => {
+                        counters.shape.fetch_add(1, Ordering::Relaxed);
+                        logged.warn("inconsistent_frame", "a trace frame's device or column lengths do not match; dropped");
+                    }
+                    Err(e) => {
+                        counters.count_decode_error(&e);
+                        logged.warn(e.kind(), &format!("dropped an undecodable trace frame: {e}"));
+                    }
+                }
+            }
+            s = events.recv_async() => {
+                let Ok(sample) = s else { break };
+                let Some((key, _)) = DeviceKey::parse(sample.key_expr().as_str()) else {
+                    counters.bad_key.fetch_add(1, Ordering::Relaxed);
+                    continue;
+                };
+                match protocol::decode::<Event>(&sample.payload().to_bytes()) {
+                    Ok(ev) => hub.publish(&key, &LiveMessage::Event(ev)),
+                    Err(e) => {
+                        counters.count_decode_error(&e);
+                        logged.warn(e.kind(), &format!("dropped an undecodable event: {e}"));
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// All five columns of a frame have the same length.
+fn consistent(f: &TraceFrame) -> bool {
+    let n = f.angle_deg.len();
+    [
+        f.velocity_dps.len(),
+        f.torque_desired_nm.len(),
+        f.torque_user_nm.len(),
+        f.torque_estimated_nm.len(),
+    ]
+    .iter()
+    .all(|&m| m == n)
+}
+
+/// Logs the first occurrence of each kind of problem, so a flood of bad payloads cannot flood
+/// the log; the counters keep the totals.
+#[derive(Default)]
+pub struct LogOnce {
+    seen: Mutex<std::collections::HashSet<String>>,
+}
+
+impl LogOnce {
+    pub fn warn(&self, kind: &str, message: &str) {
+        let mut seen = self.seen.lock().unwrap_or_else(|p| p.into_inner());
+        if seen.insert(kind.to_owned()) {
+            tracing::warn!(kind, "{message} (further payloads of this kind are counted, not logged)");
+        }
+    }
+}
+
+pub mod ws {
+    //! `GET /api/v1/devices/{id}/live`, upgraded to a WebSocket.
+
+    use super::*;
+    use crate::api::error::{ApiError, ApiResult};
+    use crate::auth::Actor;
+    use crate::state::AppState;
+    use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+    use axum::extract::{Path, Query, State};
+    use axum::response::Response;
+
+    #[derive(Debug, serde::Deserialize)]
+    #[serde(deny_unknown_fields)]
+    pub struct LiveQuery {
+        /// The site, needed only when the actor sees two devices with the same id.
+        pub site: Option<String>,
+    }
+
+    pub async fn live(
+        State(state): State<AppState>,
+        actor: Actor,
+        Path(id): Path<String>,
+        Query(q): Query<LiveQuery>,
+        upgrade: WebSocketUpgrade,
+    ) -> ApiResult<Response> {
+        let rows =
+            crate::db::devices::find_by_code(&state.db, &actor.scope(), &id, q.site.as_deref())
+                .await?;
+        let row = match rows.as_slice() {
+            [] => return Err(ApiError::not_found("device")),
+            [one] => one,
+            _ => {
+                return Err(ApiError::conflict(
+                    "site",
+                    format!("several sites have a device `{id}`: add ?site=CODE"),
+                ));
+            }
+        };
+        let key = DeviceKey::new(&row.site, &row.code)
+            .map_err(|e| ApiError::internal(anyhow::anyhow!(e)))?;
+        let rx = state.live.subscribe(&key);
+        Ok(upgrade.on_upgrade(move |socket| pump(socket, rx)))
+    }
+
+    /// Forwards the device's messages to one client until either side goes away.
+    async fn pump(mut socket: WebSocket, mut rx: broadcast::Receiver<Arc<str>>) {
+        loop {
+            tokio::select! {
+                msg = rx.recv() => {
+                    let text = match msg {
+                        Ok(text) => text.to_string(),
+                        Err(broadcast::error::RecvError::Lagged(n)) => {
+                            serde_json::to_string(&LiveMessage::Lost { count: n })
+                                .expect("live messages serialise")
+                        }
+                        Err(broadcast::error::RecvError::Closed) => break,
+                    };
+                    if socket.send(Message::Text(text.into())).await.is_err() {
+                        break;
+                    }
+                }
+                incoming = socket.recv() => match incoming {
+                    Some(Ok(Message::Close(_))) | None | Some(Err(_)) => break,
+                    Some(Ok(_)) => {} // clients have nothing to say; pings are answered by axum
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use protocol::{EventKind, SCHEMA_VERSION};
+
+    fn event(tick: u64) -> LiveMessage {
+        LiveMessage::Event(Event {
+            v: SCHEMA_VERSION,
+            device: "arm-1".into(),
+            tick,
+            kind: EventKind::Catch,
+            trial_id: None,
+            detail: None,
+        })
+    }
+
+    #[tokio::test]
+    async fn a_slow_client_loses_frames_and_is_told_how_many_while_a_fast_one_gets_all() {
+        let hub = LiveHub::default();
+        let key = DeviceKey::new("demo", "arm-1").unwrap();
+        let mut fast = hub.subscribe(&key);
+        let mut slow = hub.subscribe(&key);
+        let total = CLIENT_BUFFER as u64 + 44;
+        for tick in 0..total {
+            hub.publish(&key, &event(tick));
+            // The fast client keeps up.
+            let got = fast.recv().await.unwrap();
+            assert!(got.contains(&format!("\"tick\":{tick}")));
+        }
+        match slow.recv().await {
+            Err(broadcast::error::RecvError::Lagged(n)) => assert_eq!(n, 44),
+            other => panic!("expected a lag notice, got {other:?}"),
+        }
+        // After the notice the slow client continues with the oldest frame still held.
+        let next = slow.recv().await.unwrap();
+        assert!(next.contains("\"tick\":44"), "{next}");
+    }
+
+    #[test]
+    fn messages_for_a_device_without_clients_are_not_serialised() {
+        let hub = LiveHub::default();
+        let key = DeviceKey::new("demo", "arm-1").unwrap();
+        hub.publish(&key, &event(1));
+        assert_eq!(hub.forwarded.load(Ordering::Relaxed), 0);
+    }
+}

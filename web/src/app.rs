@@ -1,0 +1,53 @@
+//! The app: auth state, header, and the route table.
+
+use crate::api::bodies::Role;
+use crate::auth::Auth;
+use crate::components::{Header, RequireAuth, RequireRole};
+use crate::pages::{
+    Devices, History, Home, Instructor, LiveView, Login, NotFound, ProgressPage, QuestionnaireForm,
+    Questionnaires, TestRun, Tests, TrialPage,
+};
+use leptos::prelude::*;
+use leptos_router::components::{Route, Router, Routes};
+use leptos_router::path;
+
+#[component]
+pub fn App() -> impl IntoView {
+    Auth::provide();
+    view! {
+        <Router>
+            <Header/>
+            <main id="main" tabindex="-1">
+                <Routes fallback=|| view! { <NotFound/> }>
+                    <Route path=path!("/") view=Home/>
+                    <Route path=path!("/login") view=Login/>
+                    <Route
+                        path=path!("/devices")
+                        view=|| view! { <RequireAuth><Devices/></RequireAuth> }
+                    />
+                    <Route
+                        path=path!("/devices/:id/live")
+                        view=|| view! { <RequireAuth><LiveView/></RequireAuth> }
+                    />
+                    <Route
+                        path=path!("/questionnaires")
+                        view=|| view! { <RequireAuth><Questionnaires/></RequireAuth> }
+                    />
+                    <Route
+                        path=path!("/questionnaires/:id")
+                        view=|| view! { <RequireAuth><QuestionnaireForm/></RequireAuth> }
+                    />
+                    <Route path=path!("/history") view=|| view! { <RequireAuth><History/></RequireAuth> }/>
+                    <Route path=path!("/trials/:id") view=|| view! { <RequireAuth><TrialPage/></RequireAuth> }/>
+                    <Route path=path!("/progress") view=|| view! { <RequireAuth><ProgressPage/></RequireAuth> }/>
+                    <Route path=path!("/tests") view=|| view! { <RequireAuth><Tests/></RequireAuth> }/>
+                    <Route path=path!("/tests/:id") view=|| view! { <RequireAuth><TestRun/></RequireAuth> }/>
+                    <Route
+                        path=path!("/instructor")
+                        view=|| view! { <RequireRole allowed=Role::teaches><Instructor/></RequireRole> }
+                    />
+                </Routes>
+            </main>
+        </Router>
+    }
+}

@@ -1,0 +1,11 @@
+//! Pieces shared by several pages: the error view, the navigation header, the login guard.
+
+pub mod confusion;
+pub mod errors;
+pub mod guard;
+pub mod likert;
+pub mod nav;
+
+pub use errors::{ErrorMessage, errors_fallback};
+pub use guard::{RequireAuth, RequireRole};
+pub use nav::Header;

@@ -1,0 +1,23 @@
+//! One module per page, grouped by who uses them.
+
+pub mod blind;
+pub mod devices;
+pub mod history;
+pub mod home;
+pub mod instructor;
+pub mod live;
+pub mod login;
+pub mod progress;
+pub mod questionnaire;
+pub mod trial;
+
+pub use blind::{TestRun, Tests};
+pub use devices::Devices;
+pub use history::History;
+pub use home::{Home, NotFound};
+pub use instructor::Instructor;
+pub use live::LiveView;
+pub use login::Login;
+pub use progress::ProgressPage;
+pub use questionnaire::{QuestionnaireForm, Questionnaires};
+pub use trial::TrialPage;
