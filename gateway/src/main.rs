@@ -59,6 +59,9 @@ struct SimulateArgs {
     /// A behaviour parameter set: a built-in name (`ankle-day1`, `arm-default@1`) or a file.
     #[arg(long)]
     params: Option<String>,
+    /// A hardware set file (plant, trainee, controller gains, safety) instead of the built-in.
+    #[arg(long)]
+    hardware: Option<std::path::PathBuf>,
     /// Switch the plant's friction, backlash, quantisation and noise off (diagnosis only).
     #[arg(long)]
     ideal: bool,
@@ -121,6 +124,15 @@ fn simulate(a: SimulateArgs) -> anyhow::Result<()> {
     spec.seed = a.seed;
     spec.jitter_pct = a.jitter;
     spec.imperfect = !a.ideal;
+    if let Some(path) = &a.hardware {
+        match gateway::params::load_file(path)? {
+            gateway::params::Loaded::Hardware(h) => {
+                anyhow::ensure!(h.trainer == a.trainer, "{} is for the {} trainer", path.display(), h.trainer);
+                spec.hw = h.hw;
+            }
+            gateway::params::Loaded::Behavior(_) => anyhow::bail!("{} is a behaviour set", path.display()),
+        }
+    }
     if let Some(p) = &a.params {
         spec.params = load_params(p, a.trainer)?;
     }

@@ -346,6 +346,8 @@ pub struct ControlParams {
     pub link_velocity_filter_hz: f64,
     pub link_accel_filter_hz: f64,
     pub motor_velocity_filter_hz: f64,
+    /// Low-pass on the wanted spring-torque rate fed forward as motor velocity.
+    pub ff_rate_filter_hz: f64,
     /// Nominal model used by (4.13) and (4.18).
     pub nominal_motor_inertia_kgm2: f64,
     pub nominal_torque_constant_nm_per_a: f64,
@@ -733,6 +735,7 @@ impl Check<'_> {
         self.range("control.link_velocity_filter_hz", c.link_velocity_filter_hz, 1.0, 400.0)?;
         self.range("control.link_accel_filter_hz", c.link_accel_filter_hz, 1.0, 400.0)?;
         self.range("control.motor_velocity_filter_hz", c.motor_velocity_filter_hz, 1.0, 400.0)?;
+        self.range("control.ff_rate_filter_hz", c.ff_rate_filter_hz, 1.0, 400.0)?;
         self.range("control.nominal_motor_inertia_kgm2", c.nominal_motor_inertia_kgm2, 0.0, 10.0)?;
         self.range(
             "control.nominal_torque_constant_nm_per_a",

@@ -135,7 +135,10 @@ impl LogOnce {
     pub fn warn(&self, kind: &str, message: &str) {
         let mut seen = self.seen.lock().unwrap_or_else(|p| p.into_inner());
         if seen.insert(kind.to_owned()) {
-            tracing::warn!(kind, "{message} (further payloads of this kind are counted, not logged)");
+            tracing::warn!(
+                kind,
+                "{message} (further payloads of this kind are counted, not logged)"
+            );
         }
     }
 }

@@ -47,6 +47,8 @@ impl Application {
                 .context("failed to seed the demo data")?;
         }
         let presence = Presence::default();
+        let live = crate::live::LiveHub::default();
+        let trials = Arc::new(crate::trial_ingest::TrialCounters::default());
         let device_timeout = Duration::from_millis(settings.device_timeout_ms);
 
         let zenoh = if settings.no_zenoh {
@@ -59,6 +61,23 @@ impl Application {
             tokio::spawn(async move {
                 if let Err(e) = ingest::run(s, d, p, device_timeout).await {
                     tracing::error!(error = ?e, "the zenoh ingest stopped");
+                }
+            });
+            let (s, h, c) = (session.clone(), live.clone(), presence.counters.clone());
+            tokio::spawn(async move {
+                if let Err(e) = crate::live::run(s, h, c).await {
+                    tracing::error!(error = ?e, "the live fan-out stopped");
+                }
+            });
+            let (s, d, c, t) = (
+                session.clone(),
+                db.clone(),
+                presence.counters.clone(),
+                trials.clone(),
+            );
+            tokio::spawn(async move {
+                if let Err(e) = crate::trial_ingest::run(s, d, c, t).await {
+                    tracing::error!(error = ?e, "the trial ingest stopped");
                 }
             });
             Some(session)
@@ -82,6 +101,8 @@ impl Application {
             )),
             presence,
             link,
+            live,
+            trials,
         };
         let router = crate::api::router(state.clone(), &settings.web_dir, settings.max_body_bytes);
         let addr = SocketAddr::new(settings.host, settings.port);

@@ -16,6 +16,10 @@ pub struct AppState {
     pub limiter: Arc<LoginLimiter>,
     pub presence: Presence,
     pub link: Arc<dyn DeviceLink>,
+    /// Live trace and event fan-out to WebSocket clients.
+    pub live: crate::live::LiveHub,
+    /// Trials stored from zenoh, duplicates acknowledged, offers refused.
+    pub trials: Arc<crate::trial_ingest::TrialCounters>,
 }
 
 /// How sessions and passwords are made.

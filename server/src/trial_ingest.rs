@@ -87,7 +87,10 @@ async fn handle(
     };
     let Some(payload) = payload else {
         counters.shape.fetch_add(1, Ordering::Relaxed);
-        logged.warn("trial_empty", "a trial offer came without a payload; refused");
+        logged.warn(
+            "trial_empty",
+            "a trial offer came without a payload; refused",
+        );
         return refuse(Uuid::nil(), "the offer has no payload".into());
     };
     let record: TrialRecord = match protocol::decode(payload) {
@@ -119,7 +122,10 @@ async fn handle(
         Ok(i) => i,
         Err(e) => {
             counters.shape.fetch_add(1, Ordering::Relaxed);
-            logged.warn("trial_invalid", &format!("refused an invalid trial record: {e}"));
+            logged.warn(
+                "trial_invalid",
+                &format!("refused an invalid trial record: {e}"),
+            );
             return refuse(record.trial_id, e.to_string());
         }
     };

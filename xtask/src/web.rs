@@ -141,7 +141,7 @@ fn locked_bindgen_version(root: &Path) -> anyhow::Result<String> {
 }
 
 const BOOTSTRAP_MARKER: &str = "<!-- nmt:bootstrap -->";
-const BOOTSTRAP: &str = r#"<script type="module">import init from "/web.js"; init("/web_bg.wasm");</script>"#;
+const BOOTSTRAP: &str = r#"<script type="module">import init from "/web.js"; init({ module_or_path: "/web_bg.wasm" });</script>"#;
 
 fn write_index(src: &Path, dst: &Path) -> anyhow::Result<()> {
     let html = if src.is_file() {

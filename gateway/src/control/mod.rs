@@ -206,9 +206,21 @@ pub struct Feedforward {
     link_mass: f64,
     link_com: f64,
     gravity_sign: f64,
+    ks: f64,
     dt_s: f64,
     prev_w_ref: Option<f64>,
+    prev_spring_wanted: Option<f64>,
     accel_lp: Biquad,
+    rate_lp: Biquad,
+}
+
+/// The feedforward's two outputs.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct FeedforwardOut {
+    /// (4.13) motor torque.
+    pub torque_nm: f64,
+    /// Motor velocity on top of the link's: the rate of the wanted spring deflection.
+    pub velocity_rad_s: f64,
 }
 
 impl Feedforward {
@@ -219,15 +231,39 @@ impl Feedforward {
             link_mass: c.nominal_link_mass_kg,
             link_com: c.nominal_link_com_m,
             gravity_sign: plant.gravity_sign,
+            ks: plant.spring_stiffness_nm_per_rad,
             dt_s,
             prev_w_ref: None,
+            prev_spring_wanted: None,
             accel_lp: Biquad::lowpass(c.link_accel_filter_hz, std::f64::consts::FRAC_1_SQRT_2, dt_s),
+            rate_lp: Biquad::lowpass(c.ff_rate_filter_hz, std::f64::consts::FRAC_1_SQRT_2, dt_s),
         }
     }
 
     pub fn reset(&mut self) {
         self.prev_w_ref = None;
+        self.prev_spring_wanted = None;
         self.accel_lp.reset();
+        self.rate_lp.reset();
+    }
+
+    /// The spring torque that makes the trainee feel `desired_nm`: `desired + IT θ̈F −
+    /// (gravity on the trainer's own link)`, the rearranged (4.17).
+    pub fn spring_wanted_nm(&self, desired_nm: f64, e: &Estimate) -> f64 {
+        let gravity = self.gravity_sign * self.link_mass * G * self.link_com * e.q_rad.cos();
+        desired_nm - gravity + self.link_inertia * e.qdd_rad_s2
+    }
+
+    /// The motor velocity on top of the link's that deflects the spring at the rate the
+    /// muscle tone changes (the dynamics terms hold accelerations: their rate is jerk, noise).
+    pub fn velocity_step(&mut self, muscle_nm: f64) -> f64 {
+        let wanted = muscle_nm;
+        let rate = match self.prev_spring_wanted {
+            Some(p) => (wanted - p) / self.dt_s,
+            None => 0.0,
+        };
+        self.prev_spring_wanted = Some(wanted);
+        self.rate_lp.step(rate) / self.ks
     }
 
     /// Feedforward motor torque for desired interaction torque `desired_nm`.
@@ -238,8 +274,7 @@ impl Feedforward {
     /// plus the motor's inertia along the reference velocity. That spring torque is also the
     /// seed's "previous spring torque" term: the motor holds the spring where it is wanted.
     pub fn step(&mut self, desired_nm: f64, e: &Estimate, motor_velocity_ref_rad_s: f64) -> f64 {
-        let gravity = self.gravity_sign * self.link_mass * G * self.link_com * e.q_rad.cos();
-        let spring_wanted = desired_nm - gravity + self.link_inertia * e.qdd_rad_s2;
+        let spring_wanted = self.spring_wanted_nm(desired_nm, e);
         let acc = match self.prev_w_ref {
             Some(w) => (motor_velocity_ref_rad_s - w) / self.dt_s,
             None => 0.0,
@@ -337,9 +372,16 @@ impl SeaController {
         self.last_u_nm = 0.0;
     }
 
-    pub fn step(&mut self, desired_nm: f64, e: &Estimate) -> ControlOut {
+    /// `muscle_nm` is the model's muscle-tone part of `desired_nm` (the `τmuscle` of (4.13)).
+    pub fn step(&mut self, desired_nm: f64, muscle_nm: f64, e: &Estimate) -> ControlOut {
         let err = desired_nm - e.interaction_torque_nm;
-        let fb = self.fb.step(err, e.qd_rad_s, e.motor_rad_s);
+        // C_FF's velocity part: the motor reference also carries the wanted deflection rate.
+        let w_ff = if self.kind.feedforward() {
+            self.ff.velocity_step(muscle_nm)
+        } else {
+            0.0
+        };
+        let fb = self.fb.step(err, e.qd_rad_s + w_ff, e.motor_rad_s);
         let mut u_nm = fb.current_a * self.kt;
         if self.kind.feedforward() {
             u_nm += self.ff.step(desired_nm, e, fb.motor_velocity_ref_rad_s);

@@ -32,7 +32,7 @@ pub async fn list(
 ) -> ApiResult<Json<Vec<AuditEntry>>> {
     authorize(&actor, Action::ReadAudit)?;
     let page = Page::parse(q.limit, q.offset).map_err(|(f, e)| ApiError::invalid(f, e.0))?;
-    let rows =
-        crate::db::audit::list(&state.db, q.entity.as_deref(), q.entity_id.as_deref(), page).await?;
+    let rows = crate::db::audit::list(&state.db, q.entity.as_deref(), q.entity_id.as_deref(), page)
+        .await?;
     Ok(Json(rows))
 }

@@ -48,6 +48,9 @@ pub fn router(state: AppState, web_dir: &Path, max_body_bytes: usize) -> Router 
         )
         .route("/devices", get(devices::list))
         .route("/devices/{site}/{device}/commands", post(devices::command))
+        // The router needs one name per position: `{site}` here is the device id (the contract's
+        // `/devices/{id}/live`), resolved within the actor's scope.
+        .route("/devices/{site}/live", get(crate::live::ws::live))
         .route(
             "/parameter-sets",
             get(parameter_sets::list).post(parameter_sets::create),

@@ -400,7 +400,10 @@ pub async fn next(
     } else {
         position
     };
-    db::sessions::mark_presented(&mut tx, &s.id, position, &trial_id, actor.user_id).await?;
+    if !db::sessions::mark_presented(&mut tx, &s.id, position, &trial_id, actor.user_id).await? {
+        // Another request presented this item meanwhile.
+        return Err(ApiError::conflict("position", "this item was presented already"));
+    }
     tx.commit().await?;
     let total = protocol
         .is_blind()

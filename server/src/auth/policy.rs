@@ -40,7 +40,10 @@ impl Scope {
     /// The same actor reading only their own records (a respondent reading back what they
     /// just submitted, whatever their role's wider scope).
     pub fn own_records_only(&self) -> Scope {
-        Scope { role: Role::Student, ..*self }
+        Scope {
+            role: Role::Student,
+            ..*self
+        }
     }
 
     /// Whether reads should name trainees (false for researchers: pseudonyms only).

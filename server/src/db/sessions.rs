@@ -197,14 +197,21 @@ pub async fn mark_presented(
     position: i64,
     trial_id: &str,
     actor_id: i64,
-) -> Result<(), sqlx::Error> {
-    sqlx::query("UPDATE test_items SET presented_at_ms = ?, trial_id = ? WHERE session_id = ? AND position = ?")
-        .bind(crate::clock::now_ms())
-        .bind(trial_id)
-        .bind(session_id)
-        .bind(position)
-        .execute(&mut *conn)
-        .await?;
+) -> Result<bool, sqlx::Error> {
+    let n = sqlx::query(
+        "UPDATE test_items SET presented_at_ms = ?, trial_id = ? \
+         WHERE session_id = ? AND position = ? AND presented_at_ms IS NULL",
+    )
+    .bind(crate::clock::now_ms())
+    .bind(trial_id)
+    .bind(session_id)
+    .bind(position)
+    .execute(&mut *conn)
+    .await?
+    .rows_affected();
+    if n == 0 {
+        return Ok(false);
+    }
     let after = serde_json::json!({"position": position, "trial_id": trial_id});
     super::audit::record(
         conn,
@@ -215,7 +222,8 @@ pub async fn mark_presented(
         super::audit::NONE,
         Some(&after),
     )
-    .await
+    .await?;
+    Ok(true)
 }
 
 pub async fn record_judgment(
@@ -288,9 +296,14 @@ pub async fn device_has_open_test(pool: &SqlitePool, device_id: i64) -> Result<b
 }
 
 /// Open sessions on a device (at most one is allowed).
-pub async fn open_on_device(conn: &mut SqliteConnection, device_id: i64) -> Result<i64, sqlx::Error> {
-    sqlx::query_scalar("SELECT COUNT(*) FROM practice_sessions WHERE device_id = ? AND status = 'open'")
-        .bind(device_id)
-        .fetch_one(conn)
-        .await
+pub async fn open_on_device(
+    conn: &mut SqliteConnection,
+    device_id: i64,
+) -> Result<i64, sqlx::Error> {
+    sqlx::query_scalar(
+        "SELECT COUNT(*) FROM practice_sessions WHERE device_id = ? AND status = 'open'",
+    )
+    .bind(device_id)
+    .fetch_one(conn)
+    .await
 }

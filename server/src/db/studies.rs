@@ -225,7 +225,11 @@ pub async fn withdraw(
 }
 
 /// Whether `user_id` is a participant of `study_id` with current consent.
-pub async fn has_consent(pool: &SqlitePool, study_id: i64, user_id: i64) -> Result<bool, sqlx::Error> {
+pub async fn has_consent(
+    pool: &SqlitePool,
+    study_id: i64,
+    user_id: i64,
+) -> Result<bool, sqlx::Error> {
     sqlx::query_scalar(
         "SELECT EXISTS (SELECT 1 FROM study_participants WHERE study_id = ? AND user_id = ? AND withdrawn_at_ms IS NULL)",
     )

@@ -220,18 +220,8 @@ pub async fn insert_idempotent(
         Some(&summary),
     )
     .await?;
-    // A trial in a test fills the next unanswered item that has no trial yet.
-    if let Some(s) = &session_id {
-        sqlx::query(
-            "UPDATE test_items SET trial_id = ? WHERE session_id = ? AND trial_id IS NULL AND position = \
-             (SELECT MIN(position) FROM test_items WHERE session_id = ? AND trial_id IS NULL AND presented_at_ms IS NOT NULL)",
-        )
-        .bind(&id)
-        .bind(s)
-        .bind(s)
-        .execute(&mut *tx)
-        .await?;
-    }
+    // Test items know their trial from the moment they are presented (the server chose the
+    // id), so a test trial needs no linking here.
     tx.commit().await?;
     Ok(InsertOutcome::Inserted)
 }

@@ -218,10 +218,16 @@ pub async fn trainee_visible(
 
 /// The site of a user, unscoped (for authorization decisions, never shown).
 pub async fn site_of(pool: &SqlitePool, user_id: i64) -> Result<Option<i64>, sqlx::Error> {
-    sqlx::query_scalar("SELECT site_id FROM users WHERE id = ?").bind(user_id).fetch_optional(pool).await
+    sqlx::query_scalar("SELECT site_id FROM users WHERE id = ?")
+        .bind(user_id)
+        .fetch_optional(pool)
+        .await
 }
 
 /// The role of a user, unscoped (for authorization decisions, never shown).
 pub async fn role_of(pool: &SqlitePool, user_id: i64) -> Result<Option<String>, sqlx::Error> {
-    sqlx::query_scalar("SELECT role FROM users WHERE id = ?").bind(user_id).fetch_optional(pool).await
+    sqlx::query_scalar("SELECT role FROM users WHERE id = ?")
+        .bind(user_id)
+        .fetch_optional(pool)
+        .await
 }

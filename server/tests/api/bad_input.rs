@@ -351,3 +351,41 @@ async fn bad_writes_elsewhere_name_their_field_and_change_nothing() {
     );
     assert_eq!(app.counts().await, before, "bad input changed the database");
 }
+
+#[tokio::test]
+async fn answered_instruments_and_the_audit_log_cannot_be_edited_in_the_database() {
+    let app = spawn_app().await;
+    let s = app.login_demo(STUDENT).await;
+    // Before any response the preloaded instrument could still be corrected.
+    sqlx::query("UPDATE instruments SET title = title WHERE id = 4")
+        .execute(&app.db)
+        .await
+        .unwrap();
+    let body = json!({"submission_id": uuid::Uuid::now_v7(), "instrument_id": 4, "answers": [{"item": "useful-for-learning", "score": 5}]});
+    assert_eq!(s.post("/api/v1/responses", &body).await.status(), 201);
+    for sql in [
+        "UPDATE instruments SET title = 'changed' WHERE id = 4",
+        "UPDATE instrument_items SET prompt = 'changed' WHERE instrument_id = 4",
+        "DELETE FROM instrument_items WHERE instrument_id = 4",
+        "INSERT INTO instrument_items (instrument_id, position, code, prompt) VALUES (4, 9, 'x', 'x')",
+        "UPDATE scale_labels SET label = 'changed' WHERE instrument_id = 4",
+        "UPDATE audit_log SET action = 'x'",
+        "DELETE FROM audit_log",
+    ] {
+        assert!(
+            sqlx::query(sql).execute(&app.db).await.is_err(),
+            "{sql} was allowed"
+        );
+    }
+    // Versioning is the way to change it.
+    let admin = app.login_demo(ADMIN).await;
+    let r = admin
+        .post("/api/v1/instruments/4/versions", &json!({"items": [{"code": "useful-for-learning", "prompt": "Useful?"}, {"code": "would-recommend", "prompt": "Recommend?"}],
+            "scale_labels": [{"value": 1, "label": "a"}, {"value": 2, "label": "b"}, {"value": 3, "label": "c"}, {"value": 4, "label": "d"}, {"value": 5, "label": "e"}]}))
+        .await;
+    assert_eq!(r.status(), 201);
+    let v: Value = r.json().await.unwrap();
+    assert_eq!(v["code"], "usefulness");
+    assert_eq!(v["version"], 2);
+    assert_eq!(v["items"].as_array().unwrap().len(), 2);
+}

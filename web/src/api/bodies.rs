@@ -24,13 +24,14 @@ pub fn device_commands_path(site: &str, device: &str) -> String {
     )
 }
 
-/// The live WebSocket of a device (`protocol::LiveMessage` JSON text messages), addressed
-/// like its commands.
+/// The live WebSocket of a device (`protocol::LiveMessage` JSON text messages):
+/// `/api/v1/devices/{id}/live`, with `?site=` so that a reader who sees two sites' devices
+/// of the same id gets the right one.
 pub fn device_live_path(site: &str, device: &str) -> String {
     format!(
-        "/api/v1/devices/{}/{}/live",
-        crate::api::encode_component(site),
-        crate::api::encode_component(device)
+        "/api/v1/devices/{}/live?site={}",
+        crate::api::encode_component(device),
+        crate::api::encode_component(site)
     )
 }
 
