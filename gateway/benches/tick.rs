@@ -7,8 +7,8 @@ use gateway::behavior::{Model, ModelInput};
 use gateway::control::{ControllerKind, Estimate, SeaController};
 use gateway::hw::{SimTrainer, Trainer};
 use gateway::params::{default_behavior, sim_hardware};
-use gateway::plant::{Hand, SeaPlant};
 use gateway::plant::trainee::Maneuver;
+use gateway::plant::{Hand, SeaPlant};
 use gateway::rt::{Engine, EngineConfig, RtCommand, RtEvent, tick_once};
 use protocol::{ConditionId, TrainerKind};
 
@@ -93,7 +93,14 @@ fn whole_tick(c: &mut Criterion) {
         sim.start().unwrap();
         let mut events: Vec<RtEvent> = Vec::with_capacity(1 << 20);
         let id = engine.new_trial_id();
-        engine.command(RtCommand::StartTrial { trial_id: id, maneuver: Some(maneuver) }, &mut sim, &mut events);
+        engine.command(
+            RtCommand::StartTrial {
+                trial_id: id,
+                maneuver: Some(maneuver),
+            },
+            &mut sim,
+            &mut events,
+        );
         c.bench_function(&format!("tick_once/{condition}"), |b| {
             b.iter(|| {
                 if events.len() > (1 << 19) {

@@ -13,7 +13,11 @@ use protocol::{ConditionId, TrainerKind};
 use std::io::Write;
 
 #[derive(Parser)]
-#[command(name = "gateway", version, about = "Trainer gateway: 1 kHz haptic loop + zenoh link")]
+#[command(
+    name = "gateway",
+    version,
+    about = "Trainer gateway: 1 kHz haptic loop + zenoh link"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Cmd,
@@ -75,6 +79,9 @@ struct SimulateArgs {
 struct AblationArgs {
     #[arg(long, default_value_t = 3)]
     trials: u32,
+    /// An arm hardware set file instead of the built-in `sim-arm`.
+    #[arg(long)]
+    hardware: Option<std::path::PathBuf>,
     #[arg(long, value_enum, default_value = "table")]
     format: Format,
 }
@@ -88,6 +95,9 @@ struct BenchArgs {
     /// Print JSON instead of text.
     #[arg(long)]
     json: bool,
+    /// Do not try SCHED_FIFO / mlockall (measure an unprivileged loop).
+    #[arg(long)]
+    no_rt: bool,
 }
 
 fn load_params(spec: &str, trainer: TrainerKind) -> anyhow::Result<gateway::params::ParamSet> {
@@ -127,10 +137,17 @@ fn simulate(a: SimulateArgs) -> anyhow::Result<()> {
     if let Some(path) = &a.hardware {
         match gateway::params::load_file(path)? {
             gateway::params::Loaded::Hardware(h) => {
-                anyhow::ensure!(h.trainer == a.trainer, "{} is for the {} trainer", path.display(), h.trainer);
+                anyhow::ensure!(
+                    h.trainer == a.trainer,
+                    "{} is for the {} trainer",
+                    path.display(),
+                    h.trainer
+                );
                 spec.hw = h.hw;
             }
-            gateway::params::Loaded::Behavior(_) => anyhow::bail!("{} is a behaviour set", path.display()),
+            gateway::params::Loaded::Behavior(_) => {
+                anyhow::bail!("{} is a behaviour set", path.display())
+            }
         }
     }
     if let Some(p) = &a.params {
@@ -139,7 +156,8 @@ fn simulate(a: SimulateArgs) -> anyhow::Result<()> {
     let run = sim::run(&spec)?;
     let mut out: Box<dyn Write> = match &a.out {
         Some(p) => Box::new(std::io::BufWriter::new(
-            std::fs::File::create(p).with_context(|| format!("failed to create {}", p.display()))?,
+            std::fs::File::create(p)
+                .with_context(|| format!("failed to create {}", p.display()))?,
         )),
         None => Box::new(std::io::BufWriter::new(std::io::stdout().lock())),
     };
@@ -179,7 +197,14 @@ fn simulate(a: SimulateArgs) -> anyhow::Result<()> {
 }
 
 fn ablation(a: AblationArgs) -> anyhow::Result<()> {
-    let rows = sim::ablation(a.trials, None)?;
+    let hw = match &a.hardware {
+        Some(path) => match gateway::params::load_file(path)? {
+            gateway::params::Loaded::Hardware(h) if h.trainer == TrainerKind::Arm => Some(h.hw),
+            _ => anyhow::bail!("{} is not an arm hardware set", path.display()),
+        },
+        None => None,
+    };
+    let rows = sim::ablation_with(a.trials, None, hw)?;
     match a.format {
         Format::Json => println!("{}", serde_json::to_string_pretty(&rows)?),
         _ => print!("{}", sim::ablation_table(&rows)),
@@ -188,12 +213,16 @@ fn ablation(a: AblationArgs) -> anyhow::Result<()> {
 }
 
 fn bench(a: BenchArgs) -> anyhow::Result<()> {
-    anyhow::ensure!(a.seconds > 0.0 && a.seconds <= 3600.0, "--seconds must be in (0, 3600]");
+    anyhow::ensure!(
+        a.seconds > 0.0 && a.seconds <= 3600.0,
+        "--seconds must be in (0, 3600]"
+    );
     let condition = match a.trainer {
         TrainerKind::Arm => ConditionId::SpBiceps(2),
         TrainerKind::Ankle => ConditionId::Clonus,
     };
-    let cfg = gateway::rt::RtConfig::simulated(a.trainer, condition)?.with_autopilot(true);
+    let mut cfg = gateway::rt::RtConfig::simulated(a.trainer, condition)?.with_autopilot(true);
+    cfg.realtime = !a.no_rt;
     let mut rt = gateway::rt::spawn(cfg)?;
     let until = std::time::Instant::now() + std::time::Duration::from_secs_f64(a.seconds);
     // Drain the rings like the link would, so nothing is dropped.
@@ -220,7 +249,10 @@ fn bench(a: BenchArgs) -> anyhow::Result<()> {
             })
         );
     } else {
-        println!("gateway bench: {} ticks at 1 kHz on the simulated {} trainer ({:.0} s)", s.ticks, a.trainer, a.seconds);
+        println!(
+            "gateway bench: {} ticks at 1 kHz on the simulated {} trainer ({:.0} s)",
+            s.ticks, a.trainer, a.seconds
+        );
         println!("  SCHED_FIFO: {}", if s.realtime { "yes" } else { "no" });
         for w in &report.warnings {
             println!("  warning: {w}");
@@ -240,7 +272,10 @@ fn bench(a: BenchArgs) -> anyhow::Result<()> {
             c.max() as f64 / 1e3
         );
         println!("  deadline misses: {} ({miss_pct:.3} %)", s.deadline_misses);
-        println!("  dropped samples/events: {}/{}", s.dropped_samples, s.dropped_events);
+        println!(
+            "  dropped samples/events: {}/{}",
+            s.dropped_samples, s.dropped_events
+        );
     }
     Ok(())
 }

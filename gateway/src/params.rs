@@ -423,7 +423,10 @@ const BUILTIN: &[(&str, &str)] = &[
     ("ankle-day1.toml", include_str!("../params/ankle-day1.toml")),
     ("ankle-day2.toml", include_str!("../params/ankle-day2.toml")),
     ("ankle-kp18.toml", include_str!("../params/ankle-kp18.toml")),
-    ("arm-default.toml", include_str!("../params/arm-default.toml")),
+    (
+        "arm-default.toml",
+        include_str!("../params/arm-default.toml"),
+    ),
     ("sim-ankle.toml", include_str!("../params/sim-ankle.toml")),
     ("sim-arm.toml", include_str!("../params/sim-arm.toml")),
 ];
@@ -441,9 +444,7 @@ pub fn parse(file: &str, text: &str) -> Result<Loaded, ParamError> {
             head_table.insert(key.to_string(), v.clone());
         }
     }
-    let head: Header = toml::Value::Table(head_table)
-        .try_into()
-        .map_err(syntax)?;
+    let head: Header = toml::Value::Table(head_table).try_into().map_err(syntax)?;
     let mut body = table;
     for key in ["name", "version", "trainer", "kind", "description"] {
         body.remove(key);
@@ -589,21 +590,61 @@ impl Check<'_> {
 
     fn ankle(&self, p: &AnkleParams) -> Result<(), ParamError> {
         let c = &p.clonus;
-        self.range("clonus.trigger_velocity_dps", c.trigger_velocity_dps, 10.0, 2000.0)?;
+        self.range(
+            "clonus.trigger_velocity_dps",
+            c.trigger_velocity_dps,
+            10.0,
+            2000.0,
+        )?;
         self.range("clonus.trigger_torque_nm", c.trigger_torque_nm, 0.1, 17.0)?;
         self.range("clonus.sustain_torque_nm", c.sustain_torque_nm, 0.1, 17.0)?;
-        self.range("clonus.contact_threshold_n", c.contact_threshold_n, 0.01, 50.0)?;
-        self.range("clonus.inversion_tolerance_deg", c.inversion_tolerance_deg, 0.0, 10.0)?;
+        self.range(
+            "clonus.contact_threshold_n",
+            c.contact_threshold_n,
+            0.01,
+            50.0,
+        )?;
+        self.range(
+            "clonus.inversion_tolerance_deg",
+            c.inversion_tolerance_deg,
+            0.0,
+            10.0,
+        )?;
         self.range("clonus.trigger_window_ms", c.trigger_window_ms, 0.0, 1000.0)?;
-        self.range("clonus.kp_clonus_nm_per_deg", c.kp_clonus_nm_per_deg, 0.0, 5.0)?;
-        self.range("clonus.kd_clonus_nm_per_dps", c.kd_clonus_nm_per_dps, 0.0, 0.5)?;
-        self.range("clonus.kp_nonclonus_nm_per_deg", c.kp_nonclonus_nm_per_deg, 0.0, 5.0)?;
-        self.range("clonus.kd_nonclonus_nm_per_dps", c.kd_nonclonus_nm_per_dps, 0.0, 0.5)?;
+        self.range(
+            "clonus.kp_clonus_nm_per_deg",
+            c.kp_clonus_nm_per_deg,
+            0.0,
+            5.0,
+        )?;
+        self.range(
+            "clonus.kd_clonus_nm_per_dps",
+            c.kd_clonus_nm_per_dps,
+            0.0,
+            0.5,
+        )?;
+        self.range(
+            "clonus.kp_nonclonus_nm_per_deg",
+            c.kp_nonclonus_nm_per_deg,
+            0.0,
+            5.0,
+        )?;
+        self.range(
+            "clonus.kd_nonclonus_nm_per_dps",
+            c.kd_nonclonus_nm_per_dps,
+            0.0,
+            0.5,
+        )?;
         self.range("clonus.amplitude_deg", c.amplitude_deg, 0.0, 15.0)?;
         self.range("clonus.mean_deg", c.mean_deg, -30.0, 30.0)?;
         self.range("clonus.frequency_hz", c.frequency_hz, 0.5, 20.0)?;
         self.count("clonus.sustained_beats", c.sustained_beats, 1, 100)?;
-        self.range("clonus.beat_hysteresis_deg", c.beat_hysteresis_deg, 0.01, 10.0)?;
+        self.range(
+            "clonus.beat_hysteresis_deg",
+            c.beat_hysteresis_deg,
+            0.01,
+            10.0,
+        )?;
         self.range("clonus.sustain_filter_hz", c.sustain_filter_hz, 0.1, 50.0)?;
         self.range("clonus.mode_blend_ms", c.mode_blend_ms, 0.0, 500.0)?;
         let d = &p.dtr;
@@ -613,27 +654,62 @@ impl Check<'_> {
         self.range("dtr.kp_nm_per_deg", d.kp_nm_per_deg, 0.0, 5.0)?;
         self.range("dtr.kd_nm_s_per_rad", d.kd_nm_s_per_rad, 0.0, 10.0)?;
         self.range("dtr.equilibrium_deg", d.equilibrium_deg, -30.0, 30.0)?;
-        self.range("dtr.adc_gain_n_per_count", d.adc_gain_n_per_count, 1e-6, 100.0)?;
+        self.range(
+            "dtr.adc_gain_n_per_count",
+            d.adc_gain_n_per_count,
+            1e-6,
+            100.0,
+        )?;
         self.range("dtr.adc_offset_n", d.adc_offset_n, -100.0, 100.0)?;
         self.range("dtr.tap_filter_hz", d.tap_filter_hz, 1.0, 400.0)?;
         self.each("dtr.tap_threshold_n", &d.tap_threshold_n, 0.5, 200.0)?;
         self.range("dtr.tap_release_n", d.tap_release_n, 0.0, 100.0)?;
         self.range("dtr.tap_angle_min_deg", d.tap_angle_min_deg, -30.0, 30.0)?;
-        self.range("dtr.tap_angle_max_deg", d.tap_angle_max_deg, d.tap_angle_min_deg, 30.0)?;
-        self.range("dtr.sweet_spot_length_mm", d.sweet_spot_length_mm, 1.0, 100.0)?;
+        self.range(
+            "dtr.tap_angle_max_deg",
+            d.tap_angle_max_deg,
+            d.tap_angle_min_deg,
+            30.0,
+        )?;
+        self.range(
+            "dtr.sweet_spot_length_mm",
+            d.sweet_spot_length_mm,
+            1.0,
+            100.0,
+        )?;
         self.range("dtr.sweet_spot_width_mm", d.sweet_spot_width_mm, 1.0, 100.0)?;
         self.range("dtr.mock_force_n", d.mock_force_n, 0.0, 200.0)?;
         self.range("dtr.mock_duration_ms", d.mock_duration_ms, 1.0, 200.0)?;
         // The delay line holds at most DelayLine::MAX samples.
         self.range("dtr.delay_ms", d.delay_ms, 0.0, 500.0)?;
         self.each("dtr.gain_nm_per_n", &d.gain_nm_per_n, 0.0, 1000.0)?;
-        self.range("dtr.first_order_pole_rad_s", d.first_order_pole_rad_s, 0.1, 1000.0)?;
+        self.range(
+            "dtr.first_order_pole_rad_s",
+            d.first_order_pole_rad_s,
+            0.1,
+            1000.0,
+        )?;
         self.range("dtr.omega_n_rad_s", d.omega_n_rad_s, 0.1, 1000.0)?;
         self.range("dtr.zeta", d.zeta, 0.05, 5.0)?;
         self.count("dtr.dtr4_clonus_beats", d.dtr4_clonus_beats, 0, 20)?;
-        self.range("dtr.dtr4_clonus_frequency_hz", d.dtr4_clonus_frequency_hz, 0.5, 20.0)?;
-        self.range("dtr.dtr4_clonus_amplitude_nm", d.dtr4_clonus_amplitude_nm, 0.0, 10.0)?;
-        self.range("dtr.dtr4_clonus_start_ms", d.dtr4_clonus_start_ms, 0.0, 3000.0)?;
+        self.range(
+            "dtr.dtr4_clonus_frequency_hz",
+            d.dtr4_clonus_frequency_hz,
+            0.5,
+            20.0,
+        )?;
+        self.range(
+            "dtr.dtr4_clonus_amplitude_nm",
+            d.dtr4_clonus_amplitude_nm,
+            0.0,
+            10.0,
+        )?;
+        self.range(
+            "dtr.dtr4_clonus_start_ms",
+            d.dtr4_clonus_start_ms,
+            0.0,
+            3000.0,
+        )?;
         self.range("dtr.tap_refractory_ms", d.tap_refractory_ms, 0.0, 10000.0)?;
         Ok(())
     }
@@ -643,7 +719,12 @@ impl Check<'_> {
         self.range("forearm.mass_kg", p.forearm.mass_kg, 0.0, 10.0)?;
         self.range("forearm.com_m", p.forearm.com_m, 0.0, 0.5)?;
         let l = &p.lead_pipe;
-        self.range("lead_pipe.velocity_threshold_dps", l.velocity_threshold_dps, 1.0, 1000.0)?;
+        self.range(
+            "lead_pipe.velocity_threshold_dps",
+            l.velocity_threshold_dps,
+            1.0,
+            1000.0,
+        )?;
         self.each("lead_pipe.flexion_nm", &l.flexion_nm, 0.0, 20.0)?;
         self.each("lead_pipe.extension_nm", &l.extension_nm, 0.0, 20.0)?;
         let c = &p.cogwheel;
@@ -651,19 +732,49 @@ impl Check<'_> {
         self.range("cogwheel.ema_forgetting", c.ema_forgetting, 0.0, 0.999)?;
         self.each("cogwheel.scale", &c.scale, 0.0, 3.0)?;
         let s = &p.spasticity;
-        self.range("spasticity.pre_damping_nm_per_dps", s.pre_damping_nm_per_dps, 0.0, 1.0)?;
-        self.range("spasticity.velocity_gate_dps", s.velocity_gate_dps, 0.0, 1000.0)?;
-        self.each("spasticity.catch_angle_deg", &s.catch_angle_deg, 45.0, 150.0)?;
+        self.range(
+            "spasticity.pre_damping_nm_per_dps",
+            s.pre_damping_nm_per_dps,
+            0.0,
+            1.0,
+        )?;
+        self.range(
+            "spasticity.velocity_gate_dps",
+            s.velocity_gate_dps,
+            0.0,
+            1000.0,
+        )?;
+        self.each(
+            "spasticity.catch_angle_deg",
+            &s.catch_angle_deg,
+            45.0,
+            150.0,
+        )?;
         self.each("spasticity.h_nm_per_rad_s", &s.h_nm_per_rad_s, 0.0, 20.0)?;
         self.each("spasticity.q", &s.q, 0.0, 1.0)?;
         self.each("spasticity.rom_deg", &s.rom_deg, 45.0, 150.0)?;
         self.each("spasticity.d_deg", &s.d_deg, 0.1, 200.0)?;
-        self.each("spasticity.k_post_nm_per_deg", &s.k_post_nm_per_deg, 0.0, 2.0)?;
-        self.range("spasticity.b_post_nm_per_dps", s.b_post_nm_per_dps, 0.0, 1.0)?;
+        self.each(
+            "spasticity.k_post_nm_per_deg",
+            &s.k_post_nm_per_deg,
+            0.0,
+            2.0,
+        )?;
+        self.range(
+            "spasticity.b_post_nm_per_dps",
+            s.b_post_nm_per_dps,
+            0.0,
+            1.0,
+        )?;
         self.range("spasticity.k_rom_nm_per_deg", s.k_rom_nm_per_deg, 0.0, 5.0)?;
         self.range("spasticity.b_rom_nm_per_dps", s.b_rom_nm_per_dps, 0.0, 1.0)?;
         self.range("spasticity.beta_per_s", s.beta_per_s, 0.1, 10000.0)?;
-        self.range("spasticity.motion_start_dps", s.motion_start_dps, 0.0, 200.0)?;
+        self.range(
+            "spasticity.motion_start_dps",
+            s.motion_start_dps,
+            0.0,
+            200.0,
+        )?;
         self.range("spasticity.reversal_dps", s.reversal_dps, 0.0, 500.0)?;
         self.range("spasticity.edge_ms", s.edge_ms, 0.0, 200.0)?;
         self.range("spasticity.mirror_sum_deg", s.mirror_sum_deg, 90.0, 300.0)?;
@@ -681,21 +792,56 @@ impl Check<'_> {
 
     fn hw(&self, h: &HwParams) -> Result<(), ParamError> {
         let p = &h.plant;
-        self.range("plant.spring_stiffness_nm_per_rad", p.spring_stiffness_nm_per_rad, 1.0, 1e5)?;
+        self.range(
+            "plant.spring_stiffness_nm_per_rad",
+            p.spring_stiffness_nm_per_rad,
+            1.0,
+            1e5,
+        )?;
         self.range("plant.motor_inertia_kgm2", p.motor_inertia_kgm2, 1e-6, 10.0)?;
-        self.range("plant.motor_damping_nm_s_per_rad", p.motor_damping_nm_s_per_rad, 0.0, 100.0)?;
+        self.range(
+            "plant.motor_damping_nm_s_per_rad",
+            p.motor_damping_nm_s_per_rad,
+            0.0,
+            100.0,
+        )?;
         self.range("plant.efficiency", p.efficiency, 0.1, 1.0)?;
-        self.range("plant.torque_constant_nm_per_a", p.torque_constant_nm_per_a, 1e-3, 100.0)?;
+        self.range(
+            "plant.torque_constant_nm_per_a",
+            p.torque_constant_nm_per_a,
+            1e-3,
+            100.0,
+        )?;
         self.range("plant.current_limit_a", p.current_limit_a, 0.01, 200.0)?;
-        self.range("plant.current_bandwidth_hz", p.current_bandwidth_hz, 1.0, 5000.0)?;
-        self.range("plant.coulomb_friction_nm", p.coulomb_friction_nm, 0.0, 20.0)?;
+        self.range(
+            "plant.current_bandwidth_hz",
+            p.current_bandwidth_hz,
+            1.0,
+            5000.0,
+        )?;
+        self.range(
+            "plant.coulomb_friction_nm",
+            p.coulomb_friction_nm,
+            0.0,
+            20.0,
+        )?;
         self.range("plant.stiction_nm", p.stiction_nm, 0.0, 20.0)?;
-        self.range("plant.stiction_velocity_dps", p.stiction_velocity_dps, 1e-3, 100.0)?;
+        self.range(
+            "plant.stiction_velocity_dps",
+            p.stiction_velocity_dps,
+            1e-3,
+            100.0,
+        )?;
         self.range("plant.backlash_deg", p.backlash_deg, 0.0, 5.0)?;
         self.range("plant.link_inertia_kgm2", p.link_inertia_kgm2, 1e-4, 10.0)?;
         self.range("plant.link_mass_kg", p.link_mass_kg, 0.0, 20.0)?;
         self.range("plant.link_com_m", p.link_com_m, 0.0, 1.0)?;
-        self.range("plant.link_damping_nm_s_per_rad", p.link_damping_nm_s_per_rad, 0.0, 10.0)?;
+        self.range(
+            "plant.link_damping_nm_s_per_rad",
+            p.link_damping_nm_s_per_rad,
+            0.0,
+            10.0,
+        )?;
         self.range("plant.gravity_sign", p.gravity_sign, -1.0, 1.0)?;
         self.range("plant.angle_offset_deg", p.angle_offset_deg, -360.0, 360.0)?;
         if p.angle_sign != 1.0 && p.angle_sign != -1.0 {
@@ -705,60 +851,190 @@ impl Check<'_> {
                 reason: format!("must be 1 or -1, got {}", p.angle_sign),
             });
         }
-        self.range("plant.hard_stop_min_deg", p.hard_stop_min_deg, -180.0, 180.0)?;
-        self.range("plant.hard_stop_max_deg", p.hard_stop_max_deg, p.hard_stop_min_deg, 180.0)?;
-        self.range("plant.hard_stop_stiffness_nm_per_deg", p.hard_stop_stiffness_nm_per_deg, 0.0, 1e3)?;
+        self.range(
+            "plant.hard_stop_min_deg",
+            p.hard_stop_min_deg,
+            -180.0,
+            180.0,
+        )?;
+        self.range(
+            "plant.hard_stop_max_deg",
+            p.hard_stop_max_deg,
+            p.hard_stop_min_deg,
+            180.0,
+        )?;
+        self.range(
+            "plant.hard_stop_stiffness_nm_per_deg",
+            p.hard_stop_stiffness_nm_per_deg,
+            0.0,
+            1e3,
+        )?;
         self.count("plant.angle_bits", p.angle_bits, 8, 24)?;
-        self.range("plant.motor_angle_resolution_rad", p.motor_angle_resolution_rad, 0.0, 0.1)?;
-        self.range("plant.deflection_resolution_rad", p.deflection_resolution_rad, 0.0, 0.1)?;
+        self.range(
+            "plant.motor_angle_resolution_rad",
+            p.motor_angle_resolution_rad,
+            0.0,
+            0.1,
+        )?;
+        self.range(
+            "plant.deflection_resolution_rad",
+            p.deflection_resolution_rad,
+            0.0,
+            0.1,
+        )?;
         self.range("plant.angle_noise_deg", p.angle_noise_deg, 0.0, 5.0)?;
-        self.range("plant.deflection_noise_rad", p.deflection_noise_rad, 0.0, 0.1)?;
+        self.range(
+            "plant.deflection_noise_rad",
+            p.deflection_noise_rad,
+            0.0,
+            0.1,
+        )?;
         self.range("plant.current_noise_a", p.current_noise_a, 0.0, 10.0)?;
-        self.range("plant.load_cell_counts_per_n", p.load_cell_counts_per_n, 0.0, 1e4)?;
+        self.range(
+            "plant.load_cell_counts_per_n",
+            p.load_cell_counts_per_n,
+            0.0,
+            1e4,
+        )?;
         self.count("plant.substeps", p.substeps, 1, 100)?;
         let t = &h.trainee;
-        self.range("trainee.hand_stiffness_nm_per_deg", t.hand_stiffness_nm_per_deg, 0.0, 50.0)?;
-        self.range("trainee.hand_damping_nm_per_dps", t.hand_damping_nm_per_dps, 0.0, 5.0)?;
-        self.range("trainee.hold_stiffness_nm_per_deg", t.hold_stiffness_nm_per_deg, 0.0, 50.0)?;
+        self.range(
+            "trainee.hand_stiffness_nm_per_deg",
+            t.hand_stiffness_nm_per_deg,
+            0.0,
+            50.0,
+        )?;
+        self.range(
+            "trainee.hand_damping_nm_per_dps",
+            t.hand_damping_nm_per_dps,
+            0.0,
+            5.0,
+        )?;
+        self.range(
+            "trainee.hold_stiffness_nm_per_deg",
+            t.hold_stiffness_nm_per_deg,
+            0.0,
+            50.0,
+        )?;
         self.range("trainee.push_limit_nm", t.push_limit_nm, 0.0, 100.0)?;
         self.range("trainee.tap_force_n", t.tap_force_n, 0.0, 500.0)?;
         self.range("trainee.weak_tap_force_n", t.weak_tap_force_n, 0.0, 500.0)?;
         self.range("trainee.tap_duration_ms", t.tap_duration_ms, 1.0, 100.0)?;
         self.range("trainee.contact_force_n", t.contact_force_n, 0.0, 100.0)?;
         let c = &h.control;
-        self.range("control.torque_kp_rad_s_per_nm", c.torque_kp_rad_s_per_nm, 0.0, 100.0)?;
-        self.range("control.torque_ki_rad_s2_per_nm", c.torque_ki_rad_s2_per_nm, 0.0, 1e4)?;
-        self.range("control.hg_torque_kp_rad_s_per_nm", c.hg_torque_kp_rad_s_per_nm, 0.0, 100.0)?;
-        self.range("control.hg_torque_ki_rad_s2_per_nm", c.hg_torque_ki_rad_s2_per_nm, 0.0, 1e4)?;
-        self.range("control.velocity_kp_a_s_per_rad", c.velocity_kp_a_s_per_rad, 0.0, 1e3)?;
-        self.range("control.velocity_ki_a_per_rad", c.velocity_ki_a_per_rad, 0.0, 1e5)?;
-        self.range("control.link_velocity_filter_hz", c.link_velocity_filter_hz, 1.0, 400.0)?;
-        self.range("control.link_accel_filter_hz", c.link_accel_filter_hz, 1.0, 400.0)?;
-        self.range("control.motor_velocity_filter_hz", c.motor_velocity_filter_hz, 1.0, 400.0)?;
+        self.range(
+            "control.torque_kp_rad_s_per_nm",
+            c.torque_kp_rad_s_per_nm,
+            0.0,
+            100.0,
+        )?;
+        self.range(
+            "control.torque_ki_rad_s2_per_nm",
+            c.torque_ki_rad_s2_per_nm,
+            0.0,
+            1e4,
+        )?;
+        self.range(
+            "control.hg_torque_kp_rad_s_per_nm",
+            c.hg_torque_kp_rad_s_per_nm,
+            0.0,
+            100.0,
+        )?;
+        self.range(
+            "control.hg_torque_ki_rad_s2_per_nm",
+            c.hg_torque_ki_rad_s2_per_nm,
+            0.0,
+            1e4,
+        )?;
+        self.range(
+            "control.velocity_kp_a_s_per_rad",
+            c.velocity_kp_a_s_per_rad,
+            0.0,
+            1e3,
+        )?;
+        self.range(
+            "control.velocity_ki_a_per_rad",
+            c.velocity_ki_a_per_rad,
+            0.0,
+            1e5,
+        )?;
+        self.range(
+            "control.link_velocity_filter_hz",
+            c.link_velocity_filter_hz,
+            1.0,
+            400.0,
+        )?;
+        self.range(
+            "control.link_accel_filter_hz",
+            c.link_accel_filter_hz,
+            1.0,
+            400.0,
+        )?;
+        self.range(
+            "control.motor_velocity_filter_hz",
+            c.motor_velocity_filter_hz,
+            1.0,
+            400.0,
+        )?;
         self.range("control.ff_rate_filter_hz", c.ff_rate_filter_hz, 1.0, 400.0)?;
-        self.range("control.nominal_motor_inertia_kgm2", c.nominal_motor_inertia_kgm2, 0.0, 10.0)?;
+        self.range(
+            "control.nominal_motor_inertia_kgm2",
+            c.nominal_motor_inertia_kgm2,
+            0.0,
+            10.0,
+        )?;
         self.range(
             "control.nominal_torque_constant_nm_per_a",
             c.nominal_torque_constant_nm_per_a,
             1e-3,
             100.0,
         )?;
-        self.range("control.nominal_link_inertia_kgm2", c.nominal_link_inertia_kgm2, 0.0, 10.0)?;
-        self.range("control.nominal_link_mass_kg", c.nominal_link_mass_kg, 0.0, 20.0)?;
+        self.range(
+            "control.nominal_link_inertia_kgm2",
+            c.nominal_link_inertia_kgm2,
+            0.0,
+            10.0,
+        )?;
+        self.range(
+            "control.nominal_link_mass_kg",
+            c.nominal_link_mass_kg,
+            0.0,
+            20.0,
+        )?;
         self.range("control.nominal_link_com_m", c.nominal_link_com_m, 0.0, 1.0)?;
         self.each("control.dob_nominal", &c.dob_nominal, 1e-3, 1e6)?;
         self.each("control.dob_filter", &c.dob_filter, 1e-3, 1e6)?;
         self.range("control.dob_limit_nm", c.dob_limit_nm, 0.0, 100.0)?;
         let s = &h.safety;
         self.range("safety.torque_limit_nm", s.torque_limit_nm, 0.0, 100.0)?;
-        self.range("safety.slew_limit_nm_per_s", s.slew_limit_nm_per_s, 1.0, 1e6)?;
+        self.range(
+            "safety.slew_limit_nm_per_s",
+            s.slew_limit_nm_per_s,
+            1.0,
+            1e6,
+        )?;
         self.count("safety.stale_ticks", s.stale_ticks, 1, 1000)?;
-        self.range("safety.max_angle_step_deg", s.max_angle_step_deg, 0.01, 90.0)?;
+        self.range(
+            "safety.max_angle_step_deg",
+            s.max_angle_step_deg,
+            0.01,
+            90.0,
+        )?;
         self.range("safety.rom_min_deg", s.rom_min_deg, -180.0, 180.0)?;
         self.range("safety.rom_max_deg", s.rom_max_deg, s.rom_min_deg, 180.0)?;
         self.range("safety.bumper_margin_deg", s.bumper_margin_deg, 0.0, 30.0)?;
-        self.range("safety.bumper_stiffness_nm_per_deg", s.bumper_stiffness_nm_per_deg, 0.0, 50.0)?;
-        self.range("safety.rom_fault_margin_deg", s.rom_fault_margin_deg, 0.0, 60.0)?;
+        self.range(
+            "safety.bumper_stiffness_nm_per_deg",
+            s.bumper_stiffness_nm_per_deg,
+            0.0,
+            50.0,
+        )?;
+        self.range(
+            "safety.rom_fault_margin_deg",
+            s.rom_fault_margin_deg,
+            0.0,
+            60.0,
+        )?;
         self.count("safety.clear_after_ticks", s.clear_after_ticks, 1, 100_000)?;
         self.range("safety.overrun_us", s.overrun_us, 10.0, 1e6)?;
         Ok(())
@@ -798,11 +1074,20 @@ mod tests {
 
     #[test]
     fn bad_files_name_the_key_at_fault() {
-        check_error(("frequency_hz = 6.0", "frequency_hz = 40.0"), "clonus.frequency_hz");
-        check_error(("frequency_hz = 6.0", "frequency_hz = nan"), "clonus.frequency_hz");
+        check_error(
+            ("frequency_hz = 6.0", "frequency_hz = 40.0"),
+            "clonus.frequency_hz",
+        );
+        check_error(
+            ("frequency_hz = 6.0", "frequency_hz = nan"),
+            "clonus.frequency_hz",
+        );
         check_error(("mean_deg =", "mean_degrees ="), "mean_degrees");
         check_error(("trainer = \"ankle\"", "trainer = \"knee\""), "trainer");
         check_error(("zeta = 0.75", "zeta = \"x\""), "zeta");
-        check_error(("gain_nm_per_n = [3.0392", "gain_nm_per_n = [-1.0"), "dtr.gain_nm_per_n[0]");
+        check_error(
+            ("gain_nm_per_n = [3.0392", "gain_nm_per_n = [-1.0"),
+            "dtr.gain_nm_per_n[0]",
+        );
     }
 }

@@ -213,7 +213,11 @@ mod tests {
     use protocol::TrainerKind;
 
     fn safety() -> Safety {
-        Safety::new(sim_hardware(TrainerKind::Ankle).unwrap().hw.safety, 1.0, 1e-3)
+        Safety::new(
+            sim_hardware(TrainerKind::Ankle).unwrap().hw.safety,
+            1.0,
+            1e-3,
+        )
     }
 
     fn ok(seq: u64, angle: f64) -> Observation {
@@ -243,15 +247,36 @@ mod tests {
 
     #[test]
     fn every_fault_zeroes_the_command_and_clears() {
-        check(Observation { sequence: None, ..ok(0, 0.0) }, FaultKind::SensorDropout);
-        check(Observation { all_finite: false, ..ok(50, 0.0) }, FaultKind::NonFinite);
+        check(
+            Observation {
+                sequence: None,
+                ..ok(0, 0.0)
+            },
+            FaultKind::SensorDropout,
+        );
+        check(
+            Observation {
+                all_finite: false,
+                ..ok(50, 0.0)
+            },
+            FaultKind::NonFinite,
+        );
         check(ok(50, 12.0), FaultKind::EncoderJump);
-        check(Observation { late_us: 5000.0, ..ok(50, 0.0) }, FaultKind::Overrun);
+        check(
+            Observation {
+                late_us: 50_000.0,
+                ..ok(50, 0.0)
+            },
+            FaultKind::Overrun,
+        );
         let mut s = safety();
         for _ in 0..3 {
             s.observe(&ok(1, 0.0));
         }
-        assert_eq!(s.observe(&ok(1, 0.0)), Some(Transition::Fault(FaultKind::Stale)));
+        assert_eq!(
+            s.observe(&ok(1, 0.0)),
+            Some(Transition::Fault(FaultKind::Stale))
+        );
     }
 
     #[test]

@@ -6,7 +6,9 @@ use crate::control::ControllerKind;
 use crate::hw::{SimTrainer, Trainer};
 use crate::params::{self, HwParams, ParamSet};
 use crate::plant::trainee::{APPROACH_S, Maneuver};
-use crate::rt::{Engine, EngineConfig, RtCommand, RtEvent, RtEventKind, Sample, TrialSummary, tick_once};
+use crate::rt::{
+    Engine, EngineConfig, RtCommand, RtEvent, RtEventKind, Sample, TrialSummary, tick_once,
+};
 use protocol::{ConditionId, TrainerKind};
 use serde::Serialize;
 
@@ -17,7 +19,10 @@ pub enum SimError {
     #[error(transparent)]
     Engine(#[from] crate::rt::EngineError),
     #[error("maneuver `{maneuver}` is for the other trainer, not the {trainer}")]
-    ManeuverForOtherTrainer { maneuver: Maneuver, trainer: TrainerKind },
+    ManeuverForOtherTrainer {
+        maneuver: Maneuver,
+        trainer: TrainerKind,
+    },
     #[error("the trial did not end (no summary)")]
     NoSummary,
     #[error("--seconds must be positive and at most 600, got {0}")]
@@ -41,7 +46,11 @@ pub struct SimSpec {
 
 impl SimSpec {
     /// The built-in default behaviour set and simulated hardware of the condition's trainer.
-    pub fn new(condition: ConditionId, maneuver: Maneuver, controller: ControllerKind) -> Result<Self, SimError> {
+    pub fn new(
+        condition: ConditionId,
+        maneuver: Maneuver,
+        controller: ControllerKind,
+    ) -> Result<Self, SimError> {
         let trainer = condition.trainer();
         Ok(Self {
             condition,
@@ -87,10 +96,22 @@ pub fn run(spec: &SimSpec) -> Result<SimRun, SimError> {
         spec.condition,
         &spec.params,
     )?;
-    let mut trainer = SimTrainer::new(trainer_kind, spec.hw, spec.maneuver.start_deg(), spec.imperfect, spec.seed);
+    let mut trainer = SimTrainer::new(
+        trainer_kind,
+        spec.hw,
+        spec.maneuver.start_deg(),
+        spec.imperfect,
+        spec.seed,
+    );
     trainer.start().map_err(|_| SimError::NoSummary)?;
     let mut events: Vec<RtEvent> = vec![];
-    engine.command(RtCommand::SetJitter { jitter_pct: spec.jitter_pct }, &mut trainer, &mut events);
+    engine.command(
+        RtCommand::SetJitter {
+            jitter_pct: spec.jitter_pct,
+        },
+        &mut trainer,
+        &mut events,
+    );
     let trial_id = engine.new_trial_id();
     engine.command(
         RtCommand::StartTrial {
@@ -168,7 +189,8 @@ pub struct SummaryJson {
 /// Technique feedback computable from the summary (ankle: tap angle and force).
 pub fn technique(s: &TrialSummary, p: &ParamSet) -> Vec<Technique> {
     let mut out = vec![];
-    if let (ConditionId::Dtr(level), params::BehaviorParams::Ankle(a)) = (s.condition, &p.behavior) {
+    if let (ConditionId::Dtr(level), params::BehaviorParams::Ankle(a)) = (s.condition, &p.behavior)
+    {
         if let Some(angle) = s.tap_angle_deg {
             let ok = (a.dtr.tap_angle_min_deg..=a.dtr.tap_angle_max_deg).contains(&angle);
             out.push(Technique {
@@ -275,7 +297,11 @@ pub fn tracking_rmse_nm(condition: ConditionId, samples: &[Sample]) -> f64 {
             n += 1;
         }
     }
-    if n == 0 { f64::NAN } else { (sum / n as f64).sqrt() }
+    if n == 0 {
+        f64::NAN
+    } else {
+        (sum / n as f64).sqrt()
+    }
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -289,7 +315,19 @@ pub struct AblationRow {
 
 /// The seed's table 4.4 experiment: `trials` passive stretches per condition × controller,
 /// each trial with its own noise seed. `conditions` defaults to all ten.
-pub fn ablation(trials: u32, conditions: Option<&[ConditionId]>) -> Result<Vec<AblationRow>, SimError> {
+pub fn ablation(
+    trials: u32,
+    conditions: Option<&[ConditionId]>,
+) -> Result<Vec<AblationRow>, SimError> {
+    ablation_with(trials, conditions, None)
+}
+
+/// [`ablation`] on a given arm hardware set (`None`: the built-in `sim-arm`).
+pub fn ablation_with(
+    trials: u32,
+    conditions: Option<&[ConditionId]>,
+    hw: Option<HwParams>,
+) -> Result<Vec<AblationRow>, SimError> {
     let mut rows = vec![];
     for (condition, seed_values) in SEED_TABLE_4_4 {
         if conditions.is_some_and(|c| !c.contains(&condition)) {
@@ -300,6 +338,9 @@ pub fn ablation(trials: u32, conditions: Option<&[ConditionId]>) -> Result<Vec<A
             for trial in 0..trials.max(1) {
                 let mut spec = SimSpec::new(condition, Maneuver::PassiveStretch, controller)?;
                 spec.seed = 1000 + u64::from(trial) * 7919;
+                if let Some(h) = hw {
+                    spec.hw = h;
+                }
                 let r = run(&spec)?;
                 rmses.push(tracking_rmse_nm(condition, &r.samples));
             }

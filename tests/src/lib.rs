@@ -114,6 +114,11 @@ impl Proc {
         }
     }
 
+    /// The whole log (for parsing what a process reported).
+    pub fn log_tail_all(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
     /// SIGTERM, then wait up to `timeout` for a clean exit.
     pub fn terminate(&mut self, timeout: Duration) -> anyhow::Result<std::process::ExitStatus> {
         self.signal(libc::SIGTERM);
@@ -178,6 +183,33 @@ impl Server {
             port,
             zenoh_endpoint,
             data_dir: data_dir.to_path_buf(),
+        };
+        server.wait_healthy(Duration::from_secs(60)).await?;
+        Ok(server)
+    }
+
+    /// SIGKILLs the server, waits `down`, and starts it again on the same ports and data.
+    pub async fn kill_and_restart(mut self, down: Duration) -> anyhow::Result<Server> {
+        self.proc.signal(libc::SIGKILL);
+        let _ = self.proc.child.wait();
+        tokio::time::sleep(down).await;
+        let mut cmd = Command::new(binary("server")?);
+        cmd.arg("--port")
+            .arg(self.port.to_string())
+            .arg("--data-dir")
+            .arg(&self.data_dir)
+            .arg("--zenoh-listen")
+            .arg(&self.zenoh_endpoint)
+            .arg("--web-dir")
+            .arg(web_dist()?)
+            .arg("--seed-demo")
+            .env("RUST_LOG", "info,zenoh=warn");
+        let proc = Proc::spawn(&format!("server-{}-restarted", self.port), &mut cmd)?;
+        let mut server = Server {
+            proc,
+            port: self.port,
+            zenoh_endpoint: self.zenoh_endpoint.clone(),
+            data_dir: self.data_dir.clone(),
         };
         server.wait_healthy(Duration::from_secs(60)).await?;
         Ok(server)

@@ -203,7 +203,8 @@ impl Clonus {
         self.weight += (target - self.weight).clamp(-blend_step, blend_step);
 
         // (2.3) non-clonus impedance around neutral.
-        let tau_nc = -p.kp_nonclonus_nm_per_deg * i.angle_deg - p.kd_nonclonus_nm_per_dps * i.velocity_dps;
+        let tau_nc =
+            -p.kp_nonclonus_nm_per_deg * i.angle_deg - p.kd_nonclonus_nm_per_dps * i.velocity_dps;
         // (2.2) clonus impedance around a sinusoidal reference; its velocity by differentiating.
         let ref_deg = p.mean_deg
             + p.amplitude_deg * (2.0 * PI * p.frequency_hz * (i.t_s - self.trigger_s)).sin();
@@ -338,7 +339,11 @@ mod tests {
     fn slow_strokes_no_contact_and_inversion_never_trigger() {
         for (stroke, fsr, inv) in [(150.0, 3.0, 0.0), (300.0, 0.0, 0.0), (300.0, 3.0, -5.0)] {
             let r = run(params("ankle-day1"), stroke, fsr, inv, 10.0, 2.0);
-            assert_eq!(r.model.state(), ClonusState::NoClonus, "{stroke} {fsr} {inv}");
+            assert_eq!(
+                r.model.state(),
+                ClonusState::NoClonus,
+                "{stroke} {fsr} {inv}"
+            );
             assert!(r.events.is_empty());
         }
         // Eversion and the 2° tolerance do not block it.
@@ -350,7 +355,11 @@ mod tests {
     fn letting_go_stops_the_clonus_before_five_beats() {
         let r = run(params("ankle-day1"), 300.0, 3.0, 0.0, 0.25, 2.0);
         assert_eq!(r.model.state(), ClonusState::Unsustained, "{:?}", r.events);
-        assert!(r.events.iter().any(|(_, e)| *e == ModelEvent::ClonusStopped));
+        assert!(
+            r.events
+                .iter()
+                .any(|(_, e)| *e == ModelEvent::ClonusStopped)
+        );
         assert!(r.model.beats() < 5);
         // After it stops the foot no longer oscillates.
         let stop_t = r

@@ -93,12 +93,26 @@ impl TapReject {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ModelEvent {
     ClonusTriggered,
-    ClonusBeat { beats: u32 },
-    ClonusSustained { beats: u32 },
+    ClonusBeat {
+        beats: u32,
+    },
+    ClonusSustained {
+        beats: u32,
+    },
     ClonusStopped,
-    ValidTap { peak_force_n: f64, angle_deg: f64 },
-    InvalidTap { reason: TapReject, peak_force_n: f64, angle_deg: f64 },
-    Catch { angle_deg: f64, velocity_dps: f64 },
+    ValidTap {
+        peak_force_n: f64,
+        angle_deg: f64,
+    },
+    InvalidTap {
+        reason: TapReject,
+        peak_force_n: f64,
+        angle_deg: f64,
+    },
+    Catch {
+        angle_deg: f64,
+        velocity_dps: f64,
+    },
 }
 
 /// Everything any model may read in one tick (clinical angles, estimated torques).

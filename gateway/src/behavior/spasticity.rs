@@ -26,10 +26,25 @@ enum State {
     /// Waiting for a stretch to start.
     Rest,
     /// Stretching, before the catch angle.
-    Pre { start_s: f64, start_deg: f64, gated_out: bool },
-    Catch { start_s: f64, duration_s: f64, pre_end_nm: f64, amplitude_nm: f64 },
-    Post { start_deg: f64, catch_end_nm: f64 },
-    Reset { start_s: f64, terminal_nm: f64 },
+    Pre {
+        start_s: f64,
+        start_deg: f64,
+        gated_out: bool,
+    },
+    Catch {
+        start_s: f64,
+        duration_s: f64,
+        pre_end_nm: f64,
+        amplitude_nm: f64,
+    },
+    Post {
+        start_deg: f64,
+        catch_end_nm: f64,
+    },
+    Reset {
+        start_s: f64,
+        terminal_nm: f64,
+    },
 }
 
 /// The spasticity phase, for the trace.
@@ -271,7 +286,11 @@ mod tests {
             let (onsets, torque) = stretch(Muscle::Biceps, mas, 45.0, 150.0, 1.0);
             assert_eq!(onsets.len(), 1, "MAS {mas}");
             let want = p.catch_angle_deg[usize::from(mas - 1)];
-            assert!((onsets[0].angle_deg - want).abs() <= 3.0, "MAS {mas}: {:?}", onsets[0]);
+            assert!(
+                (onsets[0].angle_deg - want).abs() <= 3.0,
+                "MAS {mas}: {:?}",
+                onsets[0]
+            );
             // The catch lifts the torque well above the pre-catch damping.
             let peak = torque.iter().cloned().fold(f64::MIN, f64::max);
             assert!(peak > 3.0, "MAS {mas} peak {peak}");
@@ -294,7 +313,11 @@ mod tests {
     fn triceps_catches_on_flexion_with_negative_torque() {
         let (onsets, torque) = stretch(Muscle::Triceps, 2, 150.0, 45.0, 1.0);
         assert_eq!(onsets.len(), 1);
-        assert!((onsets[0].angle_deg - (195.0 - 80.0)).abs() <= 3.0, "{:?}", onsets[0]);
+        assert!(
+            (onsets[0].angle_deg - (195.0 - 80.0)).abs() <= 3.0,
+            "{:?}",
+            onsets[0]
+        );
         let min = torque.iter().cloned().fold(f64::MAX, f64::min);
         assert!(min < -3.0);
         // Extension does not stretch the triceps (only the way back would).

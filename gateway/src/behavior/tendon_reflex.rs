@@ -115,7 +115,8 @@ impl TendonReflex {
                 self.tap_decided = true;
                 match self.judge(i) {
                     None => {
-                        self.mock_ticks_left = (p.mock_duration_ms * 1e-3 / self.dt_s).round() as u32;
+                        self.mock_ticks_left =
+                            (p.mock_duration_ms * 1e-3 / self.dt_s).round() as u32;
                         self.refractory_until_s = i.t_s + p.tap_refractory_ms * 1e-3;
                         self.accepted_at_s = Some(i.t_s);
                         event = Some(ModelEvent::ValidTap {
@@ -163,7 +164,8 @@ impl TendonReflex {
             let tb = i.t_s - t0 - p.dtr4_clonus_start_ms * 1e-3;
             let dur = f64::from(p.dtr4_clonus_beats) / p.dtr4_clonus_frequency_hz;
             if tb >= 0.0 && tb < dur {
-                beats_nm = p.dtr4_clonus_amplitude_nm * (2.0 * PI * p.dtr4_clonus_frequency_hz * tb).sin();
+                beats_nm =
+                    p.dtr4_clonus_amplitude_nm * (2.0 * PI * p.dtr4_clonus_frequency_hz * tb).sin();
             }
         }
         let reflex_total = self.reflex_nm + beats_nm;
@@ -196,7 +198,12 @@ mod tests {
 
     /// Taps a still foot at `angle_deg` with a 15 ms half-sine of `peak_n` at t = 0.5 s and
     /// returns (reflex torque above baseline per tick, events).
-    fn tap(level: u8, angle_deg: f64, peak_n: f64, pos_mm: [f64; 2]) -> (Vec<f64>, Vec<(usize, ModelEvent)>) {
+    fn tap(
+        level: u8,
+        angle_deg: f64,
+        peak_n: f64,
+        pos_mm: [f64; 2],
+    ) -> (Vec<f64>, Vec<(usize, ModelEvent)>) {
         let p = params();
         let mut m = TendonReflex::new(p, level, DT);
         let mut out = vec![];
@@ -246,7 +253,10 @@ mod tests {
         // Rise ≈ 200 ms after the 40 ms delay (fig. 3.7).
         let accepted = e2[0].0;
         let rise_ms = (k2 - accepted) as f64;
-        assert!((200.0..=280.0).contains(&rise_ms), "peak {rise_ms} ms after the tap");
+        assert!(
+            (200.0..=280.0).contains(&rise_ms),
+            "peak {rise_ms} ms after the tap"
+        );
         let (t3, _) = tap(3, -5.0, 20.0, [0.0, 0.0]);
         let (_, p3) = peak(&t3);
         assert!((p3 / p2 - 8.0 / 6.0).abs() < 0.02, "DTR3/DTR2 {}", p3 / p2);
@@ -261,7 +271,10 @@ mod tests {
         let (t2, e2) = tap(2, -5.0, 20.0, [0.0, 0.0]);
         let accepted = e2[0].0;
         for (k, x) in t2.iter().enumerate().take(accepted + 40) {
-            assert!(x.abs() < 1e-9, "torque {x} at tick {k}, tap accepted at {accepted}");
+            assert!(
+                x.abs() < 1e-9,
+                "torque {x} at tick {k}, tap accepted at {accepted}"
+            );
         }
         assert!(t2[accepted + 45] > 0.0);
     }
@@ -286,7 +299,10 @@ mod tests {
         // Two full beats: the upward crossings at their starts are one period (≈167 ms) apart.
         assert!(crossings.len() >= 2, "{crossings:?}");
         let period_ms = (crossings[1] - crossings[0]) as f64;
-        assert!((period_ms - 1000.0 / 6.0).abs() < 10.0, "period {period_ms}");
+        assert!(
+            (period_ms - 1000.0 / 6.0).abs() < 10.0,
+            "period {period_ms}"
+        );
     }
 
     #[test]

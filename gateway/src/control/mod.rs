@@ -161,7 +161,14 @@ pub struct FeedbackOut {
 }
 
 impl CascadedPi {
-    pub fn new(kp_torque: f64, ki_torque: f64, kp_vel: f64, ki_vel: f64, current_limit_a: f64, dt_s: f64) -> Self {
+    pub fn new(
+        kp_torque: f64,
+        ki_torque: f64,
+        kp_vel: f64,
+        ki_vel: f64,
+        current_limit_a: f64,
+        dt_s: f64,
+    ) -> Self {
         Self {
             kp_torque,
             ki_torque,
@@ -235,7 +242,11 @@ impl Feedforward {
             dt_s,
             prev_w_ref: None,
             prev_spring_wanted: None,
-            accel_lp: Biquad::lowpass(c.link_accel_filter_hz, std::f64::consts::FRAC_1_SQRT_2, dt_s),
+            accel_lp: Biquad::lowpass(
+                c.link_accel_filter_hz,
+                std::f64::consts::FRAC_1_SQRT_2,
+                dt_s,
+            ),
             rate_lp: Biquad::lowpass(c.ff_rate_filter_hz, std::f64::consts::FRAC_1_SQRT_2, dt_s),
         }
     }
@@ -353,7 +364,14 @@ impl SeaController {
         };
         Self {
             kind,
-            fb: CascadedPi::new(kp, ki, c.velocity_kp_a_s_per_rad, c.velocity_ki_a_per_rad, plant.current_limit_a, dt_s),
+            fb: CascadedPi::new(
+                kp,
+                ki,
+                c.velocity_kp_a_s_per_rad,
+                c.velocity_ki_a_per_rad,
+                plant.current_limit_a,
+                dt_s,
+            ),
             ff: Feedforward::new(c, plant, dt_s),
             dob: Dob::new(c, dt_s),
             kt: c.nominal_torque_constant_nm_per_a,

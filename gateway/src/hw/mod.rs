@@ -121,7 +121,13 @@ pub struct SimTrainer {
 impl SimTrainer {
     /// A trainer at rest at the clinical angle `angle_deg`. `imperfect` switches the plant's
     /// friction, backlash, quantisation and noise on; `seed` makes the noise reproducible.
-    pub fn new(kind: TrainerKind, hw: HwParams, angle_deg: f64, imperfect: bool, seed: u64) -> Self {
+    pub fn new(
+        kind: TrainerKind,
+        hw: HwParams,
+        angle_deg: f64,
+        imperfect: bool,
+        seed: u64,
+    ) -> Self {
         let dt_s = 1e-3;
         Self {
             kind,

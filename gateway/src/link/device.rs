@@ -460,7 +460,9 @@ impl Pump {
                 self.delivery.notify_one();
             }
             // The spool is the only copy: losing it is worth the loudest log line we have.
-            Err(e) => tracing::error!(trial = %record.trial_id, error = ?e, "TRIAL LOST: cannot spool"),
+            Err(e) => {
+                tracing::error!(trial = %record.trial_id, error = ?e, "TRIAL LOST: cannot spool")
+            }
         }
     }
 }

@@ -137,7 +137,9 @@ mod tests {
     #[test]
     fn frames_hold_twenty_contiguous_ticks() {
         let mut b = FrameBatcher::new("arm-1");
-        let frames: Vec<_> = (100..160).filter_map(|t| b.push(&sample(t), None)).collect();
+        let frames: Vec<_> = (100..160)
+            .filter_map(|t| b.push(&sample(t), None))
+            .collect();
         assert_eq!(frames.len(), 3);
         for (i, f) in frames.iter().enumerate() {
             assert_eq!(f.first_tick, 100 + 20 * i as u64);
@@ -155,8 +157,13 @@ mod tests {
         let early = b.push(&sample(9), None).expect("gap closes the frame");
         assert_eq!((early.first_tick, early.len()), (0, 5));
         let trial = Some(Uuid::now_v7());
-        let early = b.push(&sample(10), trial).expect("new trial closes the frame");
-        assert_eq!((early.first_tick, early.len(), early.trial_id), (9, 1, None));
+        let early = b
+            .push(&sample(10), trial)
+            .expect("new trial closes the frame");
+        assert_eq!(
+            (early.first_tick, early.len(), early.trial_id),
+            (9, 1, None)
+        );
         let rest = b.flush().unwrap();
         assert_eq!((rest.first_tick, rest.trial_id), (10, trial));
     }
@@ -174,6 +181,10 @@ mod tests {
         assert_eq!(cols.tick_gaps(), 0);
         let back = decode_trace(&z).unwrap();
         assert_eq!(back, cols);
-        assert!(z.len() < protocol::encode(&cols).len() / 2, "{} bytes", z.len());
+        assert!(
+            z.len() < protocol::encode(&cols).len() / 2,
+            "{} bytes",
+            z.len()
+        );
     }
 }

@@ -10,7 +10,9 @@ pub mod spool;
 use anyhow::Context;
 use clap::Args;
 use protocol::keys::{DeviceKey, leaf};
-use protocol::{CommandEnvelope, CommandReply, ConditionId, DeviceState, SCHEMA_VERSION, TrainerKind};
+use protocol::{
+    CommandEnvelope, CommandReply, ConditionId, DeviceState, SCHEMA_VERSION, TrainerKind,
+};
 use std::sync::{Arc, Mutex};
 use tokio::signal::unix::{SignalKind, signal};
 use tokio::sync::Notify;
@@ -35,6 +37,10 @@ pub struct RunArgs {
     /// Let the virtual trainee run maneuvers one trial after another.
     #[arg(long)]
     pub autopilot: bool,
+    /// Run this many scripted trials through the command path (start, maneuver, stop), one
+    /// after another, then stay idle. For tests and studies; not with `--autopilot`.
+    #[arg(long, conflicts_with = "autopilot")]
+    pub trials: Option<u32>,
 }
 
 /// A zenoh peer configuration with explicit endpoints and multicast scouting off, so nothing
@@ -52,7 +58,11 @@ pub fn zenoh_config(connect: &[String], listen: &[String]) -> anyhow::Result<zen
         "connect/endpoints",
         serde_json::to_string(connect)?,
     )?;
-    set(&mut config, "listen/endpoints", serde_json::to_string(listen)?)?;
+    set(
+        &mut config,
+        "listen/endpoints",
+        serde_json::to_string(listen)?,
+    )?;
     Ok(config)
 }
 
@@ -129,6 +139,7 @@ async fn run_async(args: RunArgs, key: DeviceKey) -> anyhow::Result<()> {
     });
 
     let (cmd_tx, cmd_rx) = tokio::sync::mpsc::channel::<device::CommandRequest>(16);
+    let script_tx = cmd_tx.clone();
     let cmd_q = session
         .declare_queryable(key.key(leaf::CMD))
         .await
@@ -189,6 +200,9 @@ async fn run_async(args: RunArgs, key: DeviceKey) -> anyhow::Result<()> {
     );
     let stop = Arc::new(Notify::new());
     let pump_task = tokio::spawn(pump.run(stop.clone()));
+    let script_task = args
+        .trials
+        .map(|n| tokio::spawn(run_script(script_tx, default_condition, n)));
 
     // Declared last, so that whoever sees us alive can already query our state.
     let token = session
@@ -196,13 +210,20 @@ async fn run_async(args: RunArgs, key: DeviceKey) -> anyhow::Result<()> {
         .declare_token(key.key(leaf::ALIVE))
         .await
         .map_err(|e| anyhow::anyhow!("failed to declare the liveliness token: {e}"))?;
-    tracing::info!(autopilot = args.autopilot, "gateway {} is alive", key.key(""));
+    tracing::info!(
+        autopilot = args.autopilot,
+        "gateway {} is alive",
+        key.key("")
+    );
 
     let mut term = signal(SignalKind::terminate()).context("failed to watch SIGTERM")?;
     let mut int = signal(SignalKind::interrupt()).context("failed to watch SIGINT")?;
     tokio::select! {
         _ = term.recv() => tracing::info!("SIGTERM: finishing the trial in progress"),
         _ = int.recv() => tracing::info!("SIGINT: finishing the trial in progress"),
+    }
+    if let Some(t) = script_task {
+        t.abort();
     }
     stop.notify_one();
     let pump = pump_task.await.context("the pump task failed")?;
@@ -236,6 +257,48 @@ async fn run_async(args: RunArgs, key: DeviceKey) -> anyhow::Result<()> {
         .await
         .map_err(|e| anyhow::anyhow!("failed to close the zenoh session: {e}"))?;
     Ok(())
+}
+
+/// Runs `n` trials through the same command path as the server's commands: start with the
+/// trainer's next maneuver, let the virtual trainee perform it, stop, pause.
+async fn run_script(
+    commands: tokio::sync::mpsc::Sender<device::CommandRequest>,
+    condition: ConditionId,
+    n: u32,
+) {
+    use crate::plant::trainee::Maneuver;
+    let cycle = Maneuver::autopilot_cycle(condition);
+    let send = |command: protocol::Command| {
+        let commands = commands.clone();
+        async move {
+            let (tx, rx) = tokio::sync::oneshot::channel();
+            commands
+                .send(device::CommandRequest { command, reply: tx })
+                .await
+                .ok()?;
+            rx.await.ok()
+        }
+    };
+    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    for i in 0..n {
+        let m = cycle[i as usize % cycle.len()];
+        let reply = send(protocol::Command::StartTrial {
+            trial_id: None,
+            maneuver: Some(m.as_str().to_owned()),
+        })
+        .await;
+        match reply {
+            Some(r) if r.ok => {}
+            other => {
+                tracing::warn!(trial = i + 1, reply = ?other, "scripted trial refused; stopping the script");
+                return;
+            }
+        }
+        tokio::time::sleep(std::time::Duration::from_secs_f64(m.duration_s())).await;
+        let _ = send(protocol::Command::StopTrial).await;
+        tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+    }
+    tracing::info!(trials = n, "script finished");
 }
 
 fn nack(reason: String) -> CommandReply {

@@ -175,7 +175,8 @@ impl SeaPlant {
             } else if clin < stop_lo {
                 stop_clin = p.hard_stop_stiffness_nm_per_deg * (stop_lo - clin);
             }
-            let tau_stop = p.angle_sign * stop_clin - if stop_clin != 0.0 { 0.5 * self.qd } else { 0.0 };
+            let tau_stop =
+                p.angle_sign * stop_clin - if stop_clin != 0.0 { 0.5 * self.qd } else { 0.0 };
             let tau_link = tau_s + self.hand_nm + self.gravity_nm()
                 - p.link_damping_nm_s_per_rad * self.qd
                 + tau_stop;
@@ -195,7 +196,8 @@ impl SeaPlant {
                         self.w_m + (drive - p.coulomb_friction_nm * drive.signum()) / j * h
                     };
                 } else {
-                    let w_new = self.w_m + (drive - p.coulomb_friction_nm * self.w_m.signum()) / j * h;
+                    let w_new =
+                        self.w_m + (drive - p.coulomb_friction_nm * self.w_m.signum()) / j * h;
                     // Friction can stop the motor but never reverse it within a step.
                     self.w_m = if w_new * self.w_m < 0.0 { 0.0 } else { w_new };
                 }

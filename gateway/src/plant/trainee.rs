@@ -38,7 +38,7 @@ pub enum Maneuver {
     TapOffAngle,
     /// Ankle: a valid-force tap 15 mm off the sweet spot.
     TapOffSpot,
-    /// Hand resting on the limb without moving it.
+    /// Hand resting on the limb, holding it where it is.
     Rest,
 }
 
@@ -94,8 +94,17 @@ impl Maneuver {
                 Maneuver::FastDorsiflexRelease,
                 Maneuver::SlowDorsiflex,
             ],
-            C::Dtr(_) => &[Maneuver::Tap, Maneuver::Tap, Maneuver::TapWeak, Maneuver::TapOffAngle],
-            _ => &[Maneuver::PassiveStretch, Maneuver::PassiveStretch, Maneuver::SlowStretch],
+            C::Dtr(_) => &[
+                Maneuver::Tap,
+                Maneuver::Tap,
+                Maneuver::TapWeak,
+                Maneuver::TapOffAngle,
+            ],
+            _ => &[
+                Maneuver::PassiveStretch,
+                Maneuver::PassiveStretch,
+                Maneuver::SlowStretch,
+            ],
         }
     }
 
@@ -115,10 +124,15 @@ impl Maneuver {
             + match self {
                 Maneuver::PassiveStretch => 2.4,
                 Maneuver::SlowStretch => 12.4,
-                Maneuver::FastDorsiflexHold | Maneuver::FastDorsiflexNoContact | Maneuver::FastDorsiflexInverted => 4.0,
+                Maneuver::FastDorsiflexHold
+                | Maneuver::FastDorsiflexNoContact
+                | Maneuver::FastDorsiflexInverted => 4.0,
                 Maneuver::FastDorsiflexRelease => 2.0,
                 Maneuver::SlowDorsiflex => 4.5,
-                Maneuver::Tap | Maneuver::TapWeak | Maneuver::TapOffAngle | Maneuver::TapOffSpot => 2.0,
+                Maneuver::Tap
+                | Maneuver::TapWeak
+                | Maneuver::TapOffAngle
+                | Maneuver::TapOffSpot => 2.0,
                 Maneuver::Rest => 1.0,
             }
     }
@@ -131,7 +145,9 @@ impl fmt::Display for Maneuver {
 }
 
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown maneuver `{0}` (expected one of: passive-stretch, slow-stretch, fast-dorsiflex-hold, fast-dorsiflex-release, slow-dorsiflex, fast-dorsiflex-no-contact, fast-dorsiflex-inverted, tap, tap-weak, tap-off-angle, tap-off-spot, rest)")]
+#[error(
+    "unknown maneuver `{0}` (expected one of: passive-stretch, slow-stretch, fast-dorsiflex-hold, fast-dorsiflex-release, slow-dorsiflex, fast-dorsiflex-no-contact, fast-dorsiflex-inverted, tap, tap-weak, tap-off-angle, tap-off-spot, rest)"
+)]
 pub struct UnknownManeuver(pub String);
 
 impl FromStr for Maneuver {
@@ -223,14 +239,15 @@ impl Trainee {
             fsr_n: contact,
             ..Default::default()
         };
+        if m == Maneuver::Rest {
+            // The hand rests on the limb and holds it where it was.
+            a.target_deg = self.from_deg;
+            return a;
+        }
         if t < 0.0 {
             let (pos, vel) = cosine_move(self.from_deg, start, APPROACH_S, t + APPROACH_S);
             a.target_deg = pos;
             a.target_dps = vel;
-            if m == Maneuver::Rest {
-                a.stiffness_nm_per_deg = 0.0;
-                a.damping_nm_per_dps = 0.0;
-            }
             return a;
         }
         let stroke = |a: &mut Action, stroke_s: f64, to: f64, hold_s: f64| {
@@ -250,7 +267,11 @@ impl Trainee {
         };
         match m {
             Maneuver::PassiveStretch | Maneuver::SlowStretch => {
-                let secs = if m == Maneuver::PassiveStretch { 1.0 } else { 6.0 };
+                let secs = if m == Maneuver::PassiveStretch {
+                    1.0
+                } else {
+                    6.0
+                };
                 let (pos, vel) = if t < secs {
                     cosine_move(45.0, 150.0, secs, t)
                 } else {
@@ -294,10 +315,7 @@ impl Trainee {
                     a.tap_position_mm = [15.0, 0.0];
                 }
             }
-            Maneuver::Rest => {
-                a.stiffness_nm_per_deg = 0.0;
-                a.damping_nm_per_dps = 0.0;
-            }
+            Maneuver::Rest => {}
         }
         a
     }

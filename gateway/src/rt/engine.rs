@@ -36,6 +36,8 @@ pub struct Sample {
     /// (4.18) from the spring deflection.
     pub torque_estimated_nm: f64,
     pub motor_current_a: f64,
+    /// The current commanded this tick, after the safety limits.
+    pub motor_command_a: f64,
     pub phase: Phase,
 }
 
@@ -99,16 +101,37 @@ pub struct RtEvent {
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[allow(clippy::large_enum_variant)]
 pub enum RtEventKind {
-    ConditionSelected { condition: ConditionId, set: SetId },
-    TrialStarted { condition: ConditionId, maneuver: Option<Maneuver> },
-    TrialEnded { summary: TrialSummary },
+    ConditionSelected {
+        condition: ConditionId,
+        set: SetId,
+    },
+    TrialStarted {
+        condition: ConditionId,
+        maneuver: Option<Maneuver>,
+    },
+    TrialEnded {
+        summary: TrialSummary,
+    },
     ClonusTriggered,
-    ClonusBeat { beats: u32 },
-    ClonusSustained { beats: u32 },
+    ClonusBeat {
+        beats: u32,
+    },
+    ClonusSustained {
+        beats: u32,
+    },
     ClonusStopped,
-    ValidTap { peak_force_n: f64, angle_deg: f64 },
-    InvalidTap { reason: TapReject, peak_force_n: f64, angle_deg: f64 },
-    Catch { angle_deg: f64 },
+    ValidTap {
+        peak_force_n: f64,
+        angle_deg: f64,
+    },
+    InvalidTap {
+        reason: TapReject,
+        peak_force_n: f64,
+        angle_deg: f64,
+    },
+    Catch {
+        angle_deg: f64,
+    },
     Fault(FaultKind),
     FaultCleared,
     EStop,
@@ -163,18 +186,28 @@ impl RtEventKind {
     /// Human-readable detail (allocates: call it on the async side).
     pub fn detail(&self) -> Option<String> {
         match self {
-            RtEventKind::ConditionSelected { condition, set } => Some(format!("{condition} with {set}")),
-            RtEventKind::TrialStarted { condition, maneuver } => Some(match maneuver {
+            RtEventKind::ConditionSelected { condition, set } => {
+                Some(format!("{condition} with {set}"))
+            }
+            RtEventKind::TrialStarted {
+                condition,
+                maneuver,
+            } => Some(match maneuver {
                 Some(m) => format!("{condition}, {m}"),
                 None => condition.to_string(),
             }),
             RtEventKind::ClonusBeat { beats } | RtEventKind::ClonusSustained { beats } => {
                 Some(format!("{beats} beats"))
             }
-            RtEventKind::ValidTap { peak_force_n, angle_deg } => {
-                Some(format!("{peak_force_n:.1} N at {angle_deg:.1}°"))
-            }
-            RtEventKind::InvalidTap { reason, peak_force_n, angle_deg } => Some(format!(
+            RtEventKind::ValidTap {
+                peak_force_n,
+                angle_deg,
+            } => Some(format!("{peak_force_n:.1} N at {angle_deg:.1}°")),
+            RtEventKind::InvalidTap {
+                reason,
+                peak_force_n,
+                angle_deg,
+            } => Some(format!(
                 "{}: {peak_force_n:.1} N at {angle_deg:.1}°",
                 reason.as_str()
             )),
@@ -296,7 +329,11 @@ pub struct Engine {
 }
 
 impl Engine {
-    pub fn new(cfg: EngineConfig, condition: ConditionId, set: &ParamSet) -> Result<Self, EngineError> {
+    pub fn new(
+        cfg: EngineConfig,
+        condition: ConditionId,
+        set: &ParamSet,
+    ) -> Result<Self, EngineError> {
         if set.trainer() != cfg.trainer || condition.trainer() != cfg.trainer {
             return Err(EngineError::WrongTrainer {
                 set: set.id().to_string(),
@@ -365,13 +402,23 @@ impl Engine {
     pub fn new_trial_id(&mut self) -> Uuid {
         let mut bytes = [0u8; 10];
         self.rng.fill(&mut bytes);
-        uuid::Builder::from_unix_timestamp_millis(self.wall_ms_at_tick0 + self.tick, &bytes).into_uuid()
+        uuid::Builder::from_unix_timestamp_millis(self.wall_ms_at_tick0 + self.tick, &bytes)
+            .into_uuid()
     }
 
     /// Applies one command.
-    pub fn command(&mut self, cmd: RtCommand, trainer: &mut dyn Trainer, sink: &mut impl EventSink) {
+    pub fn command(
+        &mut self,
+        cmd: RtCommand,
+        trainer: &mut dyn Trainer,
+        sink: &mut impl EventSink,
+    ) {
         match cmd {
-            RtCommand::SelectCondition { condition, set, params } => {
+            RtCommand::SelectCondition {
+                condition,
+                set,
+                params,
+            } => {
                 if self.trial.is_some() {
                     return self.emit(sink, RtEventKind::Refused(Refusal::TrialRunning));
                 }
@@ -579,7 +626,11 @@ impl Engine {
         };
         let mut current_a = 0.0;
         if let (Some(s), None) = (s, self.safety.fault()) {
-            let e = self.estimator.step(s.joint_angle_rad, s.motor_angle_rad, s.spring_deflection_rad);
+            let e = self.estimator.step(
+                s.joint_angle_rad,
+                s.motor_angle_rad,
+                s.spring_deflection_rad,
+            );
             self.last_estimate = e;
             let input = ModelInput {
                 t_s,
@@ -606,7 +657,11 @@ impl Engine {
             sample.torque_estimated_nm = e.interaction_torque_nm;
             sample.torque_user_nm = truth.map_or(e.interaction_torque_nm, |t| t.felt_torque_nm);
             sample.motor_current_a = s.motor_current_a;
-            sample.phase = if self.safety.estopped() { Phase::Fault } else { rendered.phase };
+            sample.phase = if self.safety.estopped() {
+                Phase::Fault
+            } else {
+                rendered.phase
+            };
         } else {
             // Faulted or no reading: torque off, nothing else runs.
             self.safety.limit(0.0);
@@ -616,6 +671,7 @@ impl Engine {
         if self.safety.tripped() {
             current_a = 0.0;
         }
+        sample.motor_command_a = current_a;
 
         // Trial bookkeeping.
         let alpha = DT_S / (0.05 + DT_S);
@@ -643,7 +699,12 @@ impl Engine {
     }
 
     /// The autopilot's hook: it issues commands through the same path as the async side.
-    pub(crate) fn autopilot_command(&mut self, cmd: RtCommand, pending: &mut Option<Maneuver>, sink: &mut impl EventSink) {
+    pub(crate) fn autopilot_command(
+        &mut self,
+        cmd: RtCommand,
+        pending: &mut Option<Maneuver>,
+        sink: &mut impl EventSink,
+    ) {
         // The trainer is not reachable from here; remember the maneuver so the loop can start
         // it on the trainer before the next read.
         if let RtCommand::StartTrial { maneuver, .. } = cmd {
@@ -659,7 +720,10 @@ impl Engine {
             ModelEvent::ClonusBeat { beats } => RtEventKind::ClonusBeat { beats },
             ModelEvent::ClonusSustained { beats } => RtEventKind::ClonusSustained { beats },
             ModelEvent::ClonusStopped => RtEventKind::ClonusStopped,
-            ModelEvent::ValidTap { peak_force_n, angle_deg } => {
+            ModelEvent::ValidTap {
+                peak_force_n,
+                angle_deg,
+            } => {
                 let base = self.slow_torque_nm;
                 if let Some(t) = &mut self.trial
                     && t.tap_tick.is_none()
@@ -669,16 +733,27 @@ impl Engine {
                     t.tap_force = Some(peak_force_n);
                     t.baseline_nm = base;
                 }
-                RtEventKind::ValidTap { peak_force_n, angle_deg }
+                RtEventKind::ValidTap {
+                    peak_force_n,
+                    angle_deg,
+                }
             }
-            ModelEvent::InvalidTap { reason, peak_force_n, angle_deg } => {
+            ModelEvent::InvalidTap {
+                reason,
+                peak_force_n,
+                angle_deg,
+            } => {
                 if let Some(t) = &mut self.trial
                     && t.tap_angle.is_none()
                 {
                     t.tap_angle = Some(angle_deg);
                     t.tap_force = Some(peak_force_n);
                 }
-                RtEventKind::InvalidTap { reason, peak_force_n, angle_deg }
+                RtEventKind::InvalidTap {
+                    reason,
+                    peak_force_n,
+                    angle_deg,
+                }
             }
             ModelEvent::Catch { angle_deg, .. } => {
                 if let Some(t) = &mut self.trial

@@ -199,7 +199,9 @@ pub struct RtHandle {
 impl RtHandle {
     /// Queues a command for the next tick boundary; never blocks.
     pub fn send(&mut self, cmd: RtCommand) -> Result<(), RtError> {
-        self.commands.push(cmd).map_err(|_| RtError::CommandRingFull)
+        self.commands
+            .push(cmd)
+            .map_err(|_| RtError::CommandRingFull)
     }
 
     /// Selects a condition and parameter set (validated here, applied between two ticks).
@@ -270,7 +272,12 @@ fn sleep_until_ns(deadline: u64) {
         // SAFETY: `ts` is a valid timespec; the remaining-time pointer may be null with
         // TIMER_ABSTIME.
         let r = unsafe {
-            libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut())
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                std::ptr::null_mut(),
+            )
         };
         if r != libc::EINTR {
             break;
@@ -287,6 +294,11 @@ fn wall_ms() -> u64 {
 /// Tries SCHED_FIFO and mlockall; returns the warnings for what was not permitted.
 fn elevate() -> (bool, Vec<String>) {
     let mut warnings = vec![];
+    // SAFETY: prctl with PR_SET_TIMERSLACK takes a plain integer; 1 ns asks the kernel not to
+    // coalesce our wake-ups (the default slack of a normal thread is 50 µs).
+    unsafe {
+        libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong);
+    }
     // SAFETY: plain syscalls with valid arguments.
     let locked = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0;
     if !locked {
@@ -367,7 +379,15 @@ pub fn spawn_with(cfg: RtConfig, mut trainer: Box<dyn Trainer>) -> Result<RtHand
         .name("rt-loop".into())
         .spawn(move || {
             let mut engine = engine;
-            run_loop(&mut engine, trainer.as_mut(), samples_tx, events_tx, commands_rx, &sh, realtime)
+            run_loop(
+                &mut engine,
+                trainer.as_mut(),
+                samples_tx,
+                events_tx,
+                commands_rx,
+                &sh,
+                realtime,
+            )
         })
         .map_err(RtError::Spawn)?;
     Ok(RtHandle {
@@ -389,7 +409,15 @@ fn run_loop(
     shared: &Shared,
     realtime: bool,
 ) -> LoopReport {
-    let (elevated, warnings) = if realtime { elevate() } else { (false, vec![]) };
+    let (elevated, warnings) = if realtime {
+        elevate()
+    } else {
+        // SAFETY: as in `elevate`.
+        unsafe {
+            libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong);
+        }
+        (false, vec![])
+    };
     for w in &warnings {
         tracing::warn!("rt loop: {w}");
     }
@@ -433,10 +461,16 @@ fn run_loop(
         let ticks = engine.tick();
         shared.ticks.store(ticks, Ordering::Relaxed);
         shared.misses.store(misses, Ordering::Relaxed);
-        shared.dropped_samples.store(dropped_samples, Ordering::Relaxed);
+        shared
+            .dropped_samples
+            .store(dropped_samples, Ordering::Relaxed);
         shared.dropped_events.store(sink.dropped, Ordering::Relaxed);
-        shared.estopped.store(engine.safety().estopped(), Ordering::Relaxed);
-        shared.faulted.store(engine.safety().fault().is_some(), Ordering::Relaxed);
+        shared
+            .estopped
+            .store(engine.safety().estopped(), Ordering::Relaxed);
+        shared
+            .faulted
+            .store(engine.safety().fault().is_some(), Ordering::Relaxed);
         if ticks % 1000 == 0 {
             publish(shared, &lateness, &compute, late_max, comp_max);
         }
@@ -456,12 +490,28 @@ fn unreachable_histogram() -> Histogram<u64> {
     Histogram::new_with_max(u64::MAX / 4, 3).expect("a histogram with constant bounds")
 }
 
-fn publish(shared: &Shared, late: &Histogram<u64>, comp: &Histogram<u64>, late_max: u64, comp_max: u64) {
-    shared.late_p50_ns.store(late.value_at_quantile(0.5), Ordering::Relaxed);
-    shared.late_p99_ns.store(late.value_at_quantile(0.99), Ordering::Relaxed);
-    shared.late_p999_ns.store(late.value_at_quantile(0.999), Ordering::Relaxed);
+fn publish(
+    shared: &Shared,
+    late: &Histogram<u64>,
+    comp: &Histogram<u64>,
+    late_max: u64,
+    comp_max: u64,
+) {
+    shared
+        .late_p50_ns
+        .store(late.value_at_quantile(0.5), Ordering::Relaxed);
+    shared
+        .late_p99_ns
+        .store(late.value_at_quantile(0.99), Ordering::Relaxed);
+    shared
+        .late_p999_ns
+        .store(late.value_at_quantile(0.999), Ordering::Relaxed);
     shared.late_max_ns.store(late_max, Ordering::Relaxed);
-    shared.compute_p50_ns.store(comp.value_at_quantile(0.5), Ordering::Relaxed);
-    shared.compute_p99_ns.store(comp.value_at_quantile(0.99), Ordering::Relaxed);
+    shared
+        .compute_p50_ns
+        .store(comp.value_at_quantile(0.5), Ordering::Relaxed);
+    shared
+        .compute_p99_ns
+        .store(comp.value_at_quantile(0.99), Ordering::Relaxed);
     shared.compute_max_ns.store(comp_max, Ordering::Relaxed);
 }

@@ -331,6 +331,8 @@ pub struct TrialFilter {
     pub to_ms: Option<i64>,
 }
 
+/// `CROSS JOIN` keeps `trials` the outer loop (SQLite does not reorder it), so the history
+/// walks a `*_history` index newest-first and stops at the limit (see migration 0004).
 fn push_select(q: &mut QueryBuilder<'_, Sqlite>, scope: &Scope) {
     q.push("SELECT t.id, d.code AS device, s.code AS site, t.session_id, t.trainee_id, ");
     scope.push_pseudonym_expr(q, "t.trainee_id");
@@ -343,7 +345,7 @@ fn push_select(q: &mut QueryBuilder<'_, Sqlite>, scope: &Scope) {
     q.push_bind(scope.user_id);
     q.push(
         ") IS 1 AS hidden \
-         FROM trials t JOIN devices d ON d.id = t.device_id JOIN sites s ON s.id = t.site_id \
+         FROM trials t CROSS JOIN devices d ON d.id = t.device_id CROSS JOIN sites s ON s.id = t.site_id \
          LEFT JOIN practice_sessions ps ON ps.id = t.session_id WHERE ",
     );
     scope.push_trainee_filter(q, "t.trainee_id", "t.site_id");
