@@ -85,6 +85,21 @@ async fn main() -> anyhow::Result<()> {
         "seeded {TRIALS} trials in {:.1} s",
         t0.elapsed().as_secs_f64()
     );
+    // The plan of the history read as the student runs it (must walk an index, no sort).
+    let scope = server::auth::policy::Scope { user_id: student, role: server::domain::Role::Student, site_id };
+    let filter = server::db::trials::TrialFilter { device_ids: Some(vec![device_id]), ..Default::default() };
+    let page = server::domain::Page { limit: 50, offset: 0 };
+    let t1 = Instant::now();
+    let rows = server::db::trials::list(&db, &scope, &filter, page).await?;
+    println!("one history query: {} rows in {:.2} ms", rows.len(), t1.elapsed().as_secs_f64() * 1000.0);
+    let t1 = Instant::now();
+    for _ in 0..20 {
+        server::db::trials::list(&db, &scope, &filter, page).await?;
+    }
+    println!("history query, warm: {:.2} ms each", t1.elapsed().as_secs_f64() * 1000.0 / 20.0);
+    for line in server::db::trials::explain_list(&db, &scope, &filter, page).await? {
+        println!("  plan: {line}");
+    }
 
     tokio::spawn(app.run_until_stopped());
     let base = format!("http://127.0.0.1:{port}");
@@ -107,9 +122,11 @@ async fn main() -> anyhow::Result<()> {
     );
 
     // Warm-up, then the measured run.
-    for _ in 0..200 {
+    let t1 = Instant::now();
+    for _ in 0..50 {
         client.get(&url).send().await?.bytes().await?;
     }
+    println!("sequential HTTP read: {:.2} ms each", t1.elapsed().as_secs_f64() * 1000.0 / 50.0);
     let issued = Arc::new(AtomicU64::new(0));
     let errors = Arc::new(AtomicU64::new(0));
     let deadline = Instant::now() + Duration::from_secs(seconds);

@@ -88,6 +88,7 @@ impl Proc {
             .stdout(Stdio::from(file.try_clone()?))
             .stderr(Stdio::from(file))
             .stdin(Stdio::null())
+            .env("NO_COLOR", "1")
             .spawn()
             .with_context(|| format!("failed to start {name}"))?;
         Ok(Proc {

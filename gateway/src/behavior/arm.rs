@@ -10,6 +10,7 @@ use crate::params::ArmParams;
 use protocol::ConditionId;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[allow(clippy::large_enum_variant)] // Inline on purpose: the rt thread never allocates.
 enum Tone {
     Healthy,
     LeadPipe(LeadPipe),

@@ -471,7 +471,7 @@ fn run_loop(
         shared
             .faulted
             .store(engine.safety().fault().is_some(), Ordering::Relaxed);
-        if ticks % 1000 == 0 {
+        if ticks.is_multiple_of(1000) {
             publish(shared, &lateness, &compute, late_max, comp_max);
         }
     }

@@ -333,7 +333,7 @@ pub struct TrialFilter {
 
 /// `CROSS JOIN` keeps `trials` the outer loop (SQLite does not reorder it), so the history
 /// walks a `*_history` index newest-first and stops at the limit (see migration 0004).
-fn push_select(q: &mut QueryBuilder<'_, Sqlite>, scope: &Scope) {
+fn push_select(q: &mut QueryBuilder<'_, Sqlite>, scope: &Scope, index: Option<&str>) {
     q.push("SELECT t.id, d.code AS device, s.code AS site, t.session_id, t.trainee_id, ");
     scope.push_pseudonym_expr(q, "t.trainee_id");
     q.push(
@@ -345,21 +345,27 @@ fn push_select(q: &mut QueryBuilder<'_, Sqlite>, scope: &Scope) {
     q.push_bind(scope.user_id);
     q.push(
         ") IS 1 AS hidden \
-         FROM trials t CROSS JOIN devices d ON d.id = t.device_id CROSS JOIN sites s ON s.id = t.site_id \
+         FROM trials t ",
+    );
+    // With statistics saying one device holds most trials, SQLite may prefer a full scan and
+    // a sort of the whole history to walking the index; the hint keeps reads O(limit).
+    if let Some(index) = index {
+        q.push("INDEXED BY ").push(index).push(" ");
+    }
+    q.push(
+        "CROSS JOIN devices d ON d.id = t.device_id CROSS JOIN sites s ON s.id = t.site_id \
          LEFT JOIN practice_sessions ps ON ps.id = t.session_id WHERE ",
     );
     scope.push_trainee_filter(q, "t.trainee_id", "t.site_id");
 }
 
-/// The trial history the scope may see, newest first.
-pub async fn list(
-    pool: &SqlitePool,
-    scope: &Scope,
-    f: &TrialFilter,
-    page: Page,
-) -> Result<Vec<Trial>, sqlx::Error> {
-    let mut q = QueryBuilder::<Sqlite>::new("");
-    push_select(&mut q, scope);
+fn push_list<'a>(q: &mut QueryBuilder<'a, Sqlite>, scope: &Scope, f: &'a TrialFilter, page: Page) {
+    let index = match (&f.device_ids, f.trainee_id) {
+        (_, Some(_)) => Some("trials_trainee_history"),
+        (Some(ids), None) if ids.len() == 1 => Some("trials_device_history"),
+        _ => None,
+    };
+    push_select(q, scope, index);
     if let Some(ids) = &f.device_ids {
         q.push(" AND t.device_id IN (");
         let mut sep = q.separated(", ");
@@ -389,17 +395,30 @@ pub async fn list(
     if let Some(to) = f.to_ms {
         q.push(" AND t.started_at_ms < ").push_bind(to);
     }
-    q.push(" ORDER BY t.started_at_ms DESC, t.id DESC LIMIT ")
-        .push_bind(page.limit);
+    q.push(" ORDER BY t.started_at_ms DESC, t.id DESC LIMIT ").push_bind(page.limit);
     q.push(" OFFSET ").push_bind(page.offset);
+}
+
+/// The trial history the scope may see, newest first.
+pub async fn list(pool: &SqlitePool, scope: &Scope, f: &TrialFilter, page: Page) -> Result<Vec<Trial>, sqlx::Error> {
+    let mut q = QueryBuilder::<Sqlite>::new("");
+    push_list(&mut q, scope, f, page);
     let rows: Vec<TrialRow> = q.build_query_as().fetch_all(pool).await?;
     let identifies = scope.identifies_trainees();
     Ok(rows.into_iter().map(|r| r.into_view(identifies)).collect())
 }
 
+/// `EXPLAIN QUERY PLAN` of [`list`], for benchmarks and tuning.
+pub async fn explain_list(pool: &SqlitePool, scope: &Scope, f: &TrialFilter, page: Page) -> Result<Vec<String>, sqlx::Error> {
+    let mut q = QueryBuilder::<Sqlite>::new("EXPLAIN QUERY PLAN ");
+    push_list(&mut q, scope, f, page);
+    let rows: Vec<(i64, i64, i64, String)> = q.build_query_as().fetch_all(pool).await?;
+    Ok(rows.into_iter().map(|r| r.3).collect())
+}
+
 pub async fn get(pool: &SqlitePool, scope: &Scope, id: &str) -> Result<Option<Trial>, sqlx::Error> {
     let mut q = QueryBuilder::<Sqlite>::new("");
-    push_select(&mut q, scope);
+    push_select(&mut q, scope, None);
     q.push(" AND t.id = ").push_bind(id.to_owned());
     let row: Option<TrialRow> = q.build_query_as().fetch_optional(pool).await?;
     Ok(row.map(|r| r.into_view(scope.identifies_trainees())))
