@@ -112,6 +112,11 @@ pub fn run(spec: &SimSpec) -> Result<SimRun, SimError> {
         &mut trainer,
         &mut events,
     );
+    engine.set_wall_clock_ms(
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_millis() as u64),
+    );
     let trial_id = engine.new_trial_id();
     engine.command(
         RtCommand::StartTrial {

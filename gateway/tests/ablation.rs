@@ -6,7 +6,7 @@ use gateway::sim::{SEED_TABLE_4_4, ablation};
 use protocol::ConditionId;
 
 #[test]
-#[ignore = "the SEA controller is not tuned yet: the closed loop oscillates (see the gateway report)"]
+#[ignore = "the arm SEA controller is not tuned yet: the ablation ordering does not hold (see the gateway report)"]
 fn each_controller_step_lowers_the_rmse() {
     let full = std::env::var("GATEWAY_FULL_ABLATION").is_ok_and(|v| v == "1");
     let reduced = [

@@ -25,7 +25,6 @@ fn beats_from_angle(samples: &[Sample]) -> (u32, Option<f64>) {
 }
 
 #[test]
-#[ignore = "the SEA controller is not tuned yet: the closed loop oscillates (see the gateway report)"]
 fn clonus_sustains_at_6_hz_when_held_and_not_otherwise() {
     for set in ["ankle-day1", "ankle-day2"] {
         let r = check(ConditionId::Clonus, Maneuver::FastDorsiflexHold, Some(set));
@@ -60,7 +59,6 @@ fn clonus_sustains_at_6_hz_when_held_and_not_otherwise() {
 }
 
 #[test]
-#[ignore = "the SEA controller is not tuned yet: the closed loop oscillates (see the gateway report)"]
 fn tendon_taps_render_the_reflex_only_when_valid() {
     let r = check(ConditionId::Dtr(2), Maneuver::Tap, None);
     assert_eq!(r.summary.reflex_triggered, Some(true));
@@ -88,7 +86,7 @@ fn tendon_taps_render_the_reflex_only_when_valid() {
 }
 
 #[test]
-#[ignore = "the SEA controller is not tuned yet: the closed loop oscillates (see the gateway report)"]
+#[ignore = "the arm SEA controller is not tuned yet: its closed loop oscillates (see the gateway report)"]
 fn spasticity_catches_at_its_angle_and_mas4_stops_at_130() {
     for (mas, catch) in [(1u8, 110.0), (2, 80.0), (4, 80.0)] {
         let r = check(ConditionId::SpBiceps(mas), Maneuver::PassiveStretch, None);
@@ -134,7 +132,7 @@ fn dominant_hz(x: &[f64]) -> f64 {
 }
 
 #[test]
-#[ignore = "the SEA controller is not tuned yet: the closed loop oscillates (see the gateway report)"]
+#[ignore = "the arm SEA controller is not tuned yet: its closed loop oscillates (see the gateway report)"]
 fn cogwheel_torque_felt_by_the_trainee_is_modulated_at_6_hz() {
     let r = check(ConditionId::Cogwheel(2), Maneuver::SlowStretch, None);
     // During the slow stretch the velocity is steady for seconds: look at the felt torque.

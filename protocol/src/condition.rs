@@ -229,7 +229,17 @@ mod tests {
 
     #[test]
     fn out_of_range_severities_are_rejected() {
-        for bad in ["lr-0", "lr-4", "cr-", "sp-biceps-5", "dtr-1", "dtr-5", "x", "", "HEALTHY"] {
+        for bad in [
+            "lr-0",
+            "lr-4",
+            "cr-",
+            "sp-biceps-5",
+            "dtr-1",
+            "dtr-5",
+            "x",
+            "",
+            "HEALTHY",
+        ] {
             assert!(bad.parse::<ConditionId>().is_err(), "{bad}");
         }
     }

@@ -226,7 +226,9 @@ mod tests {
     #[test]
     fn bad_payloads_are_classified() {
         assert_eq!(
-            decode::<TraceFrame>(&[0xff, 0x00, 0x13]).unwrap_err().kind(),
+            decode::<TraceFrame>(&[0xff, 0x00, 0x13])
+                .unwrap_err()
+                .kind(),
             "malformed"
         );
         let mut f = frame();

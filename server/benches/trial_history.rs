@@ -86,17 +86,34 @@ async fn main() -> anyhow::Result<()> {
         t0.elapsed().as_secs_f64()
     );
     // The plan of the history read as the student runs it (must walk an index, no sort).
-    let scope = server::auth::policy::Scope { user_id: student, role: server::domain::Role::Student, site_id };
-    let filter = server::db::trials::TrialFilter { device_ids: Some(vec![device_id]), ..Default::default() };
-    let page = server::domain::Page { limit: 50, offset: 0 };
+    let scope = server::auth::policy::Scope {
+        user_id: student,
+        role: server::domain::Role::Student,
+        site_id,
+    };
+    let filter = server::db::trials::TrialFilter {
+        device_ids: Some(vec![device_id]),
+        ..Default::default()
+    };
+    let page = server::domain::Page {
+        limit: 50,
+        offset: 0,
+    };
     let t1 = Instant::now();
     let rows = server::db::trials::list(&db, &scope, &filter, page).await?;
-    println!("one history query: {} rows in {:.2} ms", rows.len(), t1.elapsed().as_secs_f64() * 1000.0);
+    println!(
+        "one history query: {} rows in {:.2} ms",
+        rows.len(),
+        t1.elapsed().as_secs_f64() * 1000.0
+    );
     let t1 = Instant::now();
     for _ in 0..20 {
         server::db::trials::list(&db, &scope, &filter, page).await?;
     }
-    println!("history query, warm: {:.2} ms each", t1.elapsed().as_secs_f64() * 1000.0 / 20.0);
+    println!(
+        "history query, warm: {:.2} ms each",
+        t1.elapsed().as_secs_f64() * 1000.0 / 20.0
+    );
     for line in server::db::trials::explain_list(&db, &scope, &filter, page).await? {
         println!("  plan: {line}");
     }
@@ -126,7 +143,10 @@ async fn main() -> anyhow::Result<()> {
     for _ in 0..50 {
         client.get(&url).send().await?.bytes().await?;
     }
-    println!("sequential HTTP read: {:.2} ms each", t1.elapsed().as_secs_f64() * 1000.0 / 50.0);
+    println!(
+        "sequential HTTP read: {:.2} ms each",
+        t1.elapsed().as_secs_f64() * 1000.0 / 50.0
+    );
     let issued = Arc::new(AtomicU64::new(0));
     let errors = Arc::new(AtomicU64::new(0));
     let deadline = Instant::now() + Duration::from_secs(seconds);

@@ -153,11 +153,7 @@ pub struct Server {
 
 impl Server {
     pub async fn start(seed_demo: bool) -> anyhow::Result<Server> {
-        let data_dir = artifacts_dir().join(format!(
-            "data-{}-{}",
-            std::process::id(),
-            free_port()
-        ));
+        let data_dir = artifacts_dir().join(format!("data-{}-{}", std::process::id(), free_port()));
         std::fs::create_dir_all(&data_dir)?;
         Self::start_in(&data_dir, seed_demo).await
     }
@@ -349,7 +345,9 @@ impl Browser {
             &format!("chromedriver-{port}"),
             Command::new("chromedriver").arg(format!("--port={port}")),
         )
-        .context("chromedriver not installed? `cargo xtask test` installs Debian's chromium-driver")?;
+        .context(
+            "chromedriver not installed? `cargo xtask test` installs Debian's chromium-driver",
+        )?;
         let profile = artifacts_dir().join(format!("chrome-profile-{}-{port}", std::process::id()));
         std::fs::create_dir_all(&profile)?;
         let args = vec![
@@ -376,9 +374,9 @@ impl Browser {
             match fantoccini::ClientBuilder::new(
                 hyper_util::client::legacy::connect::HttpConnector::new(),
             )
-                .capabilities(caps.clone())
-                .connect(&url)
-                .await
+            .capabilities(caps.clone())
+            .connect(&url)
+            .await
             {
                 Ok(c) => break c,
                 Err(e) if Instant::now() < deadline => {

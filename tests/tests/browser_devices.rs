@@ -13,17 +13,21 @@ async fn student_logs_in_and_sees_both_trainers_online() -> anyhow::Result<()> {
 
     // The API sees both devices first, so a failure below is the page's, not the link's.
     let api = ApiClient::login(&server, "student@demo.local", "demo").await?;
-    eventually(Duration::from_secs(30), "both devices online over HTTP", || {
-        let api = &api;
-        async move {
-            let devices = api.get_json("/api/v1/devices").await?;
-            let online = devices
-                .as_array()
-                .map(|a| a.iter().filter(|d| d["online"] == true).count())
-                .unwrap_or(0);
-            Ok((online == 2).then_some(()))
-        }
-    })
+    eventually(
+        Duration::from_secs(30),
+        "both devices online over HTTP",
+        || {
+            let api = &api;
+            async move {
+                let devices = api.get_json("/api/v1/devices").await?;
+                let online = devices
+                    .as_array()
+                    .map(|a| a.iter().filter(|d| d["online"] == true).count())
+                    .unwrap_or(0);
+                Ok((online == 2).then_some(()))
+            }
+        },
+    )
     .await?;
 
     let browser = Browser::start().await?;

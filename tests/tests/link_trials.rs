@@ -15,7 +15,11 @@ fn check_complete(trials: &[serde_json::Value]) {
     for t in trials {
         let samples = t["sample_count"].as_u64().expect("sample_count");
         let gaps = t["tick_gaps"].as_u64().expect("tick_gaps");
-        assert!(samples > 500, "trial {} has only {samples} samples", t["id"]);
+        assert!(
+            samples > 500,
+            "trial {} has only {samples} samples",
+            t["id"]
+        );
         assert_eq!(gaps, 0, "trial {} has {gaps} missing ticks", t["id"]);
         // A trial lasts as many milliseconds as it has samples: duration × 1000 at 1 kHz.
         if let (Some(first), Some(last)) = (t["first_tick"].as_u64(), t["last_tick"].as_u64()) {
@@ -55,13 +59,20 @@ fn spooled_ids(log: &str) -> HashSet<String> {
         .filter(|l| l.contains("trial spooled"))
         .filter_map(|l| {
             let i = l.find("trial=")? + "trial=".len();
-            Some(l[i..].split_whitespace().next()?.trim_matches('"').to_owned())
+            Some(
+                l[i..]
+                    .split_whitespace()
+                    .next()?
+                    .trim_matches('"')
+                    .to_owned(),
+            )
         })
         .collect()
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn trials_arrive_exactly_once_when_the_server_is_killed_and_restarted() -> anyhow::Result<()> {
+async fn trials_arrive_exactly_once_when_the_server_is_killed_and_restarted() -> anyhow::Result<()>
+{
     let mut server = Server::start(true).await?;
     let gw = start_gateway(&server, "demo", "arm-k", "arm", &["--trials", "8"])?;
     let api = ApiClient::login(&server, "admin@demo.local", "demo").await?;
@@ -86,13 +97,18 @@ async fn trials_arrive_exactly_once_when_the_server_is_killed_and_restarted() ->
         .map(|t| t["id"].as_str().unwrap_or_default().to_owned())
         .collect();
     assert_eq!(trials.len(), 8, "no trial stored twice");
-    assert_eq!(stored, spooled_ids(&gw.log_tail_all()), "every spooled trial stored");
+    assert_eq!(
+        stored,
+        spooled_ids(&gw.log_tail_all()),
+        "every spooled trial stored"
+    );
     check_complete(&trials);
     Ok(())
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn trials_arrive_exactly_once_when_the_gateway_is_killed_and_restarted() -> anyhow::Result<()> {
+async fn trials_arrive_exactly_once_when_the_gateway_is_killed_and_restarted() -> anyhow::Result<()>
+{
     let server = Server::start(true).await?;
     let api = ApiClient::login(&server, "admin@demo.local", "demo").await?;
     // The server refuses nothing here; to make the spool matter, the first gateway is killed
@@ -117,13 +133,17 @@ async fn trials_arrive_exactly_once_when_the_gateway_is_killed_and_restarted() -
     })
     .await?;
     let all: HashSet<String> = before.union(&want).cloned().collect();
-    let trials = eventually(Duration::from_secs(60), "every spooled trial stored", || {
-        let (api, all) = (&api, &all);
-        async move {
-            let t = stored_trials(api).await?;
-            Ok((t.len() >= all.len()).then_some(t))
-        }
-    })
+    let trials = eventually(
+        Duration::from_secs(60),
+        "every spooled trial stored",
+        || {
+            let (api, all) = (&api, &all);
+            async move {
+                let t = stored_trials(api).await?;
+                Ok((t.len() >= all.len()).then_some(t))
+            }
+        },
+    )
     .await?;
     let stored: HashSet<_> = trials
         .iter()

@@ -86,10 +86,20 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     let result = (|| -> anyhow::Result<()> {
         wait_for_health(args.port, &mut children)?;
         for (device, trainer) in [("ankle-1", "ankle"), ("arm-1", "arm")] {
-            say(format!("starting the simulated {trainer} trainer `{device}`"));
+            say(format!(
+                "starting the simulated {trainer} trainer `{device}`"
+            ));
             let child = Command::new(bin.join("gateway"))
                 .current_dir(&root)
-                .args(["run", "--site", "demo", "--device", device, "--trainer", trainer])
+                .args([
+                    "run",
+                    "--site",
+                    "demo",
+                    "--device",
+                    device,
+                    "--trainer",
+                    trainer,
+                ])
                 .arg("--connect")
                 .arg(&zenoh)
                 .arg("--spool")
@@ -183,8 +193,7 @@ fn health_ok(port: u16) -> bool {
         return false;
     };
     let _ = s.set_read_timeout(Some(Duration::from_secs(2)));
-    if s
-        .write_all(b"GET /api/health HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n")
+    if s.write_all(b"GET /api/health HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n")
         .is_err()
     {
         return false;

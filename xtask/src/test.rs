@@ -50,9 +50,11 @@ pub fn run(args: &TestArgs) -> anyhow::Result<()> {
     web::build(&web::WebArgs { no_opt: false })?;
 
     say("step 5/6: the server and gateway binaries the end-to-end tests start");
-    run_cmd(cargo()
-        .current_dir(&root)
-        .args(["build", "-p", "server", "-p", "gateway"]))?;
+    run_cmd(
+        cargo()
+            .current_dir(&root)
+            .args(["build", "-p", "server", "-p", "gateway"]),
+    )?;
 
     say("step 6/6: all workspace tests");
     let bin_dir = target_dir().join("debug");
@@ -75,9 +77,11 @@ pub fn run(args: &TestArgs) -> anyhow::Result<()> {
     run_cmd(&mut runner)?;
     if have("cargo-nextest") && args.runner_args.is_empty() {
         say("doc tests (nextest does not run them)");
-        run_cmd(cargo()
-            .current_dir(&root)
-            .args(["test", "--workspace", "--doc", "--quiet"]))?;
+        run_cmd(
+            cargo()
+                .current_dir(&root)
+                .args(["test", "--workspace", "--doc", "--quiet"]),
+        )?;
     }
     say(format!(
         "all checks and tests passed in {:.0} s",
@@ -99,18 +103,19 @@ fn ensure_browser() -> anyhow::Result<()> {
         );
     }
     say("chromium or chromedriver missing; installing Debian's chromium and chromium-driver");
-    run_cmd(Command::new("apt-get").args(["update", "-q"]))
-        .context("apt-get update failed")?;
-    run_cmd(Command::new("apt-get")
-        .env("DEBIAN_FRONTEND", "noninteractive")
-        .args([
-            "install",
-            "-y",
-            "-q",
-            "--no-install-recommends",
-            "chromium",
-            "chromium-driver",
-        ]))
+    run_cmd(Command::new("apt-get").args(["update", "-q"])).context("apt-get update failed")?;
+    run_cmd(
+        Command::new("apt-get")
+            .env("DEBIAN_FRONTEND", "noninteractive")
+            .args([
+                "install",
+                "-y",
+                "-q",
+                "--no-install-recommends",
+                "chromium",
+                "chromium-driver",
+            ]),
+    )
     .context("apt-get install chromium chromium-driver failed")?;
     if !(have("chromium") && have("chromedriver")) {
         bail!("chromium or chromedriver still missing after apt-get install");

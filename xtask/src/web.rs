@@ -34,7 +34,9 @@ pub fn ensure_wasm_target() -> anyhow::Result<()> {
     match installed {
         Some(list) if list.lines().any(|l| l.trim() == TARGET) => Ok(()),
         Some(_) => {
-            say(format!("the {TARGET} target is missing; adding it with rustup"));
+            say(format!(
+                "the {TARGET} target is missing; adding it with rustup"
+            ));
             run_cmd(Command::new("rustup").args(["target", "add", TARGET]))
         }
         None => {
@@ -48,9 +50,15 @@ pub fn build(args: &WebArgs) -> anyhow::Result<BundleSize> {
     ensure_wasm_target()?;
     let root = workspace_root();
     say(format!("compiling the web app for {TARGET} ({PROFILE})"));
-    run_cmd(cargo()
-        .current_dir(&root)
-        .args(["build", "-p", "web", "--target", TARGET, "--profile", PROFILE]))?;
+    run_cmd(cargo().current_dir(&root).args([
+        "build",
+        "-p",
+        "web",
+        "--target",
+        TARGET,
+        "--profile",
+        PROFILE,
+    ]))?;
     let wasm_in = target_dir().join(TARGET).join(PROFILE).join("web.wasm");
     if !wasm_in.is_file() {
         bail!("expected the compiled app at {}", wasm_in.display());
@@ -82,21 +90,26 @@ pub fn build(args: &WebArgs) -> anyhow::Result<BundleSize> {
     } else if have("wasm-opt") {
         say("shrinking with wasm-opt -Oz");
         let tmp = dist.join("web_bg.opt.wasm");
-        run_cmd(Command::new("wasm-opt")
-            .arg("-Oz")
-            .arg("--enable-bulk-memory")
-            .arg("--enable-nontrapping-float-to-int")
-            .arg("--enable-sign-ext")
-            .arg("--enable-mutable-globals")
-            .arg(&wasm_out)
-            .arg("-o")
-            .arg(&tmp))?;
+        run_cmd(
+            Command::new("wasm-opt")
+                .arg("-Oz")
+                .arg("--enable-bulk-memory")
+                .arg("--enable-nontrapping-float-to-int")
+                .arg("--enable-sign-ext")
+                .arg("--enable-mutable-globals")
+                .arg(&wasm_out)
+                .arg("-o")
+                .arg(&tmp),
+        )?;
         fs::rename(&tmp, &wasm_out)?;
     } else {
         say("wasm-opt not installed (Debian package `binaryen`); keeping the unoptimised wasm");
     }
 
-    write_index(&root.join("web").join("index.html"), &dist.join("index.html"))?;
+    write_index(
+        &root.join("web").join("index.html"),
+        &dist.join("index.html"),
+    )?;
     let css = root.join("web").join("style.css");
     if css.is_file() {
         fs::copy(&css, dist.join("style.css"))?;

@@ -371,6 +371,11 @@ impl Engine {
     pub fn tick(&self) -> u64 {
         self.tick
     }
+
+    /// Sets the wall-clock time (ms since the Unix epoch) of the current tick, for trial ids.
+    pub fn set_wall_clock_ms(&mut self, wall_ms_now: u64) {
+        self.wall_ms_at_tick0 = wall_ms_now.saturating_sub(self.tick);
+    }
     pub fn condition(&self) -> ConditionId {
         self.condition
     }

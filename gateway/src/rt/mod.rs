@@ -362,6 +362,7 @@ pub fn spawn_with(cfg: RtConfig, mut trainer: Box<dyn Trainer>) -> Result<RtHand
         trainer.as_mut(),
         &mut setup_sink,
     );
+    engine.set_wall_clock_ms(wall_ms());
     if cfg.autopilot {
         engine.enable_autopilot(wall_ms());
     }

@@ -214,13 +214,13 @@ pub async fn create(
             ),
         ));
     }
-    if let Some(study_id) = req.study_id {
-        if !db::studies::has_consent(&state.db, study_id, trainee_id).await? {
-            return Err(ApiError::invalid(
-                "study_id",
-                "the trainee is not a consenting participant of this study",
-            ));
-        }
+    if let Some(study_id) = req.study_id
+        && !db::studies::has_consent(&state.db, study_id, trainee_id).await?
+    {
+        return Err(ApiError::invalid(
+            "study_id",
+            "the trainee is not a consenting participant of this study",
+        ));
     }
     let sequence = protocol
         .map(|p| testrun::draw_sequence(p, &mut rand::thread_rng()))
@@ -402,7 +402,10 @@ pub async fn next(
     };
     if !db::sessions::mark_presented(&mut tx, &s.id, position, &trial_id, actor.user_id).await? {
         // Another request presented this item meanwhile.
-        return Err(ApiError::conflict("position", "this item was presented already"));
+        return Err(ApiError::conflict(
+            "position",
+            "this item was presented already",
+        ));
     }
     tx.commit().await?;
     let total = protocol

@@ -395,12 +395,18 @@ fn push_list<'a>(q: &mut QueryBuilder<'a, Sqlite>, scope: &Scope, f: &'a TrialFi
     if let Some(to) = f.to_ms {
         q.push(" AND t.started_at_ms < ").push_bind(to);
     }
-    q.push(" ORDER BY t.started_at_ms DESC, t.id DESC LIMIT ").push_bind(page.limit);
+    q.push(" ORDER BY t.started_at_ms DESC, t.id DESC LIMIT ")
+        .push_bind(page.limit);
     q.push(" OFFSET ").push_bind(page.offset);
 }
 
 /// The trial history the scope may see, newest first.
-pub async fn list(pool: &SqlitePool, scope: &Scope, f: &TrialFilter, page: Page) -> Result<Vec<Trial>, sqlx::Error> {
+pub async fn list(
+    pool: &SqlitePool,
+    scope: &Scope,
+    f: &TrialFilter,
+    page: Page,
+) -> Result<Vec<Trial>, sqlx::Error> {
     let mut q = QueryBuilder::<Sqlite>::new("");
     push_list(&mut q, scope, f, page);
     let rows: Vec<TrialRow> = q.build_query_as().fetch_all(pool).await?;
@@ -409,7 +415,12 @@ pub async fn list(pool: &SqlitePool, scope: &Scope, f: &TrialFilter, page: Page)
 }
 
 /// `EXPLAIN QUERY PLAN` of [`list`], for benchmarks and tuning.
-pub async fn explain_list(pool: &SqlitePool, scope: &Scope, f: &TrialFilter, page: Page) -> Result<Vec<String>, sqlx::Error> {
+pub async fn explain_list(
+    pool: &SqlitePool,
+    scope: &Scope,
+    f: &TrialFilter,
+    page: Page,
+) -> Result<Vec<String>, sqlx::Error> {
     let mut q = QueryBuilder::<Sqlite>::new("EXPLAIN QUERY PLAN ");
     push_list(&mut q, scope, f, page);
     let rows: Vec<(i64, i64, i64, String)> = q.build_query_as().fetch_all(pool).await?;
