@@ -212,6 +212,16 @@ impl Server {
         Ok(server)
     }
 
+    /// SIGKILLs the server and keeps what is needed to start it again on the same ports.
+    pub fn kill_and_hold(mut self) -> StoppedServer {
+        self.proc.signal(libc::SIGKILL);
+        let _ = self.proc.child.wait();
+        StoppedServer {
+            zenoh_endpoint: self.zenoh_endpoint.clone(),
+            data_dir: self.data_dir.clone(),
+        }
+    }
+
     pub fn url(&self, path: &str) -> String {
         format!("http://127.0.0.1:{}{path}", self.port)
     }
@@ -240,9 +250,41 @@ impl Server {
     }
 }
 
-/// A gateway on a simulated trainer, connected to a server's zenoh listener.
-pub fn start_gateway(
-    server: &Server,
+/// A killed server's address and data, to start it again.
+pub struct StoppedServer {
+    pub zenoh_endpoint: String,
+    pub data_dir: PathBuf,
+}
+
+impl StoppedServer {
+    pub async fn start_again(self, port: u16) -> anyhow::Result<Server> {
+        let mut cmd = Command::new(binary("server")?);
+        cmd.arg("--port")
+            .arg(port.to_string())
+            .arg("--data-dir")
+            .arg(&self.data_dir)
+            .arg("--zenoh-listen")
+            .arg(&self.zenoh_endpoint)
+            .arg("--web-dir")
+            .arg(web_dist()?)
+            .arg("--seed-demo")
+            .env("RUST_LOG", "info,zenoh=warn");
+        let proc = Proc::spawn(&format!("server-{port}-again"), &mut cmd)?;
+        let mut server = Server {
+            proc,
+            port,
+            zenoh_endpoint: self.zenoh_endpoint,
+            data_dir: self.data_dir,
+        };
+        server.wait_healthy(Duration::from_secs(60)).await?;
+        Ok(server)
+    }
+}
+
+/// A gateway connecting to `zenoh_endpoint`, with its spool in `data_dir`.
+pub fn start_gateway_to(
+    zenoh_endpoint: &str,
+    data_dir: &Path,
     site: &str,
     device: &str,
     trainer: &str,
@@ -259,12 +301,30 @@ pub fn start_gateway(
         trainer,
     ])
     .arg("--connect")
-    .arg(&server.zenoh_endpoint)
+    .arg(zenoh_endpoint)
     .arg("--spool")
-    .arg(server.data_dir.join(format!("{device}.spool.sqlite")))
+    .arg(data_dir.join(format!("{device}.spool.sqlite")))
     .args(extra)
     .env("RUST_LOG", "info,zenoh=warn");
-    Proc::spawn(&format!("gateway-{device}"), &mut cmd)
+    Proc::spawn(&format!("gateway-{device}-{}", free_port()), &mut cmd)
+}
+
+/// A gateway on a simulated trainer, connected to a server's zenoh listener.
+pub fn start_gateway(
+    server: &Server,
+    site: &str,
+    device: &str,
+    trainer: &str,
+    extra: &[&str],
+) -> anyhow::Result<Proc> {
+    start_gateway_to(
+        &server.zenoh_endpoint,
+        &server.data_dir,
+        site,
+        device,
+        trainer,
+        extra,
+    )
 }
 
 /// A logged-in HTTP client (cookie jar + CSRF token).

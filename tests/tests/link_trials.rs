@@ -154,3 +154,61 @@ async fn trials_arrive_exactly_once_when_the_gateway_is_killed_and_restarted() -
     check_complete(&trials);
     Ok(())
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_gateway_restarted_with_a_full_spool_delivers_it() -> anyhow::Result<()> {
+    let server = Server::start(true).await?;
+    let mut first = start_gateway(&server, "demo", "arm-s", "arm", &["--trials", "3"])?;
+    // The server goes away before any trial ends: every trial must wait in the spool.
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let (port, data_dir, zenoh) = (
+        server.port,
+        server.data_dir.clone(),
+        server.zenoh_endpoint.clone(),
+    );
+    let restart = server.kill_and_hold();
+    let spooled = eventually(Duration::from_secs(120), "3 spooled trials", || {
+        let first = &first;
+        async move {
+            let ids = spooled_ids(&first.log_tail_all());
+            Ok((ids.len() >= 3).then_some(ids))
+        }
+    })
+    .await?;
+    let status = first.terminate(Duration::from_secs(30))?;
+    assert!(status.success(), "SIGTERM is a clean exit: {status}");
+    assert!(
+        first.log_tail_all().contains("left_in_spool=3"),
+        "the first run could not deliver:\n{}",
+        first.log_tail()
+    );
+    // Back up with the same spool while the link is still down, then the server returns.
+    let holder = restart;
+    let mut second = e2e::start_gateway_to(
+        &zenoh,
+        &data_dir,
+        "demo",
+        "arm-s",
+        "arm",
+        &["--trials", "0"],
+    )?;
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let server = holder.start_again(port).await?;
+    let api = ApiClient::login(&server, "admin@demo.local", "demo").await?;
+    let trials = eventually(Duration::from_secs(90), "the spooled trials stored", || {
+        let api = &api;
+        async move {
+            let t = stored_trials(api).await?;
+            Ok((t.len() >= 3).then_some(t))
+        }
+    })
+    .await?;
+    let stored: HashSet<_> = trials
+        .iter()
+        .map(|t| t["id"].as_str().unwrap_or_default().to_owned())
+        .collect();
+    assert_eq!(stored, spooled);
+    check_complete(&trials);
+    second.terminate(Duration::from_secs(30))?;
+    Ok(())
+}
