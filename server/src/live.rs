@@ -143,6 +143,52 @@ impl LogOnce {
     }
 }
 
+pub mod stats {
+    //! `GET /api/v1/ingest`: what the zenoh side received and dropped, for operators and tests.
+
+    use crate::api::error::ApiResult;
+    use crate::auth::Actor;
+    use crate::state::AppState;
+    use axum::Json;
+    use axum::extract::State;
+    use std::sync::atomic::Ordering;
+
+    #[derive(Debug, serde::Serialize)]
+    pub struct IngestStats {
+        pub malformed: u64,
+        pub wrong_version: u64,
+        pub shape: u64,
+        pub bad_key: u64,
+        pub mismatched: u64,
+        pub dropped: u64,
+        pub trials_stored: u64,
+        pub trials_duplicate: u64,
+        pub trials_refused: u64,
+        pub live_forwarded: u64,
+    }
+
+    /// Any signed-in user may read the counters: they say nothing about people.
+    pub async fn ingest(
+        State(state): State<AppState>,
+        _actor: Actor,
+    ) -> ApiResult<Json<IngestStats>> {
+        let c = &state.presence.counters;
+        let get = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed);
+        Ok(Json(IngestStats {
+            malformed: get(&c.malformed),
+            wrong_version: get(&c.wrong_version),
+            shape: get(&c.shape),
+            bad_key: get(&c.bad_key),
+            mismatched: get(&c.mismatched_state),
+            dropped: c.dropped(),
+            trials_stored: get(&state.trials.stored),
+            trials_duplicate: get(&state.trials.duplicates),
+            trials_refused: get(&state.trials.refused),
+            live_forwarded: get(&state.live.forwarded),
+        }))
+    }
+}
+
 pub mod ws {
     //! `GET /api/v1/devices/{id}/live`, upgraded to a WebSocket.
 

@@ -51,6 +51,7 @@ pub fn router(state: AppState, web_dir: &Path, max_body_bytes: usize) -> Router 
         // The router needs one name per position: `{site}` here is the device id (the contract's
         // `/devices/{id}/live`), resolved within the actor's scope.
         .route("/devices/{site}/live", get(crate::live::ws::live))
+        .route("/ingest", get(crate::live::stats::ingest))
         .route(
             "/parameter-sets",
             get(parameter_sets::list).post(parameter_sets::create),
