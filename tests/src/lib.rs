@@ -159,13 +159,28 @@ impl Server {
     }
 
     pub async fn start_in(data_dir: &Path, seed_demo: bool) -> anyhow::Result<Server> {
-        let port = free_port();
         let zenoh_endpoint = format!("tcp/127.0.0.1:{}", free_port());
+        Self::launch(
+            free_port(),
+            zenoh_endpoint,
+            data_dir.to_path_buf(),
+            seed_demo,
+        )
+        .await
+    }
+
+    /// Starts the server binary and waits until `/api/health` answers.
+    async fn launch(
+        port: u16,
+        zenoh_endpoint: String,
+        data_dir: PathBuf,
+        seed_demo: bool,
+    ) -> anyhow::Result<Server> {
         let mut cmd = Command::new(binary("server")?);
         cmd.arg("--port")
             .arg(port.to_string())
             .arg("--data-dir")
-            .arg(data_dir)
+            .arg(&data_dir)
             .arg("--zenoh-listen")
             .arg(&zenoh_endpoint)
             .arg("--web-dir")
@@ -174,42 +189,23 @@ impl Server {
         if seed_demo {
             cmd.arg("--seed-demo");
         }
-        let proc = Proc::spawn(&format!("server-{port}"), &mut cmd)?;
+        let proc = Proc::spawn(&format!("server-{port}-{}", free_port()), &mut cmd)?;
         let mut server = Server {
             proc,
             port,
             zenoh_endpoint,
-            data_dir: data_dir.to_path_buf(),
+            data_dir,
         };
         server.wait_healthy(Duration::from_secs(60)).await?;
         Ok(server)
     }
 
     /// SIGKILLs the server, waits `down`, and starts it again on the same ports and data.
-    pub async fn kill_and_restart(mut self, down: Duration) -> anyhow::Result<Server> {
-        self.proc.signal(libc::SIGKILL);
-        let _ = self.proc.child.wait();
+    pub async fn kill_and_restart(self, down: Duration) -> anyhow::Result<Server> {
+        let port = self.port;
+        let stopped = self.kill_and_hold();
         tokio::time::sleep(down).await;
-        let mut cmd = Command::new(binary("server")?);
-        cmd.arg("--port")
-            .arg(self.port.to_string())
-            .arg("--data-dir")
-            .arg(&self.data_dir)
-            .arg("--zenoh-listen")
-            .arg(&self.zenoh_endpoint)
-            .arg("--web-dir")
-            .arg(web_dist()?)
-            .arg("--seed-demo")
-            .env("RUST_LOG", "info,zenoh=warn");
-        let proc = Proc::spawn(&format!("server-{}-restarted", self.port), &mut cmd)?;
-        let mut server = Server {
-            proc,
-            port: self.port,
-            zenoh_endpoint: self.zenoh_endpoint.clone(),
-            data_dir: self.data_dir.clone(),
-        };
-        server.wait_healthy(Duration::from_secs(60)).await?;
-        Ok(server)
+        stopped.start_again(port).await
     }
 
     /// SIGKILLs the server and keeps what is needed to start it again on the same ports.
@@ -258,26 +254,7 @@ pub struct StoppedServer {
 
 impl StoppedServer {
     pub async fn start_again(self, port: u16) -> anyhow::Result<Server> {
-        let mut cmd = Command::new(binary("server")?);
-        cmd.arg("--port")
-            .arg(port.to_string())
-            .arg("--data-dir")
-            .arg(&self.data_dir)
-            .arg("--zenoh-listen")
-            .arg(&self.zenoh_endpoint)
-            .arg("--web-dir")
-            .arg(web_dist()?)
-            .arg("--seed-demo")
-            .env("RUST_LOG", "info,zenoh=warn");
-        let proc = Proc::spawn(&format!("server-{port}-again"), &mut cmd)?;
-        let mut server = Server {
-            proc,
-            port,
-            zenoh_endpoint: self.zenoh_endpoint,
-            data_dir: self.data_dir,
-        };
-        server.wait_healthy(Duration::from_secs(60)).await?;
-        Ok(server)
+        Server::launch(port, self.zenoh_endpoint, self.data_dir, true).await
     }
 }
 

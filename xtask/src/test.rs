@@ -57,6 +57,15 @@ pub fn run(args: &TestArgs) -> anyhow::Result<()> {
     )?;
 
     say("step 6/6: all workspace tests");
+    if have("cargo-nextest") && args.runner_args.is_empty() {
+        // Before the main run, so that the runner's summary is the last thing printed.
+        say("doc tests first (nextest does not run them)");
+        run_cmd(
+            cargo()
+                .current_dir(&root)
+                .args(["test", "--workspace", "--doc", "--quiet"]),
+        )?;
+    }
     let bin_dir = target_dir().join("debug");
     let dist = root.join("web").join("dist");
     let mut runner = if have("cargo-nextest") {
@@ -75,14 +84,6 @@ pub fn run(args: &TestArgs) -> anyhow::Result<()> {
         .env("NMT_WEB_DIST", &dist)
         .args(&args.runner_args);
     run_cmd(&mut runner)?;
-    if have("cargo-nextest") && args.runner_args.is_empty() {
-        say("doc tests (nextest does not run them)");
-        run_cmd(
-            cargo()
-                .current_dir(&root)
-                .args(["test", "--workspace", "--doc", "--quiet"]),
-        )?;
-    }
     say(format!(
         "all checks and tests passed in {:.0} s",
         started.elapsed().as_secs_f64()
