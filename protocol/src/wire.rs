@@ -23,6 +23,11 @@ pub struct TraceFrame {
     pub trial_id: Option<Uuid>,
     /// Tick number (1 ms each since the gateway's loop started) of the first sample.
     pub first_tick: u64,
+    /// Wall-clock time (gateway clock, ns since the Unix epoch) of the first sample's tick, when
+    /// the gateway knows it; sample `i` was taken 1 ms × `i` later. Lets a client align traces
+    /// and measure how old a sample is when it arrives. Absent in frames of older gateways.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub first_tick_unix_ns: Option<u64>,
     pub angle_deg: Vec<f32>,
     pub velocity_dps: Vec<f32>,
     pub torque_desired_nm: Vec<f32>,
@@ -192,6 +197,7 @@ mod tests {
             device: "arm-1".into(),
             trial_id: Some(Uuid::now_v7()),
             first_tick: 1000,
+            first_tick_unix_ns: Some(1_765_000_000_000_000_000),
             angle_deg: vec![1.0; SAMPLES_PER_FRAME],
             velocity_dps: vec![2.0; SAMPLES_PER_FRAME],
             torque_desired_nm: vec![3.0; SAMPLES_PER_FRAME],
@@ -269,6 +275,12 @@ pub enum LiveMessage {
     Event(Event),
     /// This client fell behind and `count` frames were dropped for it since the last notice.
     Lost { count: u64 },
+    /// Frames and events are withheld from this client from now on, until a `resumed`
+    /// message: a blind or classification test runs on the device and the trace would give
+    /// its hidden condition away. `reason` is `blind_test`.
+    Withheld { reason: String },
+    /// The live stream continues after a `withheld` period.
+    Resumed,
 }
 
 #[cfg(test)]

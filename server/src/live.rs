@@ -22,11 +22,78 @@ pub const CLIENT_BUFFER: usize = 256;
 #[derive(Clone, Default)]
 pub struct LiveHub {
     channels: Arc<Mutex<HashMap<DeviceKey, broadcast::Sender<Arc<str>>>>>,
+    /// Per device: whether a blind or classification test runs on it now, so that trainees'
+    /// live views are withheld (set before the device is told the hidden condition).
+    tests: Arc<Mutex<HashMap<DeviceKey, tokio::sync::watch::Sender<bool>>>>,
+    /// What arrived on each device's `trace` key, whether or not anyone watches.
+    traces: Arc<Mutex<HashMap<DeviceKey, TraceStats>>>,
     /// Frames and events received from zenoh and passed on.
     pub forwarded: Arc<AtomicU64>,
 }
 
+/// The trace frames received from one device: enough to tell whether samples were lost
+/// between the gateway and here.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct TraceStats {
+    pub frames: u64,
+    pub samples: u64,
+    /// Ticks skipped between consecutive frames (samples that never arrived).
+    pub gap_ticks: u64,
+    /// Frames whose first tick was not after the previous frame's (a gateway restart or a
+    /// duplicate).
+    pub rewinds: u64,
+    pub first_tick: u64,
+    /// One past the last sample's tick.
+    pub end_tick: u64,
+}
+
+impl TraceStats {
+    /// Accounts for one frame of `len` samples starting at `first_tick`.
+    pub fn record(&mut self, first_tick: u64, len: u64) {
+        if self.frames == 0 {
+            self.first_tick = first_tick;
+        } else if first_tick > self.end_tick {
+            self.gap_ticks += first_tick - self.end_tick;
+        } else if first_tick < self.end_tick {
+            self.rewinds += 1;
+        }
+        self.frames += 1;
+        self.samples += len;
+        self.end_tick = first_tick + len;
+    }
+}
+
 impl LiveHub {
+    /// Whether a test runs on the device, as a watch that changes when one starts or ends.
+    pub fn under_test(&self, key: &DeviceKey) -> tokio::sync::watch::Receiver<bool> {
+        let mut map = self.tests.lock().unwrap_or_else(|p| p.into_inner());
+        map.entry(key.clone())
+            .or_insert_with(|| tokio::sync::watch::channel(false).0)
+            .subscribe()
+    }
+
+    /// Marks the start (`true`) or end of a test on the device.
+    pub fn set_under_test(&self, key: &DeviceKey, running: bool) {
+        let mut map = self.tests.lock().unwrap_or_else(|p| p.into_inner());
+        map.entry(key.clone())
+            .or_insert_with(|| tokio::sync::watch::channel(false).0)
+            .send_if_modified(|v| std::mem::replace(v, running) != running);
+    }
+
+    /// Counts a received frame.
+    pub fn record_frame(&self, key: &DeviceKey, first_tick: u64, len: u64) {
+        let mut map = self.traces.lock().unwrap_or_else(|p| p.into_inner());
+        map.entry(key.clone()).or_default().record(first_tick, len);
+    }
+
+    /// What each device's trace key delivered since start, by `site/device`.
+    pub fn trace_stats(&self) -> Vec<(DeviceKey, TraceStats)> {
+        let map = self.traces.lock().unwrap_or_else(|p| p.into_inner());
+        let mut all: Vec<_> = map.iter().map(|(k, v)| (k.clone(), *v)).collect();
+        all.sort_by(|a, b| a.0.key("").cmp(&b.0.key("")));
+        all
+    }
+
     fn sender(&self, key: &DeviceKey) -> broadcast::Sender<Arc<str>> {
         let mut map = self.channels.lock().unwrap_or_else(|p| p.into_inner());
         map.entry(key.clone())
@@ -80,6 +147,7 @@ pub async fn run(
                 };
                 match protocol::decode::<TraceFrame>(&sample.payload().to_bytes()) {
                     Ok(frame) if frame.device == key.device && consistent(&frame) => {
+                        hub.record_frame(&key, frame.first_tick, frame.len() as u64);
                         hub.publish(&key, &LiveMessage::Frame(frame))
                     }
                     Ok(_) => {
@@ -165,6 +233,20 @@ pub mod stats {
         pub trials_duplicate: u64,
         pub trials_refused: u64,
         pub live_forwarded: u64,
+        /// Trace frames, samples and lost ticks over all devices.
+        pub trace_frames: u64,
+        pub trace_samples: u64,
+        pub trace_gap_ticks: u64,
+        /// Per device (`site/device`).
+        pub traces: Vec<DeviceTrace>,
+    }
+
+    #[derive(Debug, serde::Serialize)]
+    pub struct DeviceTrace {
+        pub site: String,
+        pub device: String,
+        #[serde(flatten)]
+        pub stats: super::TraceStats,
     }
 
     /// Any signed-in user may read the counters: they say nothing about people.
@@ -174,7 +256,21 @@ pub mod stats {
     ) -> ApiResult<Json<IngestStats>> {
         let c = &state.presence.counters;
         let get = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed);
+        let traces: Vec<DeviceTrace> = state
+            .live
+            .trace_stats()
+            .into_iter()
+            .map(|(k, stats)| DeviceTrace {
+                site: k.site,
+                device: k.device,
+                stats,
+            })
+            .collect();
         Ok(Json(IngestStats {
+            trace_frames: traces.iter().map(|t| t.stats.frames).sum(),
+            trace_samples: traces.iter().map(|t| t.stats.samples).sum(),
+            trace_gap_ticks: traces.iter().map(|t| t.stats.gap_ticks).sum(),
+            traces,
             malformed: get(&c.malformed),
             wrong_version: get(&c.wrong_version),
             shape: get(&c.shape),
@@ -229,21 +325,73 @@ pub mod ws {
         };
         let key = DeviceKey::new(&row.site, &row.code)
             .map_err(|e| ApiError::internal(anyhow::anyhow!(e)))?;
+        // A test that was open before this server started is known only to the database.
+        if crate::db::sessions::device_has_open_test(&state.db, row.id).await? {
+            state.live.set_under_test(&key, true);
+        }
+        let tests = (!crate::auth::policy::authorize(
+            &actor,
+            crate::auth::policy::Action::WatchLiveDuringTest,
+        )
+        .is_ok())
+        .then(|| state.live.under_test(&key));
         let rx = state.live.subscribe(&key);
-        Ok(upgrade.on_upgrade(move |socket| pump(socket, rx)))
+        Ok(upgrade.on_upgrade(move |socket| pump(socket, rx, tests)))
     }
 
-    /// Forwards the device's messages to one client until either side goes away.
-    async fn pump(mut socket: WebSocket, mut rx: broadcast::Receiver<Arc<str>>) {
+    fn text(msg: &LiveMessage) -> String {
+        serde_json::to_string(msg).expect("live messages serialise")
+    }
+
+    /// Forwards the device's messages to one client until either side goes away. With
+    /// `tests` (a trainee's view), nothing is forwarded while a test runs on the device: the
+    /// client gets `withheld` when one starts and `resumed` when it ends.
+    async fn pump(
+        mut socket: WebSocket,
+        mut rx: broadcast::Receiver<Arc<str>>,
+        mut tests: Option<tokio::sync::watch::Receiver<bool>>,
+    ) {
+        let mut withheld = false;
         loop {
+            let under_test = tests
+                .as_mut()
+                .map(|w| *w.borrow_and_update())
+                .unwrap_or(false);
+            if under_test != withheld {
+                withheld = under_test;
+                let notice = if withheld {
+                    LiveMessage::Withheld {
+                        reason: "blind_test".into(),
+                    }
+                } else {
+                    LiveMessage::Resumed
+                };
+                if socket
+                    .send(Message::Text(text(&notice).into()))
+                    .await
+                    .is_err()
+                {
+                    break;
+                }
+            }
             tokio::select! {
+                changed = async {
+                    match tests.as_mut() {
+                        Some(w) => w.changed().await,
+                        None => std::future::pending().await,
+                    }
+                } => {
+                    if changed.is_err() {
+                        tests = None;
+                    }
+                }
                 msg = rx.recv() => {
                     let text = match msg {
+                        // Checked again here: the test may have started since the top of
+                        // the loop, and the flag is set before the device is told.
+                        _ if withheld || tests.as_ref().is_some_and(|w| *w.borrow()) => continue,
                         Ok(text) => text.to_string(),
-                        Err(broadcast::error::RecvError::Lagged(n)) => {
-                            serde_json::to_string(&LiveMessage::Lost { count: n })
-                                .expect("live messages serialise")
-                        }
+                        Err(broadcast::error::RecvError::Lagged(n)) => text(&LiveMessage::Lost { count: n }),
                         Err(broadcast::error::RecvError::Closed) => break,
                     };
                     if socket.send(Message::Text(text.into())).await.is_err() {

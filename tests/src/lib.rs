@@ -4,6 +4,8 @@
 //! The binaries are found in `NMT_BIN_DIR` (set by `cargo xtask test`) or next to the test
 //! executable's `target/<profile>/`; the web bundle in `NMT_WEB_DIST` or `web/dist`.
 
+pub mod live;
+
 use anyhow::{Context, bail};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -63,6 +65,23 @@ pub fn web_dist() -> anyhow::Result<PathBuf> {
         );
     }
     Ok(d)
+}
+
+/// The Python interpreter that has the PyPI packages the interoperability tests use
+/// (`cbor2`, `eclipse-zenoh`): `NMT_PYTHON`, or the virtualenv `cargo xtask test` makes in
+/// `target/pyenv`.
+pub fn python() -> anyhow::Result<PathBuf> {
+    if let Some(p) = std::env::var_os("NMT_PYTHON") {
+        return Ok(PathBuf::from(p));
+    }
+    let venv = workspace_root().join("target/pyenv/bin/python");
+    if venv.exists() {
+        return Ok(venv);
+    }
+    bail!(
+        "no Python with cbor2 and eclipse-zenoh: run `cargo xtask test` (it makes target/pyenv), \
+         or set NMT_PYTHON to an interpreter that has them"
+    )
 }
 
 /// A TCP port that was free a moment ago on 127.0.0.1.

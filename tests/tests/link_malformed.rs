@@ -13,6 +13,7 @@ fn frame(v: u32) -> TraceFrame {
         device: "bad-1".into(),
         trial_id: None,
         first_tick: 0,
+        first_tick_unix_ns: None,
         angle_deg: vec![1.0; 20],
         velocity_dps: vec![1.0; 20],
         torque_desired_nm: vec![1.0; 20],

@@ -7,6 +7,7 @@
 //! Each step says what it is doing on stderr, prefixed with `xtask:`.
 
 mod demo;
+mod python;
 mod run;
 mod test;
 mod web;

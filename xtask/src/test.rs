@@ -1,6 +1,7 @@
 //! `cargo xtask test`: every check and test the project has, in the order that fails fastest.
 //! Installs what the tests need when it is missing (the wasm target; Debian's `chromium` and
-//! `chromium-driver` for the browser tests) and says so.
+//! `chromium-driver` for the browser tests; the PyPI tools of `tests/python/requirements.txt`
+//! in `target/pyenv`) and says so.
 
 use crate::run::{cargo, have, run_cmd};
 use crate::{say, target_dir, web, workspace_root};
@@ -22,6 +23,7 @@ pub fn run(args: &TestArgs) -> anyhow::Result<()> {
     say("step 1/6: making sure the test tools are installed");
     web::ensure_wasm_target()?;
     ensure_browser()?;
+    let python = crate::python::ensure_tools(&root)?;
 
     say("step 2/6: formatting (cargo fmt --check)");
     run_cmd(cargo().current_dir(&root).args(["fmt", "--all", "--check"]))?;
@@ -82,6 +84,7 @@ pub fn run(args: &TestArgs) -> anyhow::Result<()> {
         .current_dir(&root)
         .env("NMT_BIN_DIR", &bin_dir)
         .env("NMT_WEB_DIST", &dist)
+        .env("NMT_PYTHON", &python)
         .args(&args.runner_args);
     run_cmd(&mut runner)?;
     say(format!(

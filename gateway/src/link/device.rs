@@ -138,7 +138,8 @@ impl Pump {
                 self.drain().await;
             }
         }
-        if let Some(frame) = self.batcher.flush() {
+        if let Some(mut frame) = self.batcher.flush() {
+            frame.first_tick_unix_ns = self.rt.tick_unix_ns(frame.first_tick);
             let _ = self.outputs.trace.put(protocol::encode(&frame)).await;
         }
         self
@@ -328,10 +329,11 @@ impl Pump {
             }
             _ => None,
         };
-        if let Some(frame) = self.batcher.push(&ts, trial_id)
-            && let Err(e) = self.outputs.trace.put(protocol::encode(&frame)).await
-        {
-            tracing::debug!("trace frame not published: {e}");
+        if let Some(mut frame) = self.batcher.push(&ts, trial_id) {
+            frame.first_tick_unix_ns = self.rt.tick_unix_ns(frame.first_tick);
+            if let Err(e) = self.outputs.trace.put(protocol::encode(&frame)).await {
+                tracing::debug!("trace frame not published: {e}");
+            }
         }
     }
 

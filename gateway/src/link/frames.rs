@@ -47,6 +47,7 @@ impl FrameBatcher {
             device: self.device.clone(),
             trial_id,
             first_tick: s.tick,
+            first_tick_unix_ns: None,
             angle_deg: Vec::with_capacity(SAMPLES_PER_FRAME),
             velocity_dps: Vec::with_capacity(SAMPLES_PER_FRAME),
             torque_desired_nm: Vec::with_capacity(SAMPLES_PER_FRAME),

@@ -28,9 +28,19 @@ pub struct RunArgs {
     /// Which trainer this is: `ankle` or `arm`.
     #[arg(long, env = "NMT_TRAINER")]
     pub trainer: TrainerKind,
-    /// Zenoh endpoint to connect to (the server's listener or a site router).
-    #[arg(long, env = "NMT_CONNECT", default_value = "tcp/127.0.0.1:7447")]
-    pub connect: String,
+    /// Zenoh endpoints to connect to (the server's listener or a site router), comma-separated
+    /// or the flag repeated.
+    #[arg(
+        long,
+        env = "NMT_CONNECT",
+        default_value = "tcp/127.0.0.1:7447",
+        value_delimiter = ','
+    )]
+    pub connect: Vec<String>,
+    /// Zenoh endpoints to listen on, so that other peers (a local tool, a second server) can
+    /// connect to this gateway directly. None by default.
+    #[arg(long, env = "NMT_LISTEN", value_delimiter = ',')]
+    pub listen: Vec<String>,
     /// The local trial spool (SQLite file).
     #[arg(long, env = "NMT_SPOOL")]
     pub spool: Option<std::path::PathBuf>,
@@ -109,11 +119,11 @@ async fn run_async(args: RunArgs, key: DeviceKey) -> anyhow::Result<()> {
         tracing::info!(backlog, spool = %spool_path.display(), "undelivered trials in the spool; delivering them");
     }
 
-    let zconfig = zenoh_config(std::slice::from_ref(&args.connect), &[])?;
+    let zconfig = zenoh_config(&args.connect, &args.listen)?;
     let session = zenoh::open(zconfig)
         .await
         .map_err(|e| anyhow::anyhow!("failed to open the zenoh session: {e}"))?;
-    tracing::info!(device = %key.key(""), connect = %args.connect, "zenoh session open");
+    tracing::info!(device = %key.key(""), connect = %args.connect.join(","), "zenoh session open");
 
     let outputs = device::Outputs {
         trace: declare_publisher(&session, key.key(leaf::TRACE), false).await?,

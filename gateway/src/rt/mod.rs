@@ -151,6 +151,10 @@ struct Shared {
     realtime: AtomicBool,
     estopped: AtomicBool,
     faulted: AtomicBool,
+    /// Wall clock (ns since the Unix epoch) at which tick 0 would have been sampled, as seen
+    /// at the latest tick's wake-up: tick `t` was sampled at `epoch_unix_ns + t × 1 ms`. One
+    /// atomic, so a reader never sees a torn pair; 0 until the first tick.
+    epoch_unix_ns: AtomicU64,
 }
 
 impl Shared {
@@ -228,6 +232,15 @@ impl RtHandle {
         self.shared.snapshot()
     }
 
+    /// The wall-clock time (ns since the Unix epoch) at which `tick` was sampled, once the loop
+    /// has run a tick.
+    pub fn tick_unix_ns(&self, tick: u64) -> Option<u64> {
+        match self.shared.epoch_unix_ns.load(Ordering::Relaxed) {
+            0 => None,
+            epoch => Some(epoch + tick * PERIOD_NS),
+        }
+    }
+
     pub fn is_running(&self) -> bool {
         self.thread.as_ref().is_some_and(|t| !t.is_finished())
     }
@@ -283,6 +296,19 @@ fn sleep_until_ns(deadline: u64) {
             break;
         }
     }
+}
+
+/// CLOCK_REALTIME through the vDSO: no allocation, no lock, no syscall on Linux x86_64.
+fn wall_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_REALTIME always exists on Linux.
+    unsafe {
+        libc::clock_gettime(libc::CLOCK_REALTIME, &mut ts);
+    }
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
 fn wall_ms() -> u64 {
@@ -451,6 +477,10 @@ fn run_loop(
             engine.command(cmd, trainer, &mut sink);
         }
         let sample = tick_once(engine, trainer, late as f64 / 1e3, &mut sink);
+        shared.epoch_unix_ns.store(
+            wall_ns().saturating_sub(sample.tick * PERIOD_NS),
+            Ordering::Relaxed,
+        );
         if samples.push(sample).is_err() {
             dropped_samples += 1;
         }

@@ -85,15 +85,54 @@ pub async fn command(
     super::extract::ApiPath((site, device)): super::extract::ApiPath<(String, String)>,
     super::extract::ApiJson(cmd): super::extract::ApiJson<protocol::Command>,
 ) -> ApiResult<Json<CommandAck>> {
+    send_command(&state, &actor, &device, Some(&site), cmd).await
+}
+
+#[derive(Debug, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct SiteQuery {
+    /// The device's site, needed only when the actor sees two devices with the same id.
+    pub site: Option<String>,
+}
+
+/// The contract's form: the device by its id, resolved within the actor's scope.
+#[utoipa::path(post, path = "/api/v1/devices/{id}/commands", tag = "devices",
+    params(("id" = String, Path), SiteQuery), request_body = CommandDoc,
+    responses((status = 200, body = CommandAck), (status = 403, body = super::error::ErrorBody), (status = 404, body = super::error::ErrorBody),
+              (status = 409, body = super::error::ErrorBody), (status = 503, body = super::error::ErrorBody)))]
+pub async fn command_by_id(
+    State(state): State<AppState>,
+    actor: Actor,
+    super::extract::ApiPath(id): super::extract::ApiPath<String>,
+    ApiQuery(q): ApiQuery<SiteQuery>,
+    super::extract::ApiJson(cmd): super::extract::ApiJson<protocol::Command>,
+) -> ApiResult<Json<CommandAck>> {
+    send_command(&state, &actor, &id, q.site.as_deref(), cmd).await
+}
+
+async fn send_command(
+    state: &AppState,
+    actor: &Actor,
+    device: &str,
+    site: Option<&str>,
+    cmd: protocol::Command,
+) -> ApiResult<Json<CommandAck>> {
     use super::error::ApiError;
     use protocol::Command;
-    let row = db::devices::find_by_code(&state.db, &actor.scope(), &device, Some(&site))
-        .await?
-        .into_iter()
-        .next()
-        .ok_or_else(|| ApiError::not_found("device"))?;
+    let rows = db::devices::find_by_code(&state.db, &actor.scope(), device, site).await?;
+    let row = match rows.as_slice() {
+        [] => return Err(ApiError::not_found("device")),
+        [one] => one,
+        _ => {
+            return Err(ApiError::conflict(
+                "site",
+                format!("several sites have a device `{device}`: add ?site=CODE"),
+            ));
+        }
+    };
     crate::auth::policy::authorize(
-        &actor,
+        actor,
         crate::auth::policy::Action::CommandDevice {
             site_id: row.site_id,
         },

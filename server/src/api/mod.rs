@@ -51,6 +51,8 @@ pub fn router(state: AppState, web_dir: &Path, max_body_bytes: usize) -> Router 
         // The router needs one name per position: `{site}` here is the device id (the contract's
         // `/devices/{id}/live`), resolved within the actor's scope.
         .route("/devices/{site}/live", get(crate::live::ws::live))
+        // Likewise `{site}` is the device id here (the contract's `/devices/{id}/commands`).
+        .route("/devices/{site}/commands", post(devices::command_by_id))
         .route("/ingest", get(crate::live::stats::ingest))
         .route(
             "/parameter-sets",

@@ -15,7 +15,7 @@ use utoipa::OpenApi;
         super::auth::logout,
         super::auth::me,
         super::auth::accept_invite,
-        super::devices::list, super::devices::command,
+        super::devices::list, super::devices::command, super::devices::command_by_id,
         super::sites::list, super::sites::get, super::sites::create,
         super::users::list, super::users::get, super::users::invite, super::users::update_me,
         super::cohorts::list, super::cohorts::get, super::cohorts::create, super::cohorts::add_member, super::cohorts::remove_member,

@@ -380,6 +380,8 @@ pub async fn next(
             ApiError::new(StatusCode::BAD_GATEWAY, "device_refused", e.to_string())
         }
     };
+    // Trainees' live views go dark before the device learns the hidden condition.
+    state.live.set_under_test(&key, true);
     send(Command::SelectCondition {
         condition,
         parameter_set: None,
@@ -497,6 +499,11 @@ pub async fn end(
         return Err(ApiError::conflict("id", "the session has ended already"));
     }
     tx.commit().await?;
+    if let (Some(code), true) = (&s.device, s.protocol().is_some())
+        && let Ok(key) = DeviceKey::new(&s.site, code)
+    {
+        state.live.set_under_test(&key, false);
+    }
     // Stop the device's trial if one runs; the test is over either way.
     if let (Some(code), true) = (&s.device, s.protocol().is_some())
         && let Ok(key) = DeviceKey::new(&s.site, code)

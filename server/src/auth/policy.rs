@@ -249,6 +249,9 @@ pub enum Action {
     CommandDevice {
         site_id: i64,
     },
+    /// Keep watching a device's live trace while a blind or classification test runs on it
+    /// (the trace would tell a trainee the hidden condition). The device is already in scope.
+    WatchLiveDuringTest,
     CreateStudy,
     /// Change a study; `is_researcher` says whether the actor belongs to it.
     ManageStudy {
@@ -309,6 +312,8 @@ pub fn authorize(actor: &Actor, action: Action) -> Result<(), ApiError> {
             Instructor | Student => site_id == actor.site_id,
             Researcher => false,
         },
+        // Trainees are the ones a test hides the condition from; staff watch.
+        Action::WatchLiveDuringTest => role != Student,
         Action::CreateStudy => matches!(role, Admin | Researcher),
         Action::ManageStudy { is_researcher } => {
             role == Admin || (role == Researcher && is_researcher)

@@ -243,6 +243,20 @@ fn cases() -> Vec<Case> {
             |_| Some(json!({"cmd": "e_stop"})),
             [404, 404, 404, 200]
         ),
+        case!(
+            "command own-site device by id",
+            POST,
+            |_| "/api/v1/devices/arm-a/commands".into(),
+            |_| Some(json!({"cmd": "e_stop"})),
+            [200, 200, 403, 200]
+        ),
+        case!(
+            "command other-site device by id",
+            POST,
+            |_| "/api/v1/devices/arm-b/commands".into(),
+            |_| Some(json!({"cmd": "e_stop"})),
+            [404, 404, 404, 200]
+        ),
         // Parameter sets and instruments.
         case!(
             "parameter sets",
