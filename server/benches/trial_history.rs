@@ -1,9 +1,18 @@
 //! Load figure for the trial-history read: `GET /api/v1/trials?device=arm-1&limit=50` by a
-//! logged-in student, at concurrency 64, over 100 000 stored trials, on loopback.
+//! logged-in student over 100 000 stored trials, on loopback.
 //!
-//! `cargo bench -p server --bench trial_history` (release build). Bounded: it stops after
-//! `NMT_BENCH_SECONDS` (default 10) or `NMT_BENCH_MAX_REQUESTS` (default 200 000), whichever
-//! comes first, and talks only to the server it started on 127.0.0.1.
+//! `cargo bench -p server --bench trial_history` (release build). The data is seeded
+//! in-process; then the real server binary is started on it as its own process (so the load
+//! client and the server do not share an async runtime), and three runs are made:
+//! - closed loop: 64 connections, each sending its next request when the last one answered
+//!   (the most the server does at concurrency 64);
+//! - open loop at 2000 and at 4000 requests/s over 64 connections: requests are due on a fixed
+//!   schedule and each latency counts from when the request was *due*, so a stalled server
+//!   cannot hide its queue (no coordinated omission).
+//!
+//! Bounded: each run stops after `NMT_BENCH_SECONDS` (default 10) or
+//! `NMT_BENCH_MAX_REQUESTS` (default 200 000), and talks only to the server it started on
+//! 127.0.0.1. The load client runs on the same 2 cores as the server.
 
 use hdrhistogram::Histogram;
 use server::settings::Settings;
@@ -37,7 +46,6 @@ async fn main() -> anyhow::Result<()> {
     settings.argon2_iterations = 1;
     let app = Application::build(settings).await?;
     let db = app.state().db.clone();
-    let port = app.port();
 
     // 100k trials on one device: half the student's, half with no trainee (site-level).
     let t0 = Instant::now();
@@ -118,12 +126,51 @@ async fn main() -> anyhow::Result<()> {
         println!("  plan: {line}");
     }
 
-    tokio::spawn(app.run_until_stopped());
+    // The real binary on the seeded data, in its own process.
+    drop(app);
+    drop(db);
+    let port = free_port();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_server"))
+        .args(["--port", &port.to_string(), "--no-zenoh"])
+        .arg("--data-dir")
+        .arg(dir.path().join("data"))
+        .arg("--web-dir")
+        .arg(dir.path().join("web"))
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::null())
+        .spawn()?;
+    let result = load(port, seconds, max_requests).await;
+    let _ = child.kill();
+    let _ = child.wait();
+    result
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .unwrap_or(18080)
+}
+
+async fn load(port: u16, seconds: u64, max_requests: u64) -> anyhow::Result<()> {
     let base = format!("http://127.0.0.1:{port}");
     let client = reqwest::Client::builder()
         .cookie_store(true)
         .pool_max_idle_per_host(CONCURRENCY)
         .build()?;
+    let up = Instant::now();
+    while client
+        .get(format!("{base}/api/health"))
+        .send()
+        .await
+        .is_err()
+    {
+        anyhow::ensure!(
+            up.elapsed() < Duration::from_secs(30),
+            "server did not start"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
     let r = client
         .post(format!("{base}/api/v1/auth/login"))
         .json(&serde_json::json!({"email": "student@demo.local", "password": "demo"}))
@@ -138,29 +185,58 @@ async fn main() -> anyhow::Result<()> {
         check.len()
     );
 
-    // Warm-up, then the measured run.
+    // Warm-up, then the measured runs.
     let t1 = Instant::now();
-    for _ in 0..50 {
+    for _ in 0..200 {
         client.get(&url).send().await?.bytes().await?;
     }
     println!(
         "sequential HTTP read: {:.2} ms each",
-        t1.elapsed().as_secs_f64() * 1000.0 / 50.0
+        t1.elapsed().as_secs_f64() * 1000.0 / 200.0
     );
+    for rate in [None, Some(2000.0), Some(4000.0)] {
+        run(&client, &url, rate, seconds, max_requests).await?;
+    }
+    Ok(())
+}
+
+/// One run: closed loop (`rate` None) or open loop at `rate` requests/s.
+async fn run(
+    client: &reqwest::Client,
+    url: &str,
+    rate: Option<f64>,
+    seconds: u64,
+    max_requests: u64,
+) -> anyhow::Result<()> {
     let issued = Arc::new(AtomicU64::new(0));
     let errors = Arc::new(AtomicU64::new(0));
-    let deadline = Instant::now() + Duration::from_secs(seconds);
     let start = Instant::now();
+    let deadline = start + Duration::from_secs(seconds);
     let mut workers = Vec::new();
     for _ in 0..CONCURRENCY {
-        let (client, url, issued, errors) =
-            (client.clone(), url.clone(), issued.clone(), errors.clone());
+        let (client, url, issued, errors) = (
+            client.clone(),
+            url.to_owned(),
+            issued.clone(),
+            errors.clone(),
+        );
         workers.push(tokio::spawn(async move {
             let mut h =
                 Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).expect("histogram bounds");
-            while Instant::now() < deadline && issued.fetch_add(1, Ordering::Relaxed) < max_requests
-            {
-                let t = Instant::now();
+            loop {
+                let k = issued.fetch_add(1, Ordering::Relaxed);
+                if k >= max_requests {
+                    break;
+                }
+                // When this request is due: now (closed loop) or slot k of the schedule.
+                let due = match rate {
+                    None => Instant::now(),
+                    Some(r) => start + Duration::from_secs_f64(k as f64 / r),
+                };
+                if due >= deadline || Instant::now() >= deadline {
+                    break;
+                }
+                tokio::time::sleep_until(due.into()).await;
                 match client.get(&url).send().await {
                     Ok(r) if r.status() == 200 => {
                         if r.bytes().await.is_err() {
@@ -172,7 +248,7 @@ async fn main() -> anyhow::Result<()> {
                     }
                 }
                 let _ = h.record(
-                    u64::try_from(t.elapsed().as_micros())
+                    u64::try_from(due.elapsed().as_micros())
                         .unwrap_or(u64::MAX)
                         .max(1),
                 );
@@ -186,8 +262,12 @@ async fn main() -> anyhow::Result<()> {
     }
     let elapsed = start.elapsed().as_secs_f64();
     let n = all.len();
+    let label = match rate {
+        None => format!("closed loop, concurrency {CONCURRENCY}"),
+        Some(r) => format!("open loop at {r:.0} req/s over {CONCURRENCY} connections"),
+    };
     println!(
-        "trial history (limit=50, {TRIALS} trials, concurrency {CONCURRENCY}): {n} requests in {elapsed:.1} s = {:.0} req/s; \
+        "trial history (limit=50, {TRIALS} trials, {label}): {n} requests in {elapsed:.1} s = {:.0} req/s; \
          latency p50 {:.2} ms, p99 {:.2} ms, p99.9 {:.2} ms, max {:.2} ms; errors {}",
         n as f64 / elapsed,
         all.value_at_quantile(0.50) as f64 / 1000.0,

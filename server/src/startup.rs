@@ -95,6 +95,7 @@ impl Application {
                 secure_cookies: settings.secure_cookies,
                 hash_params,
             }),
+            sessions: Arc::default(),
             limiter: Arc::new(LoginLimiter::new(
                 settings.login_max_failures,
                 Duration::from_secs(settings.login_window_secs),

@@ -14,6 +14,8 @@ pub struct AppState {
     pub db: SqlitePool,
     pub auth: Arc<AuthConfig>,
     pub limiter: Arc<LoginLimiter>,
+    /// Recently resolved sessions (a bounded, 2-second cache in front of `auth_sessions`).
+    pub sessions: Arc<crate::auth::cache::SessionCache>,
     pub presence: Presence,
     pub link: Arc<dyn DeviceLink>,
     /// Live trace and event fan-out to WebSocket clients.

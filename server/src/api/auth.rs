@@ -147,6 +147,7 @@ fn session_cookie(value: &str, max_age_secs: u64, secure: bool) -> HeaderValue {
               (status = 401, body = super::error::ErrorBody), (status = 403, body = super::error::ErrorBody)))]
 pub async fn logout(State(state): State<AppState>, actor: Actor) -> ApiResult<Response> {
     db::auth_sessions::delete(&state.db, &actor.session_digest).await?;
+    state.sessions.evict(&actor.session_digest);
     let mut headers = HeaderMap::new();
     headers.insert(
         header::SET_COOKIE,

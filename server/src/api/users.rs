@@ -215,5 +215,6 @@ pub async fn update_me(
     )
     .await?;
     tx.commit().await?;
+    state.sessions.evict_user(actor.user_id);
     Ok(Json(user))
 }

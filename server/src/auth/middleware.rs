@@ -23,16 +23,24 @@ pub async fn resolve_actor(
     let Some(cookie_token) = session_cookie(&req) else {
         return next.run(req).await;
     };
-    let actor =
-        match crate::db::auth_sessions::lookup(&state.db, &token::digest(&cookie_token)).await {
-            Ok(a) => a,
+    let digest = token::digest(&cookie_token);
+    let actor = match state.sessions.get(&digest) {
+        Some(a) => Some(a),
+        None => match crate::db::auth_sessions::lookup(&state.db, &digest).await {
+            Ok(a) => {
+                if let Some(a) = &a {
+                    state.sessions.put(&digest, a);
+                }
+                a
+            }
             Err(e) => {
                 return ApiError::internal(
                     anyhow::Error::new(e).context("failed to look up a session"),
                 )
                 .into_response();
             }
-        };
+        },
+    };
     if let Some(actor) = actor {
         let safe = matches!(*req.method(), Method::GET | Method::HEAD | Method::OPTIONS);
         if !safe && !CSRF_EXEMPT.contains(&req.uri().path()) {

@@ -2,6 +2,7 @@
 //! place authorization is decided (`policy`).
 
 pub mod actor;
+pub mod cache;
 pub mod limiter;
 pub mod middleware;
 pub mod password;

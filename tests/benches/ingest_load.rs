@@ -1,0 +1,144 @@
+//! One server ingesting many gateways at 1 kHz: `N` real gateway processes on simulated
+//! trainers (default 50), each publishing its 1 kHz trace as 50 frames/s, for a measuring
+//! window (default 60 s). Reports the samples the server received, the ticks missing between
+//! frames (lost samples), and the server process's CPU and memory over the window.
+//!
+//! ```text
+//! cargo build --release -p server -p gateway
+//! NMT_BIN_DIR=target/release cargo bench -p e2e --bench ingest_load
+//! ```
+//! `NMT_BENCH_GATEWAYS` and `NMT_BENCH_SECONDS` change the size. The gateways run with their
+//! plain sleeping wait (`NMT_RT_WAIT=sleep`): fifty busy-waiting loops cannot share 2 cores.
+//! Everything talks over loopback.
+
+use e2e::live::Login;
+use e2e::{Server, start_gateway};
+use std::time::{Duration, Instant};
+
+fn env_u64(name: &str, default: u64) -> u64 {
+    std::env::var(name)
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(default)
+}
+
+/// utime + stime of a process, in clock ticks, and its resident set now and at peak (KiB).
+fn proc_usage(pid: u32) -> anyhow::Result<(u64, u64, u64)> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat"))?;
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let cpu = f.get(11).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0)
+        + f.get(12).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0);
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status"))?;
+    let kib = |key: &str| {
+        status
+            .lines()
+            .find(|l| l.starts_with(key))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(0)
+    };
+    Ok((cpu, kib("VmRSS:"), kib("VmHWM:")))
+}
+
+fn clock_ticks_per_s() -> f64 {
+    // SAFETY: sysconf has no preconditions.
+    (unsafe { libc::sysconf(libc::_SC_CLK_TCK) }) as f64
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Totals {
+    samples: u64,
+    gap_ticks: u64,
+    rewinds: u64,
+    devices: u64,
+}
+
+async fn totals(api: &Login) -> anyhow::Result<Totals> {
+    let (_, v) = api.get("/api/v1/ingest").await?;
+    let mut t = Totals::default();
+    for d in v["traces"].as_array().into_iter().flatten() {
+        if d["device"].as_str().is_some_and(|s| s.starts_with("load-")) {
+            t.devices += 1;
+            t.samples += d["samples"].as_u64().unwrap_or(0);
+            t.gap_ticks += d["gap_ticks"].as_u64().unwrap_or(0);
+            t.rewinds += d["rewinds"].as_u64().unwrap_or(0);
+        }
+    }
+    Ok(t)
+}
+
+#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
+async fn main() -> anyhow::Result<()> {
+    let n = env_u64("NMT_BENCH_GATEWAYS", 50);
+    let seconds = env_u64("NMT_BENCH_SECONDS", 60);
+    // SAFETY: set before any thread of ours reads the environment; the gateways inherit it.
+    unsafe { std::env::set_var("NMT_RT_WAIT", "sleep") };
+    let server = Server::start(true).await?;
+    let admin = Login::new(&server, "admin@demo.local", "demo").await?;
+    println!("starting {n} gateways ...");
+    let mut gateways = vec![];
+    for i in 0..n {
+        let trainer = if i % 2 == 0 { "arm" } else { "ankle" };
+        gateways.push(start_gateway(
+            &server,
+            "demo",
+            &format!("load-{i:02}"),
+            trainer,
+            &[],
+        )?);
+    }
+    e2e::eventually(Duration::from_secs(120), "every gateway streaming", || {
+        let a = &admin;
+        async move { Ok((totals(a).await?.devices == n).then_some(())) }
+    })
+    .await?;
+    tokio::time::sleep(Duration::from_secs(3)).await;
+
+    let pid = server.proc.child.id();
+    let start = totals(&admin).await?;
+    let (cpu0, _, _) = proc_usage(pid)?;
+    let gw_cpu0: u64 = gateways
+        .iter()
+        .filter_map(|g| proc_usage(g.child.id()).ok())
+        .map(|u| u.0)
+        .sum();
+    let t0 = Instant::now();
+    println!("measuring for {seconds} s ...");
+    let mut rss_max = 0;
+    while t0.elapsed() < Duration::from_secs(seconds) {
+        tokio::time::sleep(Duration::from_secs(1)).await;
+        rss_max = rss_max.max(proc_usage(pid)?.1);
+    }
+    let elapsed = t0.elapsed().as_secs_f64();
+    let end = totals(&admin).await?;
+    let (cpu1, rss, hwm) = proc_usage(pid)?;
+    let gw_cpu1: u64 = gateways
+        .iter()
+        .filter_map(|g| proc_usage(g.child.id()).ok())
+        .map(|u| u.0)
+        .sum();
+    let received = end.samples - start.samples;
+    let expected = (n as f64 * elapsed * 1000.0) as u64;
+    let cpu_pct = (cpu1 - cpu0) as f64 / clock_ticks_per_s() / elapsed * 100.0;
+    let gw_pct = (gw_cpu1 - gw_cpu0) as f64 / clock_ticks_per_s() / elapsed * 100.0;
+    println!(
+        "{n} gateways × {elapsed:.1} s: received {received} samples (≈ {expected} at 1 kHz each, {:.2} %), \
+         lost {} samples (ticks missing between frames), {} rewinds",
+        received as f64 / expected as f64 * 100.0,
+        end.gap_ticks - start.gap_ticks,
+        end.rewinds - start.rewinds
+    );
+    println!(
+        "server: CPU {cpu_pct:.1} % of one core, RSS {:.1} MiB (max {:.1} MiB in the window, peak {:.1} MiB)",
+        rss as f64 / 1024.0,
+        rss_max as f64 / 1024.0,
+        hwm as f64 / 1024.0
+    );
+    println!("the {n} gateways together: CPU {gw_pct:.1} % of one core");
+    for mut g in gateways {
+        let _ = g.terminate(Duration::from_secs(10));
+    }
+    Ok(())
+}
