@@ -98,6 +98,10 @@ struct BenchArgs {
     /// Do not try SCHED_FIFO / mlockall (measure an unprivileged loop).
     #[arg(long)]
     no_rt: bool,
+    /// How the loop waits for each deadline: `hybrid` (sleep, then spin the last stretch) or
+    /// `sleep` (sleep to the deadline).
+    #[arg(long, default_value = "hybrid")]
+    wait: gateway::rt::WaitStrategy,
 }
 
 fn load_params(spec: &str, trainer: TrainerKind) -> anyhow::Result<gateway::params::ParamSet> {
@@ -223,6 +227,7 @@ fn bench(a: BenchArgs) -> anyhow::Result<()> {
     };
     let mut cfg = gateway::rt::RtConfig::simulated(a.trainer, condition)?.with_autopilot(true);
     cfg.realtime = !a.no_rt;
+    cfg.wait = a.wait;
     let mut rt = gateway::rt::spawn(cfg)?;
     let until = std::time::Instant::now() + std::time::Duration::from_secs_f64(a.seconds);
     // Drain the rings like the link would, so nothing is dropped.
@@ -246,6 +251,8 @@ fn bench(a: BenchArgs) -> anyhow::Result<()> {
                 "lateness_us": {"p50": q(l, 0.5), "p99": q(l, 0.99), "p999": q(l, 0.999), "max": l.max() as f64 / 1e3},
                 "compute_us": {"p50": q(c, 0.5), "p99": q(c, 0.99), "p999": q(c, 0.999), "max": c.max() as f64 / 1e3},
                 "dropped_samples": s.dropped_samples, "dropped_events": s.dropped_events,
+                "wait": report.cpu.wait, "cpu_pct": report.cpu.cpu_pct,
+                "spin_pct": report.cpu.spin_pct, "final_margin_us": report.cpu.final_margin_us,
             })
         );
     } else {
@@ -253,7 +260,11 @@ fn bench(a: BenchArgs) -> anyhow::Result<()> {
             "gateway bench: {} ticks at 1 kHz on the simulated {} trainer ({:.0} s)",
             s.ticks, a.trainer, a.seconds
         );
-        println!("  SCHED_FIFO: {}", if s.realtime { "yes" } else { "no" });
+        println!(
+            "  SCHED_FIFO: {}  wait: {}",
+            if s.realtime { "yes" } else { "no" },
+            report.cpu.wait.as_str()
+        );
         for w in &report.warnings {
             println!("  warning: {w}");
         }
@@ -272,6 +283,10 @@ fn bench(a: BenchArgs) -> anyhow::Result<()> {
             c.max() as f64 / 1e3
         );
         println!("  deadline misses: {} ({miss_pct:.3} %)", s.deadline_misses);
+        println!(
+            "  rt thread CPU: {:.1} % of a core (spinning {:.1} %, final margin {:.0} us)",
+            report.cpu.cpu_pct, report.cpu.spin_pct, report.cpu.final_margin_us
+        );
         println!(
             "  dropped samples/events: {}/{}",
             s.dropped_samples, s.dropped_events

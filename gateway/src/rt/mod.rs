@@ -23,7 +23,11 @@
 //! events onto `protocol::Event`.
 //!
 //! # Timing
-//! Absolute-deadline sleeping with `clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`;
+//! [`WaitStrategy::Hybrid`] (the default) sleeps with `clock_nanosleep(CLOCK_MONOTONIC,
+//! TIMER_ABSTIME)` to a margin before the deadline and spins on `clock_gettime` for the rest;
+//! the margin adapts to how late the sleeps wake (so a busy machine costs more spinning, an
+//! idle one little). [`WaitStrategy::Sleep`] sleeps to the deadline itself. Timer slack is
+//! set to 1 ns either way.
 //! `SCHED_FIFO` and `mlockall` when permitted, a plain warning (in [`LoopReport::warnings`]
 //! and the log, before the loop starts) when not. A tick that wakes a full period late is a
 //! deadline miss; far behind, the loop re-synchronises and counts the skipped ticks.
@@ -87,6 +91,99 @@ pub struct RtConfig {
     pub sample_capacity: usize,
     pub event_capacity: usize,
     pub command_capacity: usize,
+    /// How the loop waits for each deadline.
+    pub wait: WaitStrategy,
+}
+
+/// How the rt loop waits for the next tick's deadline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum WaitStrategy {
+    /// `clock_nanosleep` to the deadline: no CPU spent waiting, at the mercy of the scheduler.
+    Sleep,
+    /// `clock_nanosleep` to an adaptive margin before the deadline, then spin.
+    #[default]
+    Hybrid,
+}
+
+impl WaitStrategy {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            WaitStrategy::Sleep => "sleep",
+            WaitStrategy::Hybrid => "hybrid",
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown wait strategy `{0}` (expected sleep or hybrid)")]
+pub struct UnknownWait(pub String);
+
+impl std::str::FromStr for WaitStrategy {
+    type Err = UnknownWait;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "sleep" => Ok(WaitStrategy::Sleep),
+            "hybrid" => Ok(WaitStrategy::Hybrid),
+            _ => Err(UnknownWait(s.to_string())),
+        }
+    }
+}
+
+/// The hybrid wait's spin margin: a running estimate of the 95th percentile of how late the
+/// sleeps wake (stochastic quantile tracking, no memory), plus headroom, kept within
+/// [`SpinMargin::MIN_NS`, `SpinMargin::MAX_NS`]. Sleeps far later than the cap are the
+/// scheduler running someone else; spinning longer cannot help those and would only make
+/// the fair scheduler think less of the thread, so they move the estimate no faster.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SpinMargin {
+    q95_ns: u64,
+}
+
+impl Default for SpinMargin {
+    fn default() -> Self {
+        Self {
+            q95_ns: Self::START_NS - Self::HEADROOM_NS,
+        }
+    }
+}
+
+impl SpinMargin {
+    pub const START_NS: u64 = 200_000;
+    pub const MIN_NS: u64 = 100_000;
+    /// Never spin for more than 30 % of the period.
+    pub const MAX_NS: u64 = 300_000;
+    const HEADROOM_NS: u64 = 30_000;
+    /// Quantile-tracking step: up 19 steps on a late sample, down 1 on an early one (p95).
+    const STEP_NS: u64 = 100;
+
+    pub fn margin_ns(&self) -> u64 {
+        (self.q95_ns + Self::HEADROOM_NS).clamp(Self::MIN_NS, Self::MAX_NS)
+    }
+
+    /// Learns from one sleep: `overshoot_ns` is how far past its own wake-up time
+    /// (deadline − margin) the sleep returned.
+    pub fn learn(&mut self, overshoot_ns: u64) {
+        if overshoot_ns > self.q95_ns {
+            self.q95_ns += 19 * Self::STEP_NS;
+        } else {
+            self.q95_ns = self.q95_ns.saturating_sub(Self::STEP_NS);
+        }
+        // Keep the estimate where the margin can follow it.
+        self.q95_ns = self.q95_ns.min(Self::MAX_NS);
+    }
+}
+
+/// CPU spent by the rt thread over the run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct CpuCost {
+    pub wait: WaitStrategy,
+    /// Thread CPU time / wall time, in percent of one core.
+    pub cpu_pct: f64,
+    /// Time spent spinning before deadlines, in percent of wall time.
+    pub spin_pct: f64,
+    /// The hybrid margin when the loop stopped, µs (0 for `sleep`).
+    pub final_margin_us: f64,
 }
 
 impl RtConfig {
@@ -106,6 +203,7 @@ impl RtConfig {
             sample_capacity: 4096,
             event_capacity: 1024,
             command_capacity: 64,
+            wait: WaitStrategy::default(),
         })
     }
 
@@ -183,6 +281,7 @@ pub struct LoopReport {
     pub lateness_ns: Histogram<u64>,
     /// Compute time per tick (commands + read + step + write), nanoseconds.
     pub compute_ns: Histogram<u64>,
+    pub cpu: CpuCost,
     pub warnings: Vec<String>,
 }
 
@@ -263,6 +362,43 @@ fn now_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: as in `now_ns`; the per-thread CPU clock exists on Linux.
+    unsafe {
+        libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts);
+    }
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Waits for `deadline` (CLOCK_MONOTONIC ns); returns the nanoseconds spent spinning.
+fn wait_until_ns(deadline: u64, wait: WaitStrategy, margin: &mut SpinMargin) -> u64 {
+    match wait {
+        WaitStrategy::Sleep => {
+            sleep_until_ns(deadline);
+            0
+        }
+        WaitStrategy::Hybrid => {
+            let wake_at = deadline.saturating_sub(margin.margin_ns());
+            if now_ns() < wake_at {
+                sleep_until_ns(wake_at);
+                let woke = now_ns();
+                margin.learn(woke.saturating_sub(wake_at));
+            }
+            let spin_from = now_ns();
+            let mut t = spin_from;
+            while t < deadline {
+                std::hint::spin_loop();
+                t = now_ns();
+            }
+            t.saturating_sub(spin_from)
+        }
+    }
+}
+
 fn sleep_until_ns(deadline: u64) {
     let ts = libc::timespec {
         tv_sec: (deadline / 1_000_000_000) as libc::time_t,
@@ -317,6 +453,44 @@ fn elevate() -> (bool, Vec<String>) {
         ));
     }
     (fifo, warnings)
+}
+
+/// The fair scheduler's slice the loop asks for without privileges (EEVDF, Linux ≥ 6.12): a
+/// short slice gives the thread an early virtual deadline, so its wake-ups preempt CPU-bound
+/// neighbours instead of queueing behind them.
+const SHORT_SLICE_NS: u64 = 100_000;
+
+/// Asks for a short EEVDF slice for the calling thread (SCHED_OTHER, nice unchanged); needs no
+/// privilege. Returns a warning when the kernel refuses (older kernels ignore the field).
+fn request_short_slice() -> Option<String> {
+    // SAFETY: getpriority on the calling thread with valid arguments.
+    let nice = unsafe { libc::getpriority(libc::PRIO_PROCESS, 0) };
+    let attr = libc::sched_attr {
+        size: std::mem::size_of::<libc::sched_attr>() as u32,
+        sched_policy: libc::SCHED_OTHER as u32,
+        sched_flags: 0,
+        sched_nice: nice,
+        sched_priority: 0,
+        sched_runtime: SHORT_SLICE_NS,
+        sched_deadline: 0,
+        sched_period: 0,
+    };
+    // SAFETY: `attr` is a valid, fully initialised sched_attr of the size it declares; pid 0
+    // is the calling thread.
+    let r = unsafe {
+        libc::syscall(
+            libc::SYS_sched_setattr,
+            0 as libc::pid_t,
+            &attr as *const libc::sched_attr,
+            0 as libc::c_uint,
+        )
+    };
+    (r != 0).then(|| {
+        format!(
+            "short scheduler slice not granted ({})",
+            std::io::Error::last_os_error()
+        )
+    })
 }
 
 struct RingSink<'a> {
@@ -375,6 +549,7 @@ pub fn spawn_with(cfg: RtConfig, mut trainer: Box<dyn Trainer>) -> Result<RtHand
     let shared = Arc::new(Shared::default());
     let sh = shared.clone();
     let realtime = cfg.realtime;
+    let wait = cfg.wait;
     trainer.start()?;
     let thread = std::thread::Builder::new()
         .name("rt-loop".into())
@@ -388,6 +563,7 @@ pub fn spawn_with(cfg: RtConfig, mut trainer: Box<dyn Trainer>) -> Result<RtHand
                 commands_rx,
                 &sh,
                 realtime,
+                wait,
             )
         })
         .map_err(RtError::Spawn)?;
@@ -409,8 +585,9 @@ fn run_loop(
     mut commands: Consumer<RtCommand>,
     shared: &Shared,
     realtime: bool,
+    wait: WaitStrategy,
 ) -> LoopReport {
-    let (elevated, warnings) = if realtime {
+    let (elevated, mut warnings) = if realtime {
         elevate()
     } else {
         // SAFETY: as in `elevate`.
@@ -419,6 +596,9 @@ fn run_loop(
         }
         (false, vec![])
     };
+    if !elevated {
+        warnings.extend(request_short_slice());
+    }
     for w in &warnings {
         tracing::warn!("rt loop: {w}");
     }
@@ -432,10 +612,14 @@ fn run_loop(
         ring: &mut events,
         dropped: 0,
     };
-    let mut next = now_ns();
+    let mut margin = SpinMargin::default();
+    let mut spin_ns = 0u64;
+    let cpu_start = thread_cpu_ns();
+    let wall_start = now_ns();
+    let mut next = wall_start;
     while !shared.stop.load(Ordering::Relaxed) {
         next += PERIOD_NS;
-        sleep_until_ns(next);
+        spin_ns += wait_until_ns(next, wait, &mut margin);
         let woke = now_ns();
         let late = woke.saturating_sub(next);
         if late >= PERIOD_NS {
@@ -478,11 +662,49 @@ fn run_loop(
     }
     trainer.stop();
     publish(shared, &lateness, &compute, late_max, comp_max);
+    let wall = now_ns().saturating_sub(wall_start).max(1) as f64;
+    let cpu = CpuCost {
+        wait,
+        cpu_pct: 100.0 * thread_cpu_ns().saturating_sub(cpu_start) as f64 / wall,
+        spin_pct: 100.0 * spin_ns as f64 / wall,
+        final_margin_us: match wait {
+            WaitStrategy::Sleep => 0.0,
+            WaitStrategy::Hybrid => margin.margin_ns() as f64 / 1e3,
+        },
+    };
     LoopReport {
         stats: shared.snapshot(),
         lateness_ns: lateness,
         compute_ns: compute,
+        cpu,
         warnings,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spin_margin_follows_the_95th_percentile_of_the_sleep_overshoot() {
+        // Sleeps that wake 0..200 µs late, uniformly: p95 = 190 µs, margin 220 µs.
+        let mut m = SpinMargin::default();
+        for k in 0..200_000u64 {
+            m.learn((k * 7919) % 200_000);
+        }
+        let got = m.margin_ns();
+        assert!((205_000..=235_000).contains(&got), "{got}");
+        // Quiet wake-ups bring it down to the floor; huge overshoots are capped.
+        for _ in 0..10_000 {
+            m.learn(5_000);
+        }
+        assert_eq!(m.margin_ns(), SpinMargin::MIN_NS);
+        for _ in 0..10_000 {
+            m.learn(5_000_000);
+        }
+        assert_eq!(m.margin_ns(), SpinMargin::MAX_NS);
+        assert_eq!("hybrid".parse::<WaitStrategy>(), Ok(WaitStrategy::Hybrid));
+        assert!("spin".parse::<WaitStrategy>().is_err());
     }
 }
 
