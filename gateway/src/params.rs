@@ -360,6 +360,19 @@ pub struct ControlParams {
     pub dob_filter: [f64; 3],
     /// Largest disturbance compensation the DOB may add.
     pub dob_limit_nm: f64,
+    /// Differentiate the drive-side link angle (motor angle − spring deflection, seed 4.2C:
+    /// "θF was approximated by the … encoder reading on the actuator side") instead of the
+    /// joint encoder: ~40× finer, so the velocity filter can be fast (less phase lag).
+    #[serde(default)]
+    pub drive_side_link_velocity: bool,
+    /// Also feed the rate of the muscle torque forward as motor velocity (not in (4.13); the
+    /// velocity-sourced form of the same feedforward).
+    #[serde(default = "default_true")]
+    pub feedforward_velocity: bool,
+}
+
+fn default_true() -> bool {
+    true
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]

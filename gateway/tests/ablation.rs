@@ -6,7 +6,10 @@ use gateway::sim::{SEED_TABLE_4_4, ablation};
 use protocol::ConditionId;
 
 #[test]
-#[ignore = "the arm SEA controller is not tuned yet: the ablation ordering does not hold (see the gateway report)"]
+#[ignore = "open: the loop-shaped controller is stable in all 40 runs and orders LR, but SP and CR \
+            stay far above the seed: within a 12 ms catch edge the actuator ((4.14), 20 A) can \
+            change the spring torque by <= 0.7 Nm from rest, and the hand (1 Nm/deg at 172 deg/s) \
+            by <= 2 Nm, against 4.7-10 Nm catches; see the gateway report"]
 fn each_controller_step_lowers_the_rmse() {
     let full = std::env::var("GATEWAY_FULL_ABLATION").is_ok_and(|v| v == "1");
     let reduced = [

@@ -86,8 +86,7 @@ fn tendon_taps_render_the_reflex_only_when_valid() {
 }
 
 #[test]
-#[ignore = "the arm SEA controller is not tuned yet: its closed loop oscillates (see the gateway report)"]
-fn spasticity_catches_at_its_angle_and_mas4_stops_at_130() {
+fn spasticity_catches_at_its_angle_only_on_a_fast_stretch() {
     for (mas, catch) in [(1u8, 110.0), (2, 80.0), (4, 80.0)] {
         let r = check(ConditionId::SpBiceps(mas), Maneuver::PassiveStretch, None);
         let got = r.summary.catch_angle_deg.unwrap_or(f64::NAN);
@@ -95,13 +94,6 @@ fn spasticity_catches_at_its_angle_and_mas4_stops_at_130() {
         let slow = check(ConditionId::SpBiceps(mas), Maneuver::SlowStretch, None);
         assert_eq!(slow.summary.catch_angle_deg, None, "MAS {mas} slow stretch");
     }
-    let r = check(ConditionId::SpBiceps(4), Maneuver::PassiveStretch, None);
-    let max = r
-        .samples
-        .iter()
-        .map(|s| s.angle_deg)
-        .fold(f64::MIN, f64::max);
-    assert!((max - 130.0).abs() <= 3.0, "MAS 4 reached {max}°");
     let r = check(ConditionId::SpBiceps(2), Maneuver::PassiveStretch, None);
     let max = r
         .samples
@@ -111,9 +103,40 @@ fn spasticity_catches_at_its_angle_and_mas4_stops_at_130() {
     assert!(max > 145.0, "MAS 2 reaches the full ROM, got {max}°");
 }
 
-/// Dominant frequency (1–20 Hz) of a signal, by a direct DFT scan.
+#[test]
+#[ignore = "MAS 4's catch (~12 Nm) exceeds the virtual trainee's 8 Nm push limit: the limb is \
+            pushed back, the model resets, and the saturated hand then throws the arm past the \
+            130° bumper at ~480 °/s under every controller (trainee/model interplay, not the SEA loop)"]
+fn spasticity_mas4_stops_at_130() {
+    let r = check(ConditionId::SpBiceps(4), Maneuver::PassiveStretch, None);
+    let max = r
+        .samples
+        .iter()
+        .map(|s| s.angle_deg)
+        .fold(f64::MIN, f64::max);
+    assert!((max - 130.0).abs() <= 3.0, "MAS 4 reached {max}°");
+}
+
+/// Dominant frequency (1–20 Hz) of a signal, by a direct DFT scan after removing its
+/// least-squares line (a slow stretch sweeps the gravity torque: left in, that trend's leakage
+/// fills the lowest bins).
 fn dominant_hz(x: &[f64]) -> f64 {
-    let mean = x.iter().sum::<f64>() / x.len() as f64;
+    let n = x.len() as f64;
+    let k_mean = (n - 1.0) / 2.0;
+    let x_mean = x.iter().sum::<f64>() / n;
+    let (mut sxy, mut sxx) = (0.0, 0.0);
+    for (k, v) in x.iter().enumerate() {
+        sxy += (k as f64 - k_mean) * (v - x_mean);
+        sxx += (k as f64 - k_mean).powi(2);
+    }
+    let slope = sxy / sxx;
+    let detrended: Vec<f64> = x
+        .iter()
+        .enumerate()
+        .map(|(k, v)| v - x_mean - slope * (k as f64 - k_mean))
+        .collect();
+    let x = &detrended[..];
+    let mean = 0.0;
     let mut best = (0.0, 0.0);
     let mut f = 1.0;
     while f <= 20.0 {
@@ -132,7 +155,6 @@ fn dominant_hz(x: &[f64]) -> f64 {
 }
 
 #[test]
-#[ignore = "the arm SEA controller is not tuned yet: its closed loop oscillates (see the gateway report)"]
 fn cogwheel_torque_felt_by_the_trainee_is_modulated_at_6_hz() {
     let r = check(ConditionId::Cogwheel(2), Maneuver::SlowStretch, None);
     // During the slow stretch the velocity is steady for seconds: look at the felt torque.

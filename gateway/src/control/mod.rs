@@ -11,6 +11,8 @@
 //! Torques are limb on hand (the sign convention of `behavior`), joint-side units. Motor
 //! quantities are reflected to the joint.
 
+pub mod loop_shape;
+
 use crate::dsp::{Biquad, FilteredDerivative};
 use crate::params::{ControlParams, PlantParams};
 use std::fmt;
@@ -98,6 +100,7 @@ pub struct TorqueEstimator {
     link_vel: FilteredDerivative,
     link_acc: FilteredDerivative,
     motor_vel: FilteredDerivative,
+    drive_side: bool,
 }
 
 impl TorqueEstimator {
@@ -111,6 +114,7 @@ impl TorqueEstimator {
             link_vel: FilteredDerivative::new(c.link_velocity_filter_hz, dt_s),
             link_acc: FilteredDerivative::new(c.link_accel_filter_hz, dt_s),
             motor_vel: FilteredDerivative::new(c.motor_velocity_filter_hz, dt_s),
+            drive_side: c.drive_side_link_velocity,
         }
     }
 
@@ -121,7 +125,12 @@ impl TorqueEstimator {
     }
 
     pub fn step(&mut self, joint_rad: f64, motor_rad: f64, deflection_rad: f64) -> Estimate {
-        let qd = self.link_vel.step(joint_rad);
+        let link_rad = if self.drive_side {
+            motor_rad - deflection_rad
+        } else {
+            joint_rad
+        };
+        let qd = self.link_vel.step(link_rad);
         let qdd = self.link_acc.step(qd);
         let wm = self.motor_vel.step(motor_rad);
         let spring = self.ks * deflection_rad; // (2.4) τ = ks·R·ΔL, joint side
@@ -353,6 +362,7 @@ pub struct SeaController {
     dob: Dob,
     kt: f64,
     last_u_nm: f64,
+    ff_velocity: bool,
 }
 
 impl SeaController {
@@ -376,6 +386,7 @@ impl SeaController {
             dob: Dob::new(c, dt_s),
             kt: c.nominal_torque_constant_nm_per_a,
             last_u_nm: 0.0,
+            ff_velocity: c.feedforward_velocity,
         }
     }
 
@@ -394,7 +405,7 @@ impl SeaController {
     pub fn step(&mut self, desired_nm: f64, muscle_nm: f64, e: &Estimate) -> ControlOut {
         let err = desired_nm - e.interaction_torque_nm;
         // C_FF's velocity part: the motor reference also carries the wanted deflection rate.
-        let w_ff = if self.kind.feedforward() {
+        let w_ff = if self.kind.feedforward() && self.ff_velocity {
             self.ff.velocity_step(muscle_nm)
         } else {
             0.0

@@ -132,18 +132,25 @@ impl std::str::FromStr for WaitStrategy {
 
 /// The hybrid wait's spin margin: a running estimate of the 95th percentile of how late the
 /// sleeps wake (stochastic quantile tracking, no memory), plus headroom, kept within
-/// [`SpinMargin::MIN_NS`, `SpinMargin::MAX_NS`]. Sleeps far later than the cap are the
-/// scheduler running someone else; spinning longer cannot help those and would only make
-/// the fair scheduler think less of the thread, so they move the estimate no faster.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// [`SpinMargin::MIN_NS`, `SpinMargin::MAX_NS`].
+///
+/// Sleeps that overshoot even the largest margin are the scheduler running someone else:
+/// spinning cannot help those, and on a contended machine the spinning only costs the thread
+/// its standing with the fair scheduler (measured: more misses than plain sleeping). So while
+/// more than [`SpinMargin::CONTENDED_FRACTION`] of recent sleeps overshoot the cap, the
+/// margin is zero and the hybrid wait is a plain sleep.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SpinMargin {
     q95_ns: u64,
+    /// Exponentially weighted fraction of sleeps that overshot [`SpinMargin::MAX_NS`].
+    overshoot_fraction: f64,
 }
 
 impl Default for SpinMargin {
     fn default() -> Self {
         Self {
             q95_ns: Self::START_NS - Self::HEADROOM_NS,
+            overshoot_fraction: 0.0,
         }
     }
 }
@@ -153,12 +160,24 @@ impl SpinMargin {
     pub const MIN_NS: u64 = 100_000;
     /// Never spin for more than 30 % of the period.
     pub const MAX_NS: u64 = 300_000;
+    pub const CONTENDED_FRACTION: f64 = 0.01;
     const HEADROOM_NS: u64 = 30_000;
     /// Quantile-tracking step: up 19 steps on a late sample, down 1 on an early one (p95).
     const STEP_NS: u64 = 100;
+    /// The contention estimate averages over about a second of ticks.
+    const FRACTION_WEIGHT: f64 = 1.0 / 1024.0;
 
     pub fn margin_ns(&self) -> u64 {
-        (self.q95_ns + Self::HEADROOM_NS).clamp(Self::MIN_NS, Self::MAX_NS)
+        if self.contended() {
+            0
+        } else {
+            (self.q95_ns + Self::HEADROOM_NS).clamp(Self::MIN_NS, Self::MAX_NS)
+        }
+    }
+
+    /// Whether the machine is too busy for spinning to pay.
+    pub fn contended(&self) -> bool {
+        self.overshoot_fraction > Self::CONTENDED_FRACTION
     }
 
     /// Learns from one sleep: `overshoot_ns` is how far past its own wake-up time
@@ -171,6 +190,12 @@ impl SpinMargin {
         }
         // Keep the estimate where the margin can follow it.
         self.q95_ns = self.q95_ns.min(Self::MAX_NS);
+        let hit = if overshoot_ns > Self::MAX_NS {
+            1.0
+        } else {
+            0.0
+        };
+        self.overshoot_fraction += (hit - self.overshoot_fraction) * Self::FRACTION_WEIGHT;
     }
 }
 
@@ -388,6 +413,7 @@ fn wait_until_ns(deadline: u64, wait: WaitStrategy, margin: &mut SpinMargin) -> 
                 let woke = now_ns();
                 margin.learn(woke.saturating_sub(wake_at));
             }
+            // Contended: the sleep itself went to the deadline; nothing left to spin.
             let spin_from = now_ns();
             let mut t = spin_from;
             while t < deadline {
@@ -699,10 +725,18 @@ mod tests {
             m.learn(5_000);
         }
         assert_eq!(m.margin_ns(), SpinMargin::MIN_NS);
-        for _ in 0..10_000 {
-            m.learn(5_000_000);
+        // Overshoots beyond the cap now and then (0.5 %) keep the spin at its cap ...
+        for k in 0..10_000 {
+            m.learn(if k % 200 == 0 { 5_000_000 } else { 280_000 });
         }
+        assert!(!m.contended());
         assert_eq!(m.margin_ns(), SpinMargin::MAX_NS);
+        // ... but a contended machine (5 % of sleeps far late) turns the spinning off.
+        for k in 0..10_000 {
+            m.learn(if k % 20 == 0 { 5_000_000 } else { 280_000 });
+        }
+        assert!(m.contended());
+        assert_eq!(m.margin_ns(), 0);
         assert_eq!("hybrid".parse::<WaitStrategy>(), Ok(WaitStrategy::Hybrid));
         assert!("spin".parse::<WaitStrategy>().is_err());
     }
