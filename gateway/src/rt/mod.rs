@@ -588,8 +588,7 @@ pub fn spawn_with(cfg: RtConfig, mut trainer: Box<dyn Trainer>) -> Result<RtHand
                 events_tx,
                 commands_rx,
                 &sh,
-                realtime,
-                wait,
+                (realtime, wait),
             )
         })
         .map_err(RtError::Spawn)?;
@@ -610,8 +609,7 @@ fn run_loop(
     mut events: Producer<RtEvent>,
     mut commands: Consumer<RtCommand>,
     shared: &Shared,
-    realtime: bool,
-    wait: WaitStrategy,
+    (realtime, wait): (bool, WaitStrategy),
 ) -> LoopReport {
     let (elevated, mut warnings) = if realtime {
         elevate()
@@ -707,6 +705,37 @@ fn run_loop(
     }
 }
 
+fn unreachable_histogram() -> Histogram<u64> {
+    // Both constructors above only fail for invalid bounds, which are constants here.
+    Histogram::new_with_max(u64::MAX / 4, 3).expect("a histogram with constant bounds")
+}
+
+fn publish(
+    shared: &Shared,
+    late: &Histogram<u64>,
+    comp: &Histogram<u64>,
+    late_max: u64,
+    comp_max: u64,
+) {
+    shared
+        .late_p50_ns
+        .store(late.value_at_quantile(0.5), Ordering::Relaxed);
+    shared
+        .late_p99_ns
+        .store(late.value_at_quantile(0.99), Ordering::Relaxed);
+    shared
+        .late_p999_ns
+        .store(late.value_at_quantile(0.999), Ordering::Relaxed);
+    shared.late_max_ns.store(late_max, Ordering::Relaxed);
+    shared
+        .compute_p50_ns
+        .store(comp.value_at_quantile(0.5), Ordering::Relaxed);
+    shared
+        .compute_p99_ns
+        .store(comp.value_at_quantile(0.99), Ordering::Relaxed);
+    shared.compute_max_ns.store(comp_max, Ordering::Relaxed);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -740,35 +769,4 @@ mod tests {
         assert_eq!("hybrid".parse::<WaitStrategy>(), Ok(WaitStrategy::Hybrid));
         assert!("spin".parse::<WaitStrategy>().is_err());
     }
-}
-
-fn unreachable_histogram() -> Histogram<u64> {
-    // Both constructors above only fail for invalid bounds, which are constants here.
-    Histogram::new_with_max(u64::MAX / 4, 3).expect("a histogram with constant bounds")
-}
-
-fn publish(
-    shared: &Shared,
-    late: &Histogram<u64>,
-    comp: &Histogram<u64>,
-    late_max: u64,
-    comp_max: u64,
-) {
-    shared
-        .late_p50_ns
-        .store(late.value_at_quantile(0.5), Ordering::Relaxed);
-    shared
-        .late_p99_ns
-        .store(late.value_at_quantile(0.99), Ordering::Relaxed);
-    shared
-        .late_p999_ns
-        .store(late.value_at_quantile(0.999), Ordering::Relaxed);
-    shared.late_max_ns.store(late_max, Ordering::Relaxed);
-    shared
-        .compute_p50_ns
-        .store(comp.value_at_quantile(0.5), Ordering::Relaxed);
-    shared
-        .compute_p99_ns
-        .store(comp.value_at_quantile(0.99), Ordering::Relaxed);
-    shared.compute_max_ns.store(comp_max, Ordering::Relaxed);
 }
