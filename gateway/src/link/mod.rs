@@ -51,6 +51,12 @@ pub struct RunArgs {
     /// after another, then stay idle. For tests and studies; not with `--autopilot`.
     #[arg(long, conflicts_with = "autopilot")]
     pub trials: Option<u32>,
+    /// How the rt loop waits for each deadline: `sleep` (default: nothing spent waiting, the
+    /// right choice on a shared machine or without real-time privileges) or `hybrid` (sleep,
+    /// then spin the last stretch: p99 lateness of a few µs with SCHED_FIFO on a dedicated
+    /// trainer computer; see `gateway bench`).
+    #[arg(long, env = "NMT_RT_WAIT", default_value = "sleep")]
+    pub wait: crate::rt::WaitStrategy,
 }
 
 /// A zenoh peer configuration with explicit endpoints and multicast scouting off, so nothing
@@ -91,9 +97,10 @@ async fn run_async(args: RunArgs, key: DeviceKey) -> anyhow::Result<()> {
         TrainerKind::Ankle => ConditionId::Clonus,
         TrainerKind::Arm => ConditionId::Healthy,
     };
-    let config = crate::rt::RtConfig::simulated(args.trainer, default_condition)
+    let mut config = crate::rt::RtConfig::simulated(args.trainer, default_condition)
         .context("failed to load the built-in parameter sets")?
         .with_autopilot(args.autopilot);
+    config.wait = args.wait;
     let parameter_set = config.params.id().as_str().to_owned();
     let state = Arc::new(Mutex::new(DeviceState {
         v: SCHEMA_VERSION,
