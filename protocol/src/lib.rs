@@ -4,6 +4,7 @@
 //! Wire messages are encoded as CBOR maps with a schema version field `v` (see
 //! `protocol/README.md`); HTTP bodies use the same types through serde_json.
 
+pub mod api;
 pub mod condition;
 pub mod keys;
 pub mod trial;

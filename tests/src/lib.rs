@@ -346,6 +346,32 @@ impl ApiClient {
     }
 }
 
+impl ApiClient {
+    pub async fn post_json(
+        &self,
+        path: &str,
+        body: &serde_json::Value,
+    ) -> anyhow::Result<(u16, serde_json::Value)> {
+        let mut req = self.http.post(format!("{}{path}", self.base)).json(body);
+        if let Some(t) = &self.csrf {
+            req = req.header("X-CSRF-Token", t);
+        }
+        let res = req.send().await?;
+        let status = res.status().as_u16();
+        let text = res.text().await?;
+        Ok((status, serde_json::from_str(&text).unwrap_or(serde_json::Value::Null)))
+    }
+
+    /// The logged-in user's id.
+    pub async fn my_id(&self) -> anyhow::Result<i64> {
+        self.get_json("/api/v1/auth/me")
+            .await?
+            .get("id")
+            .and_then(serde_json::Value::as_i64)
+            .context("`GET /auth/me` has no id")
+    }
+}
+
 /// Polls `check` until it returns `Some`, or fails after `timeout` with `what`.
 pub async fn eventually<T, F, Fut>(timeout: Duration, what: &str, mut check: F) -> anyhow::Result<T>
 where
@@ -441,6 +467,128 @@ impl Browser {
         let path = artifacts_dir().join(format!("{name}.png"));
         std::fs::write(&path, png)?;
         Ok(path)
+    }
+
+    /// Opens `path` of `server` in this browser.
+    pub async fn open(&self, server: &Server, path: &str) -> anyhow::Result<()> {
+        self.client.goto(&server.url(path)).await?;
+        Ok(())
+    }
+
+    /// Waits up to `timeout` for an element matching `css`.
+    pub async fn wait_css(
+        &self,
+        css: &str,
+        timeout: Duration,
+    ) -> anyhow::Result<fantoccini::elements::Element> {
+        self.client
+            .wait()
+            .at_most(timeout)
+            .for_element(fantoccini::Locator::Css(css))
+            .await
+            .map_err(|e| anyhow::anyhow!("no `{css}` on the page within {timeout:?}: {e}"))
+    }
+
+    /// Logs in through the login form and waits for the role-aware menu.
+    pub async fn login(&self, server: &Server, email: &str, password: &str) -> anyhow::Result<()> {
+        self.open(server, "/login").await?;
+        let t = Duration::from_secs(20);
+        let field = self.wait_css("#email", t).await?;
+        field.clear().await?;
+        field.send_keys(email).await?;
+        let pw = self.wait_css("#password", t).await?;
+        pw.clear().await?;
+        pw.send_keys(password).await?;
+        self.wait_css("button#login", t).await?.click().await?;
+        self.wait_css("nav#nav", t)
+            .await
+            .with_context(|| format!("logging in as {email}"))?;
+        Ok(())
+    }
+
+    /// An attribute of the first element matching `css`, `None` if there is no such element
+    /// or attribute.
+    pub async fn attr(&self, css: &str, name: &str) -> anyhow::Result<Option<String>> {
+        match self.client.find(fantoccini::Locator::Css(css)).await {
+            Ok(el) => Ok(el.attr(name).await?),
+            Err(e) if e.is_no_such_element() => Ok(None),
+            Err(e) => Err(e.into()),
+        }
+    }
+
+    /// Polls until the attribute `name` of `css` satisfies `ok`, returning its value.
+    pub async fn wait_attr(
+        &self,
+        css: &str,
+        name: &str,
+        timeout: Duration,
+        ok: impl Fn(&str) -> bool,
+    ) -> anyhow::Result<String> {
+        let what = format!("`{name}` of `{css}`");
+        eventually(timeout, &what, || {
+            let ok = &ok;
+            async move {
+                Ok(self
+                    .attr(css, name)
+                    .await?
+                    .filter(|v| ok(v.as_str())))
+            }
+        })
+        .await
+    }
+
+    /// The pixels of a canvas as a data URL (PNG), to compare two moments.
+    pub async fn canvas_data_url(&self, css: &str) -> anyhow::Result<String> {
+        let v = self
+            .client
+            .execute(
+                "const c = document.querySelector(arguments[0]); return c ? c.toDataURL() : null;",
+                vec![serde_json::json!(css)],
+            )
+            .await?;
+        v.as_str()
+            .map(str::to_owned)
+            .with_context(|| format!("no canvas `{css}`"))
+    }
+
+    /// A request made by the page itself (its session cookie; the CSRF token from
+    /// `GET /api/v1/auth/me` on state-changing methods), so that what the server lets *this
+    /// browser's user* do is checked, not what the menu shows. Returns status and JSON body.
+    pub async fn fetch(
+        &self,
+        method: &str,
+        path: &str,
+        body: Option<serde_json::Value>,
+    ) -> anyhow::Result<(u16, serde_json::Value)> {
+        const JS: &str = r#"
+            const [method, path, body, done] = arguments;
+            (async () => {
+                const headers = {"Accept": "application/json"};
+                if (method !== "GET") {
+                    const me = await fetch("/api/v1/auth/me").then(r => r.json());
+                    headers["X-CSRF-Token"] = me.csrf_token || "";
+                    headers["Content-Type"] = "application/json";
+                }
+                const r = await fetch(path, {method, headers, body: body === null ? undefined : JSON.stringify(body)});
+                const text = await r.text();
+                let json = null;
+                try { json = text ? JSON.parse(text) : null; } catch (e) { json = text; }
+                done({status: r.status, body: json});
+            })().catch(e => done({status: 0, body: String(e)}));
+        "#;
+        let v = self
+            .client
+            .execute_async(
+                JS,
+                vec![
+                    serde_json::json!(method),
+                    serde_json::json!(path),
+                    body.unwrap_or(serde_json::Value::Null),
+                ],
+            )
+            .await?;
+        let status = v["status"].as_u64().context("fetch gave no status")? as u16;
+        Ok((status, v["body"].clone()))
     }
 
     pub async fn close(self) -> anyhow::Result<()> {

@@ -4,8 +4,8 @@ use crate::api::bodies::Role;
 use crate::auth::Auth;
 use crate::components::{Header, RequireAuth, RequireRole};
 use crate::pages::{
-    Devices, History, Home, Instructor, LiveView, Login, NotFound, ProgressPage, QuestionnaireForm,
-    Questionnaires, TestRun, Tests, TrialPage,
+    CohortDashboard, Devices, History, Home, Instructor, LiveView, Login, NotFound, ProgressPage, QuestionnaireForm,
+    Questionnaires, Research, TestRun, Tests, TrialPage,
 };
 use leptos::prelude::*;
 use leptos_router::components::{Route, Router, Routes};
@@ -45,6 +45,14 @@ pub fn App() -> impl IntoView {
                     <Route
                         path=path!("/instructor")
                         view=|| view! { <RequireRole allowed=Role::teaches><Instructor/></RequireRole> }
+                    />
+                    <Route
+                        path=path!("/cohort")
+                        view=|| view! { <RequireRole allowed=Role::teaches><CohortDashboard/></RequireRole> }
+                    />
+                    <Route
+                        path=path!("/research")
+                        view=|| view! { <RequireRole allowed=Role::researches><Research/></RequireRole> }
                     />
                 </Routes>
             </main>

@@ -64,6 +64,7 @@ pub fn router(state: AppState, web_dir: &Path, max_body_bytes: usize) -> Router 
         .route("/sessions/{id}/end", post(sessions::end))
         .route("/trials", get(trials::list))
         .route("/trials/{id}", get(trials::get))
+        .route("/trials/{id}/trace", get(trials::trace))
         .route(
             "/instruments",
             get(instruments::list).post(instruments::create),

@@ -21,7 +21,7 @@ use utoipa::OpenApi;
         super::cohorts::list, super::cohorts::get, super::cohorts::create, super::cohorts::add_member, super::cohorts::remove_member,
         super::parameter_sets::list, super::parameter_sets::get, super::parameter_sets::create,
         super::sessions::list, super::sessions::get, super::sessions::create, super::sessions::next, super::sessions::judge, super::sessions::end,
-        super::trials::list, super::trials::get,
+        super::trials::list, super::trials::get, super::trials::trace,
         super::instruments::list, super::instruments::get, super::instruments::create, super::instruments::new_version, super::instruments::summary,
         super::instruments::submit, super::instruments::list_responses, super::instruments::get_response,
         super::curriculum::modules, super::curriculum::progress,

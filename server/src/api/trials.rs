@@ -1,5 +1,5 @@
 //! `GET /api/v1/trials`: the trial history, scoped to what the actor may see, with filters;
-//! `GET /api/v1/trials/{id}`.
+//! `GET /api/v1/trials/{id}`; `GET /api/v1/trials/{id}/trace`, its full-rate trace.
 
 use super::error::{ApiError, ApiResult};
 use super::extract::{ApiPath, ApiQuery};
@@ -104,4 +104,40 @@ pub async fn get(
         .await?
         .map(Json)
         .ok_or_else(|| ApiError::not_found("trial"))
+}
+
+/// The stored full-rate trace as JSON columns, for replay. Scoped like the trial itself (a
+/// trial outside the scope is a 404); withheld (409) while the trial is hidden from its
+/// trainee in an open blind or classification test, since the torque gives the answer away.
+#[utoipa::path(get, path = "/api/v1/trials/{id}/trace", tag = "trials", params(("id" = String, Path, description = "Trial id (UUID)")),
+    responses((status = 200, description = "`protocol::TraceColumns` as JSON"),
+              (status = 404, body = super::error::ErrorBody), (status = 409, body = super::error::ErrorBody)))]
+pub async fn trace(
+    State(state): State<AppState>,
+    actor: Actor,
+    ApiPath(id): ApiPath<uuid::Uuid>,
+) -> ApiResult<Json<protocol::TraceColumns>> {
+    let id = id.to_string();
+    let trial = db::trials::get(&state.db, &actor.scope(), &id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("trial"))?;
+    if trial.hidden {
+        return Err(ApiError::conflict(
+            "id",
+            "the trace of a trial in an open blind test is shown once the test has ended",
+        ));
+    }
+    let (encoding, data) = db::trials::trace_blob(&state.db, &id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("trace").with_field("id"))?;
+    let columns = decode_trace(&encoding, &data)
+        .map_err(|e| ApiError::internal(e.context(format!("stored trace of trial {id}"))))?;
+    Ok(Json(columns))
+}
+
+/// A stored trace back to its columns (`cbor+zstd` is the only encoding written so far).
+fn decode_trace(encoding: &str, data: &[u8]) -> anyhow::Result<protocol::TraceColumns> {
+    anyhow::ensure!(encoding == "cbor+zstd", "unknown trace encoding `{encoding}`");
+    let cbor = zstd::decode_all(data)?;
+    Ok(protocol::decode(&cbor)?)
 }

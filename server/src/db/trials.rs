@@ -434,3 +434,15 @@ pub async fn get(pool: &SqlitePool, scope: &Scope, id: &str) -> Result<Option<Tr
     let row: Option<TrialRow> = q.build_query_as().fetch_optional(pool).await?;
     Ok(row.map(|r| r.into_view(scope.identifies_trainees())))
 }
+
+/// The stored trace of a trial, `(encoding, bytes)`, read without any scope: callers first
+/// read the trial itself through [`get`], which applies the actor's scope.
+pub async fn trace_blob(
+    pool: &SqlitePool,
+    id: &str,
+) -> Result<Option<(String, Vec<u8>)>, sqlx::Error> {
+    sqlx::query_as("SELECT encoding, data FROM trial_traces WHERE trial_id = ?")
+        .bind(id.to_owned())
+        .fetch_optional(pool)
+        .await
+}

@@ -54,6 +54,13 @@ fn cases() -> Vec<Case> {
             [404, 404, 404, 200]
         ),
         case!(
+            "trial trace same-site other",
+            GET,
+            |f| format!("/api/v1/trials/{}/trace", f.trial_s2),
+            none,
+            [404, 404, 404, 200]
+        ),
+        case!(
             "trial other site",
             GET,
             |f| format!("/api/v1/trials/{}", f.trial_sb),

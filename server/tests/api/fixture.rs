@@ -95,7 +95,11 @@ pub fn trial(
         ended_at_ms: None,
         sample_count: 2000,
         tick_gaps: 0,
-        trace: Some(("cbor+zstd".into(), vec![1, 2, 3])),
+        // A real (empty) trace, so that `GET /trials/{id}/trace` can decode it.
+        trace: Some((
+            "cbor+zstd".into(),
+            zstd::encode_all(&protocol::encode(&protocol::TraceColumns { v: 1, ..Default::default() })[..], 1).unwrap(),
+        )),
     }
 }
 

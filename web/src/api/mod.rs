@@ -4,7 +4,9 @@
 //! The session itself is an HttpOnly cookie the browser sends on its own (same origin); the
 //! CSRF token comes from the login response and `GET /api/v1/auth/me` and is kept here.
 
-pub mod bodies;
+/// The REST bodies live in `protocol`, shared with every other client.
+pub use protocol::api as bodies;
+pub use protocol::api::encode_component;
 
 use gloo_net::http::{Method, RequestBuilder};
 use serde::Serialize;
@@ -209,21 +211,6 @@ async fn send<B: Serialize, T: DeserializeOwned>(
 fn decode<T: DeserializeOwned>(status: u16, text: &str) -> Result<T, ApiError> {
     let text = if text.trim().is_empty() { "null" } else { text };
     serde_json::from_str(text).map_err(|e| ApiError::bad_response(status, e))
-}
-
-/// Percent-encodes one path segment or query value (device ids are plain, but user input
-/// such as a search string may not be).
-pub fn encode_component(s: &str) -> String {
-    let mut out = String::with_capacity(s.len());
-    for b in s.bytes() {
-        match b {
-            b'A'..=b'Z' | b'a'..=b'z' | b'0'..=b'9' | b'-' | b'_' | b'.' | b'~' => {
-                out.push(b as char)
-            }
-            _ => out.push_str(&format!("%{b:02X}")),
-        }
-    }
-    out
 }
 
 #[cfg(test)]

@@ -19,6 +19,10 @@ pub fn nav_links(role: Role) -> Vec<(&'static str, &'static str)> {
     if role.teaches() {
         links.push(("/tests", "Tests"));
         links.push(("/instructor", "Device panel"));
+        links.push(("/cohort", "Cohort dashboard"));
+    }
+    if role.researches() {
+        links.push(("/research", "Studies"));
     }
     links
 }

@@ -11,7 +11,8 @@ use leptos::prelude::*;
 use leptos::task::spawn_local;
 use leptos_router::components::A;
 use leptos_router::hooks::use_params_map;
-use protocol::{ConditionId, TrainerKind};
+use crate::pages::live::send_command;
+use protocol::{Command, ConditionId, TrainerKind};
 use std::time::Duration;
 
 /// The answers a test protocol accepts, in the order the form offers them.
@@ -107,7 +108,7 @@ pub fn poll_session(id: String) -> (RwSignal<Option<SessionView>>, RwSignal<Opti
                 load();
             }
         },
-        Duration::from_secs(2),
+        Duration::from_secs(1),
     ) {
         on_cleanup(move || h.clear());
     }
@@ -137,8 +138,16 @@ fn TestSession(id: String) -> impl IntoView {
         busy.set(true);
         action_error.set(None);
         let path = format!("{}/{what}", base.get_value());
+        let device = session
+            .get_untracked()
+            .and_then(|s| Some((s.site.clone(), s.device.clone()?)));
         spawn_local(async move {
             let r = if what == "next" {
+                // The trial of the item before runs until it is stopped; a device with no
+                // trial running refuses the stop, which is fine here.
+                if let Some((site, device)) = &device {
+                    let _ = send_command(site, device, &Command::StopTrial).await;
+                }
                 api::post::<_, Presented>(&path, &serde_json::json!({}))
                     .await
                     .map(|_| ())

@@ -494,7 +494,8 @@ fn LiveDevice(id: String, site: Option<String>) -> impl IntoView {
                         role="img"
                         aria-label="Torque against angle over the last 3 seconds"
                     ></canvas>
-                    <PracticeControls site=site_of.into() device=id.clone() trial_ended/>
+                    <PracticeControls site=site_of.into() device=id.clone() trainer=trainer.into() trial_ended/>
+                    {move || (trainer.get() == Some(TrainerKind::Ankle)).then(|| view! { <SensorMap events/> })}
                     <h2>"Events"</h2>
                     <ol id="events" aria-live="polite">
                         {move || {
@@ -616,15 +617,40 @@ pub fn EStop(
     }
 }
 
+/// The maneuvers a simulated trainer's virtual trainee can perform (the gateway's names, the
+/// `maneuver` of `protocol::Command::StartTrial`).
+pub fn maneuvers_for(trainer: TrainerKind) -> &'static [(&'static str, &'static str)] {
+    match trainer {
+        TrainerKind::Arm => &[
+            ("passive-stretch", "Passive stretch (1 s through the range and back)"),
+            ("slow-stretch", "Slow stretch (< 30 °/s)"),
+            ("rest", "Hand resting on the limb"),
+        ],
+        TrainerKind::Ankle => &[
+            ("fast-dorsiflex-hold", "Fast dorsiflexion and hold (clonus)"),
+            ("fast-dorsiflex-release", "Fast dorsiflexion, then let go"),
+            ("slow-dorsiflex", "Slow dorsiflexion"),
+            ("fast-dorsiflex-no-contact", "Fast dorsiflexion, hand off the forefoot sensors"),
+            ("tap", "Tendon tap (valid)"),
+            ("tap-weak", "Tendon tap, too weak (9 N)"),
+            ("tap-off-angle", "Tendon tap, foot at +5° plantarflexion"),
+            ("rest", "Hand resting on the limb"),
+        ],
+    }
+}
+
 /// Start and end a practice trial on this device, then show its result and technique
 /// feedback once the server has stored it.
 #[component]
 fn PracticeControls(
     site: Signal<Option<String>>,
     device: String,
+    trainer: Signal<Option<TrainerKind>>,
     trial_ended: RwSignal<Option<String>>,
 ) -> impl IntoView {
     let device = StoredValue::new(device);
+    // Empty: the trainee's own hands (on a simulated trainer the virtual trainee rests).
+    let maneuver = RwSignal::new(String::new());
     let session = RwSignal::new(None::<SessionView>);
     let running = RwSignal::new(None::<String>);
     let busy = RwSignal::new(false);
@@ -672,7 +698,7 @@ fn PracticeControls(
                     &device,
                     &Command::StartTrial {
                         trial_id: Some(trial_id),
-                        maneuver: None,
+                        maneuver: Some(maneuver.get_untracked()).filter(|m| !m.is_empty()),
                     },
                 )
                 .await?;
@@ -755,6 +781,14 @@ fn PracticeControls(
     view! {
         <div class="practice card" id="practice">
             <h2>"Practice trial"</h2>
+            <label for="trial-maneuver">"Maneuver (simulated trainer's virtual trainee)"</label>
+            <select id="trial-maneuver" prop:value=move || maneuver.get()
+                on:change=move |ev| maneuver.set(event_target_value(&ev))>
+                <option value="">"None: I move the limb myself"</option>
+                {move || trainer.get().map(|t| maneuvers_for(t).iter().map(|(v, l)| view! {
+                    <option value=*v>{*l}</option>
+                }).collect_view())}
+            </select>
             <div class="row">
                 <button
                     id="trial-start"
@@ -827,6 +861,67 @@ pub fn TrialResult(trial: TrialView) -> impl IntoView {
                     </tbody>
                 </table>
             })}
+        </div>
+    }
+}
+
+/// What the live stream tells about the hand on the forefoot: clonus is only triggered with
+/// the hand on the sensors, so a trigger or beat since the last trial start means contact.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Contact {
+    Unknown,
+    Inferred,
+}
+
+pub fn contact_from(events: &[Event]) -> Contact {
+    // Newest first: stop at the start of the current trial.
+    for e in events {
+        match e.kind {
+            EventKind::ClonusTriggered | EventKind::ClonusBeat | EventKind::ClonusSustained => {
+                return Contact::Inferred;
+            }
+            EventKind::TrialStarted => return Contact::Unknown,
+            _ => {}
+        }
+    }
+    Contact::Unknown
+}
+
+/// The foot's eight hand-placement sensors (forefoot FSRs) as a small map. The trace does
+/// not carry per-sensor forces, so the map shows only what the events imply, and says so.
+#[component]
+fn SensorMap(events: RwSignal<Vec<Event>>) -> impl IntoView {
+    let contact = Memo::new(move |_| events.with(|e| contact_from(e)));
+    // Two rows of four under the forefoot, toes up.
+    let sensors = (0..8)
+        .map(|i| {
+            let (col, row) = (i % 4, i / 4);
+            let cx = 22.0 + 18.0 * col as f64;
+            let cy = 26.0 + 18.0 * row as f64;
+            view! {
+                <circle class="fsr" data-sensor=i cx=cx cy=cy r="7"
+                    fill=move || if contact.get() == Contact::Inferred { "#1e7a3c" } else { "#c9c9c9" }>
+                    <title>{format!("sensor {}", i + 1)}</title>
+                </circle>
+            }
+        })
+        .collect_view();
+    view! {
+        <div class="card" id="sensor-map" data-contact=move || match contact.get() {
+            Contact::Unknown => "unknown",
+            Contact::Inferred => "inferred",
+        }>
+            <h2>"Hand placement"</h2>
+            <svg viewBox="0 0 100 70" width="120" role="img" aria-label="The eight forefoot sensors">
+                <path d="M10 60 Q8 10 50 6 Q92 10 90 60 Z" fill="none" stroke="#888"/>
+                {sensors}
+            </svg>
+            <p class="muted">
+                {move || match contact.get() {
+                    Contact::Inferred => "Hand on the forefoot (inferred: clonus was triggered, which needs contact).",
+                    Contact::Unknown => "Per-sensor forces are not in the live trace; contact is shown once clonus is triggered.",
+                }}
+            </p>
         </div>
     }
 }

@@ -1,6 +1,7 @@
 //! One module per page, grouped by who uses them.
 
 pub mod blind;
+pub mod cohort;
 pub mod devices;
 pub mod history;
 pub mod home;
@@ -9,9 +10,11 @@ pub mod live;
 pub mod login;
 pub mod progress;
 pub mod questionnaire;
+pub mod research;
 pub mod trial;
 
 pub use blind::{TestRun, Tests};
+pub use cohort::CohortDashboard;
 pub use devices::Devices;
 pub use history::History;
 pub use home::{Home, NotFound};
@@ -20,4 +23,5 @@ pub use live::LiveView;
 pub use login::Login;
 pub use progress::ProgressPage;
 pub use questionnaire::{QuestionnaireForm, Questionnaires};
+pub use research::Research;
 pub use trial::TrialPage;

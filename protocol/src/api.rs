@@ -1,11 +1,25 @@
-//! HTTP bodies the dashboard reads and writes that `protocol` does not hold (yet).
-//!
-//! These are plain JSON shapes of the server's REST API, not zenoh wire messages; each is
-//! meant to move into `protocol` once the server uses the same struct, so that the two
-//! programs cannot drift apart. Until then the server's OpenAPI document is the reference
-//! and the field names here follow it.
+//! The JSON bodies of the server's REST API (`/api/v1/…`) as the web app reads and writes
+//! them: paths, requests and responses. Plain serde types, wasm-compatible, so that the
+//! dashboard never redefines a wire type. The server's OpenAPI document
+//! (`GET /api/v1/openapi.json`) is the reference; its handlers keep their own structs
+//! (they derive the OpenAPI schema), with the same field names as here.
 
 use serde::{Deserialize, Serialize};
+
+/// Percent-encodes one path segment or query value (device ids are plain, but user input
+/// such as a search string may not be).
+pub fn encode_component(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    for b in s.bytes() {
+        match b {
+            b'A'..=b'Z' | b'a'..=b'z' | b'0'..=b'9' | b'-' | b'_' | b'.' | b'~' => {
+                out.push(b as char)
+            }
+            _ => out.push_str(&format!("%{b:02X}")),
+        }
+    }
+    out
+}
 
 pub const LOGIN_PATH: &str = "/api/v1/auth/login";
 pub const LOGOUT_PATH: &str = "/api/v1/auth/logout";
@@ -14,28 +28,28 @@ pub const DEVICES_PATH: &str = "/api/v1/devices";
 pub const SESSIONS_PATH: &str = "/api/v1/sessions";
 pub const TRIALS_PATH: &str = "/api/v1/trials";
 
-/// `POST /api/v1/devices/{site}/{device}/commands` takes a `protocol::Command` and answers
+/// `POST /api/v1/devices/{site}/{device}/commands` takes a `crate::Command` and answers
 /// with a [`CommandAck`]. Device codes are unique per site only, hence the site.
 pub fn device_commands_path(site: &str, device: &str) -> String {
     format!(
         "/api/v1/devices/{}/{}/commands",
-        crate::api::encode_component(site),
-        crate::api::encode_component(device)
+        encode_component(site),
+        encode_component(device)
     )
 }
 
-/// The live WebSocket of a device (`protocol::LiveMessage` JSON text messages):
+/// The live WebSocket of a device (`crate::LiveMessage` JSON text messages):
 /// `/api/v1/devices/{id}/live`, with `?site=` so that a reader who sees two sites' devices
 /// of the same id gets the right one.
 pub fn device_live_path(site: &str, device: &str) -> String {
     format!(
         "/api/v1/devices/{}/live?site={}",
-        crate::api::encode_component(device),
-        crate::api::encode_component(site)
+        encode_component(device),
+        encode_component(site)
     )
 }
 
-/// The server's answer to a command: the device's acknowledgement (`protocol::CommandReply`
+/// The server's answer to a command: the device's acknowledgement (`crate::CommandReply`
 /// without its schema version). A refusal normally arrives as an error status instead.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 pub struct CommandAck {
@@ -162,6 +176,9 @@ pub struct CreateSession {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 pub struct SessionView {
     pub id: String,
+    /// Site code of the session's device.
+    #[serde(default)]
+    pub site: String,
     pub trainee_id: i64,
     #[serde(default)]
     pub device: Option<String>,
@@ -176,7 +193,53 @@ pub struct SessionView {
     pub items: Vec<ItemView>,
     /// The score, once a blind or classification test has ended.
     #[serde(default)]
-    pub results: Option<serde_json::Value>,
+    pub results: Option<TestResults>,
+    /// Clonus induction: progress per configuration.
+    #[serde(default)]
+    pub clonus: Option<Vec<ClonusProgress>>,
+}
+
+/// The score of an ended blind or classification test.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct TestResults {
+    pub items: usize,
+    pub judged: usize,
+    pub correct: usize,
+    /// Correct / items, in percent.
+    pub agreement_pct: f64,
+}
+
+/// Clonus induction per configuration (seated, supine, ...).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct ClonusProgress {
+    pub configuration: String,
+    pub attempts: usize,
+    pub sustained: usize,
+    /// 1-based attempt of the first sustained clonus.
+    #[serde(default)]
+    pub attempts_to_first_success: Option<usize>,
+    pub done: bool,
+}
+
+/// `GET /api/v1/cohorts` (and `/cohorts/{id}`, which adds `member_ids`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct CohortView {
+    pub id: i64,
+    pub name: String,
+    pub instructor_id: i64,
+    pub members: i64,
+    #[serde(default)]
+    pub member_ids: Vec<i64>,
+}
+
+/// `GET /api/v1/studies`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct StudyView {
+    pub id: i64,
+    pub code: String,
+    pub title: String,
+    pub sites: i64,
+    pub participants: i64,
 }
 
 impl SessionView {
@@ -215,7 +278,7 @@ pub struct Presented {
 #[derive(Debug, Clone, Serialize)]
 pub struct JudgmentRequest {
     pub position: i64,
-    pub judgment: protocol::ConditionId,
+    pub judgment: crate::ConditionId,
 }
 
 /// A stored trial as `GET /api/v1/trials` and `GET /api/v1/trials/{id}` return it.
@@ -239,7 +302,7 @@ pub struct TrialView {
     pub maneuver: Option<String>,
     #[serde(default)]
     pub outcome: Option<String>,
-    /// The gateway's `protocol::TrialSummary`, as stored.
+    /// The gateway's `crate::TrialSummary`, as stored.
     #[serde(default)]
     pub metrics: Option<serde_json::Value>,
     #[serde(default)]
@@ -257,7 +320,7 @@ pub struct TrialView {
 
 impl TrialView {
     /// The trial's summary with its technique feedback, when the server has it.
-    pub fn summary(&self) -> Option<protocol::TrialSummary> {
+    pub fn summary(&self) -> Option<crate::TrialSummary> {
         self.metrics
             .as_ref()
             .and_then(|m| serde_json::from_value(m.clone()).ok())
@@ -267,7 +330,7 @@ impl TrialView {
     pub fn condition_label(&self) -> String {
         match self.condition.as_deref() {
             Some(c) => c
-                .parse::<protocol::ConditionId>()
+                .parse::<crate::ConditionId>()
                 .map(|c| c.label())
                 .unwrap_or_else(|_| c.to_string()),
             None if self.hidden => "hidden until the test ends".into(),
@@ -425,7 +488,7 @@ pub struct UserView {
 pub struct ParameterSetView {
     pub id: i64,
     pub label: String,
-    pub trainer: protocol::TrainerKind,
+    pub trainer: crate::TrainerKind,
     #[serde(default)]
     pub description: Option<String>,
 }
