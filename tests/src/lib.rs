@@ -359,7 +359,10 @@ impl ApiClient {
         let res = req.send().await?;
         let status = res.status().as_u16();
         let text = res.text().await?;
-        Ok((status, serde_json::from_str(&text).unwrap_or(serde_json::Value::Null)))
+        Ok((
+            status,
+            serde_json::from_str(&text).unwrap_or(serde_json::Value::Null),
+        ))
     }
 
     /// The logged-in user's id.
@@ -527,12 +530,7 @@ impl Browser {
         let what = format!("`{name}` of `{css}`");
         eventually(timeout, &what, || {
             let ok = &ok;
-            async move {
-                Ok(self
-                    .attr(css, name)
-                    .await?
-                    .filter(|v| ok(v.as_str())))
-            }
+            async move { Ok(self.attr(css, name).await?.filter(|v| ok(v.as_str()))) }
         })
         .await
     }

@@ -13,8 +13,8 @@ const T: Duration = Duration::from_secs(30);
 const ANSWERS: [&str; 5] = ["healthy", "lr-2", "cr-1", "sp-biceps-3", "sp-triceps-2"];
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn instructor_runs_a_classification_test_and_sees_the_confusion_matrix()
--> anyhow::Result<()> {
+async fn instructor_runs_a_classification_test_and_sees_the_confusion_matrix() -> anyhow::Result<()>
+{
     let server = Server::start(true).await?;
     let _arm = start_gateway(&server, "demo", "arm-1", "arm", &[])?;
     let student_api = ApiClient::login(&server, "student@demo.local", "demo").await?;
@@ -39,13 +39,15 @@ async fn instructor_runs_a_classification_test_and_sees_the_confusion_matrix()
         .await?
         .click()
         .await?;
-    i.wait_css("#panel-device option[value=\"demo/arm-1\"]", T).await?;
+    i.wait_css("#panel-device option[value=\"demo/arm-1\"]", T)
+        .await?;
     i.client
         .find(Locator::Css("#panel-device"))
         .await?
         .select_by_value("demo/arm-1")
         .await?;
-    i.wait_css("#device-panel[data-device=\"arm-1\"]", T).await?;
+    i.wait_css("#device-panel[data-device=\"arm-1\"]", T)
+        .await?;
     i.wait_css("#estop", T).await?;
     let shot = i.screenshot("instructor-device-panel").await?;
     eprintln!("screenshot: {}", shot.display());
@@ -66,7 +68,11 @@ async fn instructor_runs_a_classification_test_and_sees_the_confusion_matrix()
         .await?
         .select_by_value("classification")
         .await?;
-    i.client.find(Locator::Css("#test-start")).await?.click().await?;
+    i.client
+        .find(Locator::Css("#test-start"))
+        .await?
+        .click()
+        .await?;
     let session = i
         .wait_attr("#test-page", "data-session", T, |v| !v.is_empty())
         .await?;
@@ -81,18 +87,29 @@ async fn instructor_runs_a_classification_test_and_sees_the_confusion_matrix()
         .await?;
 
     for k in 1..=15usize {
-        i.wait_css("#test-next:not([disabled])", T).await?.click().await?;
-        i.wait_attr("#test-progress", "data-presented", T, |v| v == k.to_string())
+        i.wait_css("#test-next:not([disabled])", T)
+            .await?
+            .click()
             .await?;
+        i.wait_attr("#test-progress", "data-presented", T, |v| {
+            v == k.to_string()
+        })
+        .await?;
         // The student's page learns of the new trial by itself and asks for a judgment.
         let form = s
             .wait_css(&format!("#judgment[data-position=\"{k}\"]"), T)
             .await?;
         if k == 1 {
             // Submitting without a choice is refused in words naming the field.
-            form.find(Locator::Css("#judgment-submit")).await?.click().await?;
+            form.find(Locator::Css("#judgment-submit"))
+                .await?
+                .click()
+                .await?;
             let err = s.wait_css("#test-page .error", T).await?;
-            assert_eq!(err.attr("data-code").await?.as_deref(), Some("missing_answer"));
+            assert_eq!(
+                err.attr("data-code").await?.as_deref(),
+                Some("missing_answer")
+            );
             let shot = s.screenshot("student-judgment").await?;
             eprintln!("screenshot: {}", shot.display());
         }
@@ -102,7 +119,11 @@ async fn instructor_runs_a_classification_test_and_sees_the_confusion_matrix()
             .await?
             .select_by_value(answer)
             .await?;
-        s.client.find(Locator::Css("#judgment-submit")).await?.click().await?;
+        s.client
+            .find(Locator::Css("#judgment-submit"))
+            .await?
+            .click()
+            .await?;
         s.wait_attr("#test-progress", "data-judged", T, |v| v == k.to_string())
             .await?;
         i.wait_attr("#test-progress", "data-judged", T, |v| v == k.to_string())
@@ -119,18 +140,31 @@ async fn instructor_runs_a_classification_test_and_sees_the_confusion_matrix()
         "conditions hidden from the trainee while the test is open: {hidden}"
     );
 
-    i.wait_css("#test-end:not([disabled])", T).await?.click().await?;
+    i.wait_css("#test-end:not([disabled])", T)
+        .await?
+        .click()
+        .await?;
     i.wait_attr("#test-page", "data-status", T, |v| v == "ended")
         .await?;
-    let total = i.wait_attr("#confusion", "data-total", T, |v| !v.is_empty()).await?;
-    assert_eq!(total, "15", "the instructor's confusion matrix holds the 15 trials");
+    let total = i
+        .wait_attr("#confusion", "data-total", T, |v| !v.is_empty())
+        .await?;
+    assert_eq!(
+        total, "15",
+        "the instructor's confusion matrix holds the 15 trials"
+    );
     let cells = i
         .client
         .find_all(Locator::Css("#confusion td[data-count]"))
         .await?;
     let mut sum = 0u32;
     for c in &cells {
-        sum += c.attr("data-count").await?.unwrap_or_default().parse::<u32>().unwrap_or(0);
+        sum += c
+            .attr("data-count")
+            .await?
+            .unwrap_or_default()
+            .parse::<u32>()
+            .unwrap_or(0);
     }
     assert_eq!(sum, 15, "the cells add up to the 15 judged trials");
     // The server's own score agrees with what the page shows.
@@ -152,18 +186,27 @@ async fn instructor_runs_a_classification_test_and_sees_the_confusion_matrix()
         .click()
         .await?;
     let total = i
-        .wait_attr("#cohort-confusion #confusion", "data-total", T, |v| !v.is_empty())
+        .wait_attr("#cohort-confusion #confusion", "data-total", T, |v| {
+            !v.is_empty()
+        })
         .await?;
-    assert_eq!(total, "15", "the cohort dashboard's matrix holds the 15 trials");
-    i.wait_css(&format!("#cohort-curves g.curve[data-trainee=\"{student_id}\"]"), T)
-        .await?;
+    assert_eq!(
+        total, "15",
+        "the cohort dashboard's matrix holds the 15 trials"
+    );
+    i.wait_css(
+        &format!("#cohort-curves g.curve[data-trainee=\"{student_id}\"]"),
+        T,
+    )
+    .await?;
     let shot = i.screenshot("instructor-cohort-dashboard").await?;
     eprintln!("screenshot: {}", shot.display());
 
     // The student sees the reveal too.
     s.wait_attr("#test-page", "data-status", T, |v| v == "ended")
         .await?;
-    s.wait_attr("#confusion", "data-total", T, |v| v == "15").await?;
+    s.wait_attr("#confusion", "data-total", T, |v| v == "15")
+        .await?;
     let shot = s.screenshot("student-test-revealed").await?;
     eprintln!("screenshot: {}", shot.display());
 

@@ -59,9 +59,12 @@ async fn student_sees_the_arm_trace_move_and_the_plot_cost_is_reported() -> anyh
 
     // A full 10 s window (10 000 samples per channel), then the figures the page measured
     // with performance.now() while the gateway streams at 1 kHz. Printed, not asserted.
-    b.wait_attr("#plot-stats", "data-samples", Duration::from_secs(40), |v| {
-        v.parse::<u64>().is_ok_and(|n| n >= 10_000)
-    })
+    b.wait_attr(
+        "#plot-stats",
+        "data-samples",
+        Duration::from_secs(40),
+        |v| v.parse::<u64>().is_ok_and(|n| n >= 10_000),
+    )
     .await?;
     // Let the statistics cover a few seconds at the full window.
     tokio::time::sleep(Duration::from_secs(3)).await;

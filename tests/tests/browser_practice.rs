@@ -38,7 +38,10 @@ async fn student_runs_a_practice_trial_and_finds_it_in_history() -> anyhow::Resu
         .await?
         .select_by_value("passive-stretch")
         .await?;
-    b.wait_css("#trial-start:not([disabled])", T).await?.click().await?;
+    b.wait_css("#trial-start:not([disabled])", T)
+        .await?
+        .click()
+        .await?;
     let trial = b
         .wait_attr("#trial-state", "data-trial", T, |v| !v.is_empty())
         .await?;
@@ -46,13 +49,24 @@ async fn student_runs_a_practice_trial_and_finds_it_in_history() -> anyhow::Resu
     // The gateway reports the start over zenoh; the live view lists the event.
     b.wait_css("#events li.event[data-kind=\"TrialStarted\"]", T)
         .await?;
-    b.wait_css("#trial-stop:not([disabled])", T).await?.click().await?;
+    b.wait_css("#trial-stop:not([disabled])", T)
+        .await?
+        .click()
+        .await?;
 
     // The stored trial comes back with its result and technique feedback.
     b.wait_css(&format!("#trial-result[data-trial=\"{trial}\"]"), T)
         .await?;
-    let result = b.client.find(Locator::Css("#trial-result")).await?.text().await?;
-    assert!(result.contains("Samples"), "result shows the samples: {result}");
+    let result = b
+        .client
+        .find(Locator::Css("#trial-result"))
+        .await?
+        .text()
+        .await?;
+    assert!(
+        result.contains("Samples"),
+        "result shows the samples: {result}"
+    );
     let shot = b.screenshot("practice-trial-result").await?;
     eprintln!("screenshot: {}", shot.display());
 

@@ -36,14 +36,22 @@ async fn a_required_item_left_empty_blocks_submission_until_answered() -> anyhow
         codes.push(r.attr("data-item").await?.unwrap_or_default());
         assert_eq!(r.attr("data-required").await?.as_deref(), Some("true"));
     }
-    assert!(codes.len() >= 6 && codes.iter().any(|c| c == SKIPPED), "{codes:?}");
+    assert!(
+        codes.len() >= 6 && codes.iter().any(|c| c == SKIPPED),
+        "{codes:?}"
+    );
     // One column per scale point, required items marked.
     let columns = b
         .client
         .find_all(Locator::Css("table#likert thead th[data-value]"))
         .await?;
     assert_eq!(columns.len(), 5, "a 1–5 scale");
-    assert!(!b.client.find_all(Locator::Css("table#likert .required-mark")).await?.is_empty());
+    assert!(
+        !b.client
+            .find_all(Locator::Css("table#likert .required-mark"))
+            .await?
+            .is_empty()
+    );
 
     // Every item but one answered (by keyboard-reachable radios: click = a person's choice).
     for (i, code) in codes.iter().enumerate().filter(|(_, c)| *c != SKIPPED) {
@@ -54,7 +62,11 @@ async fn a_required_item_left_empty_blocks_submission_until_answered() -> anyhow
             .click()
             .await?;
     }
-    b.client.find(Locator::Css("#questionnaire-submit")).await?.click().await?;
+    b.client
+        .find(Locator::Css("#questionnaire-submit"))
+        .await?
+        .click()
+        .await?;
     let err = b.wait_css("#questionnaire-error .error", T).await?;
     let text = err.text().await?;
     assert!(
@@ -62,14 +74,20 @@ async fn a_required_item_left_empty_blocks_submission_until_answered() -> anyhow
         "the message names the missing item: {text}"
     );
     assert_eq!(
-        b.attr(&format!("tr[data-item=\"{SKIPPED}\"]"), "data-missing").await?.as_deref(),
+        b.attr(&format!("tr[data-item=\"{SKIPPED}\"]"), "data-missing")
+            .await?
+            .as_deref(),
         Some("true"),
         "the row is marked"
     );
     let shot = b.screenshot("questionnaire-blocked").await?;
     eprintln!("screenshot: {}", shot.display());
     let responses = api.get_json("/api/v1/responses").await?;
-    assert_eq!(responses.as_array().map(Vec::len), Some(0), "nothing was submitted");
+    assert_eq!(
+        responses.as_array().map(Vec::len),
+        Some(0),
+        "nothing was submitted"
+    );
 
     // Answered, it submits.
     b.client
@@ -77,7 +95,11 @@ async fn a_required_item_left_empty_blocks_submission_until_answered() -> anyhow
         .await?
         .click()
         .await?;
-    b.client.find(Locator::Css("#questionnaire-submit")).await?.click().await?;
+    b.client
+        .find(Locator::Css("#questionnaire-submit"))
+        .await?
+        .click()
+        .await?;
     let id = b
         .wait_attr("#questionnaire-done", "data-response", T, |v| !v.is_empty())
         .await?;

@@ -40,11 +40,17 @@ async fn a_student_cannot_open_the_instructor_pages() -> anyhow::Result<()> {
             "the student's menu offers {href}"
         );
     }
-    for (path, shot) in [("/instructor", "student-instructor-refused"), ("/cohort", "student-cohort-refused")] {
+    for (path, shot) in [
+        ("/instructor", "student-instructor-refused"),
+        ("/cohort", "student-cohort-refused"),
+    ] {
         b.open(&server, path).await?;
         b.wait_css("#forbidden", T).await?;
         assert!(
-            b.client.find_all(Locator::Css("#device-panel, #cohort-page")).await?.is_empty(),
+            b.client
+                .find_all(Locator::Css("#device-panel, #cohort-page"))
+                .await?
+                .is_empty(),
             "no instructor content rendered at {path}"
         );
         let s = b.screenshot(shot).await?;
@@ -86,7 +92,10 @@ async fn a_student_cannot_open_the_instructor_pages() -> anyhow::Result<()> {
     for (method, path, body) in refused {
         let (status, body) = b.fetch(method, &path, Some(body)).await?;
         assert_eq!(status, 403, "{method} {path} as a student: {body}");
-        assert_eq!(body["error"]["code"], "forbidden", "{method} {path}: {body}");
+        assert_eq!(
+            body["error"]["code"], "forbidden",
+            "{method} {path}: {body}"
+        );
     }
     // The cohort dashboard's drill-down reads another trainee's records: out of scope.
     for path in [
@@ -104,7 +113,10 @@ async fn a_student_cannot_open_the_instructor_pages() -> anyhow::Result<()> {
             Some(json!({"trainee_id": other_id, "device": "arm-1", "mode": "classification", "protocol": "arm-classification"})),
         )
         .await?;
-    assert_eq!(status, 404, "a student starts a test for someone else: {body}");
+    assert_eq!(
+        status, 404,
+        "a student starts a test for someone else: {body}"
+    );
     // The same browser's own reads still work, so the refusals above are about the role.
     let (status, _) = b.fetch("GET", "/api/v1/curriculum/progress", None).await?;
     assert_eq!(status, 200);

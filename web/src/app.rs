@@ -4,8 +4,8 @@ use crate::api::bodies::Role;
 use crate::auth::Auth;
 use crate::components::{Header, RequireAuth, RequireRole};
 use crate::pages::{
-    CohortDashboard, Devices, History, Home, Instructor, LiveView, Login, NotFound, ProgressPage, QuestionnaireForm,
-    Questionnaires, Research, TestRun, Tests, TrialPage,
+    CohortDashboard, Devices, History, Home, Instructor, LiveView, Login, NotFound, ProgressPage,
+    QuestionnaireForm, Questionnaires, Research, TestRun, Tests, TrialPage,
 };
 use leptos::prelude::*;
 use leptos_router::components::{Route, Router, Routes};

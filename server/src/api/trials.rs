@@ -137,7 +137,10 @@ pub async fn trace(
 
 /// A stored trace back to its columns (`cbor+zstd` is the only encoding written so far).
 fn decode_trace(encoding: &str, data: &[u8]) -> anyhow::Result<protocol::TraceColumns> {
-    anyhow::ensure!(encoding == "cbor+zstd", "unknown trace encoding `{encoding}`");
+    anyhow::ensure!(
+        encoding == "cbor+zstd",
+        "unknown trace encoding `{encoding}`"
+    );
     let cbor = zstd::decode_all(data)?;
     Ok(protocol::decode(&cbor)?)
 }

@@ -98,7 +98,14 @@ pub fn trial(
         // A real (empty) trace, so that `GET /trials/{id}/trace` can decode it.
         trace: Some((
             "cbor+zstd".into(),
-            zstd::encode_all(&protocol::encode(&protocol::TraceColumns { v: 1, ..Default::default() })[..], 1).unwrap(),
+            zstd::encode_all(
+                &protocol::encode(&protocol::TraceColumns {
+                    v: 1,
+                    ..Default::default()
+                })[..],
+                1,
+            )
+            .unwrap(),
         )),
     }
 }

@@ -7,11 +7,11 @@ use crate::api::{self, ApiError, encode_component};
 use crate::components::confusion::{ConfusionMatrix, confusion};
 use crate::components::errors_fallback;
 use crate::pages::history::short_time;
+use crate::pages::live::send_command;
 use leptos::prelude::*;
 use leptos::task::spawn_local;
 use leptos_router::components::A;
 use leptos_router::hooks::use_params_map;
-use crate::pages::live::send_command;
 use protocol::{Command, ConditionId, TrainerKind};
 use std::time::Duration;
 
@@ -88,8 +88,13 @@ pub fn poll_session(id: String) -> (RwSignal<Option<SessionView>>, RwSignal<Opti
         spawn_local(async move {
             match api::get::<SessionView>(&path).await {
                 Ok(s) => {
-                    session.try_set(Some(s));
-                    error.try_set(None);
+                    // Unchanged sessions leave the page alone (no re-render under the cursor).
+                    if session.try_get_untracked().flatten().as_ref() != Some(&s) {
+                        session.try_set(Some(s));
+                    }
+                    if error.try_get_untracked().flatten().is_some() {
+                        error.try_set(None);
+                    }
                 }
                 Err(e) => {
                     error.try_set(Some(e));
@@ -215,7 +220,7 @@ fn TestSession(id: String) -> impl IntoView {
                                 <option value=c.to_string()>{c.label()}</option>
                             }).collect_view();
                             view! {
-                                <form id="judgment" class="card" data-position=position
+                                <form id="judgment" class="card" data-position=position novalidate
                                     on:submit=move |ev| { ev.prevent_default(); judge(position); }>
                                     <label for="judgment-select">{format!("Trial {position}: what did you feel?")}</label>
                                     <select id="judgment-select" required

@@ -47,7 +47,13 @@ pub async fn load_cohort_data() -> Result<CohortData, ApiError> {
         cohorts.push(api::get::<CohortView>(format!("{COHORTS_PATH}/{}", c.id)).await?);
     }
     let users: Vec<UserView> = api::get(format!("{USERS_PATH}?role=student&limit=500")).await?;
-    let mut sessions: Vec<SessionView> = api::get(format!("{SESSIONS_PATH}?limit=500")).await?;
+    // The list carries no items or scores; each test is read whole (practice sessions do not
+    // feed the dashboard). One request per test until the analytics endpoints exist.
+    let list: Vec<SessionView> = api::get(format!("{SESSIONS_PATH}?limit=500")).await?;
+    let mut sessions = Vec::new();
+    for s in list.into_iter().filter(|s| s.protocol.is_some()) {
+        sessions.push(api::get::<SessionView>(format!("{SESSIONS_PATH}/{}", s.id)).await?);
+    }
     sessions.sort_by(|a, b| a.started_at.cmp(&b.started_at));
     Ok(CohortData {
         cohorts,
@@ -322,7 +328,8 @@ fn LikertSummary() -> impl IntoView {
         let id = chosen.get();
         async move {
             let i = api::get::<Instrument>(format!("{INSTRUMENTS_PATH}/{id}")).await?;
-            let s = api::get::<Vec<ItemSummary>>(format!("{INSTRUMENTS_PATH}/{id}/summary")).await?;
+            let s =
+                api::get::<Vec<ItemSummary>>(format!("{INSTRUMENTS_PATH}/{id}/summary")).await?;
             Ok::<_, ApiError>((i, s))
         }
     });

@@ -622,7 +622,10 @@ pub fn EStop(
 pub fn maneuvers_for(trainer: TrainerKind) -> &'static [(&'static str, &'static str)] {
     match trainer {
         TrainerKind::Arm => &[
-            ("passive-stretch", "Passive stretch (1 s through the range and back)"),
+            (
+                "passive-stretch",
+                "Passive stretch (1 s through the range and back)",
+            ),
             ("slow-stretch", "Slow stretch (< 30 °/s)"),
             ("rest", "Hand resting on the limb"),
         ],
@@ -630,7 +633,10 @@ pub fn maneuvers_for(trainer: TrainerKind) -> &'static [(&'static str, &'static 
             ("fast-dorsiflex-hold", "Fast dorsiflexion and hold (clonus)"),
             ("fast-dorsiflex-release", "Fast dorsiflexion, then let go"),
             ("slow-dorsiflex", "Slow dorsiflexion"),
-            ("fast-dorsiflex-no-contact", "Fast dorsiflexion, hand off the forefoot sensors"),
+            (
+                "fast-dorsiflex-no-contact",
+                "Fast dorsiflexion, hand off the forefoot sensors",
+            ),
             ("tap", "Tendon tap (valid)"),
             ("tap-weak", "Tendon tap, too weak (9 N)"),
             ("tap-off-angle", "Tendon tap, foot at +5° plantarflexion"),

@@ -1,14 +1,15 @@
 //! `/research`: the researcher's study picker and exports. The server has no export
 //! endpoint yet, so the export controls say so and stay disabled instead of pretending.
 
-use crate::api::bodies::{STUDIES_PATH, StudyView};
 use crate::api;
+use crate::api::bodies::{STUDIES_PATH, StudyView};
 use crate::components::errors_fallback;
 use leptos::prelude::*;
 
 #[component]
 pub fn Research() -> impl IntoView {
-    let studies = LocalResource::new(|| api::get::<Vec<StudyView>>(format!("{STUDIES_PATH}?limit=500")));
+    let studies =
+        LocalResource::new(|| api::get::<Vec<StudyView>>(format!("{STUDIES_PATH}?limit=500")));
     let chosen = RwSignal::new(String::new());
     view! {
         <section id="research-page">
