@@ -464,6 +464,17 @@ impl Browser {
         })
     }
 
+    /// Scrolls the first element matching `css` into view (before a screenshot).
+    pub async fn scroll_to(&self, css: &str) -> anyhow::Result<()> {
+        self.client
+            .execute(
+                "const e = document.querySelector(arguments[0]); if (e) e.scrollIntoView({block: 'center'});",
+                vec![serde_json::json!(css)],
+            )
+            .await?;
+        Ok(())
+    }
+
     /// Saves a PNG screenshot under `target/e2e/` and returns its path.
     pub async fn screenshot(&self, name: &str) -> anyhow::Result<PathBuf> {
         let png = self.client.screenshot().await?;

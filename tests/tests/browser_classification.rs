@@ -176,6 +176,7 @@ async fn instructor_runs_a_classification_test_and_sees_the_confusion_matrix() -
         i.attr("#confusion", "data-correct").await?,
         Some(ended["results"]["correct"].to_string())
     );
+    i.scroll_to("#confusion").await?;
     let shot = i.screenshot("instructor-confusion-matrix").await?;
     eprintln!("screenshot: {}", shot.display());
 
@@ -207,21 +208,32 @@ async fn instructor_runs_a_classification_test_and_sees_the_confusion_matrix() -
         .await?;
     s.wait_attr("#confusion", "data-total", T, |v| v == "15")
         .await?;
+    s.scroll_to("#confusion").await?;
     let shot = s.screenshot("student-test-revealed").await?;
     eprintln!("screenshot: {}", shot.display());
 
     // Each presented item is a stored trial of this session, delivered by the gateway.
-    eventually(T, "15 stored trials of the session", || {
+    let stored = eventually(T, "15 stored trials of the session", || {
         let api = &student_api;
         let session = session.clone();
         async move {
             let t = api
                 .get_json(&format!("/api/v1/trials?session={session}&limit=50"))
                 .await?;
-            Ok((t.as_array().map(Vec::len) == Some(15)).then_some(()))
+            let n = t.as_array().map(Vec::len).unwrap_or(0);
+            if n > 15 {
+                anyhow::bail!("{n} trials filed under a 15-item test");
+            }
+            Ok((n == 15).then_some(t))
         }
     })
     .await?;
+    assert!(
+        stored
+            .as_array()
+            .is_some_and(|a| a.iter().all(|t| t["sample_count"].as_i64() > Some(0))),
+        "every presented trial has a stored trace"
+    );
     instructor.close().await?;
     student.close().await?;
     Ok(())

@@ -67,6 +67,7 @@ async fn student_runs_a_practice_trial_and_finds_it_in_history() -> anyhow::Resu
         result.contains("Samples"),
         "result shows the samples: {result}"
     );
+    b.scroll_to("#trial-result").await?;
     let shot = b.screenshot("practice-trial-result").await?;
     eprintln!("screenshot: {}", shot.display());
 

@@ -2,7 +2,9 @@
 //! one — the trainee enters a judgment per presented trial; whoever runs the test presents
 //! the next item and ends it; at the end the truth is revealed with the confusion matrix.
 
-use crate::api::bodies::{JudgmentRequest, Presented, SESSIONS_PATH, SessionView};
+use crate::api::bodies::{
+    JudgmentRequest, Presented, SESSIONS_PATH, SessionView, TRIALS_PATH, TrialView,
+};
 use crate::api::{self, ApiError, encode_component};
 use crate::components::confusion::{ConfusionMatrix, confusion};
 use crate::components::errors_fallback;
@@ -143,20 +145,42 @@ fn TestSession(id: String) -> impl IntoView {
         busy.set(true);
         action_error.set(None);
         let path = format!("{}/{what}", base.get_value());
-        let device = session
-            .get_untracked()
+        let current = session.get_untracked();
+        let device = current
+            .as_ref()
             .and_then(|s| Some((s.site.clone(), s.device.clone()?)));
+        // The trial of the last presented item, which may still be running.
+        let last_trial = current.as_ref().and_then(|s| {
+            s.items
+                .iter()
+                .filter(|i| i.presented)
+                .max_by_key(|i| i.position)
+                .and_then(|i| i.trial_id.clone())
+        });
         spawn_local(async move {
+            // The trial of the item before runs until it is stopped; a device with no trial
+            // running refuses the stop, which is fine here.
+            if let Some((site, device)) = &device {
+                let _ = send_command(site, device, &Command::StopTrial).await;
+            }
             let r = if what == "next" {
-                // The trial of the item before runs until it is stopped; a device with no
-                // trial running refuses the stop, which is fine here.
-                if let Some((site, device)) = &device {
-                    let _ = send_command(site, device, &Command::StopTrial).await;
-                }
                 api::post::<_, Presented>(&path, &serde_json::json!({}))
                     .await
                     .map(|_| ())
             } else {
+                // The server files a delivered trial under the device's open session, so the
+                // last trial must be stored before the test ends (bounded: ~5 s).
+                if let Some(id) = &last_trial {
+                    for _ in 0..20 {
+                        if api::get::<TrialView>(format!("{TRIALS_PATH}/{id}"))
+                            .await
+                            .is_ok()
+                        {
+                            break;
+                        }
+                        crate::time::sleep(Duration::from_millis(250)).await;
+                    }
+                }
                 api::post_empty::<SessionView>(&path).await.map(|_| ())
             };
             busy.try_set(false);
@@ -301,7 +325,7 @@ fn TestItems(session: SessionView) -> impl IntoView {
         <div class="table-scroll">
             <table id="test-items">
                 <thead><tr>
-                    <th scope="col">"#"</th><th scope="col">"Presented"</th><th scope="col">"Your judgment"</th>
+                    <th scope="col">"#"</th><th scope="col">"Presented"</th><th scope="col">"Judgment"</th>
                     <th scope="col">"Condition"</th><th scope="col">"Result"</th>
                 </tr></thead>
                 <tbody>{rows}</tbody>

@@ -177,7 +177,7 @@ fn Dashboard(data: CohortData) -> impl IntoView {
                 <select id="cohort-select" prop:value=move || cohort.get()
                     on:change=move |ev| { cohort.set(event_target_value(&ev)); student.set(String::new()); }>
                     {data.with_value(|d| d.cohorts.iter().map(|c| view! {
-                        <option value=c.id.to_string()>{format!("{} ({} members)", c.name, c.members)}</option>
+                        <option value=c.id.to_string()>{format!("{} ({} {})", c.name, c.members, if c.members == 1 { "member" } else { "members" })}</option>
                     }).collect_view())}
                 </select>
             </div>
