@@ -2,11 +2,13 @@
 //! roles that scope them. `startup` wires the pieces; `api` is the HTTP edge, `auth` the
 //! sessions and the actor, `db` every SQL statement, `ingest` the zenoh side.
 
+pub mod analytics;
 pub mod api;
 pub mod auth;
 pub mod clock;
 pub mod db;
 pub mod domain;
+pub mod export;
 pub mod ingest;
 pub mod link;
 pub mod live;

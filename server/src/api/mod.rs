@@ -85,6 +85,25 @@ pub fn router(state: AppState, web_dir: &Path, max_body_bytes: usize) -> Router 
         .route("/studies/{id}/participants", post(studies::enrol))
         .route("/studies/{id}/participants/me", delete(studies::withdraw))
         .route("/audit", get(audit::list))
+        .route("/analytics/classification", get(crate::analytics::api::classification))
+        .route("/analytics/reflex", get(crate::analytics::api::reflex))
+        .route("/analytics/clonus", get(crate::analytics::api::clonus))
+        .route("/analytics/likert", get(crate::analytics::api::likert))
+        .route("/analytics/ttest", get(crate::analytics::api::ttest))
+        .route(
+            "/analytics/learning-curves",
+            get(crate::analytics::api::learning_curves),
+        )
+        .route("/exports/xapi.json", get(crate::export::api::xapi))
+        .route("/exports/{file}", get(crate::export::api::entity_csv))
+        .route(
+            "/exports/trials/{id}/trace.csv",
+            get(crate::export::api::trace_csv),
+        )
+        .route(
+            "/exports/studies/{id}/{file}",
+            get(crate::export::api::study_csv),
+        )
         .route("/openapi.json", get(openapi::document));
 
     let api = Router::new()

@@ -7,7 +7,7 @@ use utoipa::OpenApi;
 #[openapi(
     info(
         title = "Neurologic-exam trainer platform API",
-        description = "Sites, users, cohorts, devices, sessions, trials, questionnaires, curriculum and studies. Errors are `{\"error\": {\"code\", \"message\", \"field\"}}`. Writes need the `X-CSRF-Token` header of the session."
+        description = "Sites, users, cohorts, devices, sessions, trials, questionnaires, curriculum, studies, analytics and exports. Errors are `{\"error\": {\"code\", \"message\", \"field\"}}`. Writes need the `X-CSRF-Token` header of the session."
     ),
     paths(
         super::health::health,
@@ -28,6 +28,9 @@ use utoipa::OpenApi;
         super::studies::list, super::studies::get, super::studies::create, super::studies::add_site, super::studies::add_researcher,
         super::studies::enrol, super::studies::withdraw,
         super::audit::list,
+        crate::analytics::api::classification, crate::analytics::api::reflex, crate::analytics::api::clonus,
+        crate::analytics::api::likert, crate::analytics::api::ttest, crate::analytics::api::learning_curves,
+        crate::export::api::entity_csv, crate::export::api::study_csv, crate::export::api::trace_csv, crate::export::api::xapi,
         document,
     ),
     components(schemas(super::error::ErrorBody, super::error::ErrorDetail)),

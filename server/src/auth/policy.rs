@@ -262,6 +262,11 @@ pub enum Action {
         site_in_study: bool,
     },
     ReadAudit,
+    /// Download a study's de-identified export; `is_researcher` says whether the actor
+    /// belongs to the study.
+    ExportStudy {
+        is_researcher: bool,
+    },
 }
 
 /// Whether `actor` may perform `action`; `Err` is 403 with the reason.
@@ -310,7 +315,7 @@ pub fn authorize(actor: &Actor, action: Action) -> Result<(), ApiError> {
             Researcher => false,
         },
         Action::CreateStudy => matches!(role, Admin | Researcher),
-        Action::ManageStudy { is_researcher } => {
+        Action::ManageStudy { is_researcher } | Action::ExportStudy { is_researcher } => {
             role == Admin || (role == Researcher && is_researcher)
         }
         Action::EnrolParticipant {

@@ -2,11 +2,13 @@
 //! Reads that are scoped to an actor take an [`crate::auth::policy`] scope and push its
 //! condition into the query, so authorization is decided in one place.
 
+pub mod analytics;
 pub mod audit;
 pub mod auth_sessions;
 pub mod cohorts;
 pub mod curriculum;
 pub mod devices;
+pub mod export;
 pub mod instruments;
 pub mod parameter_sets;
 pub mod sessions;
