@@ -8,7 +8,8 @@
 //!   questionnaire item (`{home}/xapi/activities/instruments/{code}/v{version}/items/{item}`);
 //! - result: `success` where the record decides it, `score` (judged items 0/1; answers the
 //!   Likert score with its scale), `duration` as ISO 8601 (`PT1.234S`);
-//! - context.registration: the practice session's UUID; timestamp: RFC 3339.
+//! - context.registration: the practice session's UUID; timestamp: RFC 3339;
+//! - id: derived from the record, so a re-export repeats it.
 
 use protocol::ConditionId;
 use serde_json::{Value, json};
@@ -35,12 +36,14 @@ pub fn iso_duration(ms: i64) -> String {
     }
 }
 
-/// A deterministic UUID (version 8) for a statement with no id of its own.
+/// The statement id: a UUID with version-4 bits over the SHA-256 of a key (`trial:{id}`,
+/// `answer:{response}:{item}`), so re-exporting gives the same ids (an LRS then recognises
+/// duplicates) and strict validators that accept only RFC 4122 versions 1–5 accept it.
 fn derived_id(key: &str) -> String {
     let digest = Sha256::digest(key.as_bytes());
     let mut bytes = [0_u8; 16];
     bytes.copy_from_slice(&digest[..16]);
-    uuid::Builder::from_custom_bytes(bytes).into_uuid().to_string()
+    uuid::Builder::from_random_bytes(bytes).into_uuid().to_string()
 }
 
 fn registration(session_id: Option<&str>) -> Value {
@@ -101,9 +104,7 @@ pub fn trial_statement(home: &str, t: &TrialFacts<'_>) -> Value {
             json!(iso_duration(end - t.started_at_ms)),
         );
     }
-    let id = uuid::Uuid::parse_str(t.trial_id)
-        .map(|u| u.to_string())
-        .unwrap_or_else(|_| derived_id(&format!("trial:{}", t.trial_id)));
+    let id = derived_id(&format!("trial:{}", t.trial_id));
     let mut s = json!({
         "id": id,
         "actor": actor(home, t.participant),

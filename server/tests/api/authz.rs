@@ -422,6 +422,123 @@ fn cases() -> Vec<Case> {
             |f| Some(json!({"user_id": f.sb, "consent_version": "v1"})),
             [404, 404, 404, 403]
         ),
+        // Analytics: scoped reads (what each role gets is checked in `analytics_leak_nothing`);
+        // a cohort or study filter outside the scope is not found.
+        case!(
+            "analytics classification",
+            GET,
+            |_| "/api/v1/analytics/classification".into(),
+            none,
+            [200, 200, 200, 200]
+        ),
+        case!(
+            "analytics reflex",
+            GET,
+            |_| "/api/v1/analytics/reflex".into(),
+            none,
+            [200, 200, 200, 200]
+        ),
+        case!(
+            "analytics clonus",
+            GET,
+            |_| "/api/v1/analytics/clonus".into(),
+            none,
+            [200, 200, 200, 200]
+        ),
+        case!(
+            "analytics likert",
+            GET,
+            |_| "/api/v1/analytics/likert?instrument=4".into(),
+            none,
+            [200, 200, 200, 200]
+        ),
+        case!(
+            "analytics likert other-site instrument",
+            GET,
+            |f| format!("/api/v1/analytics/likert?instrument={}", f.instrument_b),
+            none,
+            [404, 404, 404, 200]
+        ),
+        case!(
+            "analytics ttest",
+            GET,
+            |_| "/api/v1/analytics/ttest?instrument=4&item=useful-for-learning&a=x&b=y".into(),
+            none,
+            [200, 200, 200, 200]
+        ),
+        case!(
+            "analytics learning curves",
+            GET,
+            |_| "/api/v1/analytics/learning-curves".into(),
+            none,
+            [200, 200, 200, 200]
+        ),
+        case!(
+            "analytics own cohort",
+            GET,
+            |f| format!("/api/v1/analytics/learning-curves?cohort={}", f.cohort_a),
+            none,
+            [200, 200, 404, 200]
+        ),
+        case!(
+            "analytics other-site cohort",
+            GET,
+            |f| format!("/api/v1/analytics/classification?cohort={}", f.cohort_b),
+            none,
+            [404, 404, 404, 200]
+        ),
+        case!(
+            "analytics other site",
+            GET,
+            |_| "/api/v1/analytics/clonus?site=other".into(),
+            none,
+            [404, 404, 404, 200]
+        ),
+        case!(
+            "analytics study filter",
+            GET,
+            |f| format!("/api/v1/analytics/learning-curves?study={}", f.study),
+            none,
+            [200, 200, 200, 200]
+        ),
+        // Exports.
+        case!(
+            "export trials",
+            GET,
+            |_| "/api/v1/exports/trials.csv".into(),
+            none,
+            [200, 200, 200, 200]
+        ),
+        case!(
+            "export responses",
+            GET,
+            |_| "/api/v1/exports/responses.csv".into(),
+            none,
+            [200, 200, 200, 200]
+        ),
+        case!(
+            "export xapi",
+            GET,
+            |_| "/api/v1/exports/xapi.json".into(),
+            none,
+            [200, 200, 200, 200]
+        ),
+        case!(
+            "study export",
+            GET,
+            |f| format!("/api/v1/exports/studies/{}/trials.csv", f.study),
+            none,
+            [403, 403, 200, 200]
+        ),
+        // The fixture's trace bytes are not a real trace: only the admin gets as far as the
+        // decoder, which refuses them (500, logged); everyone else never learns the trial exists.
+        case!(
+            "trace of other-site trial",
+            GET,
+            |f| format!("/api/v1/exports/trials/{}/trace.csv", f.trial_sb),
+            none,
+            [404, 404, 404, 500]
+        ),
         // Audit.
         case!(
             "audit",
@@ -564,4 +681,58 @@ async fn lists_leak_nothing() {
         }
     }
     let _ = (f.sb, f.ib, f.ra, f.s2);
+}
+
+/// Analytics and exports carry nobody's records beyond the reader's scope: the trainees in
+/// learning curves and the rows of each CSV export are exactly those the role may see, and
+/// researchers see pseudonyms only.
+#[tokio::test]
+async fn analytics_and_exports_leak_nothing() {
+    let app = spawn_app().await;
+    let f = Fixture::build(&app).await;
+    let s1 = f.s1.to_string();
+    for (email, trainees, trials, responses) in [
+        (STUDENT, 1, 1, 1),
+        (INSTRUCTOR, 1, 1, 1),
+        (RESEARCHER, 1, 1, 1),
+        (ADMIN, 2, 3, 2),
+    ] {
+        let s = app.login_demo(email).await;
+        let curves: Value = s
+            .get("/api/v1/analytics/learning-curves")
+            .await
+            .json()
+            .await
+            .unwrap();
+        assert_eq!(curves["trainees"], trainees, "curves seen by {email}");
+        let names: Vec<&str> = curves["per_trainee"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|t| t["participant"].as_str().unwrap())
+            .collect();
+        match email {
+            RESEARCHER => assert!(names.iter().all(|n| n.starts_with("P-")), "{names:?}"),
+            ADMIN => assert!(names.contains(&s1.as_str())),
+            _ => assert_eq!(names, vec![s1.as_str()], "{email}"),
+        }
+        for (file, want) in [("trials.csv", trials), ("responses.csv", responses)] {
+            let body = s
+                .get(&format!("/api/v1/exports/{file}"))
+                .await
+                .text()
+                .await
+                .unwrap();
+            let rows: Vec<&str> = body.lines().skip(1).collect();
+            assert_eq!(rows.len(), want, "{file} seen by {email}: {body}");
+            for row in &rows {
+                let participant = row.split(',').next().unwrap();
+                if email == RESEARCHER {
+                    assert!(participant.starts_with("P-"), "{row}");
+                } else if email != ADMIN {
+                    assert_eq!(participant, s1, "{file} seen by {email}");
+                }
+            }
+        }
+    }
 }

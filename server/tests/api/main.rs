@@ -1,5 +1,6 @@
 //! API integration tests: each test spawns the server on port 0 with a fresh SQLite file.
 
+mod analytics;
 mod auth;
 mod authz;
 mod bad_input;
