@@ -49,7 +49,9 @@ pub async fn prepare(
         );
     }
     if let Some(i) = f.instrument_id
-        && db::analytics::visible_instrument(pool, &scope, i).await?.is_none()
+        && db::analytics::visible_instrument(pool, &scope, i)
+            .await?
+            .is_none()
     {
         return Err(ApiError::not_found("instrument").with_field("instrument"));
     }
@@ -96,7 +98,10 @@ pub async fn reflex(
 ) -> ApiResult<Json<ReflexReport>> {
     let (_, f, scope) = prepare(&state.db, &actor, raw).await?;
     let rows = db::analytics::test_items(&state.db, &scope, &f, "dtr-blind").await?;
-    Ok(Json(classification::reflex(&judged_items(rows), &f.exclude)))
+    Ok(Json(classification::reflex(
+        &judged_items(rows),
+        &f.exclude,
+    )))
 }
 
 #[utoipa::path(get, path = "/api/v1/analytics/clonus", tag = "analytics", params(AnalyticsParams),
@@ -128,7 +133,9 @@ pub async fn clonus(
         let Some(p) = people.last_mut() else { continue };
         let attempts = ConfigurationAttempts {
             attempts: u64::try_from(r.attempts).unwrap_or(0),
-            first_sustained: r.attempts_to_first_sustained.and_then(|v| u64::try_from(v).ok()),
+            first_sustained: r
+                .attempts_to_first_sustained
+                .and_then(|v| u64::try_from(v).ok()),
         };
         match r.configuration.as_str() {
             "seated" => p.seated = Some(attempts),
@@ -156,7 +163,10 @@ fn group_by(p: &AnalyticsParams) -> ApiResult<Vec<&'static str>> {
             let d = DIMENSIONS.into_iter().find(|d| *d == part).ok_or_else(|| {
                 bad_param(
                     "group_by",
-                    format!("unknown dimension `{part}` (expected one of: {})", DIMENSIONS.join(", ")),
+                    format!(
+                        "unknown dimension `{part}` (expected one of: {})",
+                        DIMENSIONS.join(", ")
+                    ),
                 )
             })?;
             if !out.contains(&d) {
@@ -182,11 +192,7 @@ async fn likert_rows(
         .map(|r| RawRow {
             item: r.item,
             item_group: r.item_group,
-            raw_group: r
-                .group_key
-                .split('\u{1f}')
-                .map(str::to_owned)
-                .collect(),
+            raw_group: r.group_key.split('\u{1f}').map(str::to_owned).collect(),
             sums: Sums {
                 n: r.n,
                 sum: r.sum,
@@ -199,11 +205,7 @@ async fn likert_rows(
     Ok(likert::merge(raw, dims, ideal))
 }
 
-async fn required_instrument(
-    state: &AppState,
-    scope: &Scope,
-    f: &Filter,
-) -> ApiResult<(i64, i64)> {
+async fn required_instrument(state: &AppState, scope: &Scope, f: &Filter) -> ApiResult<(i64, i64)> {
     let id = f
         .instrument_id
         .ok_or_else(|| bad_param("instrument", "give the instrument (an id)"))?;
@@ -261,18 +263,28 @@ pub async fn ttest(
         dims.push("parameter_set");
     }
     if dims.len() != 1 {
-        return Err(bad_param("group_by", "a t-test compares along one dimension"));
+        return Err(bad_param(
+            "group_by",
+            "a t-test compares along one dimension",
+        ));
     }
     let item = p
         .item
         .clone()
         .ok_or_else(|| bad_param("item", "give the item code"))?;
-    let a = p.a.clone().ok_or_else(|| bad_param("a", "give group a's value"))?;
-    let b = p.b.clone().ok_or_else(|| bad_param("b", "give group b's value"))?;
+    let a =
+        p.a.clone()
+            .ok_or_else(|| bad_param("a", "give group a's value"))?;
+    let b =
+        p.b.clone()
+            .ok_or_else(|| bad_param("b", "give group b's value"))?;
     let alternative = match p.alternative.as_deref() {
         None => Alternative::TwoSided,
         Some(s) => Alternative::parse(s).ok_or_else(|| {
-            bad_param("alternative", format!("`{s}` is not two-sided, greater or less"))
+            bad_param(
+                "alternative",
+                format!("`{s}` is not two-sided, greater or less"),
+            )
         })?,
     };
     let alpha = match p.alpha.as_deref() {
@@ -285,7 +297,11 @@ pub async fn ttest(
     };
     let (instrument, ideal) = required_instrument(&state, &scope, &f).await?;
     let items = likert_rows(&state, &scope, &f, instrument, ideal, &dims, Some(&item)).await?;
-    let groups = items.into_iter().next().map(|i| i.groups).unwrap_or_default();
+    let groups = items
+        .into_iter()
+        .next()
+        .map(|i| i.groups)
+        .unwrap_or_default();
     let summary_of = |value: &str| {
         groups
             .iter()

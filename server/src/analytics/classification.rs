@@ -162,9 +162,13 @@ pub fn classification(items: &[JudgedItem], exclude: &BTreeSet<String>) -> Class
             severity_agreement_pct: percent(agreed, classified.len() as u64),
         });
     }
-    let is_classified = |i: &JudgedItem| arm_answer(i).map(|a| a.behavior()) == Some(i.truth.behavior());
+    let is_classified =
+        |i: &JudgedItem| arm_answer(i).map(|a| a.behavior()) == Some(i.truth.behavior());
     let classified = kept.iter().filter(|i| is_classified(i)).count() as u64;
-    let exact = kept.iter().filter(|i| arm_answer(i) == Some(i.truth)).count() as u64;
+    let exact = kept
+        .iter()
+        .filter(|i| arm_answer(i) == Some(i.truth))
+        .count() as u64;
     let mut by_participant: BTreeMap<&str, (u64, u64)> = BTreeMap::new();
     for i in &kept {
         let e = by_participant.entry(&i.participant).or_default();
@@ -279,7 +283,15 @@ mod tests {
     /// the other five subjects. Without subjects 4 and 7: 69 of 75 = 92 %.
     fn seed_like() -> Vec<JudgedItem> {
         let arm = TrainerKind::Arm.conditions();
-        let wrong_per_subject = [("s1", 2), ("s2", 1), ("s3", 1), ("s4", 6), ("s5", 1), ("s6", 1), ("s7", 4)];
+        let wrong_per_subject = [
+            ("s1", 2),
+            ("s2", 1),
+            ("s3", 1),
+            ("s4", 6),
+            ("s5", 1),
+            ("s6", 1),
+            ("s7", 4),
+        ];
         let mut items = Vec::new();
         for (p, wrong) in wrong_per_subject {
             for (k, c) in arm.iter().enumerate() {
@@ -318,7 +330,16 @@ mod tests {
         let r = classification(&seed_like(), &BTreeSet::new());
         assert_eq!(r.conditions.rows.len(), 15);
         assert_eq!(r.conditions.columns.len(), 16);
-        assert_eq!(r.behaviors.rows, vec!["healthy", "lead_pipe", "cogwheel", "biceps_spasticity", "triceps_spasticity"]);
+        assert_eq!(
+            r.behaviors.rows,
+            vec![
+                "healthy",
+                "lead_pipe",
+                "cogwheel",
+                "biceps_spasticity",
+                "triceps_spasticity"
+            ]
+        );
         let total: u64 = r.conditions.counts.iter().flatten().sum();
         assert_eq!(total, 105);
         let collapsed: u64 = r.behaviors.counts.iter().flatten().sum();
@@ -357,9 +378,15 @@ mod tests {
         assert_eq!(lp.severity_agreement_pct, Some(50.0));
         let cr = &r.per_behavior[2];
         assert_eq!((cr.classified, cr.severity_agreement_pct), (0, None));
-        assert_eq!(r.conditions.counts[4][15], 1, "unanswered cr-1 in none_or_other");
+        assert_eq!(
+            r.conditions.counts[4][15], 1,
+            "unanswered cr-1 in none_or_other"
+        );
         assert_eq!(r.conditions.counts[5][15], 1, "a non-condition answer too");
-        assert_eq!(r.per_behavior[3].classified_pct, None, "no items: null, not NaN");
+        assert_eq!(
+            r.per_behavior[3].classified_pct, None,
+            "no items: null, not NaN"
+        );
     }
 
     #[test]

@@ -53,8 +53,10 @@ pub fn report(rows: &[ParticipantClonus]) -> ClonusReport {
         .into_iter()
         .map(|(name, seated)| {
             let pick = |p: &ParticipantClonus| if seated { p.seated } else { p.supine };
-            let tested: Vec<&ParticipantClonus> = rows.iter().filter(|p| pick(p).is_some()).collect();
-            let value = |p: &&ParticipantClonus| pick(p).and_then(|c| c.first_sustained).map(|v| v as f64);
+            let tested: Vec<&ParticipantClonus> =
+                rows.iter().filter(|p| pick(p).is_some()).collect();
+            let value =
+                |p: &&ParticipantClonus| pick(p).and_then(|c| c.first_sustained).map(|v| v as f64);
             let values: Vec<f64> = tested.iter().filter_map(value).collect();
             ConfigurationReport {
                 configuration: name.to_owned(),
@@ -81,7 +83,13 @@ pub fn report(rows: &[ParticipantClonus]) -> ClonusReport {
 mod tests {
     use super::*;
 
-    fn p(name: &str, job: &str, years: f64, seated: Option<u64>, supine: Option<u64>) -> ParticipantClonus {
+    fn p(
+        name: &str,
+        job: &str,
+        years: f64,
+        seated: Option<u64>,
+        supine: Option<u64>,
+    ) -> ParticipantClonus {
         ParticipantClonus {
             participant: name.into(),
             demographics: Demographics {
@@ -90,8 +98,14 @@ mod tests {
                 experience_years: Some(years),
                 assessments_per_month: None,
             },
-            seated: Some(ConfigurationAttempts { attempts: 5, first_sustained: seated }),
-            supine: supine.map(|s| ConfigurationAttempts { attempts: 3, first_sustained: Some(s) }),
+            seated: Some(ConfigurationAttempts {
+                attempts: 5,
+                first_sustained: seated,
+            }),
+            supine: supine.map(|s| ConfigurationAttempts {
+                attempts: 3,
+                first_sustained: Some(s),
+            }),
         }
     }
 

@@ -68,7 +68,10 @@ pub struct LearningCurves {
 pub fn curves(points: Vec<SessionPoint>, per_trainee: bool) -> LearningCurves {
     let mut by_trainee: Vec<TraineeCurve> = Vec::new();
     for p in points {
-        if by_trainee.last().is_none_or(|c| c.participant != p.participant) {
+        if by_trainee
+            .last()
+            .is_none_or(|c| c.participant != p.participant)
+        {
             by_trainee.push(TraineeCurve {
                 participant: p.participant.clone(),
                 sessions: Vec::new(),

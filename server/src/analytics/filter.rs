@@ -156,7 +156,10 @@ impl Filter {
         if let Some(raw) = &p.exclude {
             for part in raw.split(',').map(str::trim).filter(|s| !s.is_empty()) {
                 if part.len() > 64 || part.chars().any(char::is_control) {
-                    return Err(bad_param("exclude", format!("`{part}` is not a participant")));
+                    return Err(bad_param(
+                        "exclude",
+                        format!("`{part}` is not a participant"),
+                    ));
                 }
                 exclude.insert(part.to_owned());
             }
@@ -194,7 +197,10 @@ mod tests {
 
     #[test]
     fn bad_values_name_their_parameter() {
-        assert_eq!(field_of("cohort=3&site=demo&from=2025-01-01T00:00:00Z"), None);
+        assert_eq!(
+            field_of("cohort=3&site=demo&from=2025-01-01T00:00:00Z"),
+            None
+        );
         assert_eq!(field_of("cohort=x").as_deref(), Some("cohort"));
         assert_eq!(field_of("cohort=0").as_deref(), Some("cohort"));
         assert_eq!(field_of("study=-1").as_deref(), Some("study"));

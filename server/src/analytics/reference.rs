@@ -60,14 +60,22 @@ fn likert_summaries_match_scipy() {
         close(name, "mean", stats.summary.mean, &c["mean"]);
         close(name, "sd", stats.summary.sd, &c["sd"]);
         close(name, "se", stats.summary.se, &c["se"]);
-        close(name, "mean − 3", stats.mean_minus_ideal, &c["mean_minus_ideal"]);
+        close(
+            name,
+            "mean − 3",
+            stats.mean_minus_ideal,
+            &c["mean_minus_ideal"],
+        );
         close(
             name,
             "mean |x − 3|",
             stats.mean_abs_distance_from_ideal,
             &c["mean_abs_distance_from_ideal"],
         );
-        let dist: Vec<i64> = floats(&c["distribution"]).iter().map(|x| *x as i64).collect();
+        let dist: Vec<i64> = floats(&c["distribution"])
+            .iter()
+            .map(|x| *x as i64)
+            .collect();
         assert_eq!(stats.distribution.to_vec(), dist, "{name}");
     }
 }
@@ -107,7 +115,12 @@ fn degenerate_t_tests_are_typed_not_nan() {
             "zero_variance" => InsufficientReason::ZeroVariance,
             other => panic!("{name}: unknown expectation {other}"),
         };
-        match welch_t_test(&floats(&c["a"]), &floats(&c["b"]), Alternative::TwoSided, 0.05) {
+        match welch_t_test(
+            &floats(&c["a"]),
+            &floats(&c["b"]),
+            Alternative::TwoSided,
+            0.05,
+        ) {
             WelchOutcome::InsufficientData { reason, .. } => assert_eq!(reason, want, "{name}"),
             other => panic!("{name}: expected {want:?}, got {other:?}"),
         }

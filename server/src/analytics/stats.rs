@@ -222,7 +222,10 @@ mod tests {
     fn degenerate_summaries_have_defined_answers() {
         assert_eq!(Summary::of(&[]), Summary::EMPTY);
         let one = Summary::of(&[4.0]);
-        assert_eq!((one.n, one.mean, one.sd, one.se), (1, Some(4.0), None, None));
+        assert_eq!(
+            (one.n, one.mean, one.sd, one.se),
+            (1, Some(4.0), None, None)
+        );
         let flat = Summary::of(&[2.0, 2.0, 2.0]);
         assert_eq!((flat.sd, flat.se), (Some(0.0), Some(0.0)));
         assert_eq!(Summary::from_integer_sums(0, 0, 0), Summary::EMPTY);
@@ -247,7 +250,10 @@ mod tests {
             WelchOutcome::Computed(_) => None,
         };
         assert_eq!(r(&[], &[1.0, 2.0]), Some(InsufficientReason::EmptyGroup));
-        assert_eq!(r(&[1.0], &[1.0, 2.0]), Some(InsufficientReason::GroupTooSmall));
+        assert_eq!(
+            r(&[1.0], &[1.0, 2.0]),
+            Some(InsufficientReason::GroupTooSmall)
+        );
         assert_eq!(
             r(&[3.0, 3.0], &[4.0, 4.0, 4.0]),
             Some(InsufficientReason::ZeroVariance)

@@ -85,7 +85,10 @@ pub fn router(state: AppState, web_dir: &Path, max_body_bytes: usize) -> Router 
         .route("/studies/{id}/participants", post(studies::enrol))
         .route("/studies/{id}/participants/me", delete(studies::withdraw))
         .route("/audit", get(audit::list))
-        .route("/analytics/classification", get(crate::analytics::api::classification))
+        .route(
+            "/analytics/classification",
+            get(crate::analytics::api::classification),
+        )
         .route("/analytics/reflex", get(crate::analytics::api::reflex))
         .route("/analytics/clonus", get(crate::analytics::api::clonus))
         .route("/analytics/likert", get(crate::analytics::api::likert))

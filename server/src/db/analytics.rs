@@ -152,7 +152,11 @@ pub async fn visible_site(
 }
 
 /// Whether the actor may see the cohort.
-pub async fn visible_cohort(pool: &SqlitePool, scope: &Scope, id: i64) -> Result<bool, sqlx::Error> {
+pub async fn visible_cohort(
+    pool: &SqlitePool,
+    scope: &Scope,
+    id: i64,
+) -> Result<bool, sqlx::Error> {
     let mut q = QueryBuilder::<Sqlite>::new("SELECT EXISTS (SELECT 1 FROM cohorts c WHERE c.id = ");
     q.push_bind(id).push(" AND ");
     scope.push_cohort_filter(&mut q, "c");
@@ -162,7 +166,8 @@ pub async fn visible_cohort(pool: &SqlitePool, scope: &Scope, id: i64) -> Result
 
 /// Whether the actor may see the study.
 pub async fn visible_study(pool: &SqlitePool, scope: &Scope, id: i64) -> Result<bool, sqlx::Error> {
-    let mut q = QueryBuilder::<Sqlite>::new("SELECT EXISTS (SELECT 1 FROM studies st WHERE st.id = ");
+    let mut q =
+        QueryBuilder::<Sqlite>::new("SELECT EXISTS (SELECT 1 FROM studies st WHERE st.id = ");
     q.push_bind(id).push(" AND (");
     scope.push_study_filter(&mut q, "st");
     q.push("))");

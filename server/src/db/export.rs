@@ -48,28 +48,78 @@ impl Entity {
     pub fn columns(self) -> &'static [&'static str] {
         match self {
             Entity::Trials => &[
-                "participant", "trial_id", "site", "device", "session_id", "mode", "condition",
-                "parameter_set", "jitter_pct", "attempt", "configuration", "maneuver", "outcome",
-                "judgment", "started_at", "ended_at", "duration_ms", "sample_count", "tick_gaps",
+                "participant",
+                "trial_id",
+                "site",
+                "device",
+                "session_id",
+                "mode",
+                "condition",
+                "parameter_set",
+                "jitter_pct",
+                "attempt",
+                "configuration",
+                "maneuver",
+                "outcome",
+                "judgment",
+                "started_at",
+                "ended_at",
+                "duration_ms",
+                "sample_count",
+                "tick_gaps",
                 "rmse_nm",
             ],
             Entity::Judgments => &[
-                "participant", "session_id", "protocol", "position", "condition", "judgment",
-                "correct", "configuration", "trial_id", "parameter_set", "outcome",
-                "presented_at", "judged_at",
+                "participant",
+                "session_id",
+                "protocol",
+                "position",
+                "condition",
+                "judgment",
+                "correct",
+                "configuration",
+                "trial_id",
+                "parameter_set",
+                "outcome",
+                "presented_at",
+                "judged_at",
             ],
             Entity::Responses => &[
-                "participant", "response_id", "submission_id", "instrument", "instrument_version",
-                "item", "item_group", "score", "session_id", "configuration", "parameter_set",
-                "site", "submitted_at",
+                "participant",
+                "response_id",
+                "submission_id",
+                "instrument",
+                "instrument_version",
+                "item",
+                "item_group",
+                "score",
+                "session_id",
+                "configuration",
+                "parameter_set",
+                "site",
+                "submitted_at",
             ],
             Entity::Sessions => &[
-                "participant", "session_id", "site", "device", "mode", "protocol",
-                "configuration", "status", "started_at", "ended_at", "trials",
+                "participant",
+                "session_id",
+                "site",
+                "device",
+                "mode",
+                "protocol",
+                "configuration",
+                "status",
+                "started_at",
+                "ended_at",
+                "trials",
             ],
             Entity::Participants => &[
-                "participant", "consent_version", "consent_given_at", "job_title", "degree",
-                "experience_years", "assessments_per_month",
+                "participant",
+                "consent_version",
+                "consent_given_at",
+                "job_title",
+                "degree",
+                "experience_years",
+                "assessments_per_month",
             ],
         }
     }
@@ -279,7 +329,10 @@ pub async fn study_secret(pool: &SqlitePool, study_id: i64) -> Result<Vec<u8>, s
 }
 
 /// A trial's stored trace: `(encoding, bytes)`.
-pub async fn trace(pool: &SqlitePool, trial_id: &str) -> Result<Option<(String, Vec<u8>)>, sqlx::Error> {
+pub async fn trace(
+    pool: &SqlitePool,
+    trial_id: &str,
+) -> Result<Option<(String, Vec<u8>)>, sqlx::Error> {
     sqlx::query_as("SELECT encoding, data FROM trial_traces WHERE trial_id = ?")
         .bind(trial_id)
         .fetch_optional(pool)

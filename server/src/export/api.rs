@@ -172,7 +172,15 @@ pub async fn study_csv(
         study_export: true,
     };
     let filename = format!("study-{study_id}-{file}");
-    csv_response(state.db.clone(), method, count_only, e, Some(secret), filename).await
+    csv_response(
+        state.db.clone(),
+        method,
+        count_only,
+        e,
+        Some(secret),
+        filename,
+    )
+    .await
 }
 
 #[utoipa::path(get, path = "/api/v1/exports/trials/{id}/trace.csv", tag = "exports",
@@ -200,9 +208,15 @@ pub async fn trace_csv(
         .await?
         .ok_or_else(|| ApiError::not_found("trace"))?;
     let trace = super::trace::decode(&encoding, &data).map_err(|e| {
-        ApiError::internal(anyhow::Error::new(e).context(format!("failed to decode the trace of trial {id}")))
+        ApiError::internal(
+            anyhow::Error::new(e).context(format!("failed to decode the trace of trial {id}")),
+        )
     })?;
-    let h = headers("text/csv; charset=utf-8", &format!("trace-{id}.csv"), trace.len() as i64);
+    let h = headers(
+        "text/csv; charset=utf-8",
+        &format!("trace-{id}.csv"),
+        trace.len() as i64,
+    );
     if method == Method::HEAD {
         return Ok((h, Body::empty()).into_response());
     }
@@ -229,8 +243,9 @@ fn home_page(headers: &HeaderMap) -> String {
         .and_then(|v| v.to_str().ok())
         .filter(|h| {
             !h.is_empty()
-                && h.bytes()
-                    .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'.' | b'-' | b':' | b'[' | b']'))
+                && h.bytes().all(|b| {
+                    b.is_ascii_alphanumeric() || matches!(b, b'.' | b'-' | b':' | b'[' | b']')
+                })
         })
         .unwrap_or("localhost");
     let scheme = headers
@@ -264,8 +279,14 @@ pub async fn xapi(
         q.push(")");
         q
     };
-    let trials: i64 = count(false).build_query_scalar().fetch_one(&state.db).await?;
-    let answers: i64 = count(true).build_query_scalar().fetch_one(&state.db).await?;
+    let trials: i64 = count(false)
+        .build_query_scalar()
+        .fetch_one(&state.db)
+        .await?;
+    let answers: i64 = count(true)
+        .build_query_scalar()
+        .fetch_one(&state.db)
+        .await?;
     let rows = trials + answers;
     if count_only {
         return Ok(Json(serde_json::json!({"rows": rows})).into_response());

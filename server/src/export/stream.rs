@@ -48,7 +48,9 @@ impl Sink {
         tracing::error!(error = ?e, "an export failed mid-stream");
         let _ = self
             .tx
-            .send(Err(std::io::Error::other("the export failed; the cause is logged")))
+            .send(Err(std::io::Error::other(
+                "the export failed; the cause is logged",
+            )))
             .await;
     }
 }
@@ -99,7 +101,16 @@ mod tests {
     #[test]
     fn csv_quotes_what_needs_it() {
         let mut s = String::new();
-        csv_record(&mut s, [Some("a"), None, Some("b,c"), Some("say \"hi\""), Some("x\ny")]);
+        csv_record(
+            &mut s,
+            [
+                Some("a"),
+                None,
+                Some("b,c"),
+                Some("say \"hi\""),
+                Some("x\ny"),
+            ],
+        );
         assert_eq!(s, "a,,\"b,c\",\"say \"\"hi\"\"\",\"x\ny\"\r\n");
     }
 }

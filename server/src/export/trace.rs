@@ -103,7 +103,10 @@ mod tests {
         assert_eq!(s.lines().count(), 3);
         assert!(s.starts_with("100,0.000,1,0,0.1,"), "{s}");
         assert!(s.lines().nth(2).unwrap().starts_with("103,0.003,2,250,"));
-        assert!(matches!(decode("json", &bytes), Err(TraceError::Encoding(_))));
+        assert!(matches!(
+            decode("json", &bytes),
+            Err(TraceError::Encoding(_))
+        ));
         assert!(decode("cbor+zstd", b"not zstd").is_err());
     }
 }

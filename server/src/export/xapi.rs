@@ -43,7 +43,9 @@ fn derived_id(key: &str) -> String {
     let digest = Sha256::digest(key.as_bytes());
     let mut bytes = [0_u8; 16];
     bytes.copy_from_slice(&digest[..16]);
-    uuid::Builder::from_random_bytes(bytes).into_uuid().to_string()
+    uuid::Builder::from_random_bytes(bytes)
+        .into_uuid()
+        .to_string()
 }
 
 fn registration(session_id: Option<&str>) -> Value {
@@ -195,10 +197,16 @@ mod tests {
         assert_eq!(s["verb"]["id"], "http://adlnet.gov/expapi/verbs/passed");
         assert_eq!(s["result"]["success"], true);
         assert_eq!(s["result"]["duration"], "PT2.500S");
-        assert_eq!(s["context"]["registration"], "0190a3c4-0000-7000-8000-000000000002");
+        assert_eq!(
+            s["context"]["registration"],
+            "0190a3c4-0000-7000-8000-000000000002"
+        );
         assert_eq!(s["actor"]["account"]["name"], "7");
         t.judgment = Some("cr-2");
-        assert_eq!(trial_statement("h", &t)["verb"]["id"], "http://adlnet.gov/expapi/verbs/failed");
+        assert_eq!(
+            trial_statement("h", &t)["verb"]["id"],
+            "http://adlnet.gov/expapi/verbs/failed"
+        );
         t.mode = Some("practice");
         t.outcome = Some("sustained");
         let s = trial_statement("h", &t);
