@@ -685,11 +685,12 @@ async fn learning_curves_per_trainee_and_cohort() {
     let admin = app.login_demo(ADMIN).await;
     let c = get_json(&admin, "/api/v1/analytics/learning-curves").await;
     assert_eq!(c["trainees"], 2);
+    let student_key = student.to_string();
     let mine = c["per_trainee"]
         .as_array()
         .unwrap()
         .iter()
-        .find(|t| t["participant"] == student.to_string())
+        .find(|t| t["participant"].as_str() == Some(student_key.as_str()))
         .unwrap();
     let sessions = mine["sessions"].as_array().unwrap();
     assert_eq!(sessions.len(), 2);
