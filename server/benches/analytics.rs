@@ -351,10 +351,11 @@ async fn main() -> anyhow::Result<()> {
         }
     }
 
-    // Exports: 10 000 rows (a date range), then all 100 000, each with the peak RSS reset.
-    let to_10k = server::clock::ms_to_rfc3339(T0 + 50 * 1000 + 15 * 86_400_000);
+    // Exports: 10 000 rows (the first day's practice session of every trainee: 20 of their
+    // 200 trials), then all 100 000, each with the peak RSS reset.
+    let to_10k = server::clock::ms_to_rfc3339(T0 + 2 * 86_400_000);
     for (label, query) in [
-        ("export ~ 1/10 of the trials", format!("?to={to_10k}")),
+        ("export 1/10 of the trials", format!("?to={to_10k}")),
         ("export all trials", String::new()),
     ] {
         let url = format!("{base}/api/v1/exports/trials.csv{query}");

@@ -123,57 +123,66 @@ fn matrix<K: Ord + Copy>(
     }
 }
 
+/// An item with its answer parsed once (`None`: no answer, or not an arm condition).
+struct Scoring<'a> {
+    participant: &'a str,
+    truth: ConditionId,
+    answer: Option<ConditionId>,
+}
+
+impl Scoring<'_> {
+    fn classified(&self) -> bool {
+        self.answer.map(|a| a.behavior()) == Some(self.truth.behavior())
+    }
+    fn exact(&self) -> bool {
+        self.answer == Some(self.truth)
+    }
+}
+
 /// Scores the arm classification tests of many participants, leaving out `exclude`.
 pub fn classification(items: &[JudgedItem], exclude: &BTreeSet<String>) -> ClassificationReport {
-    let kept: Vec<&JudgedItem> = items
+    let kept: Vec<Scoring> = items
         .iter()
         .filter(|i| !exclude.contains(&i.participant) && i.truth.trainer() == TrainerKind::Arm)
+        .map(|i| Scoring {
+            participant: &i.participant,
+            truth: i.truth,
+            answer: i.answer().filter(|a| a.trainer() == TrainerKind::Arm),
+        })
         .collect();
     let conditions = TrainerKind::Arm.conditions();
-    let arm_answer = |i: &JudgedItem| i.answer().filter(|a| a.trainer() == TrainerKind::Arm);
     let cond_matrix = matrix(
         &conditions,
         |c| c.to_string(),
-        kept.iter().map(|i| (i.truth, arm_answer(i))),
+        kept.iter().map(|i| (i.truth, i.answer)),
     );
     let beh_matrix = matrix(
         &ARM_BEHAVIORS,
         |b| behavior_name(b).to_owned(),
         kept.iter()
-            .map(|i| (i.truth.behavior(), arm_answer(i).map(|a| a.behavior()))),
+            .map(|i| (i.truth.behavior(), i.answer.map(|a| a.behavior()))),
     );
     let mut per_behavior = Vec::new();
     for b in ARM_BEHAVIORS {
-        let mine: Vec<&&JudgedItem> = kept.iter().filter(|i| i.truth.behavior() == b).collect();
-        let classified: Vec<_> = mine
-            .iter()
-            .filter(|i| arm_answer(i).map(|a| a.behavior()) == Some(b))
-            .collect();
-        let agreed = classified
-            .iter()
-            .filter(|i| arm_answer(i) == Some(i.truth))
-            .count() as u64;
+        let mine: Vec<&Scoring> = kept.iter().filter(|i| i.truth.behavior() == b).collect();
+        let classified = mine.iter().filter(|i| i.classified()).count() as u64;
+        let agreed = mine.iter().filter(|i| i.exact()).count() as u64;
         per_behavior.push(BehaviorResult {
             behavior: behavior_name(b).to_owned(),
             items: mine.len() as u64,
-            classified: classified.len() as u64,
-            classified_pct: percent(classified.len() as u64, mine.len() as u64),
+            classified,
+            classified_pct: percent(classified, mine.len() as u64),
             severity_agreed: agreed,
-            severity_agreement_pct: percent(agreed, classified.len() as u64),
+            severity_agreement_pct: percent(agreed, classified),
         });
     }
-    let is_classified =
-        |i: &JudgedItem| arm_answer(i).map(|a| a.behavior()) == Some(i.truth.behavior());
-    let classified = kept.iter().filter(|i| is_classified(i)).count() as u64;
-    let exact = kept
-        .iter()
-        .filter(|i| arm_answer(i) == Some(i.truth))
-        .count() as u64;
+    let classified = kept.iter().filter(|i| i.classified()).count() as u64;
+    let exact = kept.iter().filter(|i| i.exact()).count() as u64;
     let mut by_participant: BTreeMap<&str, (u64, u64)> = BTreeMap::new();
     for i in &kept {
-        let e = by_participant.entry(&i.participant).or_default();
+        let e = by_participant.entry(i.participant).or_default();
         e.1 += 1;
-        if is_classified(i) {
+        if i.classified() {
             e.0 += 1;
         }
     }
