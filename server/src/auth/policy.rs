@@ -265,6 +265,11 @@ pub enum Action {
         site_in_study: bool,
     },
     ReadAudit,
+    /// Download a study's de-identified export; `is_researcher` says whether the actor
+    /// belongs to the study.
+    ExportStudy {
+        is_researcher: bool,
+    },
 }
 
 /// Whether `actor` may perform `action`; `Err` is 403 with the reason.
@@ -315,7 +320,7 @@ pub fn authorize(actor: &Actor, action: Action) -> Result<(), ApiError> {
         // Trainees are the ones a test hides the condition from; staff watch.
         Action::WatchLiveDuringTest => role != Student,
         Action::CreateStudy => matches!(role, Admin | Researcher),
-        Action::ManageStudy { is_researcher } => {
+        Action::ManageStudy { is_researcher } | Action::ExportStudy { is_researcher } => {
             role == Admin || (role == Researcher && is_researcher)
         }
         Action::EnrolParticipant {

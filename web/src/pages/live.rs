@@ -105,6 +105,8 @@ enum Link {
     Connecting,
     Open,
     Closed,
+    /// A blind test runs on the device: the server sends nothing until it ends.
+    Withheld,
 }
 
 impl Link {
@@ -113,6 +115,7 @@ impl Link {
             Link::Connecting => "connecting",
             Link::Open => "open",
             Link::Closed => "closed",
+            Link::Withheld => "withheld",
         }
     }
 }
@@ -213,6 +216,8 @@ impl LiveRun {
                 });
             }
             Ok(LiveMessage::Lost { count }) => d.lost_frames += count,
+            Ok(LiveMessage::Withheld { .. }) => self.link.set(Link::Withheld),
+            Ok(LiveMessage::Resumed) => self.link.set(Link::Open),
             Err(_) => d.bad_messages += 1,
         }
     }
@@ -463,6 +468,7 @@ fn LiveDevice(id: String, site: Option<String>) -> impl IntoView {
                         Link::Connecting => "connecting…",
                         Link::Open => "receiving",
                         Link::Closed => "disconnected, retrying",
+                        Link::Withheld => "paused: a blind test runs on this trainer, the trace would give the answer away",
                     }}
                 </span>
             </div>
