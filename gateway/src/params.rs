@@ -220,8 +220,9 @@ pub struct SpasticityParams {
     pub motion_start_dps: f64,
     /// Speed against the stretch that counts as reversing (reset phase).
     pub reversal_dps: f64,
-    /// Rise time of the catch and release edges (a muscle cannot step its torque).
-    pub edge_ms: f64,
+    /// Rise time (raised cosine) of the catch and release edges per MAS level: a muscle
+    /// cannot step its torque (electromechanical delay + twitch rise, tens of ms).
+    pub edge_ms: [f64; 4],
     /// Triceps angles mirror the biceps ones: θ_triceps = mirror − θ_biceps.
     pub mirror_sum_deg: f64,
 }
@@ -348,6 +349,9 @@ pub struct ControlParams {
     pub motor_velocity_filter_hz: f64,
     /// Low-pass on the wanted spring-torque rate fed forward as motor velocity.
     pub ff_rate_filter_hz: f64,
+    /// Fraction of the ideal `τ̇d / ks` fed forward as motor velocity.
+    #[serde(default = "default_one")]
+    pub ff_rate_gain: f64,
     /// Nominal model used by (4.13) and (4.18).
     pub nominal_motor_inertia_kgm2: f64,
     pub nominal_torque_constant_nm_per_a: f64,
@@ -369,6 +373,10 @@ pub struct ControlParams {
     /// velocity-sourced form of the same feedforward).
     #[serde(default = "default_true")]
     pub feedforward_velocity: bool,
+}
+
+fn default_one() -> f64 {
+    1.0
 }
 
 fn default_true() -> bool {
@@ -789,7 +797,9 @@ impl Check<'_> {
             200.0,
         )?;
         self.range("spasticity.reversal_dps", s.reversal_dps, 0.0, 500.0)?;
-        self.range("spasticity.edge_ms", s.edge_ms, 0.0, 200.0)?;
+        for e in s.edge_ms {
+            self.range("spasticity.edge_ms", e, 0.0, 200.0)?;
+        }
         self.range("spasticity.mirror_sum_deg", s.mirror_sum_deg, 90.0, 300.0)?;
         for i in 0..4 {
             if s.catch_angle_deg[i] > s.rom_deg[i] {
@@ -990,6 +1000,7 @@ impl Check<'_> {
             400.0,
         )?;
         self.range("control.ff_rate_filter_hz", c.ff_rate_filter_hz, 1.0, 400.0)?;
+        self.range("control.ff_rate_gain", c.ff_rate_gain, 0.0, 2.0)?;
         self.range(
             "control.nominal_motor_inertia_kgm2",
             c.nominal_motor_inertia_kgm2,

@@ -46,10 +46,15 @@ impl ArmModel {
 
     pub fn step(&mut self, i: &ModelInput) -> (Rendered, Option<ModelEvent>) {
         let mut event = None;
+        let mut time_rate = 0.0;
         let (muscle, phase) = match &mut self.tone {
             Tone::Healthy => (0.0, Phase::Passive),
             Tone::LeadPipe(m) => (m.torque_nm(i.velocity_dps), Phase::Rigid),
-            Tone::Cogwheel(m) => (m.step(i.t_s, i.velocity_dps), Phase::Rigid),
+            Tone::Cogwheel(m) => {
+                let tau = m.step(i.t_s, i.velocity_dps);
+                time_rate = m.time_rate_nm_s();
+                (tau, Phase::Rigid)
+            }
             Tone::Spasticity(m) => {
                 let (tau, onset) = m.step(i.t_s, i.angle_deg, i.velocity_dps);
                 if let Some(o) = onset {
@@ -58,6 +63,7 @@ impl ArmModel {
                         velocity_dps: o.stretch_velocity_dps,
                     });
                 }
+                time_rate = m.time_rate_nm_s();
                 let phase = match m.phase() {
                     SpPhase::PreCatch => Phase::PreCatch,
                     SpPhase::Catch => Phase::Catch,
@@ -72,6 +78,7 @@ impl ArmModel {
             Rendered {
                 torque_nm: muscle + dyn_nm, // (4.8)
                 muscle_torque_nm: muscle,
+                time_rate_nm_s: Some(time_rate),
                 phase,
             },
             event,

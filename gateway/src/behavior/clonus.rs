@@ -219,6 +219,7 @@ impl Clonus {
             Rendered {
                 torque_nm,
                 muscle_torque_nm: torque_nm,
+                time_rate_nm_s: None,
                 phase: if self.active {
                     super::Phase::Clonus
                 } else {

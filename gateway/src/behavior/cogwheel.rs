@@ -15,6 +15,8 @@ pub struct Cogwheel {
     frequency_hz: f64,
     scale: f64,
     ema: Ema,
+    rate_ema: Ema,
+    time_rate_nm_s: f64,
 }
 
 impl Cogwheel {
@@ -25,6 +27,8 @@ impl Cogwheel {
             frequency_hz: p.frequency_hz,
             scale: p.scale[level],
             ema: Ema::new(p.ema_forgetting),
+            rate_ema: Ema::new(p.ema_forgetting),
+            time_rate_nm_s: 0.0,
         }
     }
 
@@ -33,7 +37,22 @@ impl Cogwheel {
         let raw = self.scale
             * self.lead_pipe.torque_nm(velocity_dps)
             * (PI * self.frequency_hz * t_s).sin().abs(); // (4.2)
+        // The time-driven rate (the modulation's, at the tone of this speed), through the same
+        // EMA: the part `C_FF` feeds forward; the speed-dependent part stays in feedback.
+        let phase = PI * self.frequency_hz * t_s;
+        let rate = self.scale
+            * self.lead_pipe.torque_nm(velocity_dps)
+            * PI
+            * self.frequency_hz
+            * phase.cos()
+            * phase.sin().signum();
+        self.time_rate_nm_s = self.rate_ema.step(rate);
         self.ema.step(raw)
+    }
+
+    /// Rate of the time-driven part of the last torque (the 6 Hz modulation).
+    pub fn time_rate_nm_s(&self) -> f64 {
+        self.time_rate_nm_s
     }
 }
 

@@ -65,6 +65,10 @@ pub struct Spasticity {
     state: State,
     /// The smoothed catch/release component (edge-limited).
     edge_nm: f64,
+    /// The edge under way: raised cosine from `ramp.0` to `ramp.1`, started at `ramp.2`.
+    ramp: (f64, f64, f64),
+    /// Rate of the time-driven part of the torque (edges, reset decay), limb on hand.
+    time_rate_nm_s: f64,
     last_nm: f64,
 }
 
@@ -85,8 +89,28 @@ impl Spasticity {
             dt_s,
             state: State::Rest,
             edge_nm: 0.0,
+            ramp: (0.0, 0.0, 0.0),
+            time_rate_nm_s: 0.0,
             last_nm: 0.0,
         }
+    }
+
+    /// The rate of the part of the last torque that is driven by time, not by the motion: the
+    /// catch and release edges and the reset decay (what `C_FF` feeds forward).
+    pub fn time_rate_nm_s(&self) -> f64 {
+        self.time_rate_nm_s
+    }
+
+    /// **[choice]** The edge as a raised cosine over `edge_ms`: a muscle's force rises over its
+    /// electromechanical delay and twitch contraction time (tens of ms), never as a step.
+    fn ramp_value(&self, t_s: f64) -> f64 {
+        let (from, to, t0) = self.ramp;
+        let t_edge = self.p.edge_ms[self.level] * 1e-3;
+        if t_edge <= 0.0 {
+            return to;
+        }
+        let x = ((t_s - t0) / t_edge).clamp(0.0, 1.0);
+        from + (to - from) * 0.5 * (1.0 - (std::f64::consts::PI * x).cos())
     }
 
     fn stretch(&self, elbow_deg: f64, elbow_dps: f64) -> (f64, f64) {
@@ -113,6 +137,7 @@ impl Spasticity {
         let mut onset = None;
         let reversed = v < -p.reversal_dps;
         // Transitions.
+        let prev_state = self.state;
         self.state = match self.state {
             State::Rest if v > p.motion_start_dps => State::Pre {
                 start_s: t_s,
@@ -170,11 +195,9 @@ impl Spasticity {
         };
 
         // Torque of the (new) phase, in stretch coordinates.
-        let edge_alpha = if p.edge_ms > 0.0 {
-            self.dt_s / (p.edge_ms * 1e-3 / 3.0 + self.dt_s)
-        } else {
-            1.0
-        };
+        let entered = std::mem::discriminant(&prev_state) != std::mem::discriminant(&self.state);
+        let prev_edge = self.edge_nm;
+        let mut rate = 0.0;
         let mut tau = match self.state {
             State::Rest | State::Pre { .. } => {
                 self.edge_nm = 0.0;
@@ -185,7 +208,11 @@ impl Spasticity {
                 amplitude_nm,
                 ..
             } => {
-                self.edge_nm += (amplitude_nm - self.edge_nm) * edge_alpha;
+                if entered {
+                    self.ramp = (0.0, amplitude_nm, t_s - self.dt_s);
+                }
+                self.edge_nm = self.ramp_value(t_s);
+                rate = (self.edge_nm - prev_edge) / self.dt_s;
                 pre_end_nm + self.edge_nm // (4.5), δ = 1
             }
             State::Post {
@@ -193,14 +220,21 @@ impl Spasticity {
                 catch_end_nm,
             } => {
                 // (4.5) δ = Q, then (4.6); the edge smooths the release.
-                let target = catch_end_nm;
-                self.edge_nm += (target - self.edge_nm) * edge_alpha;
+                if entered {
+                    self.ramp = (self.edge_nm, catch_end_nm, t_s - self.dt_s);
+                }
+                self.edge_nm = self.ramp_value(t_s);
+                rate = (self.edge_nm - prev_edge) / self.dt_s;
                 p.k_post_nm_per_deg[i] * (s - start_deg) + p.b_post_nm_per_dps * v + self.edge_nm
             }
             State::Reset {
                 start_s,
                 terminal_nm,
-            } => terminal_nm * (-p.beta_per_s * (t_s - start_s)).exp(), // (4.7)
+            } => {
+                let tau = terminal_nm * (-p.beta_per_s * (t_s - start_s)).exp(); // (4.7)
+                rate = -p.beta_per_s * tau;
+                tau
+            }
         };
         // (4.6) software ROM bumper beyond θROM, whatever the phase.
         let rom = p.rom_deg[i];
@@ -214,6 +248,7 @@ impl Spasticity {
             Muscle::Biceps => 1.0,
             Muscle::Triceps => -1.0,
         };
+        self.time_rate_nm_s = sign * rate;
         (sign * tau, onset)
     }
 }

@@ -175,6 +175,7 @@ impl TendonReflex {
             Rendered {
                 torque_nm,
                 muscle_torque_nm: torque_nm,
+                time_rate_nm_s: None,
                 phase: if active { Phase::Reflex } else { Phase::PreTap },
             },
             event,

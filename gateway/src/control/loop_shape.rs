@@ -109,6 +109,10 @@ pub struct LoopSpec {
     pub dt_s: f64,
     /// Whole samples of delay between reading the sensors and the motor acting on the command.
     pub delay_samples: u32,
+    /// The old muscle-rate velocity feedforward (rate of the whole muscle torque, hence of the
+    /// rendered damping along the measured motion). The controller now feeds forward only the
+    /// model's time-driven rate, an exogenous input that does not enter the loop.
+    pub muscle_rate_feedforward: bool,
 }
 
 /// Tustin discretisation of `(n2 s² + n1 s + n0) / (d2 s² + d1 s + d0)` at `z` (as
@@ -181,7 +185,7 @@ pub fn torque_loop(spec: &LoopSpec, omega_rad_s: f64) -> Complex {
         * (Complex::real(c.velocity_kp_a_s_per_rad) + c.velocity_ki_a_per_rad * integ);
     // The motor torque u as u = k_dw Δω + k_u u, with Δω the torque loop's output.
     let muscle = -(r.damping_nm_s_per_rad * qd);
-    let w_ff = if spec.kind.feedforward() && c.feedforward_velocity {
+    let w_ff = if spec.kind.feedforward() && spec.muscle_rate_feedforward {
         (1.0 / ks) * (lowpass(c.ff_rate_filter_hz, z, t) * diff * muscle)
     } else {
         Complex::real(0.0)
@@ -270,6 +274,7 @@ mod tests {
             },
             dt_s: 1e-3,
             delay_samples: 1,
+            muscle_rate_feedforward: false,
         }
     }
 
@@ -313,7 +318,7 @@ mod tests {
         old.control.hg_torque_kp_rad_s_per_nm = 1.6;
         old.control.hg_torque_ki_rad_s2_per_nm = 15.0;
         old.control.link_velocity_filter_hz = 25.0;
-        old.control.feedforward_velocity = true;
+        old.muscle_rate_feedforward = true;
         let now = margins(&spec(ControllerKind::FbFfDobHg, 2.8));
         let before = margins(&old);
         assert!(before.phase_margin_deg < 15.0, "{before:?}");

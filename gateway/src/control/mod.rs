@@ -225,7 +225,8 @@ pub struct Feedforward {
     ks: f64,
     dt_s: f64,
     prev_w_ref: Option<f64>,
-    prev_spring_wanted: Option<f64>,
+    prev_muscle: Option<f64>,
+    rate_gain: f64,
     accel_lp: Biquad,
     rate_lp: Biquad,
 }
@@ -250,7 +251,8 @@ impl Feedforward {
             ks: plant.spring_stiffness_nm_per_rad,
             dt_s,
             prev_w_ref: None,
-            prev_spring_wanted: None,
+            prev_muscle: None,
+            rate_gain: c.ff_rate_gain,
             accel_lp: Biquad::lowpass(
                 c.link_accel_filter_hz,
                 std::f64::consts::FRAC_1_SQRT_2,
@@ -262,7 +264,7 @@ impl Feedforward {
 
     pub fn reset(&mut self) {
         self.prev_w_ref = None;
-        self.prev_spring_wanted = None;
+        self.prev_muscle = None;
         self.accel_lp.reset();
         self.rate_lp.reset();
     }
@@ -275,15 +277,23 @@ impl Feedforward {
     }
 
     /// The motor velocity on top of the link's that deflects the spring at the rate the
-    /// muscle tone changes (the dynamics terms hold accelerations: their rate is jerk, noise).
-    pub fn velocity_step(&mut self, muscle_nm: f64) -> f64 {
-        let wanted = muscle_nm;
-        let rate = match self.prev_spring_wanted {
-            Some(p) => (wanted - p) / self.dt_s,
+    /// model's *time-driven* torque changes: in a velocity-sourced SEA the spring carries τd
+    /// when the motor moves at θ̇m = θ̇F + τ̇d/ks (τs = ks(θm − θF), limb on hand). Only the
+    /// part of τ̇d driven by time (cogwheel modulation, catch and release edges, reset decay) is
+    /// fed forward, from the model's own state: the part depending on the measured θ̇ and θ̈
+    /// would close a loop through the rendered damping, so it stays in feedback.
+    pub fn velocity_step(&mut self, time_rate_nm_s: f64) -> f64 {
+        self.rate_gain * self.rate_lp.step(time_rate_nm_s) / self.ks
+    }
+
+    /// The ankle's form: the rate of the whole muscle torque, by finite difference.
+    pub fn muscle_rate_nm_s(&mut self, muscle_nm: f64) -> f64 {
+        let rate = match self.prev_muscle {
+            Some(p) => (muscle_nm - p) / self.dt_s,
             None => 0.0,
         };
-        self.prev_spring_wanted = Some(wanted);
-        self.rate_lp.step(rate) / self.ks
+        self.prev_muscle = Some(muscle_nm);
+        rate
     }
 
     /// Feedforward motor torque for desired interaction torque `desired_nm`.
@@ -401,12 +411,26 @@ impl SeaController {
         self.last_u_nm = 0.0;
     }
 
-    /// `muscle_nm` is the model's muscle-tone part of `desired_nm` (the `τmuscle` of (4.13)).
-    pub fn step(&mut self, desired_nm: f64, muscle_nm: f64, e: &Estimate) -> ControlOut {
+    /// `muscle_nm` is the model's muscle-tone part of `desired_nm`; `time_rate_nm_s` the rate
+    /// of its time-driven part (see [`Feedforward::velocity_step`]), `None` to differentiate
+    /// `muscle_nm` as a whole (the ankle models).
+    pub fn step(
+        &mut self,
+        desired_nm: f64,
+        muscle_nm: f64,
+        time_rate_nm_s: Option<f64>,
+        e: &Estimate,
+    ) -> ControlOut {
         let err = desired_nm - e.interaction_torque_nm;
         // C_FF's velocity part: the motor reference also carries the wanted deflection rate.
         let w_ff = if self.kind.feedforward() && self.ff_velocity {
-            self.ff.velocity_step(muscle_nm)
+            {
+                let rate = match time_rate_nm_s {
+                    Some(r) => r,
+                    None => self.ff.muscle_rate_nm_s(muscle_nm),
+                };
+                self.ff.velocity_step(rate)
+            }
         } else {
             0.0
         };

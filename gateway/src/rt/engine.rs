@@ -653,7 +653,12 @@ impl Engine {
                 self.model_event(ev, sink);
             }
             let desired = rendered.torque_nm + self.safety.bumper_nm(angle_deg);
-            let u = self.controller.step(desired, rendered.muscle_torque_nm, &e);
+            let u = self.controller.step(
+                desired,
+                rendered.muscle_torque_nm,
+                rendered.time_rate_nm_s,
+                &e,
+            );
             let applied = self.safety.limit(u.motor_torque_nm);
             self.controller.applied(applied);
             current_a = applied / self.cfg.hw.control.nominal_torque_constant_nm_per_a;
