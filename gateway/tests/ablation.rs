@@ -6,10 +6,11 @@ use gateway::sim::{SEED_TABLE_4_4, ablation};
 use protocol::ConditionId;
 
 #[test]
-#[ignore = "open: the loop-shaped controller is stable in all 40 runs and orders LR, but SP and CR \
-            stay far above the seed: within a 12 ms catch edge the actuator ((4.14), 20 A) can \
-            change the spring torque by <= 0.7 Nm from rest, and the hand (1 Nm/deg at 172 deg/s) \
-            by <= 2 Nm, against 4.7-10 Nm catches; see the gateway report"]
+#[ignore = "open: with 50 ms physiological catch edges and the time-driven torque-rate \
+            feedforward, FB -> FB+FF now falls for SP 1-3 and CR 1-3, but the DOB and high-gain \
+            steps do not lower it further and every SP/CR RMSE stays 3-20x the seed's (the \
+            desired torque's IH*qdd term and the 8 Nm trainee interplay dominate); see the \
+            gateway report"]
 fn each_controller_step_lowers_the_rmse() {
     let full = std::env::var("GATEWAY_FULL_ABLATION").is_ok_and(|v| v == "1");
     let reduced = [
