@@ -147,16 +147,8 @@ pub fn run(spec: &SimSpec) -> Result<SimRun, SimError> {
     })
 }
 
-/// A technique-feedback entry (the contract's `technique` list).
-#[derive(Debug, Clone, Serialize)]
-pub struct Technique {
-    pub metric: String,
-    pub value: f64,
-    pub threshold: f64,
-    pub unit: String,
-    pub ok: bool,
-    pub hint: String,
-}
+/// A technique-feedback entry (the contract's `technique` list): the wire type itself.
+pub type Technique = protocol::TechniqueMetric;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct EventJson {
@@ -191,47 +183,25 @@ pub struct SummaryJson {
     pub technique: Vec<Technique>,
 }
 
-/// Technique feedback computable from the summary (ankle: tap angle and force).
-pub fn technique(s: &TrialSummary, p: &ParamSet) -> Vec<Technique> {
-    let mut out = vec![];
-    if let (ConditionId::Dtr(level), params::BehaviorParams::Ankle(a)) = (s.condition, &p.behavior)
-    {
-        if let Some(angle) = s.tap_angle_deg {
-            let ok = (a.dtr.tap_angle_min_deg..=a.dtr.tap_angle_max_deg).contains(&angle);
-            out.push(Technique {
-                metric: "ankle_angle_at_tap".into(),
-                value: angle,
-                threshold: a.dtr.tap_angle_min_deg,
-                unit: "deg".into(),
-                ok,
-                hint: if ok {
-                    "ankle position good".into()
-                } else {
-                    "hold the ankle between 10° dorsiflexion and neutral".into()
-                },
-            });
-        }
-        if let Some(force) = s.tap_force_n {
-            let thr = a.dtr.tap_threshold_n[usize::from(level.clamp(2, 4) - 2)];
-            out.push(Technique {
-                metric: "peak_tap_force".into(),
-                value: force,
-                threshold: thr,
-                unit: "N".into(),
-                ok: force > thr,
-                hint: if force > thr {
-                    "tap force good".into()
-                } else {
-                    "tap more firmly".into()
-                },
-            });
-        }
+/// The trace exactly as the link records it for a trial record (f32 columns).
+pub fn trace_columns(samples: &[Sample]) -> protocol::TraceColumns {
+    let mut r = crate::link::frames::TraceRecorder::new();
+    for s in samples {
+        r.push(&crate::link::frames::TickSample::from_sample(s));
     }
-    out
+    r.columns().clone()
+}
+
+/// Technique feedback from the trial's full-rate trace: `protocol::technique`, the one
+/// implementation the link and the server use too. A trace it cannot grade (it never
+/// happens for a recorded one) gives no feedback rather than failing the run.
+pub fn technique(condition: ConditionId, trace: &protocol::TraceColumns) -> Vec<Technique> {
+    protocol::technique::evaluate(trace, condition, &protocol::technique::Thresholds::SEED)
+        .unwrap_or_default()
 }
 
 impl SummaryJson {
-    pub fn new(run: &SimRun, p: &ParamSet) -> Self {
+    pub fn new(run: &SimRun, _p: &ParamSet) -> Self {
         let s = &run.summary;
         let keys = crate::behavior::jitter::keys(s.condition);
         Self {
@@ -267,7 +237,7 @@ impl SummaryJson {
                     detail: e.kind.detail(),
                 })
                 .collect(),
-            technique: technique(s, p),
+            technique: technique(s.condition, &trace_columns(&run.samples)),
         }
     }
 }

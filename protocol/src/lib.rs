@@ -6,6 +6,7 @@
 
 pub mod condition;
 pub mod keys;
+pub mod technique;
 pub mod trial;
 pub mod wire;
 

@@ -85,6 +85,22 @@ pub struct TraceColumns {
     pub motor_current_a: Vec<f32>,
     /// The behaviour model's phase per sample (model-specific small integers).
     pub phase: Vec<u8>,
+    /// Ankle: bit `i` set when plantar FSR `i` (of 8) was above the contact threshold.
+    /// Added after v1 shipped: empty when an older gateway recorded the trace.
+    #[serde(default)]
+    pub fsr_contact_mask: Vec<u8>,
+    /// Ankle: inversion/eversion angle, inversion negative (empty from older gateways).
+    #[serde(default)]
+    pub inversion_deg: Vec<f32>,
+    /// Ankle: calibrated, unfiltered tendon load-cell force (empty from older gateways).
+    #[serde(default)]
+    pub tap_force_n: Vec<f32>,
+    /// Ankle: where the hammer is relative to the sweet spot's centre, along the tendon, mm.
+    #[serde(default)]
+    pub tap_along_mm: Vec<f32>,
+    /// Ankle: the same, across the tendon, mm.
+    #[serde(default)]
+    pub tap_across_mm: Vec<f32>,
 }
 
 impl TraceColumns {

@@ -311,16 +311,7 @@ impl Pump {
     }
 
     async fn on_sample(&mut self, s: &Sample) {
-        let ts = TickSample {
-            tick: s.tick,
-            angle_deg: s.angle_deg as f32,
-            velocity_dps: s.velocity_dps as f32,
-            torque_desired_nm: s.torque_desired_nm as f32,
-            torque_user_nm: s.torque_user_nm as f32,
-            torque_estimated_nm: s.torque_estimated_nm as f32,
-            motor_current_a: s.motor_current_a as f32,
-            phase: s.phase as u8,
-        };
+        let ts = TickSample::from_sample(s);
         let trial_id = match &mut self.recording {
             Some(r) if s.tick >= r.start_tick && r.ended.is_none_or(|e| s.tick <= e.end_tick) => {
                 r.trace.push(&ts);
@@ -444,7 +435,7 @@ impl Pump {
             last_tick: columns.tick.last().copied().unwrap_or(summary.end_tick),
             sample_count: columns.len() as u64,
             tick_gaps: columns.tick_gaps(),
-            summary: wire_summary(&summary),
+            summary: wire_summary(&summary, &columns),
             trace_zstd,
         };
         match self.spool.put(&record).await {
@@ -477,7 +468,8 @@ fn jitter_map(condition: ConditionId, factors: &[f64; 4]) -> BTreeMap<String, f6
 }
 
 /// The wire form of the loop's summary (the technique list is filled by the metrics code).
-pub fn wire_summary(s: &TrialSummary) -> protocol::TrialSummary {
+/// The wire summary; its technique list is computed from the recorded trace.
+pub fn wire_summary(s: &TrialSummary, trace: &protocol::TraceColumns) -> protocol::TrialSummary {
     protocol::TrialSummary {
         rmse_nm: Some(s.rmse_nm),
         max_abs_torque_nm: Some(s.max_abs_torque_nm),
@@ -489,7 +481,7 @@ pub fn wire_summary(s: &TrialSummary) -> protocol::TrialSummary {
         reflex_peak_time_ms: s.reflex_peak_time_ms,
         reflex_duration_ms: s.reflex_duration_ms,
         catch_angle_deg: s.catch_angle_deg,
-        technique: Vec::new(),
+        technique: crate::sim::technique(s.condition, trace),
     }
 }
 

@@ -15,6 +15,32 @@ pub struct TickSample {
     pub torque_estimated_nm: f32,
     pub motor_current_a: f32,
     pub phase: u8,
+    pub fsr_contact_mask: u8,
+    pub inversion_deg: f32,
+    pub tap_force_n: f32,
+    pub tap_along_mm: f32,
+    pub tap_across_mm: f32,
+}
+
+impl TickSample {
+    /// The rt sample as the link publishes and records it (f32 columns).
+    pub fn from_sample(s: &crate::rt::Sample) -> Self {
+        TickSample {
+            tick: s.tick,
+            angle_deg: s.angle_deg as f32,
+            velocity_dps: s.velocity_dps as f32,
+            torque_desired_nm: s.torque_desired_nm as f32,
+            torque_user_nm: s.torque_user_nm as f32,
+            torque_estimated_nm: s.torque_estimated_nm as f32,
+            motor_current_a: s.motor_current_a as f32,
+            phase: s.phase as u8,
+            fsr_contact_mask: s.fsr_contact_mask,
+            inversion_deg: s.inversion_deg as f32,
+            tap_force_n: s.tap_force_n as f32,
+            tap_along_mm: s.tap_position_mm[0] as f32,
+            tap_across_mm: s.tap_position_mm[1] as f32,
+        }
+    }
 }
 
 /// Collects consecutive samples into frames of [`SAMPLES_PER_FRAME`]. A frame is closed early
@@ -100,6 +126,11 @@ impl TraceRecorder {
         c.torque_estimated_nm.push(s.torque_estimated_nm);
         c.motor_current_a.push(s.motor_current_a);
         c.phase.push(s.phase);
+        c.fsr_contact_mask.push(s.fsr_contact_mask);
+        c.inversion_deg.push(s.inversion_deg);
+        c.tap_force_n.push(s.tap_force_n);
+        c.tap_along_mm.push(s.tap_along_mm);
+        c.tap_across_mm.push(s.tap_across_mm);
     }
 
     pub fn columns(&self) -> &TraceColumns {

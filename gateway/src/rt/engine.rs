@@ -39,6 +39,14 @@ pub struct Sample {
     /// The current commanded this tick, after the safety limits.
     pub motor_command_a: f64,
     pub phase: Phase,
+    /// Ankle: bit `i` set when plantar FSR `i` is above the clonus contact threshold.
+    pub fsr_contact_mask: u8,
+    /// Ankle: inversion/eversion angle, inversion negative.
+    pub inversion_deg: f64,
+    /// Ankle: the calibrated, unfiltered tendon load-cell force `F = 0.56·ADC − 0.011`.
+    pub tap_force_n: f64,
+    /// Ankle: where the hammer is relative to the sweet spot's centre (along, across), mm.
+    pub tap_position_mm: [f64; 2],
 }
 
 /// A command from the async side (or the autopilot), applied between two ticks.
@@ -629,6 +637,18 @@ impl Engine {
             phase: Phase::Fault,
             ..Default::default()
         };
+        if let (Some(s), BehaviorParams::Ankle(a)) = (s, &self.params) {
+            // Raw exam-technique inputs for the trace (technique feedback is computed from it).
+            sample.fsr_contact_mask = s
+                .fsr_n
+                .iter()
+                .enumerate()
+                .filter(|(_, f)| **f > a.clonus.contact_threshold_n)
+                .fold(0u8, |m, (i, _)| m | (1 << i));
+            sample.inversion_deg = s.inversion_deg;
+            sample.tap_force_n = a.dtr.adc_gain_n_per_count * s.tap_adc + a.dtr.adc_offset_n;
+            sample.tap_position_mm = s.tap_position_mm;
+        }
         let mut current_a = 0.0;
         if let (Some(s), None) = (s, self.safety.fault()) {
             let e = self.estimator.step(
