@@ -522,7 +522,7 @@ fn strokes(c: &TraceColumns, t: &Thresholds) -> Vec<Stroke> {
     let mut i = 0;
     while i < n {
         let v = finite(c.velocity_dps[i]).unwrap_or(0.0);
-        if v.abs() <= t.moving_dps || !finite(c.angle_deg[i]).is_some() {
+        if v.abs() <= t.moving_dps || finite(c.angle_deg[i]).is_none() {
             i += 1;
             continue;
         }

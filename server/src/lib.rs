@@ -5,6 +5,7 @@
 pub mod api;
 pub mod auth;
 pub mod clock;
+pub mod curriculum;
 pub mod db;
 pub mod domain;
 pub mod ingest;

@@ -64,7 +64,7 @@ pub async fn run(
     Ok(())
 }
 
-async fn handle(
+pub async fn handle(
     key: &str,
     payload: Option<&[u8]>,
     db: &SqlitePool,
@@ -118,6 +118,14 @@ async fn handle(
             ),
         );
     }
+    // Technique feedback is recomputed from the trace itself (`protocol::technique`).
+    let mut record = record;
+    if let Err(e) = crate::curriculum::technique::recompute(&mut record) {
+        logged.warn(
+            "trial_trace_unreadable",
+            &format!("kept the gateway's technique list: {e}"),
+        );
+    }
     let insert = match db::trials::TrialInsert::from_record(&record) {
         Ok(i) => i,
         Err(e) => {
@@ -134,6 +142,12 @@ async fn handle(
             match outcome {
                 db::trials::InsertOutcome::Inserted => {
                     trials.stored.fetch_add(1, Ordering::Relaxed);
+                    // The trial is stored and will be acknowledged whatever happens here.
+                    if let Err(e) =
+                        db::curriculum::recompute_for_trial(db, &record.trial_id.to_string()).await
+                    {
+                        tracing::warn!(trial = %record.trial_id, error = %e, "curriculum progress not recomputed");
+                    }
                     tracing::info!(
                         trial = %record.trial_id,
                         device = %record.device,

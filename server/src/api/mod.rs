@@ -21,7 +21,7 @@ use crate::state::AppState;
 use axum::Router;
 use axum::extract::DefaultBodyLimit;
 use axum::http::{StatusCode, Uri};
-use axum::routing::{delete, get, patch, post};
+use axum::routing::{delete, get, patch, post, put};
 use error::ApiError;
 use std::path::Path;
 use tower_http::services::{ServeDir, ServeFile};
@@ -45,6 +45,14 @@ pub fn router(state: AppState, web_dir: &Path, max_body_bytes: usize) -> Router 
         .route(
             "/cohorts/{id}/members/{user_id}",
             delete(cohorts::remove_member),
+        )
+        .route(
+            "/cohorts/{id}/curriculum/progress",
+            get(curriculum::cohort_progress),
+        )
+        .route(
+            "/cohorts/{id}/curriculum/criteria/{criterion}",
+            put(curriculum::set_criterion),
         )
         .route("/devices", get(devices::list))
         .route("/devices/{site}/{device}/commands", post(devices::command))

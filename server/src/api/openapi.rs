@@ -24,7 +24,7 @@ use utoipa::OpenApi;
         super::trials::list, super::trials::get,
         super::instruments::list, super::instruments::get, super::instruments::create, super::instruments::new_version, super::instruments::summary,
         super::instruments::submit, super::instruments::list_responses, super::instruments::get_response,
-        super::curriculum::modules, super::curriculum::progress,
+        super::curriculum::modules, super::curriculum::progress, super::curriculum::cohort_progress, super::curriculum::set_criterion,
         super::studies::list, super::studies::get, super::studies::create, super::studies::add_site, super::studies::add_researcher,
         super::studies::enrol, super::studies::withdraw,
         super::audit::list,

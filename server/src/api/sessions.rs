@@ -480,6 +480,7 @@ pub async fn judge(
     )
     .await?;
     tx.commit().await?;
+    db::curriculum::recompute_user(&state.db, s.trainee_id).await?;
     Ok(StatusCode::NO_CONTENT)
 }
 
@@ -504,7 +505,7 @@ pub async fn end(
     {
         tracing::info!(error = %e, "could not stop the trial at the end of a test");
     }
-    db::curriculum::refresh_for(&state.db, s.trainee_id).await?;
+    db::curriculum::recompute_user(&state.db, s.trainee_id).await?;
     let (s, items) = load(&state, &actor, &id).await?;
     Ok(Json(view(s, items, &actor)))
 }

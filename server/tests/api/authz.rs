@@ -386,6 +386,42 @@ fn cases() -> Vec<Case> {
             none,
             [404, 404, 404, 200]
         ),
+        // Curriculum per cohort (cohort A is the demo instructor's, with the demo student).
+        case!(
+            "curriculum of other-site cohort",
+            GET,
+            |f| format!("/api/v1/curriculum?cohort={}", f.cohort_b),
+            none,
+            [404, 404, 404, 200]
+        ),
+        case!(
+            "cohort progress",
+            GET,
+            |f| format!("/api/v1/cohorts/{}/curriculum/progress", f.cohort_a),
+            none,
+            [403, 200, 404, 200]
+        ),
+        case!(
+            "cohort progress other site",
+            GET,
+            |f| format!("/api/v1/cohorts/{}/curriculum/progress", f.cohort_b),
+            none,
+            [404, 404, 404, 200]
+        ),
+        case!(
+            "edit criterion",
+            PUT,
+            |f| format!("/api/v1/cohorts/{}/curriculum/criteria/dtr-blind", f.cohort_a),
+            |_| Some(json!({"items": 9, "min_correct": 7})),
+            [403, 200, 404, 200]
+        ),
+        case!(
+            "edit criterion other site",
+            PUT,
+            |f| format!("/api/v1/cohorts/{}/curriculum/criteria/dtr-blind", f.cohort_b),
+            |_| Some(json!({"items": 9, "min_correct": 7})),
+            [404, 404, 404, 200]
+        ),
         // Studies.
         case!(
             "study",

@@ -1,0 +1,317 @@
+//! Curriculum over HTTP: progress recomputed when trials land and test items are judged,
+//! instructors' per-cohort criterion edits (validated, authorized, recomputing progress),
+//! and technique feedback recomputed on ingest from recorded simulated traces.
+
+use crate::helpers::*;
+use protocol::{ConditionId, SCHEMA_VERSION, TraceColumns, TrainerKind, TrialAck, TrialRecord};
+use reqwest::{Method, StatusCode};
+use serde_json::{Value, json};
+use server::db;
+use uuid::Uuid;
+
+struct World {
+    app: TestApp,
+    instructor: Session,
+    student: i64,
+    cohort: i64,
+}
+
+async fn world() -> World {
+    let app = spawn_app().await;
+    let instructor = app.login_demo(INSTRUCTOR).await;
+    let student: i64 = sqlx::query_scalar("SELECT id FROM users WHERE email = ?")
+        .bind(STUDENT)
+        .fetch_one(&app.db)
+        .await
+        .unwrap();
+    let cohort: i64 = sqlx::query_scalar("SELECT cohort_id FROM cohort_members WHERE user_id = ?")
+        .bind(student)
+        .fetch_one(&app.db)
+        .await
+        .unwrap();
+    World {
+        app,
+        instructor,
+        student,
+        cohort,
+    }
+}
+
+/// Stores an ended test session of `protocol` for `trainee` with `(condition, judgment)`
+/// items, as the session endpoints leave it.
+async fn judged_test(app: &TestApp, trainee: i64, protocol: &str, items: &[(&str, &str)]) {
+    let id = Uuid::now_v7().to_string();
+    let site: i64 = sqlx::query_scalar("SELECT site_id FROM users WHERE id = ?")
+        .bind(trainee)
+        .fetch_one(&app.db)
+        .await
+        .unwrap();
+    let mode = if protocol == "dtr-blind" {
+        "blind"
+    } else {
+        "classification"
+    };
+    sqlx::query(
+        "INSERT INTO practice_sessions (id, site_id, trainee_id, mode, protocol, status, started_at_ms) VALUES (?, ?, ?, ?, ?, 'ended', 0)",
+    )
+    .bind(&id)
+    .bind(site)
+    .bind(trainee)
+    .bind(mode)
+    .bind(protocol)
+    .execute(&app.db)
+    .await
+    .unwrap();
+    for (i, (condition, judgment)) in items.iter().enumerate() {
+        sqlx::query(
+            "INSERT INTO test_items (session_id, position, condition, presented_at_ms, judgment, judged_at_ms) VALUES (?, ?, ?, ?, ?, ?)",
+        )
+        .bind(&id)
+        .bind(i as i64 + 1)
+        .bind(condition)
+        .bind(i as i64)
+        .bind(judgment)
+        .bind(i as i64 + 1)
+        .execute(&app.db)
+        .await
+        .unwrap();
+    }
+}
+
+/// The progress row of `criterion` in `user`'s progress as `s` sees it.
+async fn row(s: &Session, user: i64, criterion: &str) -> Value {
+    let r = s
+        .get(&format!("/api/v1/curriculum/progress?user={user}"))
+        .await;
+    assert_eq!(r.status(), StatusCode::OK);
+    let rows: Vec<Value> = r.json().await.unwrap();
+    rows.into_iter()
+        .find(|r| r["criterion"] == criterion)
+        .unwrap_or_else(|| panic!("no {criterion} row"))
+}
+
+fn dtr_items(correct: usize) -> Vec<(&'static str, &'static str)> {
+    let levels = ["dtr-2", "dtr-3", "dtr-4"];
+    (0..9)
+        .map(|i| {
+            let truth = levels[i % 3];
+            (truth, if i < correct { truth } else { levels[(i + 1) % 3] })
+        })
+        .collect()
+}
+
+#[tokio::test]
+async fn editing_a_criterion_recomputes_the_cohorts_progress() {
+    let w = world().await;
+    judged_test(&w.app, w.student, "dtr-blind", &dtr_items(7)).await;
+    db::curriculum::recompute_user(&w.app.db, w.student)
+        .await
+        .unwrap();
+    let before = row(&w.instructor, w.student, "dtr-blind").await;
+    assert_eq!(
+        (before["value"].as_f64(), before["met"].as_bool()),
+        (Some(7.0), Some(false))
+    );
+    assert_eq!(before["module_status"], "in_progress");
+
+    let r = w
+        .instructor
+        .send(
+            Method::PUT,
+            &format!("/api/v1/cohorts/{}/curriculum/criteria/dtr-blind", w.cohort),
+            Some(&json!({"items": 9, "min_correct": 7})),
+        )
+        .await;
+    assert_eq!(r.status(), StatusCode::OK);
+    let c: Value = r.json().await.unwrap();
+    assert_eq!(
+        (c["threshold"].as_f64(), c["overridden"].as_bool()),
+        (Some(7.0), Some(true))
+    );
+
+    let after = row(&w.instructor, w.student, "dtr-blind").await;
+    assert_eq!(
+        (after["met"].as_bool(), after["threshold"].as_f64()),
+        (Some(true), Some(7.0))
+    );
+    assert_eq!(after["module_status"], "mastered");
+    let cohort: Value = w
+        .instructor
+        .get(&format!("/api/v1/cohorts/{}/curriculum/progress", w.cohort))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let achilles = cohort["modules"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|m| m["module"] == "achilles-reflex")
+        .unwrap();
+    assert_eq!(achilles["mastered"], 1);
+    // The defaults are untouched: outside the cohort the criterion still needs 8.
+    let defaults: Value = w
+        .instructor
+        .get("/api/v1/curriculum")
+        .await
+        .json()
+        .await
+        .unwrap();
+    let dtr = defaults["criteria"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["code"] == "dtr-blind")
+        .unwrap();
+    assert_eq!(dtr["threshold"], 8.0);
+}
+
+#[tokio::test]
+async fn bad_criterion_edits_are_400_naming_the_field_and_change_nothing() {
+    let w = world().await;
+    let before = w.app.counts().await;
+    let path = |c: &str| format!("/api/v1/cohorts/{}/curriculum/criteria/{c}", w.cohort);
+    let cases: [(&str, Value, StatusCode, Option<&str>); 6] = [
+        (
+            "dtr-blind",
+            json!({"items": 9, "min_correct": 10}),
+            StatusCode::BAD_REQUEST,
+            Some("min_correct"),
+        ),
+        (
+            "dtr-blind",
+            json!({"items": 9}),
+            StatusCode::BAD_REQUEST,
+            Some("min_correct"),
+        ),
+        (
+            "clonus-sustained",
+            json!({"configurations": ["standing"], "max_attempts": 2, "sessions": 3}),
+            StatusCode::BAD_REQUEST,
+            Some("configurations[0]"),
+        ),
+        (
+            "arm-classification",
+            json!({"items": 15, "min_accuracy_pct": 0}),
+            StatusCode::BAD_REQUEST,
+            Some("min_accuracy_pct"),
+        ),
+        (
+            "severity-separation",
+            json!({"window": 10, "min_pct": 90, "sessions": 2}),
+            StatusCode::BAD_REQUEST,
+            Some("sessions"),
+        ),
+        (
+            "no-such-criterion",
+            json!({"items": 9, "min_correct": 8}),
+            StatusCode::NOT_FOUND,
+            Some("criterion"),
+        ),
+    ];
+    for (criterion, body, status, field) in cases {
+        let r = w
+            .instructor
+            .send(Method::PUT, &path(criterion), Some(&body))
+            .await;
+        let (_, got) = error_of(r, status).await;
+        assert_eq!(got.as_deref(), field, "{criterion} {body}");
+    }
+    assert_eq!(w.app.counts().await, before);
+}
+
+/// A recorded simulated trace (see `protocol/tests/fixtures/README.md`) as a gateway's trial
+/// record, with an empty technique list as an older gateway would send.
+fn record(name: &str, condition: ConditionId, trainer: TrainerKind) -> TrialRecord {
+    let path = format!(
+        "{}/../protocol/tests/fixtures/{name}.json.zst",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let json = zstd::decode_all(std::fs::read(&path).unwrap().as_slice()).unwrap();
+    let trace: TraceColumns = serde_json::from_slice(&json).unwrap();
+    let cbor = protocol::encode(&trace);
+    TrialRecord {
+        v: SCHEMA_VERSION,
+        trial_id: Uuid::now_v7(),
+        site: "demo".into(),
+        device: "ankle-1".into(),
+        trainer,
+        condition,
+        parameter_set: "ankle-day1@1".into(),
+        jitter_pct: 0.0,
+        jitter: Default::default(),
+        maneuver: None,
+        started_at: "2026-12-13T10:00:00Z".into(),
+        first_tick: trace.tick[0],
+        last_tick: *trace.tick.last().unwrap(),
+        sample_count: trace.len() as u64,
+        tick_gaps: trace.tick_gaps(),
+        summary: protocol::TrialSummary {
+            clonus_state: Some("sustained".into()),
+            ..Default::default()
+        },
+        trace_zstd: zstd::encode_all(cbor.as_slice(), 3).unwrap(),
+    }
+}
+
+async fn offer(app: &TestApp, r: &TrialRecord) -> TrialAck {
+    let key = format!("nmt/v1/{}/{}/trial", r.site, r.device);
+    server::trial_ingest::handle(
+        &key,
+        Some(&protocol::encode(r)),
+        &app.db,
+        &Default::default(),
+        &Default::default(),
+        &Default::default(),
+    )
+    .await
+}
+
+#[tokio::test]
+async fn ingest_recomputes_technique_from_the_trace_and_progress_of_the_trainee() {
+    let w = world().await;
+    // An open seated session on the device attributes the trials to the student.
+    db::devices::upsert(
+        &w.app.db,
+        "demo",
+        "ankle-1",
+        TrainerKind::Ankle,
+        server::clock::now_ms(),
+    )
+    .await
+    .unwrap();
+    let student = w.app.login_demo(STUDENT).await;
+    let r = student
+        .post(
+            "/api/v1/sessions",
+            &json!({"device": "ankle-1", "mode": "practice", "configuration": "seated"}),
+        )
+        .await;
+    let status = r.status();
+    let body: Value = r.json().await.unwrap();
+    assert_eq!(status, StatusCode::CREATED, "{body}");
+
+    let slow = record("clonus_slow-dorsiflex", ConditionId::Clonus, TrainerKind::Ankle);
+    let ack = offer(&w.app, &slow).await;
+    assert!(ack.stored, "{ack:?}");
+    let metrics: String = sqlx::query_scalar("SELECT metrics_json FROM trials WHERE id = ?")
+        .bind(slow.trial_id.to_string())
+        .fetch_one(&w.app.db)
+        .await
+        .unwrap();
+    let metrics: Value = serde_json::from_str(&metrics).unwrap();
+    let velocity = metrics["technique"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|m| m["metric"] == "peak_dorsiflexion_velocity_dps")
+        .expect("technique recomputed on ingest");
+    assert_eq!(velocity["ok"], false);
+
+    // The stored trial moved the student's clonus progress: seated 1 of 3 sessions.
+    let p = row(&student, w.student, "clonus-sustained").await;
+    assert!(
+        p["detail"].as_str().unwrap().contains("seated: 1 of 3"),
+        "{p}"
+    );
+}
