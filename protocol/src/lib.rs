@@ -7,6 +7,7 @@
 pub mod api;
 pub mod condition;
 pub mod keys;
+pub mod technique;
 pub mod trial;
 pub mod wire;
 

@@ -6,6 +6,7 @@ pub mod analytics;
 pub mod api;
 pub mod auth;
 pub mod clock;
+pub mod curriculum;
 pub mod db;
 pub mod domain;
 pub mod export;

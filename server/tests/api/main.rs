@@ -4,6 +4,7 @@ mod analytics;
 mod auth;
 mod authz;
 mod bad_input;
+mod curriculum;
 mod devices;
 mod errors;
 mod fixture;
