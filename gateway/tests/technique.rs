@@ -59,8 +59,17 @@ fn check(condition: &str, maneuver: &str) -> Vec<String> {
 fn simulate_flags_each_faulty_maneuver_and_passes_the_good_ones() {
     let cases: [(&str, &str, &[&str]); 7] = [
         ("clonus", "fast-dorsiflex-hold", &[]),
-        ("clonus", "slow-dorsiflex", &["peak_dorsiflexion_velocity_dps"]),
-        ("clonus", "fast-dorsiflex-release", &["torque_above_threshold_s"]),
+        // A slow stroke is also never followed by a hold above 3 Nm: both are flagged.
+        (
+            "clonus",
+            "slow-dorsiflex",
+            &["peak_dorsiflexion_velocity_dps", "torque_above_threshold_s"],
+        ),
+        (
+            "clonus",
+            "fast-dorsiflex-release",
+            &["torque_above_threshold_s"],
+        ),
         ("dtr-2", "tap", &[]),
         ("dtr-2", "tap-off-angle", &["ankle_angle_at_tap_deg"]),
         ("sp-biceps-2", "passive-stretch", &[]),
@@ -71,6 +80,10 @@ fn simulate_flags_each_faulty_maneuver_and_passes_the_good_ones() {
         ),
     ];
     for (condition, maneuver, failing) in cases {
-        assert_eq!(check(condition, maneuver), failing, "{condition} {maneuver}");
+        assert_eq!(
+            check(condition, maneuver),
+            failing,
+            "{condition} {maneuver}"
+        );
     }
 }

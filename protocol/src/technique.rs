@@ -371,7 +371,10 @@ impl Butterworth4 {
         };
         // Pole-pair qualities of the 4th-order Butterworth polynomial.
         Self {
-            sections: [section(0.541_196_100_146_197), section(1.306_562_964_876_376_5)],
+            sections: [
+                section(0.541_196_100_146_197),
+                section(1.306_562_964_876_376_5),
+            ],
         }
     }
 
@@ -731,7 +734,11 @@ mod tests {
             Err(TechniqueError::TicksNotIncreasing(5))
         );
         let empty = TraceColumns::default();
-        for cond in [ConditionId::Clonus, ConditionId::Dtr(2), ConditionId::Healthy] {
+        for cond in [
+            ConditionId::Clonus,
+            ConditionId::Dtr(2),
+            ConditionId::Healthy,
+        ] {
             assert!(evaluate(&empty, cond, &Thresholds::SEED).is_ok());
         }
     }
@@ -755,7 +762,11 @@ mod tests {
 
     #[test]
     fn a_flexion_stretch_does_not_test_the_biceps() {
-        let c = trace(1200, |t| 150.0 - 105.0 * t.min(1.0), |t| if t < 1.0 { -105.0 } else { 0.0 });
+        let c = trace(
+            1200,
+            |t| 150.0 - 105.0 * t.min(1.0),
+            |t| if t < 1.0 { -105.0 } else { 0.0 },
+        );
         let m = evaluate(&c, ConditionId::SpBiceps(2), &Thresholds::SEED).unwrap();
         let d = find(&m, names::STRETCH_DIRECTION);
         assert!(!d.ok && d.hint.contains("extension"), "{d:?}");

@@ -72,11 +72,13 @@ async fn main() -> anyhow::Result<()> {
         .bind(site_id)
         .fetch_one(&mut *tx)
         .await?;
-        sqlx::query("INSERT INTO cohort_members (cohort_id, user_id, added_at_ms) VALUES (?, ?, 0)")
-            .bind(cohort)
-            .bind(user)
-            .execute(&mut *tx)
-            .await?;
+        sqlx::query(
+            "INSERT INTO cohort_members (cohort_id, user_id, added_at_ms) VALUES (?, ?, 0)",
+        )
+        .bind(cohort)
+        .bind(user)
+        .execute(&mut *tx)
+        .await?;
         let mut t_ms = base_ms;
         // 10 clonus sessions × 10 trials, alternating configurations; 4 classification tests
         // × 15 items; 4 blind DTR tests × 9 items; 4 practice trials: 200 trials.
@@ -234,13 +236,16 @@ async fn pure_histories(
     .fetch_all(db)
     .await?;
     for (u, at_ms, session, protocol, condition, judgment) in rows {
-        by.entry(u).or_default().judgments.push(curriculum::JudgmentFact {
-            at_ms,
-            session,
-            protocol,
-            condition,
-            judgment,
-        });
+        by.entry(u)
+            .or_default()
+            .judgments
+            .push(curriculum::JudgmentFact {
+                at_ms,
+                session,
+                protocol,
+                condition,
+                judgment,
+            });
     }
     Ok(by.into_values().collect())
 }

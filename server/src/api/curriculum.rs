@@ -227,8 +227,7 @@ pub async fn set_criterion(
         .ok_or_else(|| ApiError::not_found("criterion").with_field("criterion"))?;
     let rule = Rule::parse(&kind, &body).map_err(|e| invalid(&e.field, e.message))?;
     let mut tx = db::begin_write(&state.db).await?;
-    db::curriculum::set_cohort_rule(&mut tx, cohort.id, criterion_id, &rule, actor.user_id)
-        .await?;
+    db::curriculum::set_cohort_rule(&mut tx, cohort.id, criterion_id, &rule, actor.user_id).await?;
     tx.commit().await?;
     db::curriculum::recompute_cohort(&state.db, cohort.id).await?;
     let (_, criteria) = db::curriculum::catalog(&state.db, cohort.id).await?;

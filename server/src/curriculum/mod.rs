@@ -288,17 +288,17 @@ pub fn statuses(modules: &[Module], progress: &[CriterionProgress]) -> Vec<Modul
     let own_met: BTreeMap<&str, bool> = modules
         .iter()
         .map(|m| {
-            let met = m.criteria.iter().all(|c| {
-                progress
-                    .iter()
-                    .any(|p| p.criterion_id == c.id && p.met)
-            });
+            let met = m
+                .criteria
+                .iter()
+                .all(|c| progress.iter().any(|p| p.criterion_id == c.id && p.met));
             (m.code.as_str(), met)
         })
         .collect();
     // Mastered = own criteria met and every prerequisite mastered, resolved to a fixed point
     // (prerequisite chains are short; a cycle simply never masters).
-    let mut mastered: BTreeMap<&str, bool> = modules.iter().map(|m| (m.code.as_str(), false)).collect();
+    let mut mastered: BTreeMap<&str, bool> =
+        modules.iter().map(|m| (m.code.as_str(), false)).collect();
     for _ in 0..=modules.len() {
         let mut changed = false;
         for m in modules {
@@ -385,7 +385,10 @@ fn sustained_clonus(
 }
 
 /// Judged items per test session of `protocol`, in the order they were judged.
-fn tests_of<'a>(h: &'a History, protocol: Option<&str>) -> BTreeMap<&'a str, Vec<&'a JudgmentFact>> {
+fn tests_of<'a>(
+    h: &'a History,
+    protocol: Option<&str>,
+) -> BTreeMap<&'a str, Vec<&'a JudgmentFact>> {
     let mut by: BTreeMap<&str, Vec<&JudgmentFact>> = BTreeMap::new();
     for j in &h.judgments {
         if protocol.is_none() || j.protocol.as_deref() == protocol {
@@ -420,11 +423,7 @@ fn blind_test(
             b >= min_correct,
             format!("best complete {items}-trial test: {b} graded right, {min_correct} needed"),
         ),
-        None => (
-            0.0,
-            false,
-            format!("no complete {items}-trial test yet"),
-        ),
+        None => (0.0, false, format!("no complete {items}-trial test yet")),
     }
 }
 
@@ -461,7 +460,11 @@ fn classification(
                 "best complete {items}-condition test: {b:.0} % of behaviours named right, {min_accuracy_pct:.0} % needed"
             ),
         ),
-        None => (0.0, false, format!("no complete {items}-condition test yet")),
+        None => (
+            0.0,
+            false,
+            format!("no complete {items}-condition test yet"),
+        ),
     }
 }
 

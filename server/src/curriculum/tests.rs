@@ -233,9 +233,15 @@ fn severity_module_is_locked_until_rigidity_vs_spasticity_is_mastered() {
         });
     }
     let p = evaluate(&modules, &h);
-    assert!(p.iter().any(|p| p.criterion == "severity-separation" && p.met));
+    assert!(
+        p.iter()
+            .any(|p| p.criterion == "severity-separation" && p.met)
+    );
     let st = statuses(&modules, &p);
-    let sev = st.iter().find(|m| m.module == "spasticity-severity").unwrap();
+    let sev = st
+        .iter()
+        .find(|m| m.module == "spasticity-severity")
+        .unwrap();
     assert_eq!(sev.status, ModuleStatus::Locked);
     assert_eq!(sev.waiting_for, vec!["rigidity-vs-spasticity".to_string()]);
     for s in classification_test("c", 0) {
@@ -318,7 +324,11 @@ fn rule_edits_are_validated_naming_the_field() {
             serde_json::json!({"window": 10, "min_pct": "90"}),
             Some("min_pct"),
         ),
-        ("severity_separation", serde_json::json!([1, 2]), Some("body")),
+        (
+            "severity_separation",
+            serde_json::json!([1, 2]),
+            Some("body"),
+        ),
     ];
     for (kind, body, field) in cases {
         let got = Rule::parse(kind, body);

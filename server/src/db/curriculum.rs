@@ -276,8 +276,14 @@ async fn histories(
     );
     who.push(&mut q, "t.trainee_id");
     q.push(" ORDER BY t.trainee_id, t.started_at_ms, t.id");
-    let trials: Vec<(i64, i64, Option<String>, Option<String>, String, Option<String>)> =
-        q.build_query_as().fetch_all(&mut *conn).await?;
+    let trials: Vec<(
+        i64,
+        i64,
+        Option<String>,
+        Option<String>,
+        String,
+        Option<String>,
+    )> = q.build_query_as().fetch_all(&mut *conn).await?;
     for (user, at_ms, session, configuration, condition, outcome) in trials {
         out.entry(user).or_default().trials.push(TrialFact {
             at_ms,
@@ -353,7 +359,14 @@ pub async fn recompute_cohort(pool: &SqlitePool, cohort: i64) -> Result<usize, C
     let now = crate::clock::now_ms();
     for &user in &members {
         let h = histories.remove(&user).unwrap_or_default();
-        store(&mut tx, user, cohort, &curriculum::evaluate(&model, &h), now).await?;
+        store(
+            &mut tx,
+            user,
+            cohort,
+            &curriculum::evaluate(&model, &h),
+            now,
+        )
+        .await?;
     }
     tx.commit().await?;
     Ok(members.len())
@@ -374,7 +387,14 @@ pub async fn recompute_user(pool: &SqlitePool, user: i64) -> Result<(), Curricul
     let now = crate::clock::now_ms();
     for cohort in cohorts {
         let model = load(&mut tx, cohort).await?.model();
-        store(&mut tx, user, cohort, &curriculum::evaluate(&model, &h), now).await?;
+        store(
+            &mut tx,
+            user,
+            cohort,
+            &curriculum::evaluate(&model, &h),
+            now,
+        )
+        .await?;
     }
     tx.commit().await?;
     Ok(())

@@ -432,14 +432,20 @@ fn cases() -> Vec<Case> {
         case!(
             "edit criterion",
             PUT,
-            |f| format!("/api/v1/cohorts/{}/curriculum/criteria/dtr-blind", f.cohort_a),
+            |f| format!(
+                "/api/v1/cohorts/{}/curriculum/criteria/dtr-blind",
+                f.cohort_a
+            ),
             |_| Some(json!({"items": 9, "min_correct": 7})),
             [403, 200, 404, 200]
         ),
         case!(
             "edit criterion other site",
             PUT,
-            |f| format!("/api/v1/cohorts/{}/curriculum/criteria/dtr-blind", f.cohort_b),
+            |f| format!(
+                "/api/v1/cohorts/{}/curriculum/criteria/dtr-blind",
+                f.cohort_b
+            ),
             |_| Some(json!({"items": 9, "min_correct": 7})),
             [404, 404, 404, 200]
         ),

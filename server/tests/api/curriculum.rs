@@ -95,7 +95,14 @@ fn dtr_items(correct: usize) -> Vec<(&'static str, &'static str)> {
     (0..9)
         .map(|i| {
             let truth = levels[i % 3];
-            (truth, if i < correct { truth } else { levels[(i + 1) % 3] })
+            (
+                truth,
+                if i < correct {
+                    truth
+                } else {
+                    levels[(i + 1) % 3]
+                },
+            )
         })
         .collect()
 }
@@ -291,7 +298,11 @@ async fn ingest_recomputes_technique_from_the_trace_and_progress_of_the_trainee(
     let body: Value = r.json().await.unwrap();
     assert_eq!(status, StatusCode::CREATED, "{body}");
 
-    let slow = record("clonus_slow-dorsiflex", ConditionId::Clonus, TrainerKind::Ankle);
+    let slow = record(
+        "clonus_slow-dorsiflex",
+        ConditionId::Clonus,
+        TrainerKind::Ankle,
+    );
     let ack = offer(&w.app, &slow).await;
     assert!(ack.stored, "{ack:?}");
     let metrics: String = sqlx::query_scalar("SELECT metrics_json FROM trials WHERE id = ?")
