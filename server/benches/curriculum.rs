@@ -209,6 +209,7 @@ async fn pure_histories(
     db: &sqlx::SqlitePool,
     cohort: i64,
 ) -> anyhow::Result<Vec<curriculum::History>> {
+    #[allow(clippy::type_complexity)] // one row of the query below, read once
     let rows: Vec<(i64, i64, Option<String>, Option<String>, String, Option<String>)> = sqlx::query_as(
         "SELECT t.trainee_id, t.started_at_ms, t.session_id, COALESCE(t.configuration, ps.configuration), t.condition, t.outcome \
          FROM trials t LEFT JOIN practice_sessions ps ON ps.id = t.session_id \

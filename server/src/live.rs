@@ -90,7 +90,7 @@ impl LiveHub {
     pub fn trace_stats(&self) -> Vec<(DeviceKey, TraceStats)> {
         let map = self.traces.lock().unwrap_or_else(|p| p.into_inner());
         let mut all: Vec<_> = map.iter().map(|(k, v)| (k.clone(), *v)).collect();
-        all.sort_by(|a, b| a.0.key("").cmp(&b.0.key("")));
+        all.sort_by_key(|a| a.0.key(""));
         all
     }
 
@@ -329,11 +329,11 @@ pub mod ws {
         if crate::db::sessions::device_has_open_test(&state.db, row.id).await? {
             state.live.set_under_test(&key, true);
         }
-        let tests = (!crate::auth::policy::authorize(
+        let tests = crate::auth::policy::authorize(
             &actor,
             crate::auth::policy::Action::WatchLiveDuringTest,
         )
-        .is_ok())
+        .is_err()
         .then(|| state.live.under_test(&key));
         let rx = state.live.subscribe(&key);
         Ok(upgrade.on_upgrade(move |socket| pump(socket, rx, tests)))

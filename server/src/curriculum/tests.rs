@@ -71,22 +71,23 @@ fn check(criterion: &str, steps: &[Step], expected_first_met: Option<usize>) {
 
 #[test]
 fn clonus_needs_both_configurations_within_two_attempts_in_three_sessions() {
-    let mut steps = vec![];
-    // Session 1: seated on the 2nd attempt, supine on the 1st — counts.
-    steps.push(clonus("s1", "seated", "unsustained"));
-    steps.push(clonus("s1", "seated", "sustained"));
-    steps.push(clonus("s1", "supine", "sustained"));
-    // Session 2: supine only on the 3rd attempt — supine does not count here.
-    steps.push(clonus("s2", "seated", "sustained"));
-    steps.push(clonus("s2", "supine", "no_clonus"));
-    steps.push(clonus("s2", "supine", "unsustained"));
-    steps.push(clonus("s2", "supine", "sustained"));
-    // Session 3 and 4: both configurations at once.
-    steps.push(clonus("s3", "supine", "sustained"));
-    steps.push(clonus("s3", "seated", "sustained"));
-    steps.push(clonus("s4", "seated", "sustained"));
-    // Seated has its 3 sessions (s1, s2, s3, s4); supine only s1, s3 until this trial.
-    steps.push(clonus("s4", "supine", "sustained"));
+    let steps = vec![
+        // Session 1: seated on the 2nd attempt, supine on the 1st — counts.
+        clonus("s1", "seated", "unsustained"),
+        clonus("s1", "seated", "sustained"),
+        clonus("s1", "supine", "sustained"),
+        // Session 2: supine only on the 3rd attempt — supine does not count here.
+        clonus("s2", "seated", "sustained"),
+        clonus("s2", "supine", "no_clonus"),
+        clonus("s2", "supine", "unsustained"),
+        clonus("s2", "supine", "sustained"),
+        // Session 3 and 4: both configurations at once.
+        clonus("s3", "supine", "sustained"),
+        clonus("s3", "seated", "sustained"),
+        clonus("s4", "seated", "sustained"),
+        // Seated has its 3 sessions (s1, s2, s3, s4); supine only s1, s3 until this trial.
+        clonus("s4", "supine", "sustained"),
+    ];
     let n = steps.len();
     check("clonus-sustained", &steps, Some(n));
     // Without the last trial the criterion is not met.

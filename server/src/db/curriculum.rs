@@ -276,14 +276,7 @@ async fn histories(
     );
     who.push(&mut q, "t.trainee_id");
     q.push(" ORDER BY t.trainee_id, t.started_at_ms, t.id");
-    let trials: Vec<(
-        i64,
-        i64,
-        Option<String>,
-        Option<String>,
-        String,
-        Option<String>,
-    )> = q.build_query_as().fetch_all(&mut *conn).await?;
+    let trials: Vec<TrialFactRow> = q.build_query_as().fetch_all(&mut *conn).await?;
     for (user, at_ms, session, configuration, condition, outcome) in trials {
         out.entry(user).or_default().trials.push(TrialFact {
             at_ms,
@@ -300,8 +293,7 @@ async fn histories(
     );
     who.push(&mut q, "ps.trainee_id");
     q.push(" ORDER BY ps.trainee_id, i.judged_at_ms, ps.id, i.position");
-    let judged: Vec<(i64, Option<i64>, String, Option<String>, String, String)> =
-        q.build_query_as().fetch_all(&mut *conn).await?;
+    let judged: Vec<JudgmentFactRow> = q.build_query_as().fetch_all(&mut *conn).await?;
     for (user, at_ms, session, protocol, condition, judgment) in judged {
         out.entry(user).or_default().judgments.push(JudgmentFact {
             at_ms: at_ms.unwrap_or(0),
@@ -506,3 +498,15 @@ pub async fn cohort_progress(
     }
     Ok(got)
 }
+
+/// (trainee, started at ms, session, configuration, condition, outcome).
+type TrialFactRow = (
+    i64,
+    i64,
+    Option<String>,
+    Option<String>,
+    String,
+    Option<String>,
+);
+/// (trainee, judged at ms, session, protocol, condition, judgment).
+type JudgmentFactRow = (i64, Option<i64>, String, Option<String>, String, String);

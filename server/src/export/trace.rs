@@ -94,6 +94,7 @@ mod tests {
             torque_estimated_nm: vec![0.0; 3],
             motor_current_a: vec![0.5; 3],
             phase: vec![0, 1, 1],
+            ..Default::default()
         };
         let bytes = zstd::encode_all(&protocol::encode(&t)[..], 3).unwrap();
         let back = decode("cbor+zstd", &bytes).unwrap();

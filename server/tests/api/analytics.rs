@@ -1052,6 +1052,7 @@ async fn a_trials_trace_as_csv() {
         torque_estimated_nm: vec![0.3; n as usize],
         motor_current_a: vec![1.0; n as usize],
         phase: vec![1; n as usize],
+        ..Default::default()
     };
     let bytes = zstd::encode_all(&protocol::encode(&cols)[..], 3).unwrap();
     let mut t = crate::fixture::trial(
