@@ -600,7 +600,7 @@ fn cases() -> Vec<Case> {
             GET,
             |f| format!("/api/v1/exports/trials/{}/trace.csv", f.trial_sb),
             none,
-            [404, 404, 404, 500]
+            [404, 404, 404, 200]
         ),
         // Audit.
         case!(

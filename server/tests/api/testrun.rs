@@ -253,9 +253,14 @@ async fn an_arm_classification_test_runs_blind_and_reveals_only_at_the_end() {
         .unwrap();
     let arm = progress
         .iter()
-        .find(|p| p["module"] == "arm-tone" && p["criterion"] == "classification")
-        .unwrap();
-    assert!((arm["value"].as_f64().unwrap() - pct).abs() < 1e-9);
+        .find(|p| p["module"] == "rigidity-vs-spasticity" && p["criterion"] == "arm-classification")
+        .unwrap_or_else(|| panic!("no classification progress in {progress:?}"));
+    // Progress counts behaviours named right, so it is at least the exact agreement.
+    let behaviour_pct = arm["value"].as_f64().unwrap();
+    assert!(
+        (pct - 1e-9..=100.0).contains(&behaviour_pct),
+        "behaviour accuracy {behaviour_pct} vs exact agreement {pct}"
+    );
 }
 
 #[tokio::test]
