@@ -388,30 +388,6 @@ impl Drop for RtHandle {
     }
 }
 
-fn now_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
-    unsafe {
-        libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts);
-    }
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
-
-fn thread_cpu_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: as in `now_ns`; the per-thread CPU clock exists on Linux.
-    unsafe {
-        libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts);
-    }
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
-
 /// Waits for `deadline` (CLOCK_MONOTONIC ns); returns the nanoseconds spent spinning.
 fn wait_until_ns(deadline: u64, wait: WaitStrategy, margin: &mut SpinMargin) -> u64 {
     match wait {
@@ -460,17 +436,30 @@ fn sleep_until_ns(deadline: u64) {
     }
 }
 
-/// CLOCK_REALTIME through the vDSO: no allocation, no lock, no syscall on Linux x86_64.
-fn wall_ns() -> u64 {
+/// Reads a clock in ns. Through the vDSO for the monotonic and real-time clocks: no
+/// allocation, lock or syscall, so the rt thread may call it every tick.
+fn clock_ns(clock: libc::clockid_t) -> u64 {
     let mut ts = libc::timespec {
         tv_sec: 0,
         tv_nsec: 0,
     };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_REALTIME always exists on Linux.
+    // SAFETY: `ts` is a valid, writable timespec; the clocks used here exist on Linux.
     unsafe {
-        libc::clock_gettime(libc::CLOCK_REALTIME, &mut ts);
+        libc::clock_gettime(clock, &mut ts);
     }
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+fn now_ns() -> u64 {
+    clock_ns(libc::CLOCK_MONOTONIC)
+}
+
+fn thread_cpu_ns() -> u64 {
+    clock_ns(libc::CLOCK_THREAD_CPUTIME_ID)
+}
+
+fn wall_ns() -> u64 {
+    clock_ns(libc::CLOCK_REALTIME)
 }
 
 fn wall_ms() -> u64 {
