@@ -275,15 +275,7 @@ async fn login(base: &str, email: &str, password: &str) -> anyhow::Result<reqwes
 async fn main() -> anyhow::Result<()> {
     let runs = env_usize("NMT_BENCH_RUNS", 5).max(1);
     let dir = tempfile::tempdir()?;
-    let mut settings = Settings::defaults();
-    settings.port = 0;
-    settings.data_dir = dir.path().join("data");
-    settings.web_dir = dir.path().join("web");
-    settings.no_zenoh = true;
-    settings.seed_demo = true;
-    settings.argon2_memory_kib = 1024;
-    settings.argon2_iterations = 1;
-    let app = Application::build(settings).await?;
+    let app = Application::build(Settings::demo_under(dir.path())).await?;
     let db = app.state().db.clone();
     let port = app.port();
     let t0 = Instant::now();

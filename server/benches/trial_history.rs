@@ -36,15 +36,7 @@ async fn main() -> anyhow::Result<()> {
     let seconds = env_u64("NMT_BENCH_SECONDS", 10);
     let max_requests = env_u64("NMT_BENCH_MAX_REQUESTS", 200_000);
     let dir = tempfile::tempdir()?;
-    let mut settings = Settings::defaults();
-    settings.port = 0;
-    settings.data_dir = dir.path().join("data");
-    settings.web_dir = dir.path().join("web");
-    settings.no_zenoh = true;
-    settings.seed_demo = true;
-    settings.argon2_memory_kib = 1024;
-    settings.argon2_iterations = 1;
-    let app = Application::build(settings).await?;
+    let app = Application::build(Settings::demo_under(dir.path())).await?;
     let db = app.state().db.clone();
 
     // 100k trials on one device: half the student's, half with no trainee (site-level).

@@ -78,6 +78,20 @@ impl Settings {
         Settings::parse_from_defaults()
     }
 
+    /// A self-contained demo server for benchmarks: port 0, data and web dirs under `root`, no
+    /// zenoh, the demo site seeded, cheap password hashing.
+    pub fn demo_under(root: &std::path::Path) -> Self {
+        let mut s = Settings::defaults();
+        s.port = 0;
+        s.data_dir = root.join("data");
+        s.web_dir = root.join("web");
+        s.no_zenoh = true;
+        s.seed_demo = true;
+        s.argon2_memory_kib = 1024;
+        s.argon2_iterations = 1;
+        s
+    }
+
     fn parse_from_defaults() -> Self {
         Settings {
             port: 8080,
