@@ -5,7 +5,7 @@
 //!
 //! ```text
 //! cargo build --release -p server -p gateway
-//! NMT_BIN_DIR=target/release cargo bench -p e2e --bench ingest_load
+//! NMT_BIN_DIR=$PWD/target/release cargo bench -p e2e --bench ingest_load
 //! ```
 //! `NMT_BENCH_GATEWAYS` and `NMT_BENCH_SECONDS` change the size. The gateways run with their
 //! plain sleeping wait (`NMT_RT_WAIT=sleep`): fifty busy-waiting loops cannot share 2 cores.

@@ -4,7 +4,7 @@
 //!
 //! ```text
 //! cargo build --release -p server -p gateway
-//! NMT_BIN_DIR=target/release cargo bench -p e2e --bench live_latency
+//! NMT_BIN_DIR=$PWD/target/release cargo bench -p e2e --bench live_latency
 //! ```
 //! `NMT_BENCH_SECONDS` (default 30) sets the measuring window. The gateway stamps each frame
 //! with the wall-clock time of its first sample's tick (`first_tick_unix_ns`); gateway and
