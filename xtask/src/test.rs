@@ -3,7 +3,7 @@
 //! `chromium-driver` for the browser tests; the PyPI tools of `tests/python/requirements.txt`
 //! in `target/pyenv`) and says so.
 
-use crate::run::{cargo, have, run_cmd};
+use crate::run::{cargo, free_bytes, have, run_cmd};
 use crate::{say, target_dir, web, workspace_root};
 use anyhow::{Context, bail};
 use clap::Args;
@@ -21,6 +21,7 @@ pub fn run(args: &TestArgs) -> anyhow::Result<()> {
     let started = std::time::Instant::now();
 
     say("step 1/6: making sure the test tools are installed");
+    check_disk(&root);
     web::ensure_wasm_target()?;
     ensure_browser()?;
     let python = crate::python::ensure_tools(&root)?;
@@ -92,6 +93,32 @@ pub fn run(args: &TestArgs) -> anyhow::Result<()> {
         started.elapsed().as_secs_f64()
     ));
     Ok(())
+}
+
+/// A cold build of everything the tests need (clippy's metadata, the debug binaries, the
+/// test binaries, the wasm bundle) takes about this much of the target directory.
+const COLD_BUILD_BYTES: u64 = 20 << 30;
+
+/// Says how much disk is free, and warns when a cold build may not fit: running out of
+/// space halfway through shows up as a confusing rustc I/O error.
+fn check_disk(root: &std::path::Path) {
+    let dir = if target_dir().exists() {
+        target_dir()
+    } else {
+        root.to_path_buf()
+    };
+    let Some(free) = free_bytes(&dir) else {
+        return;
+    };
+    let gib = |b: u64| b as f64 / f64::from(1u32 << 30);
+    say(format!("{:.1} GiB free for {}", gib(free), dir.display()));
+    if free < COLD_BUILD_BYTES {
+        say(format!(
+            "warning: a cold build needs about {:.0} GiB; if it fails with `No space left on device`, \
+             free space or run `cargo clean`",
+            gib(COLD_BUILD_BYTES)
+        ));
+    }
 }
 
 /// Chromium and ChromeDriver from Debian's packages, installed with apt-get when missing.
