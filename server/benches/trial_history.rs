@@ -92,7 +92,10 @@ async fn main() -> anyhow::Result<()> {
         site_id,
     };
     let filter = server::db::trials::TrialFilter {
-        device_ids: Some(vec![device_id]),
+        device: Some(server::db::trials::DeviceRef {
+            code: "arm-1".into(),
+            site: None,
+        }),
         ..Default::default()
     };
     let page = server::domain::Page {

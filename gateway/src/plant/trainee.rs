@@ -229,7 +229,13 @@ impl Trainee {
         let m = self.maneuver;
         let start = m.start_deg();
         let t = self.script_time_s(t_s);
-        let contact = p.contact_force_n;
+        // A no-contact stroke is made holding the foot elsewhere (heel, shin) from the start:
+        // the hand never reaches the plantar sensors, not even while approaching.
+        let contact = if m == Maneuver::FastDorsiflexNoContact {
+            0.0
+        } else {
+            p.contact_force_n
+        };
         let mut a = Action {
             target_deg: start,
             target_dps: 0.0,
@@ -282,10 +288,7 @@ impl Trainee {
                 a.stiffness_nm_per_deg = p.hand_stiffness_nm_per_deg;
             }
             Maneuver::FastDorsiflexHold => stroke(&mut a, 0.12, -20.0, 3.2),
-            Maneuver::FastDorsiflexNoContact => {
-                stroke(&mut a, 0.12, -20.0, 3.2);
-                a.fsr_n = 0.0;
-            }
+            Maneuver::FastDorsiflexNoContact => stroke(&mut a, 0.12, -20.0, 3.2),
             Maneuver::FastDorsiflexInverted => {
                 stroke(&mut a, 0.12, -20.0, 3.2);
                 a.inversion_deg = -5.0;

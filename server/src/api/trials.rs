@@ -6,7 +6,7 @@ use super::extract::{ApiPath, ApiQuery};
 use crate::auth::Actor;
 use crate::clock::rfc3339_to_ms;
 use crate::db;
-use crate::db::trials::{Trial, TrialFilter};
+use crate::db::trials::{DeviceRef, Trial, TrialFilter};
 use crate::domain::{Page, SessionMode};
 use crate::state::AppState;
 use axum::Json;
@@ -57,11 +57,10 @@ pub async fn list(
         ..Default::default()
     };
     if let Some(code) = &q.device {
-        let devices = db::devices::find_by_code(&state.db, &scope, code, q.site.as_deref()).await?;
-        if devices.is_empty() {
-            return Err(ApiError::not_found("device").with_field("device"));
-        }
-        filter.device_ids = Some(devices.iter().map(|d| d.id).collect());
+        filter.device = Some(DeviceRef {
+            code: code.clone(),
+            site: q.site.clone(),
+        });
     } else if q.site.is_some() {
         return Err(ApiError::invalid(
             "site",
@@ -88,9 +87,18 @@ pub async fn list(
     };
     filter.from_ms = time("from", &q.from)?;
     filter.to_ms = time("to", &q.to)?;
-    Ok(Json(
-        db::trials::list(&state.db, &scope, &filter, page).await?,
-    ))
+    let trials = db::trials::list(&state.db, &scope, &filter, page).await?;
+    // An empty page for a device the actor cannot see (or that does not exist) is a 404, not
+    // an empty history; only then is the device looked up on its own.
+    if trials.is_empty()
+        && let Some(code) = &q.device
+        && db::devices::find_by_code(&state.db, &scope, code, q.site.as_deref())
+            .await?
+            .is_empty()
+    {
+        return Err(ApiError::not_found("device").with_field("device"));
+    }
+    Ok(Json(trials))
 }
 
 #[utoipa::path(get, path = "/api/v1/trials/{id}", tag = "trials", params(("id" = String, Path, description = "Trial id (UUID)")),

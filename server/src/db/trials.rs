@@ -8,7 +8,7 @@ use crate::auth::policy::Scope;
 use crate::clock::ms_to_rfc3339;
 use crate::domain::{Configuration, Page, SessionMode};
 use protocol::{ConditionId, TrainerKind};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use sqlx::{FromRow, QueryBuilder, Sqlite, SqlitePool};
 use utoipa::ToSchema;
 use uuid::Uuid;
@@ -157,14 +157,29 @@ pub async fn insert_idempotent(
             }
         }
         (None, trainee) => {
-            let open: Option<(String, i64)> = sqlx::query_as(
-                "SELECT id, trainee_id FROM practice_sessions WHERE device_id = ? AND status = 'open' \
-                 ORDER BY started_at_ms DESC LIMIT 1",
+            // A test item names its trial from the moment it is presented: a trial that
+            // arrives late (the gateway was offline, or redelivers) belongs to its test, even
+            // when the test has ended and another session is now open on the device.
+            let item: Option<(String, i64)> = sqlx::query_as(
+                "SELECT ti.session_id, ps.trainee_id FROM test_items ti \
+                 JOIN practice_sessions ps ON ps.id = ti.session_id WHERE ti.trial_id = ?",
             )
-            .bind(device_id)
+            .bind(&id)
             .fetch_optional(&mut *tx)
             .await?;
-            match open {
+            let session: Option<(String, i64)> = match item {
+                Some(item) => Some(item),
+                None => {
+                    sqlx::query_as(
+                        "SELECT id, trainee_id FROM practice_sessions \
+                         WHERE device_id = ? AND status = 'open' ORDER BY started_at_ms DESC LIMIT 1",
+                    )
+                    .bind(device_id)
+                    .fetch_optional(&mut *tx)
+                    .await?
+                }
+            };
+            match session {
                 Some((s, owner)) => (Some(s), trainee.or(Some(owner))),
                 None => (None, trainee),
             }
@@ -262,7 +277,10 @@ pub struct Trial {
     pub hidden: bool,
 }
 
-#[derive(Debug, FromRow)]
+/// One row of the history read. The list reads a whole page as one JSON array of these,
+/// each a JSON array of the columns in [`ROW_COLUMNS`] order (so the field order here must
+/// match it); a single trial is read as an ordinary row.
+#[derive(Debug, FromRow, Deserialize)]
 struct TrialRow {
     id: String,
     device: String,
@@ -285,7 +303,39 @@ struct TrialRow {
     ended_at_ms: Option<i64>,
     sample_count: i64,
     tick_gaps: i64,
+    #[serde(deserialize_with = "bool_from_int")]
     hidden: bool,
+}
+
+/// The columns of [`push_select`], in [`TrialRow`]'s field order.
+const ROW_COLUMNS: [&str; 22] = [
+    "id",
+    "device",
+    "site",
+    "session_id",
+    "trainee_id",
+    "participant",
+    "mode",
+    "condition",
+    "parameter_set",
+    "jitter_pct",
+    "jitter_json",
+    "attempt",
+    "configuration",
+    "maneuver",
+    "outcome",
+    "metrics_json",
+    "judgment",
+    "started_at_ms",
+    "ended_at_ms",
+    "sample_count",
+    "tick_gaps",
+    "hidden",
+];
+
+/// SQLite has no boolean: `hidden` arrives as 0 or 1.
+fn bool_from_int<'de, D: serde::Deserializer<'de>>(d: D) -> Result<bool, D::Error> {
+    Ok(i64::deserialize(d)? != 0)
 }
 
 impl TrialRow {
@@ -322,13 +372,21 @@ impl TrialRow {
 /// Filters of the trial history.
 #[derive(Debug, Clone, Default)]
 pub struct TrialFilter {
-    pub device_ids: Option<Vec<i64>>,
+    /// A device by code, and by site code where two sites use the same device code.
+    pub device: Option<DeviceRef>,
     pub trainee_id: Option<i64>,
     pub session_id: Option<String>,
     pub condition: Option<ConditionId>,
     pub mode: Option<SessionMode>,
     pub from_ms: Option<i64>,
     pub to_ms: Option<i64>,
+}
+
+/// A device as the API names it.
+#[derive(Debug, Clone)]
+pub struct DeviceRef {
+    pub code: String,
+    pub site: Option<String>,
 }
 
 /// `CROSS JOIN` keeps `trials` the outer loop (SQLite does not reorder it), so the history
@@ -360,18 +418,34 @@ fn push_select(q: &mut QueryBuilder<'_, Sqlite>, scope: &Scope, index: Option<&s
 }
 
 fn push_list<'a>(q: &mut QueryBuilder<'a, Sqlite>, scope: &Scope, f: &'a TrialFilter, page: Page) {
-    let index = match (&f.device_ids, f.trainee_id) {
+    // Device codes are unique per site, so the device is one device unless an admin (who sees
+    // every site) names it without its site.
+    let one_device = f
+        .device
+        .as_ref()
+        .is_some_and(|d| d.site.is_some() || !scope.is_admin());
+    let index = match (&f.device, f.trainee_id) {
         (_, Some(_)) => Some("trials_trainee_history"),
-        (Some(ids), None) if ids.len() == 1 => Some("trials_device_history"),
+        (Some(_), None) if one_device => Some("trials_device_history"),
         _ => None,
     };
     push_select(q, scope, index);
-    if let Some(ids) = &f.device_ids {
-        q.push(" AND t.device_id IN (");
-        let mut sep = q.separated(", ");
-        for id in ids {
-            sep.push_bind(*id);
+    if let Some(device) = &f.device {
+        // The device's id is looked up in the same statement (not a query of its own first),
+        // with the scope's site filter as in `devices::find_by_code`. `=` on one device lets
+        // the read walk that device's index and stop at the limit; `IN` would sort.
+        q.push(if one_device {
+            " AND t.device_id = ("
+        } else {
+            " AND t.device_id IN ("
+        });
+        q.push("SELECT fd.id FROM devices fd JOIN sites fs ON fs.id = fd.site_id WHERE fd.code = ")
+            .push_bind(device.code.as_str());
+        if let Some(site) = &device.site {
+            q.push(" AND fs.code = ").push_bind(site.as_str());
         }
+        q.push(" AND ");
+        scope.push_site_filter(q, "fd.site_id");
         q.push(")");
     }
     if let Some(t) = f.trainee_id {
@@ -407,9 +481,17 @@ pub async fn list(
     f: &TrialFilter,
     page: Page,
 ) -> Result<Vec<Trial>, sqlx::Error> {
-    let mut q = QueryBuilder::<Sqlite>::new("");
+    // The whole page comes back as one row holding one JSON array: one value crosses from
+    // SQLite's connection thread instead of 22 per trial, each copied and sent on its own,
+    // which was most of the read's cost (see `benches/trial_history.rs`).
+    let mut q = QueryBuilder::<Sqlite>::new("SELECT json_group_array(json_array(");
+    q.push(ROW_COLUMNS.join(", "));
+    q.push(") ORDER BY started_at_ms DESC, id DESC) FROM (");
     push_list(&mut q, scope, f, page);
-    let rows: Vec<TrialRow> = q.build_query_as().fetch_all(pool).await?;
+    q.push(")");
+    let page_json: String = q.build_query_scalar().fetch_one(pool).await?;
+    let rows: Vec<TrialRow> = serde_json::from_str(&page_json)
+        .map_err(|e| sqlx::Error::Decode(format!("the history page did not decode: {e}").into()))?;
     let identifies = scope.identifies_trainees();
     Ok(rows.into_iter().map(|r| r.into_view(identifies)).collect())
 }

@@ -448,3 +448,82 @@ async fn a_test_fails_cleanly_when_the_device_does_not_answer() {
     assert_eq!(code, "device_unavailable");
     assert_eq!(other.counts().await, before, "nothing changed");
 }
+
+#[tokio::test]
+async fn a_test_trial_that_arrives_after_the_test_ended_is_filed_under_its_test() {
+    let (app, student, _instructor) = setup().await;
+    let r = student
+        .post(
+            "/api/v1/sessions",
+            &json!({"device": "arm-1", "mode": "classification", "protocol": "arm-classification"}),
+        )
+        .await;
+    assert_eq!(r.status(), 201);
+    let test_id = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let p: Value = student
+        .post(&format!("/api/v1/sessions/{test_id}/next"), &json!({}))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let trial_id = p["trial_id"].as_str().unwrap().to_owned();
+    let r = student
+        .post(&format!("/api/v1/sessions/{test_id}/end"), &json!({}))
+        .await;
+    assert_eq!(r.status(), 200);
+    // The trainee goes on practising on the same device before the gateway delivers.
+    let r = student
+        .post(
+            "/api/v1/sessions",
+            &json!({"device": "arm-1", "mode": "practice"}),
+        )
+        .await;
+    assert_eq!(r.status(), 201, "{}", r.text().await.unwrap());
+    let practice_id = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    // The record carries no session id (the gateway only knows the trial id it was given).
+    let mut late = trial(
+        "demo",
+        "arm-1",
+        TrainerKind::Arm,
+        None,
+        ConditionId::LeadPipe(1),
+        None,
+    );
+    late.id = trial_id.parse().unwrap();
+    server::db::trials::insert_idempotent(&app.db, &late)
+        .await
+        .unwrap();
+    let stored: Value = student
+        .get(&format!("/api/v1/trials/{trial_id}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(stored["session_id"], test_id.as_str(), "{stored}");
+    assert_eq!(stored["trainee_id"], student.id());
+    // A trial that belongs to no test still goes to the session open on the device.
+    let practice = trial(
+        "demo",
+        "arm-1",
+        TrainerKind::Arm,
+        None,
+        ConditionId::LeadPipe(2),
+        None,
+    );
+    server::db::trials::insert_idempotent(&app.db, &practice)
+        .await
+        .unwrap();
+    let stored: Value = student
+        .get(&format!("/api/v1/trials/{}", practice.id))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(stored["session_id"], practice_id.as_str(), "{stored}");
+}

@@ -95,11 +95,58 @@ async fn trials_are_stored_once_and_listed_newest_first_in_the_contract_shape() 
         .await
         .unwrap();
     assert_eq!(one["jitter"]["tau_avg_nm"], 1.05);
+    // The list reads a page as one JSON array built in SQL, the single read as a row: both
+    // must give the same trial, field for field.
+    let all: Vec<Value> = student
+        .get("/api/v1/trials?device=arm-1")
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(all.len(), 3);
+    for listed in &all {
+        let single: Value = student
+            .get(&format!(
+                "/api/v1/trials/{}",
+                listed["id"].as_str().unwrap()
+            ))
+            .await
+            .json()
+            .await
+            .unwrap();
+        assert_eq!(listed, &single);
+    }
+    // The same device code at a second site: an admin naming only the code sees both
+    // devices' trials, naming the site too only that one's; the student still sees their own.
+    let elsewhere = trial(
+        "other",
+        "arm-1",
+        TrainerKind::Arm,
+        None,
+        ConditionId::LeadPipe(2),
+        None,
+    );
+    insert_idempotent(&app.db, &elsewhere).await.unwrap();
+    let admin = app.login_demo(ADMIN).await;
+    for (who, path, n) in [
+        (&admin, "/api/v1/trials?device=arm-1", 4),
+        (&admin, "/api/v1/trials?device=arm-1&site=other", 1),
+        (&admin, "/api/v1/trials?device=arm-1&site=demo", 3),
+        (&student, "/api/v1/trials?device=arm-1", 3),
+    ] {
+        let list: Vec<Value> = who.get(path).await.json().await.unwrap();
+        assert_eq!(list.len(), n, "{path}");
+    }
+    // A device that does not exist is a 404 naming the field, not an empty history.
+    let missing = student.get("/api/v1/trials?device=no-such-device").await;
+    assert_eq!(missing.status(), 404);
+    let body: Value = missing.json().await.unwrap();
+    assert_eq!(body["error"]["field"], "device", "{body}");
     let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trial_traces")
         .fetch_one(&app.db)
         .await
         .unwrap();
-    assert_eq!(n, 3);
+    assert_eq!(n, 4, "one trace per stored trial");
 }
 
 #[tokio::test]
