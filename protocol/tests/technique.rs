@@ -139,15 +139,14 @@ fn an_inverted_foot_is_flagged() {
 }
 
 #[test]
-#[ignore = "the recorded `fast-dorsiflex-no-contact` trace still reports plantar contact and \
-            fails only the torque hold: the virtual trainee's hand-placement model or the \
-            sensor mask needs fixing before this check can hold (issue 8)"]
 fn a_hand_off_the_forefoot_is_flagged() {
     let m = check(
         "clonus_fast-dorsiflex-no-contact",
         ConditionId::Clonus,
         &CLONUS,
-        &[names::HAND_PLACEMENT],
+        // As with the inverted foot, clonus is never triggered, so nothing resists the push
+        // and the torque never holds 3 Nm after the stroke.
+        &[names::TORQUE_HOLD, names::HAND_PLACEMENT],
     );
     assert_eq!(metric(&m, names::HAND_PLACEMENT).value, 0.0);
 }
