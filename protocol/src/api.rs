@@ -493,6 +493,47 @@ pub struct ParameterSetView {
     pub description: Option<String>,
 }
 
+/// `GET|HEAD /api/v1/exports/…`: streamed exports (no `Content-Length`). Every response
+/// carries [`TOTAL_ROWS_HEADER`]; `HEAD` or `?count_only=true` answer with the count only.
+pub const EXPORTS_PATH: &str = "/api/v1/exports";
+
+/// The header giving the rows an export's body holds: CSV records after the header line, or
+/// xAPI statements.
+pub const TOTAL_ROWS_HEADER: &str = "X-Total-Rows";
+
+/// The files of a study's de-identified export, as `GET /api/v1/exports/studies/{id}/{file}`
+/// names them (the server answers 404 naming the same list for any other name).
+pub const STUDY_EXPORT_FILES: &[&str] = &[
+    "participants.csv",
+    "trials.csv",
+    "judgments.csv",
+    "responses.csv",
+    "sessions.csv",
+];
+
+/// The xAPI statements export (a JSON array, one statement per line).
+pub const XAPI_EXPORT_FILE: &str = "xapi.json";
+
+/// `GET /api/v1/exports/studies/{id}/{file}`.
+pub fn study_export_path(study_id: i64, file: &str) -> String {
+    format!(
+        "{EXPORTS_PATH}/studies/{study_id}/{}",
+        encode_component(file)
+    )
+}
+
+/// `GET /api/v1/exports/xapi.json?study={id}`: the xAPI statements of one study's consenting
+/// participants, named by the reader's pseudonyms.
+pub fn study_xapi_path(study_id: i64) -> String {
+    format!("{EXPORTS_PATH}/{XAPI_EXPORT_FILE}?study={study_id}")
+}
+
+/// The answer of an export asked with `?count_only=true`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ExportCount {
+    pub rows: u64,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -401,3 +401,29 @@ pub async fn xapi(
     });
     Ok((h, body).into_response())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The web app lists `protocol::api::STUDY_EXPORT_FILES`; each must be served, and
+    /// together they must be every entity a study export has.
+    #[test]
+    fn the_study_files_the_web_app_lists_are_the_ones_served() {
+        let listed: Vec<Entity> = protocol::api::STUDY_EXPORT_FILES
+            .iter()
+            .map(|f| entity_of(f, true).unwrap_or_else(|_| panic!("{f} is not served")))
+            .collect();
+        for e in [
+            Entity::Participants,
+            Entity::Trials,
+            Entity::Judgments,
+            Entity::Responses,
+            Entity::Sessions,
+        ] {
+            assert!(listed.contains(&e), "{} is not listed", e.as_str());
+        }
+        assert_eq!(listed.len(), 5);
+        assert!(entity_of("participants.csv", false).is_err());
+    }
+}
