@@ -8,6 +8,8 @@
 pub use protocol::api as bodies;
 pub use protocol::api::encode_component;
 
+pub mod download;
+
 use gloo_net::http::{Method, RequestBuilder};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
@@ -198,13 +200,19 @@ async fn send<B: Serialize, T: DeserializeOwned>(
         .await
         .map_err(|e| ApiError::bad_response(status, e))?;
     if !(200..300).contains(&status) {
-        let err = ApiError::from_response(status, &text);
-        if err.is_unauthorized() && path != bodies::LOGIN_PATH {
-            unauthorized();
-        }
-        return Err(err);
+        return Err(refused(status, path, &text));
     }
     decode(status, &text)
+}
+
+/// A non-2xx answer to a request for `path` as an error; a 401 (other than a failed login)
+/// also sends the user back to the login screen.
+fn refused(status: u16, path: &str, body: &str) -> ApiError {
+    let err = ApiError::from_response(status, body);
+    if err.is_unauthorized() && path != bodies::LOGIN_PATH {
+        unauthorized();
+    }
+    err
 }
 
 /// Reads a 2xx body; an empty one (204) reads as JSON `null`, so `()` and `Option<_>` work.
