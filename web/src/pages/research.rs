@@ -240,36 +240,37 @@ fn ExportFile(
                     _ => "Download",
                 }}
             </button>
-            {move || phase.with(|p| matches!(p, Phase::Counting)).then(|| view! {
-                <span class="export-rows muted" role="status">"Counting rows…"</span>
-            })}
-            <Show when=move || progress.get().is_some()>
-                <progress id=format!("export-progress-{stem}") max=move || bar().1
-                    value=move || bar().0 aria-label=format!("{file}: rows received")>
-                    {move || progress.get().map(rows_text)}
-                </progress>
-                <span class="export-rows" id=format!("export-rows-{stem}") role="status">
-                    {move || progress.get().map(rows_text)}
-                </span>
-            </Show>
-            {move || phase.with(|p| match p {
-                Phase::Done(d) => {
-                    let changed = d.progress.rows != d.progress.total;
-                    view! {
-                        <a class="button" id=format!("export-link-{stem}") href=d.url.clone()
-                            download=d.filename.clone()>
-                            {format!("Save {}", d.filename)}
-                        </a>
-                        {changed.then(|| view! {
-                            <p class="notice export-changed">
-                                "The data changed while it was read: the file holds the rows that arrived."
-                            </p>
-                        })}
-                    }.into_any()
-                }
-                _ => ().into_any(),
-            })}
-            <div class="export-error" id=format!("export-error-{stem}") aria-live="assertive">
+            <div class="export-status" hidden=move || phase.with(|p| matches!(p, Phase::Idle | Phase::Failed(_)))>
+                {move || phase.with(|p| matches!(p, Phase::Counting)).then(|| view! {
+                    <span class="export-rows muted" role="status">"Counting rows…"</span>
+                })}
+                <Show when=move || progress.get().is_some()>
+                    <progress id=format!("export-progress-{stem}") max=move || bar().1
+                        value=move || bar().0 aria-label=format!("{file}: rows received")/>
+                    <span class="export-rows" id=format!("export-rows-{stem}") role="status">
+                        {move || progress.get().map(rows_text)}
+                    </span>
+                </Show>
+                {move || phase.with(|p| match p {
+                    Phase::Done(d) => {
+                        let changed = d.progress.rows != d.progress.total;
+                        view! {
+                            <a class="button" id=format!("export-link-{stem}") href=d.url.clone()
+                                download=d.filename.clone()>
+                                {format!("Save {}", d.filename)}
+                            </a>
+                            {changed.then(|| view! {
+                                <p class="notice export-changed">
+                                    "The data changed while it was read: the file holds the rows that arrived."
+                                </p>
+                            })}
+                        }.into_any()
+                    }
+                    _ => ().into_any(),
+                })}
+            </div>
+            <div class="export-error" id=format!("export-error-{stem}")
+                hidden=move || phase.with(|p| !matches!(p, Phase::Failed(_)))>
                 <ErrorBoundary fallback=errors_fallback>
                     {move || phase.with(|p| match p {
                         Phase::Failed(e) => Some(Err::<(), _>(e.clone())),
