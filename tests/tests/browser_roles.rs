@@ -1,8 +1,9 @@
 //! Issue 7 (5): a student cannot open the instructor pages. The menu does not offer them and
 //! the page says so — but that alone proves nothing, so the requests those pages make are
 //! sent from the student's own browser session and the server must refuse them: 403 for the
-//! instructor's actions, and another trainee's data stays out of reach (404: the server does
-//! not confirm that records outside the actor's scope exist).
+//! instructor's actions, and another trainee's data — their records, their cohort, the
+//! cohort's analytics — stays out of reach (404: the server does not confirm that records
+//! outside the actor's scope exist).
 
 use e2e::{ApiClient, Browser, Server};
 use fantoccini::Locator;
@@ -104,6 +105,57 @@ async fn a_student_cannot_open_the_instructor_pages() -> anyhow::Result<()> {
     ] {
         let (status, body) = b.fetch("GET", &path, None).await?;
         assert_eq!(status, 404, "GET {path} as a student: {body}");
+    }
+    // The cohort dashboard's analytics of a cohort the student is not in (the other
+    // student's): the server refuses them, naming the `cohort` filter, where the cohort's
+    // instructor gets them. (The analytics API scopes rather than forbids: a student may read
+    // analytics of their own records, so the refusal of someone else's cohort is 404 — the
+    // server does not confirm that the cohort exists — not 403.)
+    let (status, theirs) = instructor
+        .post_json(
+            "/api/v1/cohorts",
+            &json!({"name": "Other cohort", "instructor_id": instructor_id}),
+        )
+        .await?;
+    assert_eq!(status, 201, "instructor creates a cohort: {theirs}");
+    let theirs = theirs["id"]
+        .as_i64()
+        .ok_or_else(|| anyhow::anyhow!("cohort without an id: {theirs}"))?;
+    let (status, body) = instructor
+        .post_json(
+            &format!("/api/v1/cohorts/{theirs}/members"),
+            &json!({"user_id": other_id}),
+        )
+        .await?;
+    assert_eq!(status, 204, "instructor adds the other student: {body}");
+    let (status, body) = b
+        .fetch("GET", &format!("/api/v1/cohorts/{theirs}"), None)
+        .await?;
+    assert_eq!(status, 404, "the other cohort as a student: {body}");
+    let instruments = instructor.get_json("/api/v1/instruments").await?;
+    let instrument = instruments[0]["id"]
+        .as_i64()
+        .ok_or_else(|| anyhow::anyhow!("no questionnaire to summarise: {instruments}"))?;
+    // Likert summarises one questionnaire: it takes the instrument as well.
+    for (analysis, more) in [
+        ("classification", String::new()),
+        ("reflex", String::new()),
+        ("clonus", String::new()),
+        ("likert", format!("&instrument={instrument}")),
+        ("learning-curves", String::new()),
+    ] {
+        let path = format!("/api/v1/analytics/{analysis}?cohort={theirs}{more}");
+        instructor
+            .get_json(&path)
+            .await
+            .map_err(|e| e.context(format!("the instructor reads {path}")))?;
+        let (status, body) = b.fetch("GET", &path, None).await?;
+        assert_eq!(status, 404, "GET {path} as a student: {body}");
+        assert_eq!(
+            (&body["error"]["code"], &body["error"]["field"]),
+            (&json!("not_found"), &json!("cohort")),
+            "GET {path}: {body}"
+        );
     }
     // A test for another trainee cannot be started either.
     let (status, body) = b
