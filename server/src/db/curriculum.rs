@@ -269,14 +269,31 @@ async fn histories(
 ) -> Result<BTreeMap<i64, History>, sqlx::Error> {
     let mut out: BTreeMap<i64, History> = BTreeMap::new();
     // Only clonus trials feed a trial-level rule; judgments come from test items.
-    let mut q = QueryBuilder::<Sqlite>::new(
-        "SELECT t.trainee_id, t.started_at_ms, t.session_id, COALESCE(t.configuration, ps.configuration), \
-         t.condition, t.outcome FROM trials t LEFT JOIN practice_sessions ps ON ps.id = t.session_id \
-         WHERE t.condition = 'clonus' AND ",
+    // Each read is one JSON value (`db::push_json_rows`): a cohort's history is many rows.
+    let mut q = QueryBuilder::<Sqlite>::new("");
+    super::push_json_rows(
+        &mut q,
+        &[
+            "trainee_id",
+            "started_at_ms",
+            "session_id",
+            "configuration",
+            "condition",
+            "outcome",
+        ],
+        "trainee_id, started_at_ms, id",
+        |q| {
+            q.push(
+                "SELECT t.id, t.trainee_id, t.started_at_ms, t.session_id, \
+                 COALESCE(t.configuration, ps.configuration) AS configuration, t.condition, t.outcome \
+                 FROM trials t LEFT JOIN practice_sessions ps ON ps.id = t.session_id \
+                 WHERE t.condition = 'clonus' AND ",
+            );
+            who.push(q, "t.trainee_id");
+        },
     );
-    who.push(&mut q, "t.trainee_id");
-    q.push(" ORDER BY t.trainee_id, t.started_at_ms, t.id");
-    let trials: Vec<TrialFactRow> = q.build_query_as().fetch_all(&mut *conn).await?;
+    let json: String = q.build_query_scalar().fetch_one(&mut *conn).await?;
+    let trials: Vec<TrialFactRow> = super::decode_json_rows(&json)?;
     for (user, at_ms, session, configuration, condition, outcome) in trials {
         out.entry(user).or_default().trials.push(TrialFact {
             at_ms,
@@ -286,14 +303,29 @@ async fn histories(
             outcome,
         });
     }
-    let mut q = QueryBuilder::<Sqlite>::new(
-        "SELECT ps.trainee_id, i.judged_at_ms, ps.id, ps.protocol, i.condition, i.judgment \
-         FROM test_items i JOIN practice_sessions ps ON ps.id = i.session_id \
-         WHERE i.judgment IS NOT NULL AND ",
+    let mut q = QueryBuilder::<Sqlite>::new("");
+    super::push_json_rows(
+        &mut q,
+        &[
+            "trainee_id",
+            "judged_at_ms",
+            "session_id",
+            "protocol",
+            "condition",
+            "judgment",
+        ],
+        "trainee_id, judged_at_ms, session_id, position",
+        |q| {
+            q.push(
+                "SELECT ps.trainee_id, i.judged_at_ms, ps.id AS session_id, ps.protocol, i.condition, \
+                 i.judgment, i.position FROM test_items i JOIN practice_sessions ps ON ps.id = i.session_id \
+                 WHERE i.judgment IS NOT NULL AND ",
+            );
+            who.push(q, "ps.trainee_id");
+        },
     );
-    who.push(&mut q, "ps.trainee_id");
-    q.push(" ORDER BY ps.trainee_id, i.judged_at_ms, ps.id, i.position");
-    let judged: Vec<JudgmentFactRow> = q.build_query_as().fetch_all(&mut *conn).await?;
+    let json: String = q.build_query_scalar().fetch_one(&mut *conn).await?;
+    let judged: Vec<JudgmentFactRow> = super::decode_json_rows(&json)?;
     for (user, at_ms, session, protocol, condition, judgment) in judged {
         out.entry(user).or_default().judgments.push(JudgmentFact {
             at_ms: at_ms.unwrap_or(0),
@@ -306,34 +338,41 @@ async fn histories(
     Ok(out)
 }
 
+/// Replaces the stored progress under `cohort` of every user in `progress`, in two
+/// statements whatever the number of users (the rows go in as one JSON array).
 async fn store(
     conn: &mut SqliteConnection,
-    user: i64,
     cohort: i64,
-    rows: &[CriterionProgress],
+    progress: &[(i64, Vec<CriterionProgress>)],
     now: i64,
 ) -> Result<(), sqlx::Error> {
-    sqlx::query("DELETE FROM curriculum_progress WHERE user_id = ? AND cohort_id = ?")
-        .bind(user)
-        .bind(cohort)
-        .execute(&mut *conn)
-        .await?;
-    for p in rows {
-        sqlx::query(
-            "INSERT INTO curriculum_progress (user_id, cohort_id, criterion_id, value, threshold, met, detail, updated_at_ms) \
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-        )
-        .bind(user)
-        .bind(cohort)
-        .bind(p.criterion_id)
-        .bind(p.value)
-        .bind(p.threshold)
-        .bind(p.met)
-        .bind(&p.detail)
-        .bind(now)
-        .execute(&mut *conn)
-        .await?;
-    }
+    let users: Vec<i64> = progress.iter().map(|(u, _)| *u).collect();
+    sqlx::query(
+        "DELETE FROM curriculum_progress WHERE cohort_id = ? \
+         AND user_id IN (SELECT value FROM json_each(?))",
+    )
+    .bind(cohort)
+    .bind(serde_json::json!(users).to_string())
+    .execute(&mut *conn)
+    .await?;
+    let rows: Vec<serde_json::Value> = progress
+        .iter()
+        .flat_map(|(user, rows)| {
+            rows.iter().map(move |p| {
+                serde_json::json!([user, p.criterion_id, p.value, p.threshold, p.met, p.detail])
+            })
+        })
+        .collect();
+    sqlx::query(
+        "INSERT INTO curriculum_progress (user_id, cohort_id, criterion_id, value, threshold, met, detail, updated_at_ms) \
+         SELECT j.value ->> 0, ?, j.value ->> 1, j.value ->> 2, j.value ->> 3, j.value ->> 4, j.value ->> 5, ? \
+         FROM json_each(?) j",
+    )
+    .bind(cohort)
+    .bind(now)
+    .bind(serde_json::Value::Array(rows).to_string())
+    .execute(&mut *conn)
+    .await?;
     Ok(())
 }
 
@@ -348,18 +387,14 @@ pub async fn recompute_cohort(pool: &SqlitePool, cohort: i64) -> Result<usize, C
             .fetch_all(&mut *tx)
             .await?;
     let mut histories = histories(&mut tx, Who::Cohort(cohort)).await?;
-    let now = crate::clock::now_ms();
-    for &user in &members {
-        let h = histories.remove(&user).unwrap_or_default();
-        store(
-            &mut tx,
-            user,
-            cohort,
-            &curriculum::evaluate(&model, &h),
-            now,
-        )
-        .await?;
-    }
+    let progress: Vec<(i64, Vec<CriterionProgress>)> = members
+        .iter()
+        .map(|&user| {
+            let h = histories.remove(&user).unwrap_or_default();
+            (user, curriculum::evaluate(&model, &h))
+        })
+        .collect();
+    store(&mut tx, cohort, &progress, crate::clock::now_ms()).await?;
     tx.commit().await?;
     Ok(members.len())
 }
@@ -379,14 +414,8 @@ pub async fn recompute_user(pool: &SqlitePool, user: i64) -> Result<(), Curricul
     let now = crate::clock::now_ms();
     for cohort in cohorts {
         let model = load(&mut tx, cohort).await?.model();
-        store(
-            &mut tx,
-            user,
-            cohort,
-            &curriculum::evaluate(&model, &h),
-            now,
-        )
-        .await?;
+        let progress = [(user, curriculum::evaluate(&model, &h))];
+        store(&mut tx, cohort, &progress, now).await?;
     }
     tx.commit().await?;
     Ok(())

@@ -18,8 +18,9 @@ pub mod trials;
 pub mod users;
 
 use anyhow::Context;
+use serde::de::DeserializeOwned;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
-use sqlx::{Sqlite, SqlitePool, Transaction};
+use sqlx::{QueryBuilder, Sqlite, SqlitePool, Transaction};
 use std::path::Path;
 use std::time::Duration;
 
@@ -47,6 +48,33 @@ pub async fn connect(data_dir: &Path) -> anyhow::Result<SqlitePool> {
         .await
         .context("failed to apply the database migrations")?;
     Ok(pool)
+}
+
+/// Wraps the sub-select that `inner` pushes so that its rows come back as one JSON array
+/// (one array of `columns` per row, in `order_by` order) in a single value, for
+/// [`decode_json_rows`]. sqlx's SQLite driver copies every value of every row and hands each
+/// row across threads on its own; for reads of many rows that, not SQLite, is the cost
+/// (see `benches/trial_history.rs`). `columns` and `order_by` name the sub-select's columns.
+pub fn push_json_rows<'a>(
+    q: &mut QueryBuilder<'a, Sqlite>,
+    columns: &[&str],
+    order_by: &str,
+    inner: impl FnOnce(&mut QueryBuilder<'a, Sqlite>),
+) {
+    q.push("SELECT json_group_array(json_array(")
+        .push(columns.join(", "))
+        .push(") ORDER BY ")
+        .push(order_by)
+        .push(") FROM (");
+    inner(q);
+    q.push(")");
+}
+
+/// Decodes the value of a [`push_json_rows`] query: rows as tuples, or as structs whose
+/// fields are in `columns` order.
+pub fn decode_json_rows<T: DeserializeOwned>(json: &str) -> Result<Vec<T>, sqlx::Error> {
+    serde_json::from_str(json)
+        .map_err(|e| sqlx::Error::Decode(format!("rows read as JSON did not decode: {e}").into()))
 }
 
 /// Starts a write transaction that takes SQLite's write lock up front (`BEGIN IMMEDIATE`), so

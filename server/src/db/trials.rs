@@ -484,14 +484,12 @@ pub async fn list(
     // The whole page comes back as one row holding one JSON array: one value crosses from
     // SQLite's connection thread instead of 22 per trial, each copied and sent on its own,
     // which was most of the read's cost (see `benches/trial_history.rs`).
-    let mut q = QueryBuilder::<Sqlite>::new("SELECT json_group_array(json_array(");
-    q.push(ROW_COLUMNS.join(", "));
-    q.push(") ORDER BY started_at_ms DESC, id DESC) FROM (");
-    push_list(&mut q, scope, f, page);
-    q.push(")");
+    let mut q = QueryBuilder::<Sqlite>::new("");
+    super::push_json_rows(&mut q, &ROW_COLUMNS, "started_at_ms DESC, id DESC", |q| {
+        push_list(q, scope, f, page)
+    });
     let page_json: String = q.build_query_scalar().fetch_one(pool).await?;
-    let rows: Vec<TrialRow> = serde_json::from_str(&page_json)
-        .map_err(|e| sqlx::Error::Decode(format!("the history page did not decode: {e}").into()))?;
+    let rows: Vec<TrialRow> = super::decode_json_rows(&page_json)?;
     let identifies = scope.identifies_trainees();
     Ok(rows.into_iter().map(|r| r.into_view(identifies)).collect())
 }
