@@ -190,7 +190,7 @@ pub async fn visible_instrument(
 }
 
 /// One item of an ended test, for classification and reflex analytics.
-#[derive(Debug, FromRow)]
+#[derive(Debug, serde::Deserialize)]
 pub struct TestItemRow {
     pub participant: String,
     pub condition: String,
@@ -204,27 +204,37 @@ pub async fn test_items(
     f: &Filter,
     protocol: &str,
 ) -> Result<Vec<TestItemRow>, sqlx::Error> {
-    let mut q = QueryBuilder::<Sqlite>::new("SELECT ");
-    push_participant_expr(&mut q, scope, "ps.trainee_id");
-    q.push(
-        " AS participant, i.condition, i.judgment FROM test_items i \
-         JOIN practice_sessions ps ON ps.id = i.session_id LEFT JOIN trials t ON t.id = i.trial_id \
-         WHERE ps.status = 'ended' AND ps.protocol = ",
-    );
-    q.push_bind(protocol.to_owned());
-    push_scope_and_filter(
+    // All of the scope's items, so one JSON value rather than a row each (`db::push_json_rows`).
+    let mut q = QueryBuilder::<Sqlite>::new("");
+    super::push_json_rows(
         &mut q,
-        scope,
-        f,
-        &Cols {
-            person: "ps.trainee_id",
-            site: "ps.site_id",
-            time: "ps.started_at_ms",
-            parameter_set: Some("t.parameter_set"),
-            instrument: None,
+        &["participant", "condition", "judgment"],
+        None,
+        |q| {
+            q.push("SELECT ");
+            push_participant_expr(q, scope, "ps.trainee_id");
+            q.push(
+            " AS participant, i.condition, i.judgment FROM test_items i \
+             JOIN practice_sessions ps ON ps.id = i.session_id LEFT JOIN trials t ON t.id = i.trial_id \
+             WHERE ps.status = 'ended' AND ps.protocol = ",
+        );
+            q.push_bind(protocol.to_owned());
+            push_scope_and_filter(
+                q,
+                scope,
+                f,
+                &Cols {
+                    person: "ps.trainee_id",
+                    site: "ps.site_id",
+                    time: "ps.started_at_ms",
+                    parameter_set: Some("t.parameter_set"),
+                    instrument: None,
+                },
+            );
         },
     );
-    q.build_query_as().fetch_all(pool).await
+    let json: String = q.build_query_scalar().fetch_one(pool).await?;
+    super::decode_json_rows(&json)
 }
 
 /// Clonus induction: per participant and configuration, the attempts to the first sustained

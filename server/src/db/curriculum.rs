@@ -281,7 +281,7 @@ async fn histories(
             "condition",
             "outcome",
         ],
-        "trainee_id, started_at_ms, id",
+        Some("trainee_id, started_at_ms, id"),
         |q| {
             q.push(
                 "SELECT t.id, t.trainee_id, t.started_at_ms, t.session_id, \
@@ -314,7 +314,7 @@ async fn histories(
             "condition",
             "judgment",
         ],
-        "trainee_id, judged_at_ms, session_id, position",
+        Some("trainee_id, judged_at_ms, session_id, position"),
         |q| {
             q.push(
                 "SELECT ps.trainee_id, i.judged_at_ms, ps.id AS session_id, ps.protocol, i.condition, \

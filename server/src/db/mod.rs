@@ -51,21 +51,23 @@ pub async fn connect(data_dir: &Path) -> anyhow::Result<SqlitePool> {
 }
 
 /// Wraps the sub-select that `inner` pushes so that its rows come back as one JSON array
-/// (one array of `columns` per row, in `order_by` order) in a single value, for
+/// (one array of `columns` per row, in `order_by` order if given) in a single value, for
 /// [`decode_json_rows`]. sqlx's SQLite driver copies every value of every row and hands each
 /// row across threads on its own; for reads of many rows that, not SQLite, is the cost
 /// (see `benches/trial_history.rs`). `columns` and `order_by` name the sub-select's columns.
 pub fn push_json_rows<'a>(
     q: &mut QueryBuilder<'a, Sqlite>,
     columns: &[&str],
-    order_by: &str,
+    order_by: Option<&str>,
     inner: impl FnOnce(&mut QueryBuilder<'a, Sqlite>),
 ) {
     q.push("SELECT json_group_array(json_array(")
         .push(columns.join(", "))
-        .push(") ORDER BY ")
-        .push(order_by)
-        .push(") FROM (");
+        .push(")");
+    if let Some(order_by) = order_by {
+        q.push(" ORDER BY ").push(order_by);
+    }
+    q.push(") FROM (");
     inner(q);
     q.push(")");
 }

@@ -485,9 +485,12 @@ pub async fn list(
     // SQLite's connection thread instead of 22 per trial, each copied and sent on its own,
     // which was most of the read's cost (see `benches/trial_history.rs`).
     let mut q = QueryBuilder::<Sqlite>::new("");
-    super::push_json_rows(&mut q, &ROW_COLUMNS, "started_at_ms DESC, id DESC", |q| {
-        push_list(q, scope, f, page)
-    });
+    super::push_json_rows(
+        &mut q,
+        &ROW_COLUMNS,
+        Some("started_at_ms DESC, id DESC"),
+        |q| push_list(q, scope, f, page),
+    );
     let page_json: String = q.build_query_scalar().fetch_one(pool).await?;
     let rows: Vec<TrialRow> = super::decode_json_rows(&page_json)?;
     let identifies = scope.identifies_trainees();
