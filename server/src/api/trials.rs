@@ -125,8 +125,18 @@ pub async fn trace(
     actor: Actor,
     ApiPath(id): ApiPath<uuid::Uuid>,
 ) -> ApiResult<Json<protocol::TraceColumns>> {
-    let id = id.to_string();
-    let trial = db::trials::get(&state.db, &actor.scope(), &id)
+    Ok(Json(readable_trace(&state, &actor, &id.to_string()).await?))
+}
+
+/// A trial's stored trace as columns, for any reader of it (this endpoint and the CSV
+/// export): a trial outside the actor's scope is a 404, one hidden from its trainee in an
+/// open blind test a 409.
+pub(crate) async fn readable_trace(
+    state: &AppState,
+    actor: &Actor,
+    id: &str,
+) -> ApiResult<protocol::TraceColumns> {
+    let trial = db::trials::get(&state.db, &actor.scope(), id)
         .await?
         .ok_or_else(|| ApiError::not_found("trial"))?;
     if trial.hidden {
@@ -135,20 +145,12 @@ pub async fn trace(
             "the trace of a trial in an open blind test is shown once the test has ended",
         ));
     }
-    let (encoding, data) = db::trials::trace_blob(&state.db, &id)
+    let (encoding, data) = db::trials::trace_blob(&state.db, id)
         .await?
         .ok_or_else(|| ApiError::not_found("trace").with_field("id"))?;
-    let columns = decode_trace(&encoding, &data)
-        .map_err(|e| ApiError::internal(e.context(format!("stored trace of trial {id}"))))?;
-    Ok(Json(columns))
-}
-
-/// A stored trace back to its columns (`cbor+zstd` is the only encoding written so far).
-fn decode_trace(encoding: &str, data: &[u8]) -> anyhow::Result<protocol::TraceColumns> {
-    anyhow::ensure!(
-        encoding == "cbor+zstd",
-        "unknown trace encoding `{encoding}`"
-    );
-    let cbor = zstd::decode_all(data)?;
-    Ok(protocol::decode(&cbor)?)
+    crate::export::trace::decode(&encoding, &data).map_err(|e| {
+        ApiError::internal(
+            anyhow::Error::new(e).context(format!("failed to decode the trace of trial {id}")),
+        )
+    })
 }

@@ -328,17 +328,6 @@ pub async fn study_secret(pool: &SqlitePool, study_id: i64) -> Result<Vec<u8>, s
         .await
 }
 
-/// A trial's stored trace: `(encoding, bytes)`.
-pub async fn trace(
-    pool: &SqlitePool,
-    trial_id: &str,
-) -> Result<Option<(String, Vec<u8>)>, sqlx::Error> {
-    sqlx::query_as("SELECT encoding, data FROM trial_traces WHERE trial_id = ?")
-        .bind(trial_id)
-        .fetch_optional(pool)
-        .await
-}
-
 /// Rows for xAPI statements: trials with a trainee (not of open blind tests) and answers.
 pub fn push_xapi_trials<'a>(q: &mut QueryBuilder<'a, Sqlite>, scope: &Scope, f: &'a Filter) {
     q.push("SELECT ");

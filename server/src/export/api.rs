@@ -195,23 +195,7 @@ pub async fn trace_csv(
     ApiPath(id): ApiPath<uuid::Uuid>,
 ) -> ApiResult<Response> {
     let id = id.to_string();
-    let trial = db::trials::get(&state.db, &actor.scope(), &id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("trial"))?;
-    if trial.hidden {
-        return Err(ApiError::conflict(
-            "id",
-            "the trial belongs to your open blind test; its trace is shown after the end",
-        ));
-    }
-    let (encoding, data) = db::export::trace(&state.db, &id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("trace"))?;
-    let trace = super::trace::decode(&encoding, &data).map_err(|e| {
-        ApiError::internal(
-            anyhow::Error::new(e).context(format!("failed to decode the trace of trial {id}")),
-        )
-    })?;
+    let trace = crate::api::trials::readable_trace(&state, &actor, &id).await?;
     let h = headers(
         "text/csv; charset=utf-8",
         &format!("trace-{id}.csv"),
