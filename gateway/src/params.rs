@@ -220,6 +220,8 @@ pub struct SpasticityParams {
     pub motion_start_dps: f64,
     /// Speed against the stretch that counts as reversing (reset phase).
     pub reversal_dps: f64,
+    /// How far back from the furthest stretch the limb must have gone to count as reversing.
+    pub reversal_deg: f64,
     /// Rise time (raised cosine) of the catch and release edges per MAS level: a muscle
     /// cannot step its torque (electromechanical delay + twitch rise, tens of ms).
     pub edge_ms: [f64; 4],
@@ -323,8 +325,13 @@ pub struct TraineeParams {
     pub hand_damping_nm_per_dps: f64,
     /// Holding stiffness for tap maneuvers (the foot is held still).
     pub hold_stiffness_nm_per_deg: f64,
-    /// The most torque the trainee applies on a passive stretch.
+    /// The most torque the trainee's hand can apply (it saturates there).
     pub push_limit_nm: f64,
+    /// The examiner's effort on a stretch: the hand never leads the limb by more than this
+    /// torque's worth of hand stiffness (the stretch waits for the limb instead of winding up).
+    pub stretch_effort_nm: f64,
+    /// A stretch held up this long at the effort is an end-feel: the examiner turns back there.
+    pub end_feel_ms: f64,
     pub tap_force_n: f64,
     pub weak_tap_force_n: f64,
     pub tap_duration_ms: f64,
@@ -797,6 +804,7 @@ impl Check<'_> {
             200.0,
         )?;
         self.range("spasticity.reversal_dps", s.reversal_dps, 0.0, 500.0)?;
+        self.range("spasticity.reversal_deg", s.reversal_deg, 0.0, 45.0)?;
         for e in s.edge_ms {
             self.range("spasticity.edge_ms", e, 0.0, 200.0)?;
         }
@@ -940,6 +948,13 @@ impl Check<'_> {
             50.0,
         )?;
         self.range("trainee.push_limit_nm", t.push_limit_nm, 0.0, 100.0)?;
+        self.range(
+            "trainee.stretch_effort_nm",
+            t.stretch_effort_nm,
+            0.0,
+            t.push_limit_nm,
+        )?;
+        self.range("trainee.end_feel_ms", t.end_feel_ms, 1.0, 5000.0)?;
         self.range("trainee.tap_force_n", t.tap_force_n, 0.0, 500.0)?;
         self.range("trainee.weak_tap_force_n", t.weak_tap_force_n, 0.0, 500.0)?;
         self.range("trainee.tap_duration_ms", t.tap_duration_ms, 1.0, 100.0)?;

@@ -257,8 +257,25 @@ pub const SEED_TABLE_4_4: [(ConditionId, [f64; 4]); 10] = [
 ];
 
 /// The torque-tracking RMSE of a passive-stretch trial "throughout the ROM": extension only
-/// for spasticity, extension and flexion for rigidity (seed 4.2D).
+/// for spasticity, extension and flexion for rigidity (seed 4.2D). Against the torque the
+/// trainee truly felt.
 pub fn tracking_rmse_nm(condition: ConditionId, samples: &[Sample]) -> f64 {
+    tracking_rmse_by(condition, samples, |s| s.torque_user_nm)
+}
+
+/// The same RMSE against the trainer's own measurement, the interaction torque estimate
+/// (4.18) — what the seed's table 4.4 could measure: its load cell had been removed after the
+/// estimation test (seed 4.2D), and its high-gain values (0.069 Nm for LR 1) lie below that
+/// test's own estimation error (0.16 Nm), which only a comparison with the estimate allows.
+pub fn tracking_rmse_measured_nm(condition: ConditionId, samples: &[Sample]) -> f64 {
+    tracking_rmse_by(condition, samples, |s| s.torque_estimated_nm)
+}
+
+fn tracking_rmse_by(
+    condition: ConditionId,
+    samples: &[Sample],
+    torque_nm: impl Fn(&Sample) -> f64,
+) -> f64 {
     let end_s = match condition {
         ConditionId::SpBiceps(_) | ConditionId::SpTriceps(_) => 1.0,
         _ => 2.0,
@@ -267,7 +284,7 @@ pub fn tracking_rmse_nm(condition: ConditionId, samples: &[Sample]) -> f64 {
     for s in samples {
         let script = s.t_s - APPROACH_S;
         if (0.0..end_s).contains(&script) {
-            let e = s.torque_desired_nm - s.torque_user_nm;
+            let e = s.torque_desired_nm - torque_nm(s);
             sum += e * e;
             n += 1;
         }
@@ -283,9 +300,25 @@ pub fn tracking_rmse_nm(condition: ConditionId, samples: &[Sample]) -> f64 {
 pub struct AblationRow {
     pub condition: ConditionId,
     pub controller: ControllerKind,
+    /// Desired vs the torque the trainee felt (the simulation's ground truth).
     pub rmse_mean_nm: f64,
     pub rmse_se_nm: f64,
+    /// Desired vs the trainer's own estimate (4.18), the seed's measure.
+    pub rmse_measured_mean_nm: f64,
+    pub rmse_measured_se_nm: f64,
     pub seed_rmse_nm: f64,
+}
+
+/// Mean and standard error of the mean.
+fn mean_se(x: &[f64]) -> (f64, f64) {
+    let n = x.len() as f64;
+    let mean = x.iter().sum::<f64>() / n;
+    let sd = if x.len() > 1 {
+        (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+    } else {
+        0.0
+    };
+    (mean, sd / n.sqrt())
 }
 
 /// The seed's table 4.4 experiment: `trials` passive stretches per condition × controller,
@@ -309,7 +342,7 @@ pub fn ablation_with(
             continue;
         }
         for (ci, controller) in ControllerKind::ALL.into_iter().enumerate() {
-            let mut rmses = vec![];
+            let (mut felt, mut measured) = (vec![], vec![]);
             for trial in 0..trials.max(1) {
                 let mut spec = SimSpec::new(condition, Maneuver::PassiveStretch, controller)?;
                 spec.seed = 1000 + u64::from(trial) * 7919;
@@ -317,20 +350,18 @@ pub fn ablation_with(
                     spec.hw = h;
                 }
                 let r = run(&spec)?;
-                rmses.push(tracking_rmse_nm(condition, &r.samples));
+                felt.push(tracking_rmse_nm(condition, &r.samples));
+                measured.push(tracking_rmse_measured_nm(condition, &r.samples));
             }
-            let n = rmses.len() as f64;
-            let mean = rmses.iter().sum::<f64>() / n;
-            let sd = if rmses.len() > 1 {
-                (rmses.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
-            } else {
-                0.0
-            };
+            let (rmse_mean_nm, rmse_se_nm) = mean_se(&felt);
+            let (rmse_measured_mean_nm, rmse_measured_se_nm) = mean_se(&measured);
             rows.push(AblationRow {
                 condition,
                 controller,
-                rmse_mean_nm: mean,
-                rmse_se_nm: sd / n.sqrt(),
+                rmse_mean_nm,
+                rmse_se_nm,
+                rmse_measured_mean_nm,
+                rmse_measured_se_nm,
                 seed_rmse_nm: seed_values[ci],
             });
         }
@@ -338,11 +369,13 @@ pub fn ablation_with(
     Ok(rows)
 }
 
-/// Renders the ablation as the seed's table, ours beside theirs.
+/// Renders the ablation as the seed's table, ours beside theirs: each cell is the RMSE
+/// against the felt torque, against the trainer's own estimate (the seed's measure), and the
+/// seed's value.
 pub fn ablation_table(rows: &[AblationRow]) -> String {
     let mut out = String::from(
-        "condition      | FB                  | FB+FF               | FB+FF+DOB           | FB+FF+DOB (HG)\n\
-         ---------------+---------------------+---------------------+---------------------+--------------------\n",
+        "condition      | FB                    | FB+FF                 | FB+FF+DOB             | FB+FF+DOB (HG)\n\
+         ---------------+-----------------------+-----------------------+-----------------------+----------------------\n",
     );
     let mut conditions: Vec<ConditionId> = rows.iter().map(|r| r.condition).collect();
     conditions.dedup();
@@ -351,13 +384,17 @@ pub fn ablation_table(rows: &[AblationRow]) -> String {
         for k in ControllerKind::ALL {
             if let Some(r) = rows.iter().find(|r| r.condition == c && r.controller == k) {
                 out.push_str(&format!(
-                    "| {:.3}({:.3}) s {:.3} ",
-                    r.rmse_mean_nm, r.rmse_se_nm, r.seed_rmse_nm
+                    "| {:.3} m {:.3} s {:.3} ",
+                    r.rmse_mean_nm, r.rmse_measured_mean_nm, r.seed_rmse_nm
                 ));
             }
         }
         out.push('\n');
     }
-    out.push_str("(ours: mean(SE) over trials, Nm; s = the seed's table 4.4 value)\n");
+    out.push_str(
+        "(Nm, means over trials: first the RMSE against the torque the trainee felt, m = against \
+         the trainer's own estimate (4.18) as the seed measured, s = the seed's table 4.4 value; \
+         standard errors in --format json)\n",
+    );
     out
 }

@@ -103,18 +103,22 @@ fn spasticity_catches_at_its_angle_only_on_a_fast_stretch() {
     assert!(max > 145.0, "MAS 2 reaches the full ROM, got {max}°");
 }
 
+/// MAS 4's ROM ends at 130° (table 4.1): the bumper (0.3 Nm/°) engages there, and the
+/// examiner, pressing with an 8 Nm effort against a post-catch tone of ~7 Nm, feels the firm
+/// end within a few degrees and turns back. MAS 3 (θROM 150°) under the same examiner goes on.
 #[test]
-#[ignore = "MAS 4's catch (~12 Nm) exceeds the virtual trainee's 8 Nm push limit: the limb is \
-            pushed back, the model resets, and the saturated hand then throws the arm past the \
-            130° bumper at ~480 °/s under every controller (trainee/model interplay, not the SEA loop)"]
 fn spasticity_mas4_stops_at_130() {
-    let r = check(ConditionId::SpBiceps(4), Maneuver::PassiveStretch, None);
-    let max = r
-        .samples
-        .iter()
-        .map(|s| s.angle_deg)
-        .fold(f64::MIN, f64::max);
-    assert!((max - 130.0).abs() <= 3.0, "MAS 4 reached {max}°");
+    let reach = |mas: u8| {
+        let r = check(ConditionId::SpBiceps(mas), Maneuver::PassiveStretch, None);
+        r.samples
+            .iter()
+            .map(|s| s.angle_deg)
+            .fold(f64::MIN, f64::max)
+    };
+    let max = reach(4);
+    assert!((129.0..=135.0).contains(&max), "MAS 4 reached {max}°");
+    let mas3 = reach(3);
+    assert!(mas3 > 140.0, "MAS 3 stopped at {mas3}°");
 }
 
 /// Dominant frequency (1–20 Hz) of a signal, by a direct DFT scan after removing its

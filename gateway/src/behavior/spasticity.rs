@@ -70,6 +70,8 @@ pub struct Spasticity {
     /// Rate of the time-driven part of the torque (edges, reset decay), limb on hand.
     time_rate_nm_s: f64,
     last_nm: f64,
+    /// The furthest stretch (stretch coordinates) of the stretch under way.
+    peak_deg: f64,
 }
 
 /// A catch this tick: the clinical angle and stretch speed at its onset.
@@ -92,6 +94,7 @@ impl Spasticity {
             ramp: (0.0, 0.0, 0.0),
             time_rate_nm_s: 0.0,
             last_nm: 0.0,
+            peak_deg: f64::MIN,
         }
     }
 
@@ -135,7 +138,15 @@ impl Spasticity {
         let i = self.level;
         let (s, v) = self.stretch(elbow_deg, elbow_dps);
         let mut onset = None;
-        let reversed = v < -p.reversal_dps;
+        // **[choice]** A reversal is the examiner moving the limb back — faster than
+        // `reversal_dps` *and* by more than `reversal_deg` from the furthest stretch of the
+        // phase. The catch itself runs its ΔT whatever the motion: a reflex burst is not called
+        // off, and a strong catch makes the limb yield against the examiner's hand.
+        self.peak_deg = match self.state {
+            State::Pre { .. } | State::Post { .. } => self.peak_deg.max(s),
+            _ => s,
+        };
+        let reversed = v < -p.reversal_dps && s < self.peak_deg - p.reversal_deg;
         // Transitions.
         let prev_state = self.state;
         self.state = match self.state {
@@ -144,12 +155,19 @@ impl Spasticity {
                 start_deg: s,
                 gated_out: false,
             },
-            State::Pre { .. } | State::Catch { .. } | State::Post { .. } if reversed => {
-                State::Reset {
-                    start_s: t_s,
-                    terminal_nm: self.last_nm,
-                }
-            }
+            State::Pre { .. } | State::Post { .. } if reversed => State::Reset {
+                start_s: t_s,
+                terminal_nm: self.last_nm,
+            },
+            // The stretch starts when the limb last got moving: a limb that comes to rest (or
+            // settles back a little) before the stretch re-anchors the mean speed of (4.4).
+            State::Pre {
+                gated_out: false, ..
+            } if v <= p.motion_start_dps && s < p.catch_angle_deg[i] => State::Pre {
+                start_s: t_s,
+                start_deg: s,
+                gated_out: false,
+            },
             State::Pre {
                 start_s,
                 start_deg,
@@ -363,13 +381,18 @@ mod tests {
     #[test]
     fn release_drops_to_q_and_reset_decays() {
         let p = params();
-        let (_, torque) = stretch(Muscle::Biceps, 3, 45.0, 150.0, 1.0);
+        let (_, torque, angle) = stretch_legs(Muscle::Biceps, 3, 45.0, 150.0, 1.0, 2.0);
         let peak = torque.iter().cloned().fold(f64::MIN, f64::max);
         // After the catch (MAS 3: Q = 0.4, ΔT = D/θ̇avg ≈ 0.33 s) the tone is released.
         let after = torque[850];
         assert!(after < 0.6 * peak, "after {after} peak {peak}");
-        // Once the arm reverses, the torque decays to nothing within ~5/β.
-        let back = torque[1000 + (5.0 / p.beta_per_s / DT) as usize + 20];
+        // Still held at the turn: a reversal is `reversal_deg` back from the furthest stretch.
+        assert!(torque[1010] > 0.5 * after, "{}", torque[1010]);
+        // Once the arm has reversed, the torque decays to nothing within ~5/β.
+        let reversed = (1000..angle.len())
+            .find(|&k| angle[k] < 150.0 - p.reversal_deg)
+            .unwrap();
+        let back = torque[reversed + (5.0 / p.beta_per_s / DT) as usize + 20];
         assert!(back.abs() < 0.05, "{back}");
     }
 }

@@ -225,6 +225,8 @@ impl Trainer for SimTrainer {
         if !self.started {
             return Err(HwError::NotStarted);
         }
+        let limb_deg = self.plant.clinical_deg(self.plant.truth().q_rad);
+        self.trainee.feel(self.t_s, self.dt_s, limb_deg);
         let (hand, _) = self.hand();
         self.plant.step(cmd.current_a, &hand);
         self.t_s += self.dt_s;

@@ -16,7 +16,7 @@ pub const APPROACH_S: f64 = 0.4;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Maneuver {
-    /// Arm: through the ROM (45° → 150°) in 1 s and back in 1 s.
+    /// Arm: through the ROM (45° → 150°) in 1 s and back in 1 s, paced by the limb ([`Trainee::feel`]).
     PassiveStretch,
     /// Arm: the same stretch slower than 30 °/s.
     SlowStretch,
@@ -188,6 +188,48 @@ fn cosine_move(a: f64, b: f64, secs: f64, t: f64) -> (f64, f64) {
     (pos, vel)
 }
 
+/// How much of the examiner's lead over the limb, below the effort's lead, slows the stretch.
+const PACE_SOFT_DEG: f64 = 2.0;
+
+/// The examiner's progress through a stretch (passive and slow stretch), one leg out and one
+/// back: each leg's clock runs only as fast as the limb lets the hand lead it within the
+/// examiner's effort.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Pace {
+    /// 0: out (45° → 150°), 1: back, 2: done.
+    leg: u8,
+    /// Where the leg started and where it is headed (clinical °), and its unhindered length.
+    from_deg: f64,
+    to_deg: f64,
+    secs: f64,
+    /// Seconds of the leg done (the script time of an unhindered leg).
+    leg_s: f64,
+    /// How fast the leg advances now, 0..1 of the script's speed.
+    rate: f64,
+    /// How long the leg has been held up at the effort.
+    held_s: f64,
+}
+
+impl Pace {
+    fn leg(leg: u8, from_deg: f64, to_deg: f64, secs: f64) -> Pace {
+        Pace {
+            leg,
+            from_deg,
+            to_deg,
+            secs,
+            leg_s: 0.0,
+            rate: 1.0,
+            held_s: 0.0,
+        }
+    }
+
+    /// The hand's target on the leg now.
+    fn target(&self) -> (f64, f64) {
+        let (pos, vel) = cosine_move(self.from_deg, self.to_deg, self.secs, self.leg_s);
+        (pos, if self.leg < 2 { vel * self.rate } else { 0.0 })
+    }
+}
+
 /// The scripted trainee.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Trainee {
@@ -195,6 +237,7 @@ pub struct Trainee {
     maneuver: Maneuver,
     from_deg: f64,
     start_s: f64,
+    pace: Pace,
 }
 
 impl Trainee {
@@ -204,6 +247,7 @@ impl Trainee {
             maneuver: Maneuver::Rest,
             from_deg: angle_deg,
             start_s: 0.0,
+            pace: Pace::leg(2, angle_deg, angle_deg, 1.0),
         }
     }
 
@@ -216,6 +260,59 @@ impl Trainee {
         self.maneuver = m;
         self.start_s = t_s;
         self.from_deg = angle_deg;
+        self.pace = match self.stretch_script() {
+            Some((from, to, secs)) => Pace::leg(0, from, to, secs),
+            None => Pace::leg(2, angle_deg, angle_deg, 1.0),
+        };
+    }
+
+    /// The outward stretch and its length, for the stretch maneuvers.
+    fn stretch_script(&self) -> Option<(f64, f64, f64)> {
+        match self.maneuver {
+            Maneuver::PassiveStretch => Some((45.0, 150.0, 1.0)),
+            Maneuver::SlowStretch => Some((45.0, 150.0, 6.0)),
+            _ => None,
+        }
+    }
+
+    /// The examiner feels the limb this tick (`limb_deg`, clinical) and paces the stretch:
+    /// the hand may lead the limb by at most `stretch_effort_nm / hand_stiffness`, so a catch
+    /// holds the stretch up rather than winding the hand up, and a leg held up at that effort
+    /// for `end_feel_ms` has reached the end of the limb's range (an end-feel): the examiner
+    /// turns back from there, or, on the way back, stops there. An unhindered stretch runs
+    /// exactly on its script.
+    pub fn feel(&mut self, t_s: f64, dt_s: f64, limb_deg: f64) {
+        let Some((from, to, secs)) = self.stretch_script() else {
+            return;
+        };
+        if self.script_time_s(t_s) < 0.0 || self.pace.leg >= 2 {
+            return;
+        }
+        let p = &self.p;
+        let pace = &mut self.pace;
+        let (target, _) = pace.target();
+        let lead_deg = (target - limb_deg) * (pace.to_deg - pace.from_deg).signum();
+        let effort_deg = p.stretch_effort_nm / p.hand_stiffness_nm_per_deg.max(1e-9);
+        pace.rate = ((effort_deg - lead_deg) / PACE_SOFT_DEG).clamp(0.0, 1.0);
+        pace.leg_s = (pace.leg_s + pace.rate * dt_s).min(pace.secs);
+        pace.held_s = if pace.rate < 0.1 {
+            pace.held_s + dt_s
+        } else {
+            0.0
+        };
+        if pace.leg_s >= pace.secs || pace.held_s * 1e3 >= p.end_feel_ms {
+            let (at, _) = pace.target();
+            *pace = if pace.leg == 0 {
+                // Back from the hand's angle at the script's speed: the lead unwinds smoothly.
+                let back_s = (secs * (at - from) / (to - from)).max(0.1);
+                Pace::leg(1, at, from, back_s)
+            } else if pace.leg_s >= pace.secs {
+                Pace::leg(2, at, at, 1.0)
+            } else {
+                // Held up on the way back: the examiner stops pressing and holds the limb.
+                Pace::leg(2, limb_deg, limb_deg, 1.0)
+            };
+        }
     }
 
     /// Seconds into the running maneuver's script (negative during the approach).
@@ -273,16 +370,8 @@ impl Trainee {
         };
         match m {
             Maneuver::PassiveStretch | Maneuver::SlowStretch => {
-                let secs = if m == Maneuver::PassiveStretch {
-                    1.0
-                } else {
-                    6.0
-                };
-                let (pos, vel) = if t < secs {
-                    cosine_move(45.0, 150.0, secs, t)
-                } else {
-                    cosine_move(150.0, 45.0, secs, t - secs)
-                };
+                // Out and back at the examiner's pace (`feel`).
+                let (pos, vel) = self.pace.target();
                 a.target_deg = pos;
                 a.target_dps = vel;
                 a.stiffness_nm_per_deg = p.hand_stiffness_nm_per_deg;
@@ -327,6 +416,53 @@ impl Trainee {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn arm_trainee() -> Trainee {
+        let hw = crate::params::sim_hardware(protocol::TrainerKind::Arm)
+            .unwrap()
+            .hw;
+        Trainee::new(hw.trainee, 45.0)
+    }
+
+    #[test]
+    fn an_unhindered_stretch_runs_on_its_script_and_a_held_limb_paces_it() {
+        // The limb follows the hand: the target is the plain raised cosine, out and back.
+        let mut t = arm_trainee();
+        t.begin(Maneuver::PassiveStretch, 0.0, 45.0);
+        let dt = 1e-3;
+        for k in 0..2800 {
+            let now = k as f64 * dt;
+            let script = t.script_time_s(now);
+            let want = if script < 0.0 {
+                45.0
+            } else if script < 1.0 {
+                cosine_move(45.0, 150.0, 1.0, script).0
+            } else {
+                cosine_move(150.0, 45.0, 1.0, script - 1.0).0
+            };
+            let a = t.act(now);
+            assert!(
+                (a.target_deg - want).abs() < 0.5,
+                "{now}: {} vs {want}",
+                a.target_deg
+            );
+            t.feel(now + dt, dt, a.target_deg);
+        }
+        // A limb stuck at 100°: the hand leads it by at most the effort's worth (8°, plus the
+        // soft band), then the examiner feels the end and comes back.
+        let mut t = arm_trainee();
+        t.begin(Maneuver::PassiveStretch, 0.0, 45.0);
+        let mut max_target = f64::MIN;
+        for k in 0..2800 {
+            let now = k as f64 * dt;
+            let a = t.act(now);
+            max_target = max_target.max(a.target_deg);
+            let limb = a.target_deg.min(100.0);
+            t.feel(now + dt, dt, limb);
+        }
+        assert!(max_target <= 108.5, "{max_target}");
+        assert!(t.act(2.8).target_deg < 50.0, "{}", t.act(2.8).target_deg);
+    }
 
     #[test]
     fn names_round_trip_and_strokes_are_fast_enough() {
