@@ -347,6 +347,11 @@ impl Trainee {
             a.target_deg = self.from_deg;
             return a;
         }
+        if self.stretch_script().is_some() {
+            // A stretch is made in one grip from the approach on: softening the hand as the
+            // stretch starts would let the limb sag back first (a transient no examiner makes).
+            a.stiffness_nm_per_deg = p.hand_stiffness_nm_per_deg;
+        }
         if t < 0.0 {
             let (pos, vel) = cosine_move(self.from_deg, start, APPROACH_S, t + APPROACH_S);
             a.target_deg = pos;
