@@ -82,6 +82,9 @@ struct AblationArgs {
     /// An arm hardware set file instead of the built-in `sim-arm`.
     #[arg(long)]
     hardware: Option<std::path::PathBuf>,
+    /// Switch the plant's friction, backlash, quantisation and noise off (diagnosis only)
+    #[arg(long)]
+    ideal: bool,
     #[arg(long, value_enum, default_value = "table")]
     format: Format,
 }
@@ -208,7 +211,7 @@ fn ablation(a: AblationArgs) -> anyhow::Result<()> {
         },
         None => None,
     };
-    let rows = sim::ablation_with(a.trials, None, hw)?;
+    let rows = sim::ablation_with(a.trials, None, hw, !a.ideal)?;
     match a.format {
         Format::Json => println!("{}", serde_json::to_string_pretty(&rows)?),
         _ => print!("{}", sim::ablation_table(&rows)),

@@ -327,14 +327,16 @@ pub fn ablation(
     trials: u32,
     conditions: Option<&[ConditionId]>,
 ) -> Result<Vec<AblationRow>, SimError> {
-    ablation_with(trials, conditions, None)
+    ablation_with(trials, conditions, None, true)
 }
 
-/// [`ablation`] on a given arm hardware set (`None`: the built-in `sim-arm`).
+/// [`ablation`] on a given arm hardware set (`None`: the built-in `sim-arm`); `imperfect`
+/// false switches the plant's friction, backlash, quantisation and noise off (diagnosis).
 pub fn ablation_with(
     trials: u32,
     conditions: Option<&[ConditionId]>,
     hw: Option<HwParams>,
+    imperfect: bool,
 ) -> Result<Vec<AblationRow>, SimError> {
     let mut rows = vec![];
     for (condition, seed_values) in SEED_TABLE_4_4 {
@@ -346,6 +348,7 @@ pub fn ablation_with(
             for trial in 0..trials.max(1) {
                 let mut spec = SimSpec::new(condition, Maneuver::PassiveStretch, controller)?;
                 spec.seed = 1000 + u64::from(trial) * 7919;
+                spec.imperfect = imperfect;
                 if let Some(h) = hw {
                     spec.hw = h;
                 }

@@ -19,33 +19,44 @@ fn strictly_falling(v: &[f64]) -> bool {
     v.windows(2).all(|w| w[0] > w[1])
 }
 
-/// Spasticity: every controller step lowers the RMSE, against the felt torque and against the
-/// trainer's own estimate alike, as in the seed.
+/// Spasticity and cogwheel: every controller step lowers the RMSE against the trainer's own
+/// estimate (the seed's measure); for spasticity against the felt torque too. Lead-pipe is
+/// left out as in the seed, whose LR 3 FB+FF and FB+FF+DOB differ by 0.003 Nm.
 #[test]
-fn each_controller_step_lowers_the_spasticity_rmse() {
+fn each_controller_step_lowers_the_rmse() {
     let conditions: Vec<ConditionId> = if full() {
-        (1..=4).map(ConditionId::SpBiceps).collect()
+        SEED_TABLE_4_4
+            .iter()
+            .map(|(c, _)| *c)
+            .filter(|c| !matches!(c, ConditionId::LeadPipe(_)))
+            .collect()
     } else {
-        vec![ConditionId::SpBiceps(1), ConditionId::SpBiceps(4)]
+        vec![
+            ConditionId::SpBiceps(1),
+            ConditionId::SpBiceps(4),
+            ConditionId::Cogwheel(1),
+            ConditionId::Cogwheel(3),
+        ]
     };
     let rows = ablation(if full() { 3 } else { 1 }, Some(&conditions)).unwrap();
     for c in conditions {
         let r = cells(&rows, c);
         let felt: Vec<f64> = r.iter().map(|r| r.rmse_mean_nm).collect();
         let measured: Vec<f64> = r.iter().map(|r| r.rmse_measured_mean_nm).collect();
-        assert!(strictly_falling(&felt), "{c} felt: {felt:?}");
         assert!(strictly_falling(&measured), "{c} measured: {measured:?}");
+        if matches!(c, ConditionId::SpBiceps(_)) {
+            assert!(strictly_falling(&felt), "{c} felt: {felt:?}");
+        }
         // The estimate is what the loop regulates: it tracks better than the felt torque.
         assert!(measured[3] < felt[3], "{c}: {measured:?} vs {felt:?}");
     }
 }
 
 #[test]
-#[ignore = "open (issue 3): the spasticity rows fall at every step and the high-gain MAS 3 meets \
-            the seed against the estimate, but cogwheel does not fall past FB+FF (the 8 Hz \
-            acceleration filter lags its 6 Hz modulation; faster filters destabilise the \
-            high-gain loop) and no high-gain RMSE but MAS 3's reaches the seed's value"]
-fn every_step_falls_and_high_gain_meets_the_seed() {
+#[ignore = "open (issue 3): every spasticity and cogwheel row falls at every step against the \
+            estimate, but only MAS 3's high-gain RMSE reaches the seed's value; the others are \
+            1.1-2.3x it (see the gateway report in the issue's closing note)"]
+fn high_gain_meets_the_seed() {
     let all: Vec<ConditionId> = SEED_TABLE_4_4.iter().map(|(c, _)| *c).collect();
     let rows = ablation(if full() { 3 } else { 1 }, Some(&all)).unwrap();
     for c in all {
