@@ -94,13 +94,17 @@ fn spasticity_catches_at_its_angle_only_on_a_fast_stretch() {
         let slow = check(ConditionId::SpBiceps(mas), Maneuver::SlowStretch, None);
         assert_eq!(slow.summary.catch_angle_deg, None, "MAS {mas} slow stretch");
     }
-    let r = check(ConditionId::SpBiceps(2), Maneuver::PassiveStretch, None);
-    let max = r
-        .samples
+    let max = furthest_stretch_deg(2);
+    assert!(max > 145.0, "MAS 2 reaches the full ROM, got {max}°");
+}
+
+/// The furthest elbow angle of a passive stretch of the biceps at `mas`.
+fn furthest_stretch_deg(mas: u8) -> f64 {
+    let r = check(ConditionId::SpBiceps(mas), Maneuver::PassiveStretch, None);
+    r.samples
         .iter()
         .map(|s| s.angle_deg)
-        .fold(f64::MIN, f64::max);
-    assert!(max > 145.0, "MAS 2 reaches the full ROM, got {max}°");
+        .fold(f64::MIN, f64::max)
 }
 
 /// MAS 4's ROM ends at 130° (table 4.1): the bumper (0.3 Nm/°) engages there, and the
@@ -108,16 +112,9 @@ fn spasticity_catches_at_its_angle_only_on_a_fast_stretch() {
 /// end within a few degrees and turns back. MAS 3 (θROM 150°) under the same examiner goes on.
 #[test]
 fn spasticity_mas4_stops_at_130() {
-    let reach = |mas: u8| {
-        let r = check(ConditionId::SpBiceps(mas), Maneuver::PassiveStretch, None);
-        r.samples
-            .iter()
-            .map(|s| s.angle_deg)
-            .fold(f64::MIN, f64::max)
-    };
-    let max = reach(4);
+    let max = furthest_stretch_deg(4);
     assert!((129.0..=135.0).contains(&max), "MAS 4 reached {max}°");
-    let mas3 = reach(3);
+    let mas3 = furthest_stretch_deg(3);
     assert!(mas3 > 140.0, "MAS 3 stopped at {mas3}°");
 }
 

@@ -266,13 +266,15 @@ impl Trainee {
         };
     }
 
-    /// The outward stretch and its length, for the stretch maneuvers.
+    /// The outward stretch (from the maneuver's start angle to 150°) and its length, for the
+    /// stretch maneuvers.
     fn stretch_script(&self) -> Option<(f64, f64, f64)> {
-        match self.maneuver {
-            Maneuver::PassiveStretch => Some((45.0, 150.0, 1.0)),
-            Maneuver::SlowStretch => Some((45.0, 150.0, 6.0)),
-            _ => None,
-        }
+        let secs = match self.maneuver {
+            Maneuver::PassiveStretch => 1.0,
+            Maneuver::SlowStretch => 6.0,
+            _ => return None,
+        };
+        Some((self.maneuver.start_deg(), 150.0, secs))
     }
 
     /// The examiner feels the limb this tick (`limb_deg`, clinical) and paces the stretch:
