@@ -359,6 +359,14 @@ pub struct ControlParams {
     /// Fraction of the ideal `τ̇d / ks` fed forward as motor velocity.
     #[serde(default = "default_one")]
     pub ff_rate_gain: f64,
+    /// How far ahead the model's time-driven torque rate is taken for that feedforward, to
+    /// make up for the velocity and current loops' lag (0: the rate now).
+    #[serde(default)]
+    pub ff_lead_ms: f64,
+    /// Low-pass on the motor reference acceleration of (4.13)'s `Im θ̈m_ref`; absent: the
+    /// link acceleration filter's.
+    #[serde(default)]
+    pub motor_accel_filter_hz: Option<f64>,
     /// Nominal model used by (4.13) and (4.18).
     pub nominal_motor_inertia_kgm2: f64,
     pub nominal_torque_constant_nm_per_a: f64,
@@ -1016,6 +1024,10 @@ impl Check<'_> {
         )?;
         self.range("control.ff_rate_filter_hz", c.ff_rate_filter_hz, 1.0, 400.0)?;
         self.range("control.ff_rate_gain", c.ff_rate_gain, 0.0, 2.0)?;
+        self.range("control.ff_lead_ms", c.ff_lead_ms, 0.0, 50.0)?;
+        if let Some(hz) = c.motor_accel_filter_hz {
+            self.range("control.motor_accel_filter_hz", hz, 1.0, 400.0)?;
+        }
         self.range(
             "control.nominal_motor_inertia_kgm2",
             c.nominal_motor_inertia_kgm2,
@@ -1128,5 +1140,28 @@ mod tests {
             ("gain_nm_per_n = [3.0392", "gain_nm_per_n = [-1.0"),
             "dtr.gain_nm_per_n[0]",
         );
+        let arm = sim_file("sim-arm.toml");
+        for (edit, key) in [
+            (
+                ("ff_lead_ms = 10.0", "ff_lead_ms = 80.0"),
+                "control.ff_lead_ms",
+            ),
+            (
+                (
+                    "motor_accel_filter_hz = 20.0",
+                    "motor_accel_filter_hz = 0.0",
+                ),
+                "control.motor_accel_filter_hz",
+            ),
+        ] {
+            let text = arm.replace(edit.0, edit.1);
+            assert_ne!(text, arm, "the edit must change the file");
+            let err = parse("test.toml", &text).unwrap_err();
+            assert!(err.to_string().contains(key), "`{err}` should name `{key}`");
+        }
+    }
+
+    fn sim_file(name: &str) -> &'static str {
+        BUILTIN.iter().find(|(n, _)| *n == name).unwrap().1
     }
 }

@@ -51,7 +51,7 @@ impl ArmModel {
             Tone::Healthy => (0.0, Phase::Passive),
             Tone::LeadPipe(m) => (m.torque_nm(i.velocity_dps), Phase::Rigid),
             Tone::Cogwheel(m) => {
-                let tau = m.step(i.t_s, i.velocity_dps);
+                let tau = m.step(i.t_s, i.velocity_dps, i.rate_lead_s);
                 time_rate = m.time_rate_nm_s();
                 (tau, Phase::Rigid)
             }
@@ -63,7 +63,7 @@ impl ArmModel {
                         velocity_dps: o.stretch_velocity_dps,
                     });
                 }
-                time_rate = m.time_rate_nm_s();
+                time_rate = m.time_rate_at_nm_s(i.t_s + i.rate_lead_s);
                 let phase = match m.phase() {
                     SpPhase::PreCatch => Phase::PreCatch,
                     SpPhase::Catch => Phase::Catch,

@@ -133,6 +133,10 @@ pub struct ModelInput {
     pub tap_adc: f64,
     /// Where the hammer landed relative to the sweet spot's centre (along, across), mm.
     pub tap_position_mm: [f64; 2],
+    /// How far ahead the controller wants the time-driven rate (`Rendered::time_rate_nm_s`):
+    /// where a model knows its own future (a clock, an edge under way, a scheduled release, a
+    /// decay), it reports the rate that far ahead.
+    pub rate_lead_s: f64,
 }
 
 /// The active behaviour model of a trainer.

@@ -67,8 +67,6 @@ pub struct Spasticity {
     edge_nm: f64,
     /// The edge under way: raised cosine from `ramp.0` to `ramp.1`, started at `ramp.2`.
     ramp: (f64, f64, f64),
-    /// Rate of the time-driven part of the torque (edges, reset decay), limb on hand.
-    time_rate_nm_s: f64,
     last_nm: f64,
     /// The furthest stretch (stretch coordinates) of the stretch under way.
     peak_deg: f64,
@@ -92,22 +90,62 @@ impl Spasticity {
             state: State::Rest,
             edge_nm: 0.0,
             ramp: (0.0, 0.0, 0.0),
-            time_rate_nm_s: 0.0,
             last_nm: 0.0,
             peak_deg: f64::MIN,
         }
     }
 
-    /// The rate of the part of the last torque that is driven by time, not by the motion: the
-    /// catch and release edges and the reset decay (what `C_FF` feeds forward).
-    pub fn time_rate_nm_s(&self) -> f64 {
-        self.time_rate_nm_s
+    /// The rate at time `t_s` (now or ahead) of the part of the torque that is driven by time,
+    /// not by the motion, as far as the present state knows it: the catch or release edge
+    /// under way, the release a catch has scheduled (it ends after ΔTcatch), the reset decay
+    /// (4.7). What `C_FF` feeds forward; limb on hand.
+    pub fn time_rate_at_nm_s(&self, t_s: f64) -> f64 {
+        let p = &self.p;
+        let rate = match self.state {
+            State::Rest | State::Pre { .. } => 0.0,
+            State::Catch {
+                start_s,
+                duration_s,
+                pre_end_nm,
+                amplitude_nm,
+            } => {
+                let release_s = start_s + duration_s;
+                if t_s < release_s {
+                    self.ramp_rate(self.ramp, t_s)
+                } else {
+                    // The release edge: from the catch edge's value to `pre_end + Q·H θ̇` (4.5).
+                    let from = self.ramp_at(self.ramp, release_s);
+                    let to = pre_end_nm + p.q[self.level] * amplitude_nm;
+                    self.ramp_rate((from, to, release_s), t_s)
+                }
+            }
+            State::Post { .. } => self.ramp_rate(self.ramp, t_s),
+            State::Reset {
+                start_s,
+                terminal_nm,
+            } => -p.beta_per_s * terminal_nm * (-p.beta_per_s * (t_s - start_s)).exp(), // (4.7)
+        };
+        match self.muscle {
+            Muscle::Biceps => rate,
+            Muscle::Triceps => -rate,
+        }
+    }
+
+    /// The slope of the raised-cosine edge `ramp` at `t_s` (zero outside it).
+    fn ramp_rate(&self, ramp: (f64, f64, f64), t_s: f64) -> f64 {
+        let (from, to, t0) = ramp;
+        let t_edge = self.p.edge_ms[self.level] * 1e-3;
+        let x = (t_s - t0) / t_edge;
+        if t_edge <= 0.0 || !(0.0..1.0).contains(&x) {
+            return 0.0;
+        }
+        (to - from) * 0.5 * std::f64::consts::PI / t_edge * (std::f64::consts::PI * x).sin()
     }
 
     /// **[choice]** The edge as a raised cosine over `edge_ms`: a muscle's force rises over its
     /// electromechanical delay and twitch contraction time (tens of ms), never as a step.
-    fn ramp_value(&self, t_s: f64) -> f64 {
-        let (from, to, t0) = self.ramp;
+    fn ramp_at(&self, ramp: (f64, f64, f64), t_s: f64) -> f64 {
+        let (from, to, t0) = ramp;
         let t_edge = self.p.edge_ms[self.level] * 1e-3;
         if t_edge <= 0.0 {
             return to;
@@ -214,8 +252,6 @@ impl Spasticity {
 
         // Torque of the (new) phase, in stretch coordinates.
         let entered = std::mem::discriminant(&prev_state) != std::mem::discriminant(&self.state);
-        let prev_edge = self.edge_nm;
-        let mut rate = 0.0;
         let mut tau = match self.state {
             State::Rest | State::Pre { .. } => {
                 self.edge_nm = 0.0;
@@ -229,8 +265,7 @@ impl Spasticity {
                 if entered {
                     self.ramp = (0.0, amplitude_nm, t_s - self.dt_s);
                 }
-                self.edge_nm = self.ramp_value(t_s);
-                rate = (self.edge_nm - prev_edge) / self.dt_s;
+                self.edge_nm = self.ramp_at(self.ramp, t_s);
                 pre_end_nm + self.edge_nm // (4.5), δ = 1
             }
             State::Post {
@@ -241,17 +276,14 @@ impl Spasticity {
                 if entered {
                     self.ramp = (self.edge_nm, catch_end_nm, t_s - self.dt_s);
                 }
-                self.edge_nm = self.ramp_value(t_s);
-                rate = (self.edge_nm - prev_edge) / self.dt_s;
+                self.edge_nm = self.ramp_at(self.ramp, t_s);
                 p.k_post_nm_per_deg[i] * (s - start_deg) + p.b_post_nm_per_dps * v + self.edge_nm
             }
             State::Reset {
                 start_s,
                 terminal_nm,
             } => {
-                let tau = terminal_nm * (-p.beta_per_s * (t_s - start_s)).exp(); // (4.7)
-                rate = -p.beta_per_s * tau;
-                tau
+                terminal_nm * (-p.beta_per_s * (t_s - start_s)).exp() // (4.7)
             }
         };
         // (4.6) software ROM bumper beyond θROM, whatever the phase.
@@ -266,7 +298,6 @@ impl Spasticity {
             Muscle::Biceps => 1.0,
             Muscle::Triceps => -1.0,
         };
-        self.time_rate_nm_s = sign * rate;
         (sign * tau, onset)
     }
 }
@@ -394,5 +425,65 @@ mod tests {
             .unwrap();
         let back = torque[reversed + (5.0 / p.beta_per_s / DT) as usize + 20];
         assert!(back.abs() < 0.05, "{back}");
+    }
+
+    /// The time-driven rate `C_FF` feeds forward, now and ahead: over the catch edge it adds
+    /// up to the catch's rise (H θ̇, (4.5)); near the end of ΔTcatch, looking ahead already
+    /// sees the release; in the reset, the rate ahead is the decay (4.7) that much further on.
+    #[test]
+    fn the_time_driven_rate_is_known_ahead() {
+        let p = params();
+        let secs = 1.0;
+        let mut m = Spasticity::new(p, Muscle::Biceps, 3, DT);
+        let (mut catch_rise, mut amplitude) = (0.0, None);
+        let (mut saw_release_ahead, mut saw_reset) = (false, false);
+        for k in 0..(2.0 * secs / DT) as usize {
+            let t = k as f64 * DT;
+            let u = t / secs;
+            let (pos, vel) = if u <= 1.0 {
+                (
+                    45.0 + 105.0 * (1.0 - (PI * u).cos()) / 2.0,
+                    105.0 * PI / (2.0 * secs) * (PI * u).sin(),
+                )
+            } else {
+                (
+                    150.0 - 105.0 * (1.0 - (PI * (u - 1.0)).cos()) / 2.0,
+                    -105.0 * PI / (2.0 * secs) * (PI * (u - 1.0)).sin(),
+                )
+            };
+            m.step(t, pos, vel);
+            match m.state {
+                State::Catch {
+                    start_s,
+                    duration_s,
+                    amplitude_nm,
+                    ..
+                } => {
+                    amplitude = Some(amplitude_nm);
+                    catch_rise += m.time_rate_at_nm_s(t) * DT;
+                    let left_s = start_s + duration_s - t;
+                    if left_s > 0.0 && left_s < 0.005 {
+                        // The catch edge is long done; 10 ms ahead lies the release.
+                        assert_eq!(m.time_rate_at_nm_s(t), 0.0);
+                        assert!(m.time_rate_at_nm_s(t + 0.010) < -1.0);
+                        saw_release_ahead = true;
+                    }
+                }
+                State::Reset { .. } => {
+                    let now = m.time_rate_at_nm_s(t);
+                    let ahead = m.time_rate_at_nm_s(t + 0.010);
+                    assert!(now <= 0.0);
+                    assert!((ahead - now * (-p.beta_per_s * 0.010).exp()).abs() < 1e-9);
+                    saw_reset = true;
+                }
+                _ => {}
+            }
+        }
+        let amplitude = amplitude.expect("MAS 3 catches on a 1 s stretch");
+        assert!(
+            (catch_rise - amplitude).abs() < 0.02 * amplitude,
+            "{catch_rise} vs {amplitude}"
+        );
+        assert!(saw_release_ahead && saw_reset);
     }
 }

@@ -194,7 +194,8 @@ pub fn torque_loop(spec: &LoopSpec, omega_rad_s: f64) -> Complex {
     let mut k_dw = vel_pi;
     if spec.kind.feedforward() {
         // (4.13): the wanted spring torque and the motor inertia along the reference.
-        let acc_ref = c.nominal_motor_inertia_kgm2 * (lowpass(c.link_accel_filter_hz, z, t) * diff);
+        let acc_hz = c.motor_accel_filter_hz.unwrap_or(c.link_accel_filter_hz);
+        let acc_ref = c.nominal_motor_inertia_kgm2 * (lowpass(acc_hz, z, t) * diff);
         k_u = k_u + desired + c.nominal_link_inertia_kgm2 * qdd + acc_ref * (qd + w_ff);
         k_dw = k_dw + acc_ref;
     }
@@ -292,9 +293,10 @@ mod tests {
         assert!((pn - exact).abs() < 0.01 * exact.abs());
     }
 
-    /// Every setting of the ablation on the healthy arm (rendered forearm inertia only): the
-    /// torque loop crosses near the seed's ~10 Hz with at least 45° of phase margin and 6 dB
-    /// of gain margin, the high-gain setting higher than the others.
+    /// Every setting of the ablation on the healthy arm (rendered forearm inertia only): at
+    /// least 45° of phase margin and 6 dB of gain margin; the first three cross near the
+    /// seed's ~10 Hz torque loop, the high-gain setting well above them (seed 4.2D: with
+    /// `C_FF` and `C_DOB` "the torque loop P gain … could be further increased").
     #[test]
     fn every_setting_has_45_degrees_of_phase_margin_on_the_healthy_arm() {
         let mut crossover = vec![];
@@ -302,15 +304,21 @@ mod tests {
             let m = margins(&spec(kind, 0.0));
             assert!(m.phase_margin_deg >= 45.0, "{kind}: {m:?}");
             assert!(m.gain_margin_db >= 6.0, "{kind}: {m:?}");
-            assert!((5.0..15.0).contains(&m.crossover_hz), "{kind}: {m:?}");
+            let band = if kind == ControllerKind::FbFfDobHg {
+                15.0..30.0
+            } else {
+                5.0..15.0
+            };
+            assert!(band.contains(&m.crossover_hz), "{kind}: {m:?}");
             crossover.push(m.crossover_hz);
         }
-        assert!(crossover[3] > crossover[2], "{crossover:?}");
+        assert!(crossover[3] > 1.5 * crossover[2], "{crossover:?}");
     }
 
-    /// The gains before loop shaping (1.07 / 1.6 rad/s per Nm with the muscle-rate velocity
-    /// feedforward) leave the lead-pipe loop with far less margin: the analysis sees what the
-    /// simulation showed (those settings oscillated).
+    /// The settings before loop shaping (1.07 / 1.6 rad/s per Nm with the muscle-rate velocity
+    /// feedforward, 25 Hz velocity filter) leave the lead-pipe loop with far less margin than
+    /// today's, whose high gain is higher still (1.8): the margin was lost to the feedforward
+    /// of the whole muscle rate, a loop through the rendered damping, not to the gain.
     #[test]
     fn the_old_gains_had_too_little_margin_for_the_lead_pipe() {
         let mut old = spec(ControllerKind::FbFfDobHg, 2.8);

@@ -160,6 +160,9 @@ pub struct CascadedPi {
     int_torque: f64,
     int_vel: f64,
     int_vel_limit_a: f64,
+    /// This tick's integrator increments, undone if the command saturates (anti-windup).
+    inc_torque: f64,
+    inc_vel: f64,
 }
 
 /// What the feedback computed this tick.
@@ -187,6 +190,8 @@ impl CascadedPi {
             int_torque: 0.0,
             int_vel: 0.0,
             int_vel_limit_a: current_limit_a,
+            inc_torque: 0.0,
+            inc_vel: 0.0,
         }
     }
 
@@ -199,18 +204,38 @@ impl CascadedPi {
     pub fn step(&mut self, torque_error_nm: f64, link_rad_s: f64, motor_rad_s: f64) -> FeedbackOut {
         // Torque loop: a change of motor velocity on top of the measured motion (load motion
         // compensation): the spring's deflection rate is what changes the torque.
+        let before = self.int_torque;
         self.int_torque += self.ki_torque * torque_error_nm * self.dt_s;
         self.int_torque = self.int_torque.clamp(-50.0, 50.0);
+        self.inc_torque = self.int_torque - before;
         let delta_w = self.kp_torque * torque_error_nm + self.int_torque;
         let w_ref = link_rad_s + delta_w;
         // Velocity loop around the motor (fights stiction and backlash).
         let ev = w_ref - motor_rad_s;
+        let before = self.int_vel;
         self.int_vel = (self.int_vel + self.ki_vel * ev * self.dt_s)
             .clamp(-self.int_vel_limit_a, self.int_vel_limit_a);
+        self.inc_vel = self.int_vel - before;
         FeedbackOut {
             current_a: self.kp_vel * ev + self.int_vel,
             motor_velocity_ref_rad_s: w_ref,
         }
+    }
+}
+
+impl CascadedPi {
+    /// Conditional integration (anti-windup): the command was clipped, `excess_sign` the
+    /// side it was clipped on; this tick's integration toward that side is undone, so the
+    /// integrators do not wind up against the limit and throw the loop into a limit cycle.
+    pub fn unwind(&mut self, excess_sign: f64) {
+        if self.inc_vel * excess_sign > 0.0 {
+            self.int_vel -= self.inc_vel;
+        }
+        if self.inc_torque * excess_sign > 0.0 {
+            self.int_torque -= self.inc_torque;
+        }
+        self.inc_vel = 0.0;
+        self.inc_torque = 0.0;
     }
 }
 
@@ -254,7 +279,7 @@ impl Feedforward {
             prev_muscle: None,
             rate_gain: c.ff_rate_gain,
             accel_lp: Biquad::lowpass(
-                c.link_accel_filter_hz,
+                c.motor_accel_filter_hz.unwrap_or(c.link_accel_filter_hz),
                 std::f64::consts::FRAC_1_SQRT_2,
                 dt_s,
             ),
@@ -452,6 +477,57 @@ impl SeaController {
     /// Tells the controller what was actually applied (after safety), so the observer and the
     /// integrators do not wind up against a clamp.
     pub fn applied(&mut self, motor_torque_nm: f64) {
+        let excess_nm = self.last_u_nm - motor_torque_nm;
+        if excess_nm.abs() > 1e-9 {
+            self.fb.unwind(excess_nm.signum());
+        }
         self.last_u_nm = motor_torque_nm;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::sim_hardware;
+    use protocol::TrainerKind;
+
+    /// Ticks the feedback against a desired torque far beyond what the drive can give for
+    /// 300 ms, then asks for the opposite: how many ticks until the command turns round.
+    /// `clip_reported`: the controller is told what the clamp let through.
+    fn ticks_to_turn_round(clip_reported: bool) -> usize {
+        let hw = sim_hardware(TrainerKind::Arm).unwrap().hw;
+        let mut c = SeaController::new(ControllerKind::Fb, &hw.control, &hw.plant, 1e-3);
+        let limit_nm = hw.safety.torque_limit_nm;
+        let e = Estimate::default();
+        for _ in 0..300 {
+            let u = c.step(15.0, 0.0, Some(0.0), &e).motor_torque_nm;
+            c.applied(if clip_reported {
+                u.clamp(-limit_nm, limit_nm)
+            } else {
+                u
+            });
+        }
+        (1..=1000)
+            .find(|_| {
+                let u = c.step(-15.0, 0.0, Some(0.0), &e).motor_torque_nm;
+                c.applied(if clip_reported {
+                    u.clamp(-limit_nm, limit_nm)
+                } else {
+                    u
+                });
+                u < 0.0
+            })
+            .unwrap_or(usize::MAX)
+    }
+
+    /// Conditional integration: held against the torque clamp, the integrators do not wind
+    /// up, so the command turns round as soon as the error does; wound up, it takes tens of
+    /// milliseconds, the seed of a limit cycle at high gain.
+    #[test]
+    fn a_clamped_command_does_not_wind_up_the_integrators() {
+        let clipped = ticks_to_turn_round(true);
+        let wound_up = ticks_to_turn_round(false);
+        assert!(clipped <= 2, "{clipped}");
+        assert!(wound_up > 10 * clipped, "{wound_up} vs {clipped}");
     }
 }

@@ -667,6 +667,7 @@ impl Engine {
                 inversion_deg: s.inversion_deg,
                 tap_adc: s.tap_adc,
                 tap_position_mm: s.tap_position_mm,
+                rate_lead_s: self.cfg.hw.control.ff_lead_ms * 1e-3,
             };
             let (rendered, event) = self.model.step(&input);
             if let Some(ev) = event {
