@@ -112,5 +112,68 @@ fn whole_tick(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, models, controller_and_plant, whole_tick);
+/// The distribution criterion does not give: every tick of whole trials (each condition's
+/// first autopilot maneuver, run back to back), timed one by one, p50 / p99 / p99.9 / max.
+/// The timer itself (`Instant::now`, vDSO) adds a few tens of ns to each figure.
+fn tick_quantiles(_c: &mut Criterion) {
+    for condition in [
+        ConditionId::Clonus,
+        ConditionId::Dtr(4),
+        ConditionId::Healthy,
+        ConditionId::LeadPipe(3),
+        ConditionId::Cogwheel(3),
+        ConditionId::SpBiceps(4),
+        ConditionId::SpTriceps(4),
+    ] {
+        let trainer = condition.trainer();
+        let hw = sim_hardware(trainer).unwrap().hw;
+        let set = default_behavior(trainer).unwrap();
+        let cfg = EngineConfig {
+            trainer,
+            hw,
+            controller: ControllerKind::FbFfDobHg,
+            seed: 1,
+        };
+        let maneuver = Maneuver::autopilot_cycle(condition)[0];
+        let mut engine = Engine::new(cfg, condition, &set).unwrap();
+        let mut sim = SimTrainer::new(trainer, hw, maneuver.start_deg(), true, 1);
+        sim.start().unwrap();
+        let mut events: Vec<RtEvent> = Vec::with_capacity(1 << 16);
+        let ticks = (maneuver.duration_s() * 1000.0) as usize;
+        let mut ns: Vec<u64> = Vec::with_capacity(20 * ticks);
+        for _ in 0..20 {
+            let id = engine.new_trial_id();
+            let start = RtCommand::StartTrial {
+                trial_id: id,
+                maneuver: Some(maneuver),
+            };
+            engine.command(start, &mut sim, &mut events);
+            for _ in 0..ticks {
+                let t0 = std::time::Instant::now();
+                black_box(tick_once(&mut engine, &mut sim, 0.0, &mut events));
+                ns.push(t0.elapsed().as_nanos() as u64);
+            }
+            engine.command(RtCommand::StopTrial, &mut sim, &mut events);
+            events.clear();
+        }
+        ns.sort_unstable();
+        let q = |p: f64| ns[((ns.len() - 1) as f64 * p) as usize] as f64 / 1e3;
+        println!(
+            "tick_once/{condition} ({maneuver}, {} ticks): p50 {:.2} µs  p99 {:.2} µs  p99.9 {:.2} µs  max {:.1} µs",
+            ns.len(),
+            q(0.5),
+            q(0.99),
+            q(0.999),
+            q(1.0)
+        );
+    }
+}
+
+criterion_group!(
+    benches,
+    models,
+    controller_and_plant,
+    whole_tick,
+    tick_quantiles
+);
 criterion_main!(benches);

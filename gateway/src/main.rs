@@ -101,8 +101,8 @@ struct BenchArgs {
     /// Do not try SCHED_FIFO / mlockall (measure an unprivileged loop).
     #[arg(long)]
     no_rt: bool,
-    /// How the loop waits for each deadline: `hybrid` (sleep, then spin the last stretch) or
-    /// `sleep` (sleep to the deadline).
+    /// How the loop waits for each deadline: `hybrid` (sleep, then spin the last stretch),
+    /// `sleep` (sleep to the deadline) or `spin` (spin the whole period: a core for the loop).
     #[arg(long, default_value = "hybrid")]
     wait: gateway::rt::WaitStrategy,
 }

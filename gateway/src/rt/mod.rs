@@ -26,8 +26,10 @@
 //! [`WaitStrategy::Hybrid`] (the default) sleeps with `clock_nanosleep(CLOCK_MONOTONIC,
 //! TIMER_ABSTIME)` to a margin before the deadline and spins on `clock_gettime` for the rest;
 //! the margin adapts to how late the sleeps wake (so a busy machine costs more spinning, an
-//! idle one little). [`WaitStrategy::Sleep`] sleeps to the deadline itself. Timer slack is
-//! set to 1 ns either way.
+//! idle one little). [`WaitStrategy::Sleep`] sleeps to the deadline itself;
+//! [`WaitStrategy::Spin`] never sleeps (a core given to the loop: on a VM a sleeping loop's
+//! misses come from the virtual CPU's halt and wake-up, which spinning avoids). Timer slack is
+//! set to 1 ns.
 //! `SCHED_FIFO` and `mlockall` when permitted, a plain warning (in [`LoopReport::warnings`]
 //! and the log, before the loop starts) when not. A tick that wakes a full period late is a
 //! deadline miss; far behind, the loop re-synchronises and counts the skipped ticks.
@@ -104,6 +106,10 @@ pub enum WaitStrategy {
     /// `clock_nanosleep` to an adaptive margin before the deadline, then spin.
     #[default]
     Hybrid,
+    /// Spin on the clock for the whole period: a core given to the loop. Never sleeping keeps
+    /// a virtual CPU from halting, whose wake-up (not the scheduler) is what makes a sleeping
+    /// loop miss on a VM; it costs the whole core, and a busier machine preempts it.
+    Spin,
 }
 
 impl WaitStrategy {
@@ -111,12 +117,13 @@ impl WaitStrategy {
         match self {
             WaitStrategy::Sleep => "sleep",
             WaitStrategy::Hybrid => "hybrid",
+            WaitStrategy::Spin => "spin",
         }
     }
 }
 
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown wait strategy `{0}` (expected sleep or hybrid)")]
+#[error("unknown wait strategy `{0}` (expected sleep, hybrid or spin)")]
 pub struct UnknownWait(pub String);
 
 impl std::str::FromStr for WaitStrategy {
@@ -125,6 +132,7 @@ impl std::str::FromStr for WaitStrategy {
         match s {
             "sleep" => Ok(WaitStrategy::Sleep),
             "hybrid" => Ok(WaitStrategy::Hybrid),
+            "spin" => Ok(WaitStrategy::Spin),
             _ => Err(UnknownWait(s.to_string())),
         }
     }
@@ -403,6 +411,15 @@ fn wait_until_ns(deadline: u64, wait: WaitStrategy, margin: &mut SpinMargin) -> 
                 margin.learn(woke.saturating_sub(wake_at));
             }
             // Contended: the sleep itself went to the deadline; nothing left to spin.
+            let spin_from = now_ns();
+            let mut t = spin_from;
+            while t < deadline {
+                std::hint::spin_loop();
+                t = now_ns();
+            }
+            t.saturating_sub(spin_from)
+        }
+        WaitStrategy::Spin => {
             let spin_from = now_ns();
             let mut t = spin_from;
             while t < deadline {
@@ -713,6 +730,7 @@ fn run_loop(
         final_margin_us: match wait {
             WaitStrategy::Sleep => 0.0,
             WaitStrategy::Hybrid => margin.margin_ns() as f64 / 1e3,
+            WaitStrategy::Spin => PERIOD_NS as f64 / 1e3,
         },
     };
     LoopReport {
@@ -786,6 +804,7 @@ mod tests {
         assert!(m.contended());
         assert_eq!(m.margin_ns(), 0);
         assert_eq!("hybrid".parse::<WaitStrategy>(), Ok(WaitStrategy::Hybrid));
-        assert!("spin".parse::<WaitStrategy>().is_err());
+        assert_eq!("spin".parse::<WaitStrategy>(), Ok(WaitStrategy::Spin));
+        assert!("busy".parse::<WaitStrategy>().is_err());
     }
 }
