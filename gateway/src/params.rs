@@ -360,7 +360,8 @@ pub struct ControlParams {
     #[serde(default = "default_one")]
     pub ff_rate_gain: f64,
     /// How far ahead the model's time-driven torque rate is taken for that feedforward, to
-    /// make up for the velocity and current loops' lag (0: the rate now).
+    /// make up for the lags on its way to the spring (the rate filter, the velocity and
+    /// current loops, the computation delay); 0: the rate now.
     #[serde(default)]
     pub ff_lead_ms: f64,
     /// Low-pass on the motor reference acceleration of (4.13)'s `Im θ̈m_ref`; absent: the
@@ -1114,8 +1115,14 @@ mod tests {
     }
 
     fn check_error(edit: (&str, &str), expected_key: &str) {
-        let text = BUILTIN[0].1.replace(edit.0, edit.1);
-        assert_ne!(text, BUILTIN[0].1, "the edit must change the file");
+        check_error_in(BUILTIN[0].0, edit, expected_key);
+    }
+
+    /// Edits the built-in file `name` and expects the parse to fail naming `expected_key`.
+    fn check_error_in(name: &str, edit: (&str, &str), expected_key: &str) {
+        let file = BUILTIN.iter().find(|(n, _)| *n == name).unwrap().1;
+        let text = file.replace(edit.0, edit.1);
+        assert_ne!(text, file, "the edit must change the file");
         let err = parse("test.toml", &text).unwrap_err();
         assert!(
             err.to_string().contains(expected_key),
@@ -1140,28 +1147,18 @@ mod tests {
             ("gain_nm_per_n = [3.0392", "gain_nm_per_n = [-1.0"),
             "dtr.gain_nm_per_n[0]",
         );
-        let arm = sim_file("sim-arm.toml");
-        for (edit, key) in [
+        check_error_in(
+            "sim-arm.toml",
+            ("ff_lead_ms = 10.0", "ff_lead_ms = 80.0"),
+            "control.ff_lead_ms",
+        );
+        check_error_in(
+            "sim-arm.toml",
             (
-                ("ff_lead_ms = 10.0", "ff_lead_ms = 80.0"),
-                "control.ff_lead_ms",
+                "motor_accel_filter_hz = 20.0",
+                "motor_accel_filter_hz = 0.0",
             ),
-            (
-                (
-                    "motor_accel_filter_hz = 20.0",
-                    "motor_accel_filter_hz = 0.0",
-                ),
-                "control.motor_accel_filter_hz",
-            ),
-        ] {
-            let text = arm.replace(edit.0, edit.1);
-            assert_ne!(text, arm, "the edit must change the file");
-            let err = parse("test.toml", &text).unwrap_err();
-            assert!(err.to_string().contains(key), "`{err}` should name `{key}`");
-        }
-    }
-
-    fn sim_file(name: &str) -> &'static str {
-        BUILTIN.iter().find(|(n, _)| *n == name).unwrap().1
+            "control.motor_accel_filter_hz",
+        );
     }
 }

@@ -28,7 +28,8 @@ pub struct Rendered {
     /// The muscle part of it (the feedforward (4.13) uses it); equals `torque_nm` on the ankle.
     pub muscle_torque_nm: f64,
     /// Rate of the time-driven part of the muscle torque (cogwheel modulation, catch and
-    /// release edges, reset decay): fed forward as a spring deflection rate. `None` (the
+    /// release edges, reset decay), taken `ModelInput::rate_lead_s` ahead where the model
+    /// knows it: fed forward as a spring deflection rate. `None` (the
     /// ankle models): the controller differentiates the whole muscle torque instead.
     pub time_rate_nm_s: Option<f64>,
     pub phase: Phase,

@@ -198,6 +198,8 @@ impl CascadedPi {
     pub fn reset(&mut self) {
         self.int_torque = 0.0;
         self.int_vel = 0.0;
+        self.inc_torque = 0.0;
+        self.inc_vel = 0.0;
     }
 
     /// `torque_error_nm` = desired − estimated interaction torque.
@@ -221,9 +223,7 @@ impl CascadedPi {
             motor_velocity_ref_rad_s: w_ref,
         }
     }
-}
 
-impl CascadedPi {
     /// Conditional integration (anti-windup): the command was clipped, `excess_sign` the
     /// side it was clipped on; this tick's integration toward that side is undone, so the
     /// integrators do not wind up against the limit and throw the loop into a limit cycle.
