@@ -74,23 +74,30 @@ fn controller_and_plant(c: &mut Criterion) {
     });
 }
 
+/// The high-gain engine of `condition` on its simulated trainer (imperfections on), started,
+/// at `maneuver`'s start angle.
+fn engine_on(condition: ConditionId, maneuver: Maneuver) -> (Engine, SimTrainer) {
+    let trainer = condition.trainer();
+    let hw = sim_hardware(trainer).unwrap().hw;
+    let set = default_behavior(trainer).unwrap();
+    let cfg = EngineConfig {
+        trainer,
+        hw,
+        controller: ControllerKind::FbFfDobHg,
+        seed: 1,
+    };
+    let engine = Engine::new(cfg, condition, &set).unwrap();
+    let mut sim = SimTrainer::new(trainer, hw, maneuver.start_deg(), true, 1);
+    sim.start().unwrap();
+    (engine, sim)
+}
+
 fn whole_tick(c: &mut Criterion) {
     for (condition, maneuver) in [
         (ConditionId::SpBiceps(4), Maneuver::PassiveStretch),
         (ConditionId::Clonus, Maneuver::FastDorsiflexHold),
     ] {
-        let trainer = condition.trainer();
-        let hw = sim_hardware(trainer).unwrap().hw;
-        let set = default_behavior(trainer).unwrap();
-        let cfg = EngineConfig {
-            trainer,
-            hw,
-            controller: ControllerKind::FbFfDobHg,
-            seed: 1,
-        };
-        let mut engine = Engine::new(cfg, condition, &set).unwrap();
-        let mut sim = SimTrainer::new(trainer, hw, maneuver.start_deg(), true, 1);
-        sim.start().unwrap();
+        let (mut engine, mut sim) = engine_on(condition, maneuver);
         let mut events: Vec<RtEvent> = Vec::with_capacity(1 << 20);
         let id = engine.new_trial_id();
         engine.command(
@@ -125,19 +132,8 @@ fn tick_quantiles(_c: &mut Criterion) {
         ConditionId::SpBiceps(4),
         ConditionId::SpTriceps(4),
     ] {
-        let trainer = condition.trainer();
-        let hw = sim_hardware(trainer).unwrap().hw;
-        let set = default_behavior(trainer).unwrap();
-        let cfg = EngineConfig {
-            trainer,
-            hw,
-            controller: ControllerKind::FbFfDobHg,
-            seed: 1,
-        };
         let maneuver = Maneuver::autopilot_cycle(condition)[0];
-        let mut engine = Engine::new(cfg, condition, &set).unwrap();
-        let mut sim = SimTrainer::new(trainer, hw, maneuver.start_deg(), true, 1);
-        sim.start().unwrap();
+        let (mut engine, mut sim) = engine_on(condition, maneuver);
         let mut events: Vec<RtEvent> = Vec::with_capacity(1 << 16);
         let ticks = (maneuver.duration_s() * 1000.0) as usize;
         let mut ns: Vec<u64> = Vec::with_capacity(20 * ticks);

@@ -35,20 +35,14 @@ impl Cogwheel {
     /// Muscle torque (limb on hand) at time `t_s` and elbow velocity `velocity_dps`; the
     /// time-driven rate ([`Self::time_rate_nm_s`]) is the modulation's `rate_lead_s` ahead.
     pub fn step(&mut self, t_s: f64, velocity_dps: f64, rate_lead_s: f64) -> f64 {
-        let raw = self.scale
-            * self.lead_pipe.torque_nm(velocity_dps)
-            * (PI * self.frequency_hz * t_s).sin().abs(); // (4.2)
+        let tone_nm = self.scale * self.lead_pipe.torque_nm(velocity_dps);
+        let raw = tone_nm * (PI * self.frequency_hz * t_s).sin().abs(); // (4.2)
         // The time-driven rate (the modulation's, at the tone of this speed), through the same
         // EMA: the part `C_FF` feeds forward; the speed-dependent part stays in feedback. The
         // modulation is a clock, so its rate is known ahead: it is taken `rate_lead_s` early
         // to make up for the actuator's lag (`ControlParams::ff_lead_ms`).
         let phase = PI * self.frequency_hz * (t_s + rate_lead_s);
-        let rate = self.scale
-            * self.lead_pipe.torque_nm(velocity_dps)
-            * PI
-            * self.frequency_hz
-            * phase.cos()
-            * phase.sin().signum();
+        let rate = tone_nm * PI * self.frequency_hz * phase.cos() * phase.sin().signum();
         self.time_rate_nm_s = self.rate_ema.step(rate);
         self.ema.step(raw)
     }
@@ -84,8 +78,8 @@ mod tests {
         best.0
     }
 
-    #[test]
-    fn torque_is_modulated_at_6_hz() {
+    /// The seed's lead-pipe (4.1) and cogwheel (4.2) parameters.
+    fn seed_params() -> (CogwheelParams, LeadPipeParams) {
         let lp = LeadPipeParams {
             velocity_threshold_dps: 66.0,
             flexion_nm: [1.2, 2.0, 2.6],
@@ -96,6 +90,12 @@ mod tests {
             ema_forgetting: 0.75,
             scale: [1.0; 3],
         };
+        (cp, lp)
+    }
+
+    #[test]
+    fn torque_is_modulated_at_6_hz() {
+        let (cp, lp) = seed_params();
         let mut m = Cogwheel::new(cp, lp, 2);
         let dt = 1e-3;
         let trace: Vec<f64> = (0..2000)
@@ -113,16 +113,7 @@ mod tests {
     /// later (the modulation is a clock), while the torque itself is unchanged.
     #[test]
     fn the_modulation_rate_is_taken_ahead() {
-        let lp = LeadPipeParams {
-            velocity_threshold_dps: 66.0,
-            flexion_nm: [1.2, 2.0, 2.6],
-            extension_nm: [2.0, 2.5, 3.2],
-        };
-        let cp = CogwheelParams {
-            frequency_hz: 6.0,
-            ema_forgetting: 0.75,
-            scale: [1.0; 3],
-        };
+        let (cp, lp) = seed_params();
         let (mut now, mut ahead) = (Cogwheel::new(cp, lp, 3), Cogwheel::new(cp, lp, 3));
         let dt = 1e-3;
         let (mut rate_now, mut rate_ahead) = (vec![], vec![]);

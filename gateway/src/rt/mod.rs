@@ -411,24 +411,21 @@ fn wait_until_ns(deadline: u64, wait: WaitStrategy, margin: &mut SpinMargin) -> 
                 margin.learn(woke.saturating_sub(wake_at));
             }
             // Contended: the sleep itself went to the deadline; nothing left to spin.
-            let spin_from = now_ns();
-            let mut t = spin_from;
-            while t < deadline {
-                std::hint::spin_loop();
-                t = now_ns();
-            }
-            t.saturating_sub(spin_from)
+            spin_until_ns(deadline)
         }
-        WaitStrategy::Spin => {
-            let spin_from = now_ns();
-            let mut t = spin_from;
-            while t < deadline {
-                std::hint::spin_loop();
-                t = now_ns();
-            }
-            t.saturating_sub(spin_from)
-        }
+        WaitStrategy::Spin => spin_until_ns(deadline),
     }
+}
+
+/// Spins on the clock until `deadline`; returns the nanoseconds spent.
+fn spin_until_ns(deadline: u64) -> u64 {
+    let spin_from = now_ns();
+    let mut t = spin_from;
+    while t < deadline {
+        std::hint::spin_loop();
+        t = now_ns();
+    }
+    t.saturating_sub(spin_from)
 }
 
 fn sleep_until_ns(deadline: u64) {
