@@ -9,8 +9,13 @@ pub mod condition;
 pub mod keys;
 pub mod technique;
 pub mod trial;
+pub mod vocab;
 pub mod wire;
 
 pub use condition::{Behavior, ConditionId, ParseConditionError, TrainerKind};
 pub use trial::*;
+pub use vocab::{
+    ClonusState, Configuration, Degree, JobTitle, Maneuver, Phase, Role, SessionMode, TestProtocol,
+    UnknownValue,
+};
 pub use wire::*;
