@@ -3,12 +3,14 @@
 //! - `cargo xtask web`  — builds the leptos app for wasm32 and writes `web/dist/`.
 //! - `cargo xtask demo` — builds everything and runs server + two simulated trainers.
 //! - `cargo xtask test` — installs what the tests need, then runs every check and test.
+//! - `cargo xtask structure` — lines per crate, the largest files, `pub` items, module cycles.
 //!
 //! Each step says what it is doing on stderr, prefixed with `xtask:`.
 
 mod demo;
 mod python;
 mod run;
+mod structure;
 mod test;
 mod web;
 
@@ -30,6 +32,8 @@ enum Cmd {
     Demo(demo::DemoArgs),
     /// Run every check and test the project has (what CI runs).
     Test(test::TestArgs),
+    /// Print the workspace's shape: lines per crate, largest files, `pub` items, module cycles.
+    Structure(structure::StructureArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -38,6 +42,7 @@ fn main() -> anyhow::Result<()> {
         Cmd::Web(args) => web::build(&args).map(|_| ()),
         Cmd::Demo(args) => demo::run(&args),
         Cmd::Test(args) => test::run(&args),
+        Cmd::Structure(args) => structure::run(&args),
     }
 }
 

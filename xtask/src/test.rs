@@ -29,6 +29,15 @@ pub fn run(args: &TestArgs) -> anyhow::Result<()> {
     say("step 2/6: formatting (cargo fmt --check)");
     run_cmd(cargo().current_dir(&root).args(["fmt", "--all", "--check"]))?;
 
+    say(
+        "step 2/6, continued: the module map has no dependency cycles (cargo xtask structure --check)",
+    );
+    crate::structure::run(&crate::structure::StructureArgs {
+        root: Some(root.clone()),
+        check: true,
+        largest: 10,
+    })?;
+
     say("step 3/6: lints (clippy -D warnings, host and wasm32)");
     run_cmd(cargo().current_dir(&root).args([
         "clippy",
