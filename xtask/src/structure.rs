@@ -5,8 +5,9 @@
 //! `super::x`). A parent naming its own children (`mod x; pub use x::Y;`) is how Rust lays out a
 //! module and does not count; any other pair of modules that name each other, directly or
 //! around a loop, is a cycle. Test modules (`#[cfg(test)] mod …`) and comments are left out:
-//! they are not what the crate's code depends on. `--check` fails when a cycle exists, so
-//! `cargo xtask test` keeps the map acyclic.
+//! they are not what the crate's code depends on. `--check` fails on a cycle that
+//! `xtask/known-cycles.txt` does not list (and on a listed one that is gone), so `cargo xtask
+//! test` lets the map only get better.
 
 use anyhow::{Context, bail};
 use clap::Args;
@@ -31,9 +32,51 @@ pub fn run(args: &StructureArgs) -> anyhow::Result<()> {
     let root = args.root.clone().unwrap_or_else(crate::workspace_root);
     let report = measure(&root)?;
     print!("{}", report.render(args.largest));
-    let cycles: usize = report.crates.iter().map(|c| c.cycles.len()).sum();
-    if args.check && cycles > 0 {
-        bail!("{cycles} module dependency cycle(s); see above");
+    if args.check {
+        let known_path = root.join("xtask").join("known-cycles.txt");
+        let known = fs::read_to_string(&known_path).unwrap_or_default();
+        check_against_known(&report, &known)
+            .with_context(|| format!("checked against {}", known_path.display()))?;
+    }
+    Ok(())
+}
+
+/// A ratchet: every cycle must be listed in `known-cycles.txt` (with the reason it is still
+/// there), and every listed cycle must still exist, so the list only ever shrinks.
+fn check_against_known(report: &Report, known: &str) -> anyhow::Result<()> {
+    let listed: BTreeSet<&str> = known
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with('#'))
+        .collect();
+    let found: BTreeSet<String> = report
+        .crates
+        .iter()
+        .flat_map(|c| {
+            c.cycles
+                .iter()
+                .map(move |cy| format!("{}: {}", c.name, cy.join(" <-> ")))
+        })
+        .collect();
+    let new: Vec<&String> = found
+        .iter()
+        .filter(|f| !listed.contains(f.as_str()))
+        .collect();
+    let gone: Vec<&&str> = listed.iter().filter(|l| !found.contains(**l)).collect();
+    if !new.is_empty() {
+        bail!(
+            "new module dependency cycle(s): {}",
+            new.iter()
+                .map(|s| s.as_str())
+                .collect::<Vec<_>>()
+                .join("; ")
+        );
+    }
+    if !gone.is_empty() {
+        bail!(
+            "listed cycle(s) no longer exist, remove them from the list: {}",
+            gone.iter().map(|s| **s).collect::<Vec<_>>().join("; ")
+        );
     }
     Ok(())
 }
@@ -527,6 +570,25 @@ mod tests {
         let text = "pub struct S {\n    pub field: u8,\n}\npub(crate) fn f() {}\n\
                     pub(super) enum E {}\npub use x::Y;\n// pub fn commented() {}\n";
         assert_eq!(count_visibility(text), (2, 2));
+    }
+
+    #[test]
+    fn the_known_list_only_shrinks() {
+        let report = Report {
+            crates: vec![CrateFigures {
+                name: "server".into(),
+                cycles: vec![vec!["api".into(), "db".into()]],
+                ..Default::default()
+            }],
+            files: Vec::new(),
+        };
+        assert!(check_against_known(&report, "# why\nserver: api <-> db\n").is_ok());
+        let new = check_against_known(&report, "").unwrap_err().to_string();
+        assert!(new.contains("new module dependency cycle"), "{new}");
+        let gone = check_against_known(&report, "server: api <-> db\nweb: a <-> b\n")
+            .unwrap_err()
+            .to_string();
+        assert!(gone.contains("web: a <-> b"), "{gone}");
     }
 
     #[test]
