@@ -7,9 +7,10 @@ use gateway::behavior::{Model, ModelInput};
 use gateway::control::{ControllerKind, Estimate, SeaController};
 use gateway::hw::{SimTrainer, Trainer};
 use gateway::params::{default_behavior, sim_hardware};
-use gateway::plant::trainee::Maneuver;
+use gateway::plant::trainee::{ManeuverScript, autopilot_cycle};
 use gateway::plant::{Hand, SeaPlant};
 use gateway::rt::{Engine, EngineConfig, RtCommand, RtEvent, tick_once};
+use protocol::Maneuver;
 use protocol::{ConditionId, TrainerKind};
 
 fn models(c: &mut Criterion) {
@@ -132,7 +133,7 @@ fn tick_quantiles(_c: &mut Criterion) {
         ConditionId::SpBiceps(4),
         ConditionId::SpTriceps(4),
     ] {
-        let maneuver = Maneuver::autopilot_cycle(condition)[0];
+        let maneuver = autopilot_cycle(condition)[0];
         let (mut engine, mut sim) = engine_on(condition, maneuver);
         let mut events: Vec<RtEvent> = Vec::with_capacity(1 << 16);
         let ticks = (maneuver.duration_s() * 1000.0) as usize;

@@ -7,8 +7,8 @@
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use gateway::control::ControllerKind;
-use gateway::plant::trainee::Maneuver;
 use gateway::sim;
+use protocol::Maneuver;
 use protocol::{ConditionId, TrainerKind};
 use std::io::Write;
 

@@ -1,15 +1,15 @@
 //! Faster-than-real-time runs of the rt code path ([`tick_once`]) against the simulated
 //! trainer: the `simulate` and `ablation` commands and the tests that measure traces.
 
-use crate::behavior::clonus::ClonusState;
 use crate::control::ControllerKind;
 use crate::hw::{SimTrainer, Trainer};
 use crate::params::{self, HwParams, ParamSet};
-use crate::plant::trainee::{APPROACH_S, Maneuver};
+use crate::plant::trainee::{APPROACH_S, ManeuverScript};
+use crate::record;
 use crate::rt::{
-    Engine, EngineConfig, RtCommand, RtEvent, RtEventKind, Sample, TrialSummary, tick_once,
+    Engine, EngineConfig, RtCommand, RtEvent, RtEventKind, Sample, TrialEnd, tick_once,
 };
-use protocol::{ConditionId, TrainerKind};
+use protocol::{ConditionId, Maneuver, TrainerKind};
 use serde::Serialize;
 
 #[derive(Debug, thiserror::Error)]
@@ -68,7 +68,7 @@ impl SimSpec {
 
 #[derive(Debug, Clone)]
 pub struct SimRun {
-    pub summary: TrialSummary,
+    pub trial: TrialEnd,
     pub events: Vec<RtEvent>,
     pub samples: Vec<Sample>,
 }
@@ -132,23 +132,20 @@ pub fn run(spec: &SimSpec) -> Result<SimRun, SimError> {
         samples.push(tick_once(&mut engine, &mut trainer, 0.0, &mut events));
     }
     engine.command(RtCommand::StopTrial, &mut trainer, &mut events);
-    let summary = events
+    let trial = events
         .iter()
         .rev()
-        .find_map(|e| match e.kind {
-            RtEventKind::TrialEnded { summary } => Some(summary),
+        .find_map(|e| match &e.kind {
+            RtEventKind::TrialEnded(end) => Some(end.clone()),
             _ => None,
         })
         .ok_or(SimError::NoSummary)?;
     Ok(SimRun {
-        summary,
+        trial,
         events,
         samples,
     })
 }
-
-/// A technique-feedback entry (the contract's `technique` list): the wire type itself.
-pub type Technique = protocol::TechniqueMetric;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct EventJson {
@@ -158,76 +155,42 @@ pub struct EventJson {
     pub detail: Option<String>,
 }
 
-/// The contract's summary object.
+/// The contract's summary object: the trial's identity and the loop's own counts around the
+/// wire summary (technique included), then the trial's events.
 #[derive(Debug, Clone, Serialize)]
 pub struct SummaryJson {
     pub condition: ConditionId,
-    pub maneuver: Option<String>,
+    pub maneuver: Option<Maneuver>,
     pub controller: ControllerKind,
     pub parameter_set: String,
     pub trial_id: String,
     pub jitter_pct: f64,
     pub jitter: Vec<(String, f64)>,
     pub samples: u64,
-    pub rmse_nm: f64,
-    pub max_abs_torque_nm: f64,
-    pub clonus_state: Option<ClonusState>,
-    pub clonus_beats: Option<u32>,
-    pub clonus_frequency_hz: Option<f64>,
-    pub reflex_triggered: Option<bool>,
-    pub reflex_peak_torque_nm: Option<f64>,
-    pub reflex_peak_time_ms: Option<f64>,
-    pub reflex_duration_ms: Option<f64>,
-    pub catch_angle_deg: Option<f64>,
+    #[serde(flatten)]
+    pub summary: protocol::TrialSummary,
     pub events: Vec<EventJson>,
-    pub technique: Vec<Technique>,
-}
-
-/// The trace exactly as the link records it for a trial record (f32 columns).
-pub fn trace_columns(samples: &[Sample]) -> protocol::TraceColumns {
-    let mut r = crate::link::frames::TraceRecorder::new();
-    for s in samples {
-        r.push(&crate::link::frames::TickSample::from_sample(s));
-    }
-    r.columns().clone()
-}
-
-/// Technique feedback from the trial's full-rate trace: `protocol::technique`, the one
-/// implementation the link and the server use too. A trace it cannot grade (it never
-/// happens for a recorded one) gives no feedback rather than failing the run.
-pub fn technique(condition: ConditionId, trace: &protocol::TraceColumns) -> Vec<Technique> {
-    protocol::technique::evaluate(trace, condition, &protocol::technique::Thresholds::SEED)
-        .unwrap_or_default()
 }
 
 impl SummaryJson {
     pub fn new(run: &SimRun, _p: &ParamSet) -> Self {
-        let s = &run.summary;
-        let keys = crate::behavior::jitter::keys(s.condition);
+        let t = &run.trial;
+        let keys = crate::behavior::jitter::keys(t.condition);
         Self {
-            condition: s.condition,
-            maneuver: s.maneuver.map(|m| m.to_string()),
-            controller: s.controller,
-            parameter_set: s.parameter_set.to_string(),
-            trial_id: s.trial_id.to_string(),
-            jitter_pct: s.jitter_pct,
+            condition: t.condition,
+            maneuver: t.maneuver,
+            controller: t.controller,
+            parameter_set: t.parameter_set.to_string(),
+            trial_id: t.trial_id.to_string(),
+            jitter_pct: t.jitter_pct,
             jitter: keys
                 .iter()
-                .zip(s.jitter_factors)
+                .zip(t.jitter_factors)
                 .filter(|(k, _)| !k.is_empty())
                 .map(|(k, f)| (k.to_string(), f))
                 .collect(),
-            samples: s.samples,
-            rmse_nm: s.rmse_nm,
-            max_abs_torque_nm: s.max_abs_torque_nm,
-            clonus_state: s.clonus_state,
-            clonus_beats: s.clonus_beats,
-            clonus_frequency_hz: s.clonus_frequency_hz,
-            reflex_triggered: s.reflex_triggered,
-            reflex_peak_torque_nm: s.reflex_peak_torque_nm,
-            reflex_peak_time_ms: s.reflex_peak_time_ms,
-            reflex_duration_ms: s.reflex_duration_ms,
-            catch_angle_deg: s.catch_angle_deg,
+            samples: t.samples,
+            summary: record::wire_summary(t, &record::trace_columns(&run.samples)),
             events: run
                 .events
                 .iter()
@@ -237,7 +200,6 @@ impl SummaryJson {
                     detail: e.kind.detail(),
                 })
                 .collect(),
-            technique: technique(s.condition, &trace_columns(&run.samples)),
         }
     }
 }

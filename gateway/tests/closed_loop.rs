@@ -1,12 +1,14 @@
 //! Closed-loop checks: the behaviour models rendered through the controller on the simulated
 //! trainer (imperfections on), measured from the traces the way a bench engineer would.
 
-use gateway::behavior::clonus::{BeatCounter, ClonusState};
+use gateway::behavior::clonus::BeatCounter;
 use gateway::control::ControllerKind;
-use gateway::plant::trainee::{APPROACH_S, Maneuver};
+use gateway::plant::trainee::APPROACH_S;
 use gateway::rt::{RtEventKind, Sample};
 use gateway::sim::{SimRun, SimSpec, run};
+use protocol::ClonusState;
 use protocol::ConditionId;
+use protocol::Maneuver;
 
 fn check(condition: ConditionId, maneuver: Maneuver, set: Option<&str>) -> SimRun {
     let mut spec = SimSpec::new(condition, maneuver, ControllerKind::FbFfDobHg).unwrap();
@@ -29,10 +31,10 @@ fn clonus_sustains_at_6_hz_when_held_and_not_otherwise() {
     for set in ["ankle-day1", "ankle-day2"] {
         let r = check(ConditionId::Clonus, Maneuver::FastDorsiflexHold, Some(set));
         assert_eq!(
-            r.summary.clonus_state,
+            r.trial.summary.clonus_state,
             Some(ClonusState::Sustained),
             "{set}: {:?}",
-            r.summary
+            r.trial
         );
         // Measure the oscillation from the angle trace during the hold.
         let hold: Vec<Sample> = r
@@ -54,28 +56,33 @@ fn clonus_sustains_at_6_hz_when_held_and_not_otherwise() {
     ];
     for (m, want) in cases {
         let r = check(ConditionId::Clonus, m, Some("ankle-day1"));
-        assert_eq!(r.summary.clonus_state, Some(want), "{m}: {:?}", r.summary);
+        assert_eq!(
+            r.trial.summary.clonus_state,
+            Some(want),
+            "{m}: {:?}",
+            r.trial
+        );
     }
 }
 
 #[test]
 fn tendon_taps_render_the_reflex_only_when_valid() {
     let r = check(ConditionId::Dtr(2), Maneuver::Tap, None);
-    assert_eq!(r.summary.reflex_triggered, Some(true));
-    let peak = r.summary.reflex_peak_torque_nm.unwrap();
+    assert_eq!(r.trial.summary.reflex_triggered, Some(true));
+    let peak = r.trial.summary.reflex_peak_torque_nm.unwrap();
     // Felt through the SEA (not just commanded): within 10 % of the model's 2.0 Nm.
     assert!((peak - 2.0).abs() < 0.2, "felt DTR 2 peak {peak}");
-    let t = r.summary.reflex_peak_time_ms.unwrap();
+    let t = r.trial.summary.reflex_peak_time_ms.unwrap();
     assert!((200.0..320.0).contains(&t), "peak {t} ms after the tap");
     let r4 = check(ConditionId::Dtr(4), Maneuver::Tap, None);
-    assert!(r4.summary.reflex_peak_torque_nm.unwrap() > 2.5 * peak);
+    assert!(r4.trial.summary.reflex_peak_torque_nm.unwrap() > 2.5 * peak);
     for m in [
         Maneuver::TapWeak,
         Maneuver::TapOffAngle,
         Maneuver::TapOffSpot,
     ] {
         let r = check(ConditionId::Dtr(3), m, None);
-        assert_eq!(r.summary.reflex_triggered, Some(false), "{m}");
+        assert_eq!(r.trial.summary.reflex_triggered, Some(false), "{m}");
         assert!(
             r.events
                 .iter()
@@ -89,10 +96,13 @@ fn tendon_taps_render_the_reflex_only_when_valid() {
 fn spasticity_catches_at_its_angle_only_on_a_fast_stretch() {
     for (mas, catch) in [(1u8, 110.0), (2, 80.0), (4, 80.0)] {
         let r = check(ConditionId::SpBiceps(mas), Maneuver::PassiveStretch, None);
-        let got = r.summary.catch_angle_deg.unwrap_or(f64::NAN);
+        let got = r.trial.summary.catch_angle_deg.unwrap_or(f64::NAN);
         assert!((got - catch).abs() <= 3.0, "MAS {mas}: catch at {got}");
         let slow = check(ConditionId::SpBiceps(mas), Maneuver::SlowStretch, None);
-        assert_eq!(slow.summary.catch_angle_deg, None, "MAS {mas} slow stretch");
+        assert_eq!(
+            slow.trial.summary.catch_angle_deg, None,
+            "MAS {mas} slow stretch"
+        );
     }
     let max = furthest_stretch_deg(2);
     assert!(max > 145.0, "MAS 2 reaches the full ROM, got {max}°");

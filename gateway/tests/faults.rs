@@ -3,8 +3,8 @@
 //! as an event with their tick, and the loop keeps running (and recovers).
 
 use gateway::hw::SimFault;
-use gateway::plant::trainee::Maneuver;
 use gateway::rt::{self, RtCommand, RtConfig, RtEvent, RtEventKind, RtHandle, Sample};
+use protocol::Maneuver;
 use protocol::{ConditionId, TrainerKind};
 use std::time::{Duration, Instant};
 
@@ -36,7 +36,7 @@ impl Probe {
     ) -> RtEvent {
         for _ in 0..700 {
             if let Some(e) = self.events[from..].iter().find(|e| pred(&e.kind)) {
-                return *e;
+                return e.clone();
             }
             self.pump_for(Duration::from_millis(10));
         }
@@ -152,16 +152,16 @@ fn the_autopilot_runs_trials_with_summaries() {
     };
     let ended = p.wait_for(
         "trial_ended",
-        |k| matches!(k, RtEventKind::TrialEnded { .. }),
+        |k| matches!(k, RtEventKind::TrialEnded(_)),
         0,
     );
-    let RtEventKind::TrialEnded { summary } = ended.kind else {
+    let RtEventKind::TrialEnded(end) = ended.kind else {
         unreachable!()
     };
-    assert_eq!(summary.condition, ConditionId::Dtr(2));
-    assert_eq!(summary.maneuver, Some(Maneuver::Tap));
-    assert!(summary.samples > 1000);
-    assert!(summary.reflex_triggered.is_some());
+    assert_eq!(end.condition, ConditionId::Dtr(2));
+    assert_eq!(end.maneuver, Some(Maneuver::Tap));
+    assert!(end.samples > 1000);
+    assert!(end.summary.reflex_triggered.is_some());
     assert!(
         p.events
             .iter()

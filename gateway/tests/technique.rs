@@ -1,16 +1,16 @@
-//! `simulate` in-process: its technique list is `protocol::technique` on the trial's own trace,
+//! `simulate` in-process: its technique list is the `technique` crate on the trial's own trace,
 //! agrees with the trial record the link would send, and matches the recorded fixtures the
-//! protocol crate's tests grade (`protocol/tests/fixtures`).
+//! technique crate's tests grade (`technique/tests/fixtures`).
 
 use gateway::control::ControllerKind;
-use gateway::link::device::wire_summary;
-use gateway::plant::trainee::Maneuver;
+use gateway::record::{trace_columns, wire_summary};
 use gateway::sim::{self, SimSpec, SummaryJson};
-use protocol::technique::{Thresholds, evaluate};
+use protocol::Maneuver;
 use protocol::{ConditionId, TechniqueMetric, TraceColumns};
+use technique::{Thresholds, evaluate};
 
 fn fixtures() -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../protocol/tests/fixtures")
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../technique/tests/fixtures")
 }
 
 fn verdicts(v: &[TechniqueMetric]) -> Vec<(String, bool)> {
@@ -25,16 +25,16 @@ fn check(condition: &str, maneuver: &str) -> Vec<String> {
     let spec = SimSpec::new(condition, m, ControllerKind::FbFfDobHg).unwrap();
     let run = sim::run(&spec).unwrap();
     let summary = SummaryJson::new(&run, &spec.params);
-    let trace = sim::trace_columns(&run.samples);
+    let trace = trace_columns(&run.samples);
     // The trial record the link sends carries the same list.
     assert_eq!(
-        wire_summary(&run.summary, &trace).technique,
-        summary.technique,
+        wire_summary(&run.trial, &trace).technique,
+        summary.summary.technique,
         "{condition} {maneuver}"
     );
     assert_eq!(
         evaluate(&trace, condition, &Thresholds::SEED).unwrap(),
-        summary.technique
+        summary.summary.technique
     );
     // The committed fixture of this maneuver grades the same way.
     let name = format!("{condition}_{maneuver}");
@@ -44,10 +44,11 @@ fn check(condition: &str, maneuver: &str) -> Vec<String> {
     let from_fixture = evaluate(&recorded, condition, &Thresholds::SEED).unwrap();
     assert_eq!(
         verdicts(&from_fixture),
-        verdicts(&summary.technique),
+        verdicts(&summary.summary.technique),
         "{name}"
     );
     summary
+        .summary
         .technique
         .iter()
         .filter(|t| !t.ok)

@@ -7,12 +7,15 @@
 pub mod api;
 pub mod condition;
 pub mod keys;
-pub mod technique;
+mod trace_codec;
 pub mod trial;
 pub mod vocab;
 pub mod wire;
 
 pub use condition::{Behavior, ConditionId, ParseConditionError, TrainerKind};
+pub use trace_codec::{MAX_TRACE_BYTES, TRACE_ENCODING, TraceError};
+#[cfg(feature = "codec")]
+pub use trace_codec::{decode_stored_trace, decode_trace, encode_trace};
 pub use trial::*;
 pub use vocab::{
     ClonusState, Configuration, Degree, JobTitle, Maneuver, Phase, Role, SessionMode, TestProtocol,

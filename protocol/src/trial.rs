@@ -6,6 +6,7 @@
 //! [`TrialAck`]; only then does the gateway delete it from the spool.
 
 use crate::condition::{ConditionId, TrainerKind};
+use crate::vocab::{ClonusState, Maneuver};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use uuid::Uuid;
@@ -26,7 +27,7 @@ pub struct TrialRecord {
     /// The multiplier actually applied to each jittered parameter (1.0 = unchanged).
     pub jitter: BTreeMap<String, f64>,
     /// The virtual trainee's maneuver, when a simulated trainee ran the trial.
-    pub maneuver: Option<String>,
+    pub maneuver: Option<Maneuver>,
     /// Wall-clock start, RFC 3339 UTC.
     pub started_at: String,
     pub first_tick: u64,
@@ -46,8 +47,7 @@ pub struct TrialRecord {
 pub struct TrialSummary {
     pub rmse_nm: Option<f64>,
     pub max_abs_torque_nm: Option<f64>,
-    /// `no_clonus`, `unsustained` or `sustained`.
-    pub clonus_state: Option<String>,
+    pub clonus_state: Option<ClonusState>,
     pub clonus_beats: Option<u32>,
     pub clonus_frequency_hz: Option<f64>,
     pub reflex_triggered: Option<bool>,
@@ -161,7 +161,7 @@ mod tests {
             parameter_set: "arm-default@1".into(),
             jitter_pct: 10.0,
             jitter: [("tau_avg_nm".to_string(), 1.04)].into_iter().collect(),
-            maneuver: Some("passive-stretch".into()),
+            maneuver: Some(Maneuver::PassiveStretch),
             started_at: "2026-12-13T10:00:00Z".into(),
             first_tick: 0,
             last_tick: 999,

@@ -121,31 +121,15 @@ impl Presence {
 /// Opens the server's zenoh peer: listening on `listen`, connecting to `connect`, with
 /// multicast scouting off (endpoints are always explicit).
 pub async fn open_session(listen: &str, connect: &[String]) -> anyhow::Result<zenoh::Session> {
-    let mut config = zenoh::Config::default();
-    let set = |c: &mut zenoh::Config, k: &str, v: String| {
-        c.insert_json5(k, &v)
-            .map_err(|e| anyhow::anyhow!("failed to set zenoh {k} = {v}: {e}"))
-    };
-    set(&mut config, "mode", "\"peer\"".into())?;
-    set(&mut config, "scouting/multicast/enabled", "false".into())?;
     let listen_list = if listen.is_empty() {
         Vec::new()
     } else {
         vec![listen.to_owned()]
     };
-    set(
-        &mut config,
-        "listen/endpoints",
-        serde_json::to_string(&listen_list)?,
-    )?;
-    set(
-        &mut config,
-        "connect/endpoints",
-        serde_json::to_string(connect)?,
-    )?;
-    zenoh::open(config)
+    bus::BusSettings::peer(connect.to_vec(), listen_list)
+        .open()
         .await
-        .map_err(|e| anyhow::anyhow!("failed to open the zenoh session (listen {listen}): {e}"))
+        .map_err(|e| anyhow::anyhow!("{e} (listen {listen})"))
 }
 
 /// Follows liveliness until the session closes.

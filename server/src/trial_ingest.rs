@@ -118,7 +118,7 @@ pub async fn handle(
             ),
         );
     }
-    // Technique feedback is recomputed from the trace itself (`protocol::technique`).
+    // Technique feedback is recomputed from the trace itself (the `technique` crate).
     let mut record = record;
     if let Err(e) = crate::curriculum::technique::recompute(&mut record) {
         logged.warn(

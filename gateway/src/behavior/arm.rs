@@ -5,9 +5,10 @@ use super::cogwheel::Cogwheel;
 use super::forearm::Forearm;
 use super::lead_pipe::LeadPipe;
 use super::spasticity::{Muscle, SpPhase, Spasticity};
-use super::{ModelEvent, ModelInput, Phase, Rendered};
+use super::{ModelEvent, ModelInput, Rendered};
 use crate::params::ArmParams;
 use protocol::ConditionId;
+use protocol::Phase;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[allow(clippy::large_enum_variant)] // Inline on purpose: the rt thread never allocates.

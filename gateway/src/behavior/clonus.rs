@@ -7,8 +7,9 @@
 //! the DF torque the trainee applies when the foot is held still.
 
 use super::{ModelEvent, Rendered};
-use crate::dsp::Biquad;
 use crate::params::ClonusParams;
+use dsp::Biquad;
+use protocol::{ClonusState, Phase};
 use std::f64::consts::{FRAC_1_SQRT_2, PI};
 
 /// What the clonus model reads each tick.
@@ -23,25 +24,6 @@ pub struct ClonusInput {
     pub max_fsr_n: f64,
     /// Inversion/eversion angle; inversion negative.
     pub inversion_deg: f64,
-}
-
-/// The per-trial outcome the seed reports.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ClonusState {
-    NoClonus,
-    Unsustained,
-    Sustained,
-}
-
-impl ClonusState {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            ClonusState::NoClonus => "no_clonus",
-            ClonusState::Unsustained => "unsustained",
-            ClonusState::Sustained => "sustained",
-        }
-    }
 }
 
 /// Counts oscillation beats from an angle signal with hysteresis: one beat per completed
@@ -221,9 +203,9 @@ impl Clonus {
                 muscle_torque_nm: torque_nm,
                 time_rate_nm_s: None,
                 phase: if self.active {
-                    super::Phase::Clonus
+                    Phase::Clonus
                 } else {
-                    super::Phase::NonClonus
+                    Phase::NonClonus
                 },
             },
             event,

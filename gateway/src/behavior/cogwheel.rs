@@ -5,8 +5,8 @@
 //! torque is modulated at the seed's 6 Hz tremor frequency.
 
 use super::lead_pipe::LeadPipe;
-use crate::dsp::Ema;
 use crate::params::{CogwheelParams, LeadPipeParams};
+use dsp::Ema;
 use std::f64::consts::PI;
 
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -18,7 +18,7 @@ pub mod spasticity;
 pub mod tendon_reflex;
 
 use crate::params::{AnkleParams, ArmParams, BehaviorParams};
-use protocol::ConditionId;
+use protocol::{ConditionId, Phase};
 
 /// What a model renders this tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -33,44 +33,6 @@ pub struct Rendered {
     /// ankle models): the controller differentiates the whole muscle torque instead.
     pub time_rate_nm_s: Option<f64>,
     pub phase: Phase,
-}
-
-/// The model's phase, reported with every sample.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Phase {
-    #[default]
-    Idle,
-    NonClonus,
-    Clonus,
-    PreTap,
-    Reflex,
-    Passive,
-    Rigid,
-    PreCatch,
-    Catch,
-    PostCatch,
-    Reset,
-    Fault,
-}
-
-impl Phase {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Phase::Idle => "idle",
-            Phase::NonClonus => "non_clonus",
-            Phase::Clonus => "clonus",
-            Phase::PreTap => "pre_tap",
-            Phase::Reflex => "reflex",
-            Phase::Passive => "passive",
-            Phase::Rigid => "rigid",
-            Phase::PreCatch => "pre_catch",
-            Phase::Catch => "catch",
-            Phase::PostCatch => "post_catch",
-            Phase::Reset => "reset",
-            Phase::Fault => "fault",
-        }
-    }
 }
 
 /// Why a tap was not accepted.

@@ -9,9 +9,10 @@
 //! the reflex torque (plantarflexion, positive) to the pre-tap terms. DTR 4 adds two 6 Hz
 //! clonus beats.
 
-use super::{ModelEvent, ModelInput, Phase, Rendered, TapReject};
-use crate::dsp::{Biquad, Butterworth4, DelayLine};
+use super::{ModelEvent, ModelInput, Rendered, TapReject};
 use crate::params::DtrParams;
+use dsp::{Biquad, Butterworth4, DelayLine};
+use protocol::Phase;
 use std::f64::consts::PI;
 
 const G: f64 = 9.81;

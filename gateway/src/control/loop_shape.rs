@@ -116,7 +116,7 @@ pub struct LoopSpec {
 }
 
 /// Tustin discretisation of `(n2 s² + n1 s + n0) / (d2 s² + d1 s + d0)` at `z` (as
-/// [`crate::dsp::Biquad::from_s`]).
+/// [`dsp::Biquad::from_s`]).
 fn tustin(num: [f64; 3], den: [f64; 3], z: Complex, dt_s: f64) -> Complex {
     let zi = z.recip();
     let one = Complex::real(1.0);

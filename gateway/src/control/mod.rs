@@ -13,8 +13,8 @@
 
 pub mod loop_shape;
 
-use crate::dsp::{Biquad, FilteredDerivative};
 use crate::params::{ControlParams, PlantParams};
+use dsp::{Biquad, FilteredDerivative};
 use std::fmt;
 use std::str::FromStr;
 

@@ -4,8 +4,9 @@
 //! the `simulate` command drive any `Trainer` through the same per-tick step.
 
 use crate::params::HwParams;
-use crate::plant::trainee::{Maneuver, Trainee};
+use crate::plant::trainee::Trainee;
 use crate::plant::{Hand, SeaPlant, Truth};
+use protocol::Maneuver;
 use protocol::TrainerKind;
 
 /// One tick's sensor readings, joint-side units (see `plant`).

@@ -7,11 +7,12 @@
 //! the `cmd` queryable arrive on a channel, are validated here, handed to the rt thread, and
 //! answered from the event that the rt thread emits for them.
 
-use super::frames::{FrameBatcher, TickSample, TraceRecorder};
+use super::frames::FrameBatcher;
 use super::spool::Spool;
 use crate::params;
-use crate::plant::trainee::Maneuver;
-use crate::rt::{RtCommand, RtEvent, RtEventKind, RtHandle, Sample, TrialSummary};
+use crate::record::{TickSample, TraceRecorder, wire_summary};
+use crate::rt::{RtCommand, RtEvent, RtEventKind, RtHandle, Sample, TrialEnd};
+use protocol::Maneuver;
 use protocol::{
     Command, CommandReply, ConditionId, DeviceState, Event, SCHEMA_VERSION, TrainerKind,
     TrialRecord,
@@ -62,7 +63,7 @@ struct Recording {
     trace: TraceRecorder,
     /// The summary, once the rt thread has ended the trial; the record is written when every
     /// sample up to its end tick has been drained.
-    ended: Option<TrialSummary>,
+    ended: Option<TrialEnd>,
 }
 
 pub struct Pump {
@@ -314,7 +315,7 @@ impl Pump {
     async fn on_sample(&mut self, s: &Sample) {
         let ts = TickSample::from_sample(s);
         let trial_id = match &mut self.recording {
-            Some(r) if s.tick >= r.start_tick && r.ended.is_none_or(|e| s.tick <= e.end_tick) => {
+            Some(r) if s.tick >= r.start_tick && r.ended.as_ref().is_none_or(|e| s.tick <= e.end_tick) => {
                 r.trace.push(&ts);
                 Some(r.trial_id)
             }
@@ -362,11 +363,11 @@ impl Pump {
                 self.lock_state().trial_id = Some(id);
                 Some((Expect::Started(id), true, None))
             }
-            RtEventKind::TrialEnded { summary } => {
+            RtEventKind::TrialEnded(end) => {
                 if let Some(r) = &mut self.recording
-                    && r.trial_id == summary.trial_id
+                    && r.trial_id == end.trial_id
                 {
-                    r.ended = Some(summary);
+                    r.ended = Some(end);
                 }
                 self.lock_state().trial_id = None;
                 Some((Expect::Ended, true, None))
@@ -409,8 +410,8 @@ impl Pump {
     async fn finish_recording_if_complete(&mut self) {
         let last_tick = self.samples.last().map(|s| s.tick);
         let complete = match &self.recording {
-            Some(r) => match r.ended {
-                Some(summary) => last_tick.is_none_or(|t| t >= summary.end_tick),
+            Some(r) => match &r.ended {
+                Some(end) => last_tick.is_none_or(|t| t >= end.end_tick),
                 None => false,
             },
             None => false,
@@ -431,7 +432,7 @@ impl Pump {
             parameter_set: summary.parameter_set.as_str().to_owned(),
             jitter_pct: summary.jitter_pct as f32,
             jitter: jitter_map(summary.condition, &summary.jitter_factors),
-            maneuver: summary.maneuver.map(|m| m.as_str().to_owned()),
+            maneuver: summary.maneuver,
             started_at: r.started_at,
             first_tick: columns.tick.first().copied().unwrap_or(summary.start_tick),
             last_tick: columns.tick.last().copied().unwrap_or(summary.end_tick),
@@ -467,24 +468,6 @@ fn jitter_map(condition: ConditionId, factors: &[f64; 4]) -> BTreeMap<String, f6
         .filter(|(k, _)| !k.is_empty())
         .map(|(k, f)| ((*k).to_owned(), *f))
         .collect()
-}
-
-/// The wire form of the loop's summary (the technique list is filled by the metrics code).
-/// The wire summary; its technique list is computed from the recorded trace.
-pub fn wire_summary(s: &TrialSummary, trace: &protocol::TraceColumns) -> protocol::TrialSummary {
-    protocol::TrialSummary {
-        rmse_nm: Some(s.rmse_nm),
-        max_abs_torque_nm: Some(s.max_abs_torque_nm),
-        clonus_state: s.clonus_state.map(|c| c.as_str().to_owned()),
-        clonus_beats: s.clonus_beats,
-        clonus_frequency_hz: s.clonus_frequency_hz,
-        reflex_triggered: s.reflex_triggered,
-        reflex_peak_torque_nm: s.reflex_peak_torque_nm,
-        reflex_peak_time_ms: s.reflex_peak_time_ms,
-        reflex_duration_ms: s.reflex_duration_ms,
-        catch_angle_deg: s.catch_angle_deg,
-        technique: crate::sim::technique(s.condition, trace),
-    }
 }
 
 fn now_rfc3339() -> String {

@@ -1,47 +1,9 @@
-//! Turning the rt thread's per-tick samples into 50 Hz trace frames for zenoh and into the
-//! full-rate trace a trial record carries. Pure: no I/O, testable with plain data.
+//! Turning the rt thread's per-tick samples into the 50 Hz trace frames published on zenoh.
+//! Pure: no I/O, testable with plain data.
 
-use protocol::{SAMPLES_PER_FRAME, SCHEMA_VERSION, TraceColumns, TraceFrame};
+use crate::record::TickSample;
+use protocol::{SAMPLES_PER_FRAME, SCHEMA_VERSION, TraceFrame};
 use uuid::Uuid;
-
-/// One tick's worth of what the link publishes and records.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct TickSample {
-    pub tick: u64,
-    pub angle_deg: f32,
-    pub velocity_dps: f32,
-    pub torque_desired_nm: f32,
-    pub torque_user_nm: f32,
-    pub torque_estimated_nm: f32,
-    pub motor_current_a: f32,
-    pub phase: u8,
-    pub fsr_contact_mask: u8,
-    pub inversion_deg: f32,
-    pub tap_force_n: f32,
-    pub tap_along_mm: f32,
-    pub tap_across_mm: f32,
-}
-
-impl TickSample {
-    /// The rt sample as the link publishes and records it (f32 columns).
-    pub fn from_sample(s: &crate::rt::Sample) -> Self {
-        TickSample {
-            tick: s.tick,
-            angle_deg: s.angle_deg as f32,
-            velocity_dps: s.velocity_dps as f32,
-            torque_desired_nm: s.torque_desired_nm as f32,
-            torque_user_nm: s.torque_user_nm as f32,
-            torque_estimated_nm: s.torque_estimated_nm as f32,
-            motor_current_a: s.motor_current_a as f32,
-            phase: s.phase as u8,
-            fsr_contact_mask: s.fsr_contact_mask,
-            inversion_deg: s.inversion_deg as f32,
-            tap_force_n: s.tap_force_n as f32,
-            tap_along_mm: s.tap_position_mm[0] as f32,
-            tap_across_mm: s.tap_position_mm[1] as f32,
-        }
-    }
-}
 
 /// Collects consecutive samples into frames of [`SAMPLES_PER_FRAME`]. A frame is closed early
 /// when the next sample is not the next tick or belongs to another trial, so every frame's
@@ -101,59 +63,6 @@ impl FrameBatcher {
     }
 }
 
-/// Records a trial's full-rate trace.
-#[derive(Default)]
-pub struct TraceRecorder {
-    columns: TraceColumns,
-}
-
-impl TraceRecorder {
-    pub fn new() -> Self {
-        TraceRecorder {
-            columns: TraceColumns {
-                v: SCHEMA_VERSION,
-                ..Default::default()
-            },
-        }
-    }
-
-    pub fn push(&mut self, s: &TickSample) {
-        let c = &mut self.columns;
-        c.tick.push(s.tick);
-        c.angle_deg.push(s.angle_deg);
-        c.velocity_dps.push(s.velocity_dps);
-        c.torque_desired_nm.push(s.torque_desired_nm);
-        c.torque_user_nm.push(s.torque_user_nm);
-        c.torque_estimated_nm.push(s.torque_estimated_nm);
-        c.motor_current_a.push(s.motor_current_a);
-        c.phase.push(s.phase);
-        c.fsr_contact_mask.push(s.fsr_contact_mask);
-        c.inversion_deg.push(s.inversion_deg);
-        c.tap_force_n.push(s.tap_force_n);
-        c.tap_along_mm.push(s.tap_along_mm);
-        c.tap_across_mm.push(s.tap_across_mm);
-    }
-
-    pub fn columns(&self) -> &TraceColumns {
-        &self.columns
-    }
-
-    /// The trace as the trial record carries it: zstd-compressed CBOR.
-    pub fn finish(self) -> (TraceColumns, Vec<u8>) {
-        let cbor = protocol::encode(&self.columns);
-        // Level 3 compresses a 1 kHz trace several-fold in well under a millisecond per second
-        // of trace; compressing an in-memory buffer cannot fail.
-        let zstd = zstd::encode_all(cbor.as_slice(), 3).expect("zstd of an in-memory buffer");
-        (self.columns, zstd)
-    }
-}
-
-/// Reverses [`TraceRecorder::finish`]: what the server and tools do with `trace_zstd`.
-pub fn decode_trace(zstd_bytes: &[u8]) -> anyhow::Result<TraceColumns> {
-    let cbor = zstd::decode_all(zstd_bytes)?;
-    Ok(protocol::decode(&cbor)?)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -198,25 +107,5 @@ mod tests {
         );
         let rest = b.flush().unwrap();
         assert_eq!((rest.first_tick, rest.trial_id), (10, trial));
-    }
-
-    #[test]
-    fn traces_compress_and_decode_back() {
-        let mut r = TraceRecorder::new();
-        for t in 0..3000 {
-            let mut s = sample(t);
-            s.torque_user_nm = (t as f32 * 0.01).sin();
-            r.push(&s);
-        }
-        let (cols, z) = r.finish();
-        assert_eq!(cols.len(), 3000);
-        assert_eq!(cols.tick_gaps(), 0);
-        let back = decode_trace(&z).unwrap();
-        assert_eq!(back, cols);
-        assert!(
-            z.len() < protocol::encode(&cols).len() / 2,
-            "{} bytes",
-            z.len()
-        );
     }
 }

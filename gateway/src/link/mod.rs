@@ -59,29 +59,6 @@ pub struct RunArgs {
     pub wait: crate::rt::WaitStrategy,
 }
 
-/// A zenoh peer configuration with explicit endpoints and multicast scouting off, so nothing
-/// leaves loopback unless a deployment says so.
-pub fn zenoh_config(connect: &[String], listen: &[String]) -> anyhow::Result<zenoh::Config> {
-    let mut config = zenoh::Config::default();
-    let set = |c: &mut zenoh::Config, k: &str, v: String| {
-        c.insert_json5(k, &v)
-            .map_err(|e| anyhow::anyhow!("invalid zenoh setting {k} = {v}: {e}"))
-    };
-    set(&mut config, "mode", "\"peer\"".into())?;
-    set(&mut config, "scouting/multicast/enabled", "false".into())?;
-    set(
-        &mut config,
-        "connect/endpoints",
-        serde_json::to_string(connect)?,
-    )?;
-    set(
-        &mut config,
-        "listen/endpoints",
-        serde_json::to_string(listen)?,
-    )?;
-    Ok(config)
-}
-
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let key = DeviceKey::new(&args.site, &args.device).context("invalid --site or --device")?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -126,10 +103,9 @@ async fn run_async(args: RunArgs, key: DeviceKey) -> anyhow::Result<()> {
         tracing::info!(backlog, spool = %spool_path.display(), "undelivered trials in the spool; delivering them");
     }
 
-    let zconfig = zenoh_config(&args.connect, &args.listen)?;
-    let session = zenoh::open(zconfig)
-        .await
-        .map_err(|e| anyhow::anyhow!("failed to open the zenoh session: {e}"))?;
+    let session = bus::BusSettings::peer(args.connect.clone(), args.listen.clone())
+        .open()
+        .await?;
     tracing::info!(device = %key.key(""), connect = %args.connect.join(","), "zenoh session open");
 
     let outputs = device::Outputs {
@@ -283,8 +259,8 @@ async fn run_script(
     condition: ConditionId,
     n: u32,
 ) {
-    use crate::plant::trainee::Maneuver;
-    let cycle = Maneuver::autopilot_cycle(condition);
+    use crate::plant::trainee::{ManeuverScript, autopilot_cycle};
+    let cycle = autopilot_cycle(condition);
     let send = |command: protocol::Command| {
         let commands = commands.clone();
         async move {

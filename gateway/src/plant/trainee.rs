@@ -7,109 +7,23 @@
 //! all. Angles are clinical (ankle DF negative; elbow 45° flexed … 150° extended).
 
 use crate::params::TraineeParams;
+use protocol::Maneuver;
 use std::f64::consts::PI;
-use std::fmt;
-use std::str::FromStr;
 
 /// Time spent moving to a maneuver's start angle before its script begins.
 pub const APPROACH_S: f64 = 0.4;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Maneuver {
-    /// Arm: through the ROM (45° → 150°) in 1 s and back in 1 s, paced by the limb ([`Trainee::feel`]).
-    PassiveStretch,
-    /// Arm: the same stretch slower than 30 °/s.
-    SlowStretch,
-    /// Ankle: dorsiflex faster than 200 °/s, then hold more than 3 Nm for 3 s.
-    FastDorsiflexHold,
-    /// Ankle: dorsiflex faster than 200 °/s, then let go.
-    FastDorsiflexRelease,
-    /// Ankle: dorsiflex slowly (≈16 °/s peak) and hold.
-    SlowDorsiflex,
-    /// Ankle: the fast stroke and hold with the hand off the forefoot FSRs.
-    FastDorsiflexNoContact,
-    /// Ankle: the fast stroke and hold with the foot inverted 5°.
-    FastDorsiflexInverted,
-    /// Ankle: a valid tap at t = 0.5 s with the foot held at −5°.
-    Tap,
-    /// Ankle: a 9 N tap with the foot at −5°.
-    TapWeak,
-    /// Ankle: a valid-force tap with the foot at +5° (plantarflexed).
-    TapOffAngle,
-    /// Ankle: a valid-force tap 15 mm off the sweet spot.
-    TapOffSpot,
-    /// Hand resting on the limb, holding it where it is.
-    Rest,
+/// How the virtual trainee runs each of the contract's maneuvers: where it starts and how
+/// long it lasts (the names and which trainer each is for live in `protocol`).
+pub trait ManeuverScript {
+    /// Start (and end) angle of the maneuver.
+    fn start_deg(self) -> f64;
+    /// Total length including the approach and the return.
+    fn duration_s(self) -> f64;
 }
 
-impl Maneuver {
-    pub const ALL: [Maneuver; 12] = [
-        Maneuver::PassiveStretch,
-        Maneuver::SlowStretch,
-        Maneuver::FastDorsiflexHold,
-        Maneuver::FastDorsiflexRelease,
-        Maneuver::SlowDorsiflex,
-        Maneuver::FastDorsiflexNoContact,
-        Maneuver::FastDorsiflexInverted,
-        Maneuver::Tap,
-        Maneuver::TapWeak,
-        Maneuver::TapOffAngle,
-        Maneuver::TapOffSpot,
-        Maneuver::Rest,
-    ];
-
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Maneuver::PassiveStretch => "passive-stretch",
-            Maneuver::SlowStretch => "slow-stretch",
-            Maneuver::FastDorsiflexHold => "fast-dorsiflex-hold",
-            Maneuver::FastDorsiflexRelease => "fast-dorsiflex-release",
-            Maneuver::SlowDorsiflex => "slow-dorsiflex",
-            Maneuver::FastDorsiflexNoContact => "fast-dorsiflex-no-contact",
-            Maneuver::FastDorsiflexInverted => "fast-dorsiflex-inverted",
-            Maneuver::Tap => "tap",
-            Maneuver::TapWeak => "tap-weak",
-            Maneuver::TapOffAngle => "tap-off-angle",
-            Maneuver::TapOffSpot => "tap-off-spot",
-            Maneuver::Rest => "rest",
-        }
-    }
-
-    /// Whether the maneuver is meant for this trainer.
-    pub fn is_for(self, trainer: protocol::TrainerKind) -> bool {
-        use protocol::TrainerKind::*;
-        match self {
-            Maneuver::PassiveStretch | Maneuver::SlowStretch => trainer == Arm,
-            Maneuver::Rest => true,
-            _ => trainer == Ankle,
-        }
-    }
-
-    /// The maneuvers the autopilot cycles through for a condition.
-    pub fn autopilot_cycle(condition: protocol::ConditionId) -> &'static [Maneuver] {
-        use protocol::ConditionId as C;
-        match condition {
-            C::Clonus => &[
-                Maneuver::FastDorsiflexHold,
-                Maneuver::FastDorsiflexRelease,
-                Maneuver::SlowDorsiflex,
-            ],
-            C::Dtr(_) => &[
-                Maneuver::Tap,
-                Maneuver::Tap,
-                Maneuver::TapWeak,
-                Maneuver::TapOffAngle,
-            ],
-            _ => &[
-                Maneuver::PassiveStretch,
-                Maneuver::PassiveStretch,
-                Maneuver::SlowStretch,
-            ],
-        }
-    }
-
-    /// Start (and end) angle of the maneuver.
-    pub fn start_deg(self) -> f64 {
+impl ManeuverScript for Maneuver {
+    fn start_deg(self) -> f64 {
         match self {
             Maneuver::PassiveStretch | Maneuver::SlowStretch => 45.0,
             Maneuver::Tap | Maneuver::TapWeak | Maneuver::TapOffSpot => -5.0,
@@ -118,8 +32,7 @@ impl Maneuver {
         }
     }
 
-    /// Total length including the approach and the return.
-    pub fn duration_s(self) -> f64 {
+    fn duration_s(self) -> f64 {
         APPROACH_S
             + match self {
                 Maneuver::PassiveStretch => 2.4,
@@ -138,25 +51,26 @@ impl Maneuver {
     }
 }
 
-impl fmt::Display for Maneuver {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
-
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error(
-    "unknown maneuver `{0}` (expected one of: passive-stretch, slow-stretch, fast-dorsiflex-hold, fast-dorsiflex-release, slow-dorsiflex, fast-dorsiflex-no-contact, fast-dorsiflex-inverted, tap, tap-weak, tap-off-angle, tap-off-spot, rest)"
-)]
-pub struct UnknownManeuver(pub String);
-
-impl FromStr for Maneuver {
-    type Err = UnknownManeuver;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Maneuver::ALL
-            .into_iter()
-            .find(|m| m.as_str() == s)
-            .ok_or_else(|| UnknownManeuver(s.to_string()))
+/// The maneuvers the autopilot cycles through for a condition.
+pub fn autopilot_cycle(condition: protocol::ConditionId) -> &'static [Maneuver] {
+    use protocol::ConditionId as C;
+    match condition {
+        C::Clonus => &[
+            Maneuver::FastDorsiflexHold,
+            Maneuver::FastDorsiflexRelease,
+            Maneuver::SlowDorsiflex,
+        ],
+        C::Dtr(_) => &[
+            Maneuver::Tap,
+            Maneuver::Tap,
+            Maneuver::TapWeak,
+            Maneuver::TapOffAngle,
+        ],
+        _ => &[
+            Maneuver::PassiveStretch,
+            Maneuver::PassiveStretch,
+            Maneuver::SlowStretch,
+        ],
     }
 }
 
@@ -472,11 +386,7 @@ mod tests {
     }
 
     #[test]
-    fn names_round_trip_and_strokes_are_fast_enough() {
-        for m in Maneuver::ALL {
-            assert_eq!(m.as_str().parse::<Maneuver>().unwrap(), m);
-        }
-        assert!("jump".parse::<Maneuver>().is_err());
+    fn strokes_are_fast_enough() {
         // Fast dorsiflexion: 20° in 0.12 s with a raised cosine peaks at 262 °/s.
         let (_, v) = cosine_move(0.0, -20.0, 0.12, 0.06);
         assert!(v < -200.0);

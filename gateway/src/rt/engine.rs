@@ -5,294 +5,24 @@
 //! **Invariant:** [`Engine::step`] and [`Engine::command`] never allocate, lock, sleep or do
 //! I/O; everything they hold is inline (`Copy` parameters, fixed arrays).
 
-use super::autopilot::Autopilot;
-use crate::behavior::clonus::ClonusState;
-use crate::behavior::{Model, ModelEvent, ModelInput, Phase, TapReject, jitter};
+use super::autopilot::{Autopilot, AutopilotOrder, AutopilotView};
+use super::command::{Refusal, RtCommand};
+use super::event::{EventSink, RtEvent, RtEventKind, TrialEnd};
+use super::sample::Sample;
+use super::trial::TrialAcc;
+use crate::behavior::{Model, ModelEvent, ModelInput, jitter};
 use crate::control::{ControllerKind, Estimate, SeaController, TorqueEstimator};
-use crate::hw::{HwError, MotorCommand, Sensors, SimFault, Trainer};
+use crate::hw::{HwError, MotorCommand, Sensors, Trainer};
 use crate::params::{BehaviorParams, HwParams, ParamSet, SetId};
 use crate::plant::Truth;
-use crate::plant::trainee::Maneuver;
-use crate::safety::{FaultKind, Observation, Safety, Transition};
-use protocol::{ConditionId, TrainerKind};
+use crate::safety::{Observation, Safety, Transition};
+use protocol::{ConditionId, Phase, TrainerKind};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use uuid::Uuid;
 
 /// The loop period.
 pub const DT_S: f64 = 1e-3;
-
-/// One tick of the trace (the contract's sample fields).
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
-pub struct Sample {
-    pub tick: u64,
-    pub t_s: f64,
-    pub angle_deg: f64,
-    pub velocity_dps: f64,
-    /// What the behaviour model asks the trainee to feel (limb on hand).
-    pub torque_desired_nm: f64,
-    /// What the trainee feels: the plant's truth in simulation, the estimate on hardware.
-    pub torque_user_nm: f64,
-    /// (4.18) from the spring deflection.
-    pub torque_estimated_nm: f64,
-    pub motor_current_a: f64,
-    /// The current commanded this tick, after the safety limits.
-    pub motor_command_a: f64,
-    pub phase: Phase,
-    /// Ankle: bit `i` set when plantar FSR `i` is above the clonus contact threshold.
-    pub fsr_contact_mask: u8,
-    /// Ankle: inversion/eversion angle, inversion negative.
-    pub inversion_deg: f64,
-    /// Ankle: the calibrated, unfiltered tendon load-cell force `F = 0.56·ADC − 0.011`.
-    pub tap_force_n: f64,
-    /// Ankle: where the hammer is relative to the sweet spot's centre (along, across), mm.
-    pub tap_position_mm: [f64; 2],
-}
-
-/// A command from the async side (or the autopilot), applied between two ticks.
-#[derive(Debug, Clone, Copy, PartialEq)]
-#[allow(clippy::large_enum_variant)]
-pub enum RtCommand {
-    SelectCondition {
-        condition: ConditionId,
-        set: SetId,
-        params: BehaviorParams,
-    },
-    StartTrial {
-        trial_id: Uuid,
-        maneuver: Option<Maneuver>,
-    },
-    StopTrial,
-    SetJitter {
-        jitter_pct: f64,
-    },
-    SetController(ControllerKind),
-    EStop,
-    ResetEStop,
-    /// Forwarded to the trainer (simulated trainers only).
-    Inject(SimFault),
-}
-
-/// Why a command was refused.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Refusal {
-    WrongTrainer,
-    TrialRunning,
-    NoTrial,
-    Faulted,
-    BadJitter,
-    ManeuverForOtherTrainer,
-}
-
-impl Refusal {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Refusal::WrongTrainer => "the parameter set or condition is for the other trainer",
-            Refusal::TrialRunning => "a trial is running",
-            Refusal::NoTrial => "no trial is running",
-            Refusal::Faulted => "a fault is active",
-            Refusal::BadJitter => "jitter must be within 0..=50 %",
-            Refusal::ManeuverForOtherTrainer => "the maneuver is for the other trainer",
-        }
-    }
-}
-
-/// What happened, with the tick it happened on.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RtEvent {
-    pub tick: u64,
-    pub trial_id: Option<Uuid>,
-    pub kind: RtEventKind,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-#[allow(clippy::large_enum_variant)]
-pub enum RtEventKind {
-    ConditionSelected {
-        condition: ConditionId,
-        set: SetId,
-    },
-    TrialStarted {
-        condition: ConditionId,
-        maneuver: Option<Maneuver>,
-    },
-    TrialEnded {
-        summary: TrialSummary,
-    },
-    ClonusTriggered,
-    ClonusBeat {
-        beats: u32,
-    },
-    ClonusSustained {
-        beats: u32,
-    },
-    ClonusStopped,
-    ValidTap {
-        peak_force_n: f64,
-        angle_deg: f64,
-    },
-    InvalidTap {
-        reason: TapReject,
-        peak_force_n: f64,
-        angle_deg: f64,
-    },
-    Catch {
-        angle_deg: f64,
-    },
-    Fault(FaultKind),
-    FaultCleared,
-    EStop,
-    EStopReset,
-    Refused(Refusal),
-}
-
-impl RtEventKind {
-    /// The wire event kind (`None` for local bookkeeping the wire does not carry).
-    pub fn protocol_kind(&self) -> Option<protocol::EventKind> {
-        use protocol::EventKind as K;
-        Some(match self {
-            RtEventKind::TrialStarted { .. } => K::TrialStarted,
-            RtEventKind::TrialEnded { .. } => K::TrialEnded,
-            RtEventKind::ClonusTriggered => K::ClonusTriggered,
-            RtEventKind::ClonusBeat { .. } => K::ClonusBeat,
-            RtEventKind::ClonusSustained { .. } => K::ClonusSustained,
-            RtEventKind::ValidTap { .. } => K::ValidTap,
-            RtEventKind::InvalidTap { .. } => K::InvalidTap,
-            RtEventKind::Catch { .. } => K::Catch,
-            RtEventKind::Fault(_) => K::Fault,
-            RtEventKind::FaultCleared => K::FaultCleared,
-            RtEventKind::EStop => K::EStop,
-            RtEventKind::ConditionSelected { .. }
-            | RtEventKind::ClonusStopped
-            | RtEventKind::EStopReset
-            | RtEventKind::Refused(_) => return None,
-        })
-    }
-
-    /// A short snake_case name (the `kind` of the contract's summary `events`).
-    pub fn name(&self) -> &'static str {
-        match self {
-            RtEventKind::ConditionSelected { .. } => "condition_selected",
-            RtEventKind::TrialStarted { .. } => "trial_started",
-            RtEventKind::TrialEnded { .. } => "trial_ended",
-            RtEventKind::ClonusTriggered => "clonus_triggered",
-            RtEventKind::ClonusBeat { .. } => "clonus_beat",
-            RtEventKind::ClonusSustained { .. } => "clonus_sustained",
-            RtEventKind::ClonusStopped => "clonus_stopped",
-            RtEventKind::ValidTap { .. } => "valid_tap",
-            RtEventKind::InvalidTap { .. } => "invalid_tap",
-            RtEventKind::Catch { .. } => "catch",
-            RtEventKind::Fault(_) => "fault",
-            RtEventKind::FaultCleared => "fault_cleared",
-            RtEventKind::EStop => "e_stop",
-            RtEventKind::EStopReset => "e_stop_reset",
-            RtEventKind::Refused(_) => "refused",
-        }
-    }
-
-    /// Human-readable detail (allocates: call it on the async side).
-    pub fn detail(&self) -> Option<String> {
-        match self {
-            RtEventKind::ConditionSelected { condition, set } => {
-                Some(format!("{condition} with {set}"))
-            }
-            RtEventKind::TrialStarted {
-                condition,
-                maneuver,
-            } => Some(match maneuver {
-                Some(m) => format!("{condition}, {m}"),
-                None => condition.to_string(),
-            }),
-            RtEventKind::ClonusBeat { beats } | RtEventKind::ClonusSustained { beats } => {
-                Some(format!("{beats} beats"))
-            }
-            RtEventKind::ValidTap {
-                peak_force_n,
-                angle_deg,
-            } => Some(format!("{peak_force_n:.1} N at {angle_deg:.1}°")),
-            RtEventKind::InvalidTap {
-                reason,
-                peak_force_n,
-                angle_deg,
-            } => Some(format!(
-                "{}: {peak_force_n:.1} N at {angle_deg:.1}°",
-                reason.as_str()
-            )),
-            RtEventKind::Catch { angle_deg } => Some(format!("at {angle_deg:.1}°")),
-            RtEventKind::Fault(f) => Some(f.as_str().to_string()),
-            RtEventKind::Refused(r) => Some(r.as_str().to_string()),
-            RtEventKind::TrialEnded { summary } => Some(format!(
-                "{} samples, rmse {:.3} Nm",
-                summary.samples, summary.rmse_nm
-            )),
-            _ => None,
-        }
-    }
-}
-
-/// Where the engine's events go: a ring in the rt loop, a Vec in `simulate`.
-pub trait EventSink {
-    fn emit(&mut self, e: RtEvent);
-}
-
-impl EventSink for Vec<RtEvent> {
-    fn emit(&mut self, e: RtEvent) {
-        self.push(e);
-    }
-}
-
-/// Samples kept after a valid tap to measure the reflex (1.2 s).
-const REFLEX_WINDOW: usize = 1200;
-
-/// The per-trial summary (the contract's fields that come from the loop). `Copy` and inline so
-/// it can cross the event ring; the technique list is built on the async side.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TrialSummary {
-    pub trial_id: Uuid,
-    pub condition: ConditionId,
-    pub parameter_set: SetId,
-    pub maneuver: Option<Maneuver>,
-    pub controller: ControllerKind,
-    pub jitter_pct: f64,
-    /// The factors drawn for this trial, named by [`jitter::keys`].
-    pub jitter_factors: [f64; 4],
-    pub start_tick: u64,
-    pub end_tick: u64,
-    pub samples: u64,
-    pub rmse_nm: f64,
-    pub max_abs_torque_nm: f64,
-    pub clonus_state: Option<ClonusState>,
-    pub clonus_beats: Option<u32>,
-    pub clonus_frequency_hz: Option<f64>,
-    pub reflex_triggered: Option<bool>,
-    pub reflex_peak_torque_nm: Option<f64>,
-    pub reflex_peak_time_ms: Option<f64>,
-    pub reflex_duration_ms: Option<f64>,
-    pub catch_angle_deg: Option<f64>,
-    pub tap_angle_deg: Option<f64>,
-    pub tap_force_n: Option<f64>,
-    pub faults: u32,
-}
-
-#[derive(Debug, Clone, Copy)]
-struct TrialAcc {
-    id: Uuid,
-    maneuver: Option<Maneuver>,
-    factors: [f64; 4],
-    start_tick: u64,
-    samples: u64,
-    sq_err: f64,
-    max_abs: f64,
-    tap_tick: Option<u64>,
-    tap_angle: Option<f64>,
-    tap_force: Option<f64>,
-    baseline_nm: f64,
-    reflex: [f32; REFLEX_WINDOW],
-    reflex_len: usize,
-    catch_angle: Option<f64>,
-    faults: u32,
-}
 
 /// What the engine is configured with.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -470,23 +200,7 @@ impl Engine {
                     self.model = m;
                 }
                 self.controller.reset();
-                self.trial = Some(TrialAcc {
-                    id: trial_id,
-                    maneuver,
-                    factors,
-                    start_tick: self.tick,
-                    samples: 0,
-                    sq_err: 0.0,
-                    max_abs: 0.0,
-                    tap_tick: None,
-                    tap_angle: None,
-                    tap_force: None,
-                    baseline_nm: 0.0,
-                    reflex: [0.0; REFLEX_WINDOW],
-                    reflex_len: 0,
-                    catch_angle: None,
-                    faults: 0,
-                });
+                self.trial = Some(TrialAcc::new(trial_id, maneuver, factors, self.tick));
                 if let Some(m) = maneuver {
                     trainer.begin_maneuver(m);
                 }
@@ -499,11 +213,11 @@ impl Engine {
                 );
             }
             RtCommand::StopTrial => match self.finish_trial() {
-                Some(summary) => {
+                Some(end) => {
                     sink.emit(RtEvent {
                         tick: self.tick,
-                        trial_id: Some(summary.trial_id),
-                        kind: RtEventKind::TrialEnded { summary },
+                        trial_id: Some(end.trial_id),
+                        kind: RtEventKind::TrialEnded(end),
                     });
                 }
                 None => self.emit(sink, RtEventKind::Refused(Refusal::NoTrial)),
@@ -536,9 +250,9 @@ impl Engine {
         }
     }
 
-    fn finish_trial(&mut self) -> Option<TrialSummary> {
+    fn finish_trial(&mut self) -> Option<TrialEnd> {
         let t = self.trial.take()?;
-        let mut s = TrialSummary {
+        Some(TrialEnd {
             trial_id: t.id,
             condition: self.condition,
             parameter_set: self.set,
@@ -549,52 +263,11 @@ impl Engine {
             start_tick: t.start_tick,
             end_tick: self.tick,
             samples: t.samples,
-            rmse_nm: if t.samples > 0 {
-                (t.sq_err / t.samples as f64).sqrt()
-            } else {
-                0.0
-            },
-            max_abs_torque_nm: t.max_abs,
-            clonus_state: None,
-            clonus_beats: None,
-            clonus_frequency_hz: None,
-            reflex_triggered: None,
-            reflex_peak_torque_nm: None,
-            reflex_peak_time_ms: None,
-            reflex_duration_ms: None,
-            catch_angle_deg: t.catch_angle,
             tap_angle_deg: t.tap_angle,
             tap_force_n: t.tap_force,
             faults: t.faults,
-        };
-        match &self.model {
-            Model::Clonus(c) => {
-                s.clonus_state = Some(c.state());
-                s.clonus_beats = Some(c.beats());
-                s.clonus_frequency_hz = c.frequency_hz();
-            }
-            Model::Reflex(_) => {
-                s.reflex_triggered = Some(t.tap_tick.is_some());
-                if t.tap_tick.is_some() && t.reflex_len > 0 {
-                    let w = &t.reflex[..t.reflex_len];
-                    let (k_pk, pk) = w
-                        .iter()
-                        .enumerate()
-                        .fold((0, f32::MIN), |a, (k, &x)| if x > a.1 { (k, x) } else { a });
-                    s.reflex_peak_torque_nm = Some(f64::from(pk));
-                    s.reflex_peak_time_ms = Some(k_pk as f64);
-                    // Duration: from the first to the last tick above 10 % of the peak.
-                    let thr = 0.1 * pk;
-                    let first = w.iter().position(|&x| x > thr);
-                    let last = w.iter().rposition(|&x| x > thr);
-                    if let (Some(a), Some(b)) = (first, last) {
-                        s.reflex_duration_ms = Some((b - a) as f64);
-                    }
-                }
-            }
-            Model::Arm(_) => {}
-        }
-        Some(s)
+            summary: t.summary(&self.model),
+        })
     }
 
     /// One tick. `reading` is what the trainer returned, `truth` the simulation's ground truth
@@ -708,41 +381,26 @@ impl Engine {
         let alpha = DT_S / (0.05 + DT_S);
         self.slow_torque_nm += (sample.torque_user_nm - self.slow_torque_nm) * alpha;
         if let Some(t) = &mut self.trial {
-            t.samples += 1;
-            let err = sample.torque_desired_nm - sample.torque_user_nm;
-            if err.is_finite() {
-                t.sq_err += err * err;
-            }
-            if sample.torque_user_nm.is_finite() {
-                t.max_abs = t.max_abs.max(sample.torque_user_nm.abs());
-            }
-            if t.tap_tick.is_some() && t.reflex_len < REFLEX_WINDOW {
-                t.reflex[t.reflex_len] = (sample.torque_user_nm - t.baseline_nm) as f32;
-                t.reflex_len += 1;
-            }
+            t.record(&sample);
         }
-        if let Some(mut ap) = self.autopilot.take() {
-            ap.after_tick(self, sink);
-            self.autopilot = Some(ap);
-        }
-        self.tick += 1;
         (MotorCommand { current_a }, sample)
     }
 
-    /// The autopilot's hook: it issues commands through the same path as the async side.
-    pub(crate) fn autopilot_command(
-        &mut self,
-        cmd: RtCommand,
-        pending: &mut Option<Maneuver>,
-        sink: &mut impl EventSink,
-    ) {
-        // The trainer is not reachable from here; remember the maneuver so the loop can start
-        // it on the trainer before the next read.
-        if let RtCommand::StartTrial { maneuver, .. } = cmd {
-            *pending = maneuver;
-        }
-        let mut none = NoTrainer;
-        self.command(cmd, &mut none, sink);
+    /// Ends the tick [`Engine::step`] computed: events and commands from here on carry the
+    /// next tick.
+    fn advance_tick(&mut self) {
+        self.tick += 1;
+    }
+
+    /// The autopilot's order for the end of this tick, if it runs and has one.
+    fn autopilot_order(&mut self) -> Option<AutopilotOrder> {
+        let view = AutopilotView {
+            tick: self.tick,
+            condition: self.condition,
+            trial_running: self.trial.is_some(),
+            tripped: self.safety.tripped(),
+        };
+        self.autopilot.as_mut()?.next_order(&view)
     }
 
     fn model_event(&mut self, ev: ModelEvent, sink: &mut impl EventSink) {
@@ -799,27 +457,9 @@ impl Engine {
     }
 }
 
-/// Stands in for the trainer when the autopilot issues commands from inside `step`.
-struct NoTrainer;
-
-impl Trainer for NoTrainer {
-    fn kind(&self) -> TrainerKind {
-        TrainerKind::Arm
-    }
-    fn start(&mut self) -> Result<(), HwError> {
-        Ok(())
-    }
-    fn read(&mut self) -> Result<Sensors, HwError> {
-        Err(HwError::NotStarted)
-    }
-    fn write(&mut self, _cmd: MotorCommand) -> Result<(), HwError> {
-        Ok(())
-    }
-    fn stop(&mut self) {}
-}
-
-/// One full tick against a trainer: read, step, write. The rt loop and `simulate` both call
-/// exactly this.
+/// One full tick against a trainer: read, step, write, then the autopilot's order (if any)
+/// through [`Engine::command`], as the async side's commands go. The rt loop and `simulate`
+/// both call exactly this.
 pub fn tick_once(
     engine: &mut Engine,
     trainer: &mut dyn Trainer,
@@ -832,10 +472,18 @@ pub fn tick_once(
     // A failed write leaves the motor as the driver's own watchdog decides; the next read
     // reports the fault.
     let _ = trainer.write(cmd);
-    if let Some(ap) = &mut engine.autopilot
-        && let Some(m) = ap.take_pending_maneuver()
-    {
-        trainer.begin_maneuver(m);
+    match engine.autopilot_order() {
+        Some(AutopilotOrder::Start(m)) => {
+            let trial_id = engine.new_trial_id();
+            let start = RtCommand::StartTrial {
+                trial_id,
+                maneuver: Some(m),
+            };
+            engine.command(start, trainer, sink);
+        }
+        Some(AutopilotOrder::Stop) => engine.command(RtCommand::StopTrial, trainer, sink),
+        None => {}
     }
+    engine.advance_tick();
     sample
 }

@@ -73,15 +73,19 @@ impl TrialInsert {
         }
         // One tick is one millisecond.
         let duration_ms = i64::try_from(r.last_tick - r.first_tick).unwrap_or(i64::MAX);
-        let outcome = r.summary.clonus_state.clone().or_else(|| {
-            r.summary.reflex_triggered.map(|t| {
-                if t {
-                    "reflex_triggered".to_owned()
-                } else {
-                    "no_reflex".to_owned()
-                }
-            })
-        });
+        let outcome = r
+            .summary
+            .clonus_state
+            .map(|c| c.as_str().to_owned())
+            .or_else(|| {
+                r.summary.reflex_triggered.map(|t| {
+                    if t {
+                        "reflex_triggered".to_owned()
+                    } else {
+                        "no_reflex".to_owned()
+                    }
+                })
+            });
         Ok(TrialInsert {
             id: r.trial_id,
             site: r.site.clone(),
@@ -95,7 +99,7 @@ impl TrialInsert {
             jitter: serde_json::to_value(&r.jitter).ok(),
             attempt: None,
             configuration: None,
-            maneuver: r.maneuver.clone(),
+            maneuver: r.maneuver.map(|m| m.as_str().to_owned()),
             outcome,
             metrics: serde_json::to_value(&r.summary).ok(),
             started_at_ms,

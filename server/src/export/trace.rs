@@ -3,47 +3,13 @@
 //! decoded whole and then written out row by row.
 
 use super::stream::csv_record;
-use protocol::TraceColumns;
+use protocol::{TraceColumns, TraceError};
 
-#[derive(Debug, thiserror::Error)]
-pub enum TraceError {
-    #[error("unknown trace encoding `{0}`")]
-    Encoding(String),
-    #[error("the trace does not decompress: {0}")]
-    Zstd(#[from] std::io::Error),
-    #[error("the trace does not decode: {0}")]
-    Decode(String),
-    #[error("the trace's columns have different lengths")]
-    Ragged,
-}
-
-/// The largest trace we decompress (a 10-minute trial at 1 kHz is ≈ 20 MB).
-const MAX_TRACE_BYTES: usize = 64 * 1024 * 1024;
-
+/// The stored trace, decoded (bounded) and checked to have a value in every column a row
+/// reads.
 pub fn decode(encoding: &str, data: &[u8]) -> Result<TraceColumns, TraceError> {
-    if encoding != "cbor+zstd" {
-        return Err(TraceError::Encoding(encoding.to_owned()));
-    }
-    let mut raw = Vec::new();
-    let mut decoder = zstd::stream::read::Decoder::new(data)?;
-    std::io::Read::read_to_end(
-        &mut std::io::Read::take(&mut decoder, MAX_TRACE_BYTES as u64),
-        &mut raw,
-    )?;
-    let t: TraceColumns = protocol::decode(&raw).map_err(|e| TraceError::Decode(e.to_string()))?;
-    let n = t.tick.len();
-    let lens = [
-        t.angle_deg.len(),
-        t.velocity_dps.len(),
-        t.torque_desired_nm.len(),
-        t.torque_user_nm.len(),
-        t.torque_estimated_nm.len(),
-        t.motor_current_a.len(),
-        t.phase.len(),
-    ];
-    if lens.iter().any(|l| *l != n) {
-        return Err(TraceError::Ragged);
-    }
+    let t = protocol::decode_stored_trace(encoding, data)?;
+    t.check_rectangular()?;
     Ok(t)
 }
 
@@ -96,7 +62,7 @@ mod tests {
             phase: vec![0, 1, 1],
             ..Default::default()
         };
-        let bytes = zstd::encode_all(&protocol::encode(&t)[..], 3).unwrap();
+        let bytes = protocol::encode_trace(&t);
         let back = decode("cbor+zstd", &bytes).unwrap();
         assert_eq!(back, t);
         let mut s = String::new();

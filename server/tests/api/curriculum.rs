@@ -227,11 +227,11 @@ async fn bad_criterion_edits_are_400_naming_the_field_and_change_nothing() {
     assert_eq!(w.app.counts().await, before);
 }
 
-/// A recorded simulated trace (see `protocol/tests/fixtures/README.md`) as a gateway's trial
+/// A recorded simulated trace (see `technique/tests/fixtures/record.sh`) as a gateway's trial
 /// record, with an empty technique list as an older gateway would send.
 fn record(name: &str, condition: ConditionId, trainer: TrainerKind) -> TrialRecord {
     let path = format!(
-        "{}/../protocol/tests/fixtures/{name}.json.zst",
+        "{}/../technique/tests/fixtures/{name}.json.zst",
         env!("CARGO_MANIFEST_DIR")
     );
     let json = zstd::decode_all(std::fs::read(&path).unwrap().as_slice()).unwrap();
@@ -254,7 +254,7 @@ fn record(name: &str, condition: ConditionId, trainer: TrainerKind) -> TrialReco
         sample_count: trace.len() as u64,
         tick_gaps: trace.tick_gaps(),
         summary: protocol::TrialSummary {
-            clonus_state: Some("sustained".into()),
+            clonus_state: Some(protocol::ClonusState::Sustained),
             ..Default::default()
         },
         trace_zstd: zstd::encode_all(cbor.as_slice(), 3).unwrap(),

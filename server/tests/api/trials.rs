@@ -305,14 +305,14 @@ async fn a_gateway_trial_record_maps_to_a_stored_trial() {
         parameter_set: "ankle-day2@1".into(),
         jitter_pct: 10.0,
         jitter: [("amplitude_deg".to_string(), 0.95)].into_iter().collect(),
-        maneuver: Some("fast-dorsiflex-hold".into()),
+        maneuver: Some(protocol::Maneuver::FastDorsiflexHold),
         started_at: "2025-03-01T10:00:00Z".into(),
         first_tick: 1000,
         last_tick: 4999,
         sample_count: 3990,
         tick_gaps: 10,
         summary: protocol::TrialSummary {
-            clonus_state: Some("sustained".into()),
+            clonus_state: Some(protocol::ClonusState::Sustained),
             clonus_beats: Some(7),
             ..Default::default()
         },

@@ -16,9 +16,10 @@
 //!   mean stretch speed against 60 °/s, range of motion covered, stretch duration against
 //!   about 1 s, and direction (extension tests the biceps, flexion the triceps).
 
-use crate::condition::ConditionId;
-use crate::trial::{TechniqueMetric, TraceColumns};
-use std::f64::consts::PI;
+#![forbid(unsafe_code)]
+
+use dsp::Butterworth4;
+use protocol::{ConditionId, TechniqueMetric, TraceColumns};
 
 /// Why a trace cannot be graded.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -345,52 +346,6 @@ fn clonus(c: &TraceColumns, t: &Thresholds) -> Vec<TechniqueMetric> {
     out
 }
 
-/// A 4th-order Butterworth low-pass (two Tustin-discretised, pre-warped sections), the seed's
-/// load-cell filter (ch. 3.3).
-struct Butterworth4 {
-    sections: [[f64; 7]; 2],
-}
-
-impl Butterworth4 {
-    fn new(fc_hz: f64, dt_s: f64) -> Self {
-        let section = |q: f64| {
-            let f = fc_hz.clamp(1e-6, 0.49 / dt_s);
-            let wc = 2.0 / dt_s * (PI * f * dt_s).tan();
-            let k = 2.0 / dt_s;
-            let (k2, w2) = (k * k, wc * wc);
-            let a0 = k2 + wc / q * k + w2;
-            [
-                w2 / a0,
-                2.0 * w2 / a0,
-                w2 / a0,
-                (2.0 * w2 - 2.0 * k2) / a0,
-                (k2 - wc / q * k + w2) / a0,
-                0.0,
-                0.0,
-            ]
-        };
-        // Pole-pair qualities of the 4th-order Butterworth polynomial.
-        Self {
-            sections: [
-                section(0.541_196_100_146_197),
-                section(1.306_562_964_876_376_5),
-            ],
-        }
-    }
-
-    fn step(&mut self, x: f64) -> f64 {
-        let mut x = x;
-        for s in &mut self.sections {
-            let [b0, b1, b2, a1, a2, s1, s2] = *s;
-            let y = b0 * x + s1;
-            s[5] = b1 * x - a1 * y + s2;
-            s[6] = b2 * x - a2 * y;
-            x = y;
-        }
-        x
-    }
-}
-
 fn tap(c: &TraceColumns, t: &Thresholds) -> Vec<TechniqueMetric> {
     let mut out = Vec::with_capacity(3);
     if c.tap_force_n.is_empty() || c.is_empty() {
@@ -691,7 +646,7 @@ fn stretch(c: &TraceColumns, condition: ConditionId, t: &Thresholds) -> Vec<Tech
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::wire::SCHEMA_VERSION;
+    use protocol::SCHEMA_VERSION;
 
     /// A trace from per-sample closures, 1 kHz from tick 0.
     fn trace(n: usize, angle: impl Fn(f64) -> f64, velocity: impl Fn(f64) -> f64) -> TraceColumns {

@@ -2,8 +2,8 @@
 //! `tests/fixtures/record.sh`): each maneuver is flagged for what it does wrong, and only
 //! for that; the good maneuvers pass every metric.
 
-use protocol::technique::{Thresholds, evaluate, names};
 use protocol::{ConditionId, TechniqueMetric, TraceColumns};
+use technique::{Thresholds, evaluate, names};
 
 fn fixture(name: &str) -> TraceColumns {
     let path = format!(

@@ -1,8 +1,13 @@
-//! Small discrete-time filters shared by the behaviour models, the controllers and the plant.
+//! Small discrete-time filters shared by the gateway's behaviour models, controllers and plant
+//! and by technique feedback (the tap-force filter).
 //!
 //! Every filter is a plain `Copy` struct with a `step` that takes one sample and returns one:
 //! no allocation, no I/O, safe to run inside the 1 kHz loop. Continuous designs are
 //! discretised with the bilinear (Tustin) transform at the loop's sample period.
+//!
+//! The surface: [`Biquad`], [`Butterworth4`], [`Ema`], [`FilteredDerivative`], [`DelayLine`].
+
+#![forbid(unsafe_code)]
 
 use std::f64::consts::PI;
 

@@ -1,0 +1,76 @@
+//! The loop thread's standing with the OS: timer slack, SCHED_FIFO and mlockall when
+//! permitted, a short EEVDF slice when not.
+
+#![allow(unsafe_code)] // libc scheduling calls; each has its SAFETY comment.
+
+/// Asks the kernel not to coalesce the calling thread's wake-ups (timer slack 1 ns; the
+/// default slack of a normal thread is 50 µs).
+pub fn set_timer_slack() {
+    // SAFETY: prctl with PR_SET_TIMERSLACK takes a plain integer.
+    unsafe {
+        libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong);
+    }
+}
+
+/// Tries SCHED_FIFO and mlockall (after [`set_timer_slack`]); returns whether SCHED_FIFO was
+/// granted and the warnings for what was not permitted.
+pub fn elevate() -> (bool, Vec<String>) {
+    let mut warnings = vec![];
+    set_timer_slack();
+    // SAFETY: plain syscalls with valid arguments.
+    let locked = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0;
+    if !locked {
+        warnings.push(format!(
+            "mlockall not permitted ({}); pages may fault in the loop",
+            std::io::Error::last_os_error()
+        ));
+    }
+    let param = libc::sched_param { sched_priority: 80 };
+    // SAFETY: `param` is valid for the call; pid 0 is the calling thread.
+    let fifo = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0;
+    if !fifo {
+        warnings.push(format!(
+            "SCHED_FIFO not permitted ({}); running at normal priority",
+            std::io::Error::last_os_error()
+        ));
+    }
+    (fifo, warnings)
+}
+
+/// The fair scheduler's slice the loop asks for without privileges (EEVDF, Linux ≥ 6.12): a
+/// short slice gives the thread an early virtual deadline, so its wake-ups preempt CPU-bound
+/// neighbours instead of queueing behind them.
+const SHORT_SLICE_NS: u64 = 100_000;
+
+/// Asks for a short EEVDF slice for the calling thread (SCHED_OTHER, nice unchanged); needs no
+/// privilege. Returns a warning when the kernel refuses (older kernels ignore the field).
+pub fn request_short_slice() -> Option<String> {
+    // SAFETY: getpriority on the calling thread with valid arguments.
+    let nice = unsafe { libc::getpriority(libc::PRIO_PROCESS, 0) };
+    let attr = libc::sched_attr {
+        size: std::mem::size_of::<libc::sched_attr>() as u32,
+        sched_policy: libc::SCHED_OTHER as u32,
+        sched_flags: 0,
+        sched_nice: nice,
+        sched_priority: 0,
+        sched_runtime: SHORT_SLICE_NS,
+        sched_deadline: 0,
+        sched_period: 0,
+    };
+    // SAFETY: `attr` is a valid, fully initialised sched_attr of the size it declares; pid 0
+    // is the calling thread.
+    let r = unsafe {
+        libc::syscall(
+            libc::SYS_sched_setattr,
+            0 as libc::pid_t,
+            &attr as *const libc::sched_attr,
+            0 as libc::c_uint,
+        )
+    };
+    (r != 0).then(|| {
+        format!(
+            "short scheduler slice not granted ({})",
+            std::io::Error::last_os_error()
+        )
+    })
+}
