@@ -90,7 +90,12 @@ fn allocations_while_ticking(
         seed: 7,
     };
     let mut engine = Engine::new(cfg, condition, &set).unwrap();
-    let start_deg = maneuver.map_or(0.0, |m| m.start_deg());
+    // Where `rt::spawn` starts a trainer when no maneuver says otherwise.
+    let rest_deg = match trainer_kind {
+        protocol::TrainerKind::Arm => 45.0,
+        protocol::TrainerKind::Ankle => 0.0,
+    };
+    let start_deg = maneuver.map_or(rest_deg, |m| m.start_deg());
     let mut trainer = SimTrainer::new(trainer_kind, hw, start_deg, true, 7);
     trainer.start().unwrap();
     engine.set_wall_clock_ms(1_800_000_000_000);
@@ -159,4 +164,13 @@ fn the_autopilot_runs_trials_without_allocating() {
             "{condition} on autopilot: {n} allocations while ticking"
         );
     }
+}
+
+#[test]
+fn the_counter_sees_an_allocation_on_its_own_thread() {
+    COUNTING.with(|c| c.set(true));
+    let v: Vec<u64> = std::hint::black_box(Vec::with_capacity(8));
+    COUNTING.with(|c| c.set(false));
+    drop(v);
+    assert_eq!(ALLOCATIONS.with(|n| n.replace(0)), 1);
 }

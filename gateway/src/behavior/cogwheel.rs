@@ -10,7 +10,7 @@ use dsp::Ema;
 use std::f64::consts::PI;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Cogwheel {
+pub(super) struct Cogwheel {
     lead_pipe: LeadPipe,
     frequency_hz: f64,
     scale: f64,
@@ -20,7 +20,7 @@ pub struct Cogwheel {
 }
 
 impl Cogwheel {
-    pub fn new(p: CogwheelParams, lp: LeadPipeParams, updrs: u8) -> Self {
+    pub(super) fn new(p: CogwheelParams, lp: LeadPipeParams, updrs: u8) -> Self {
         let level = usize::from(updrs.clamp(1, 3) - 1);
         Self {
             lead_pipe: LeadPipe::new(lp, updrs),
@@ -34,7 +34,7 @@ impl Cogwheel {
 
     /// Muscle torque (limb on hand) at time `t_s` and elbow velocity `velocity_dps`; the
     /// time-driven rate ([`Self::time_rate_nm_s`]) is the modulation's `rate_lead_s` ahead.
-    pub fn step(&mut self, t_s: f64, velocity_dps: f64, rate_lead_s: f64) -> f64 {
+    pub(super) fn step(&mut self, t_s: f64, velocity_dps: f64, rate_lead_s: f64) -> f64 {
         let tone_nm = self.scale * self.lead_pipe.torque_nm(velocity_dps);
         let raw = tone_nm * (PI * self.frequency_hz * t_s).sin().abs(); // (4.2)
         // The time-driven rate (the modulation's, at the tone of this speed), through the same
@@ -48,7 +48,7 @@ impl Cogwheel {
     }
 
     /// Rate of the time-driven part of the last torque (the 6 Hz modulation).
-    pub fn time_rate_nm_s(&self) -> f64 {
+    pub(super) fn time_rate_nm_s(&self) -> f64 {
         self.time_rate_nm_s
     }
 }

@@ -9,18 +9,18 @@ use crate::params::ForearmParams;
 const G: f64 = 9.81;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Forearm {
+pub(super) struct Forearm {
     p: ForearmParams,
 }
 
 impl Forearm {
-    pub fn new(p: ForearmParams) -> Self {
+    pub(super) fn new(p: ForearmParams) -> Self {
         Self { p }
     }
 
     /// Limb-on-hand torque (positive toward flexion) of the rendered forearm at elbow angle
     /// `elbow_deg` with elbow acceleration `elbow_accel_dps2` (positive toward extension).
-    pub fn torque_nm(&self, elbow_deg: f64, elbow_accel_dps2: f64) -> f64 {
+    pub(super) fn torque_nm(&self, elbow_deg: f64, elbow_accel_dps2: f64) -> f64 {
         let theta_f = (180.0 - elbow_deg).to_radians();
         let theta_f_dd = -elbow_accel_dps2.to_radians();
         -(self.p.inertia_kgm2 * theta_f_dd + self.p.mass_kg * G * self.p.com_m * theta_f.cos()) // (4.12)

@@ -8,14 +8,14 @@
 use crate::params::LeadPipeParams;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LeadPipe {
+pub(super) struct LeadPipe {
     p: LeadPipeParams,
     /// Index 0..=2 for UPDRS 1..=3.
     level: usize,
 }
 
 impl LeadPipe {
-    pub fn new(p: LeadPipeParams, updrs: u8) -> Self {
+    pub(super) fn new(p: LeadPipeParams, updrs: u8) -> Self {
         Self {
             p,
             level: usize::from(updrs.clamp(1, 3) - 1),
@@ -24,7 +24,7 @@ impl LeadPipe {
 
     /// Muscle torque (limb on hand, positive toward flexion) at elbow velocity
     /// `velocity_dps` (positive = extending).
-    pub fn torque_nm(&self, velocity_dps: f64) -> f64 {
+    pub(super) fn torque_nm(&self, velocity_dps: f64) -> f64 {
         let tau_avg = if velocity_dps >= 0.0 {
             self.p.extension_nm[self.level]
         } else {

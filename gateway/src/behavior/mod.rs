@@ -9,13 +9,13 @@
 //!
 //! [`Model`] dispatches on the condition; [`jitter`] applies the per-trial random variation.
 
-pub mod arm;
+mod arm;
 pub mod clonus;
-pub mod cogwheel;
-pub mod forearm;
-pub mod lead_pipe;
-pub mod spasticity;
-pub mod tendon_reflex;
+mod cogwheel;
+mod forearm;
+mod lead_pipe;
+mod spasticity;
+mod tendon_reflex;
 
 use crate::params::{AnkleParams, ArmParams, BehaviorParams};
 use protocol::{ConditionId, Phase};
@@ -162,11 +162,11 @@ impl Model {
 
 /// Per-trial random variation (seed 2.4): up to four multiplicative factors, each drawn in
 /// `[1 − pct/100, 1 + pct/100]`, applied to the parameters a clinician would notice.
-pub mod jitter {
+pub(crate) mod jitter {
     use super::*;
 
     /// The names of the jittered parameters of a condition, in factor order.
-    pub fn keys(condition: ConditionId) -> [&'static str; 4] {
+    pub(crate) fn keys(condition: ConditionId) -> [&'static str; 4] {
         match condition {
             ConditionId::Clonus => [
                 "clonus.amplitude_deg",
@@ -203,7 +203,11 @@ pub mod jitter {
     }
 
     /// Returns `params` with the condition's jitter factors applied.
-    pub fn apply(condition: ConditionId, params: BehaviorParams, f: [f64; 4]) -> BehaviorParams {
+    pub(crate) fn apply(
+        condition: ConditionId,
+        params: BehaviorParams,
+        f: [f64; 4],
+    ) -> BehaviorParams {
         match params {
             BehaviorParams::Ankle(a) => BehaviorParams::Ankle(ankle(condition, a, f)),
             BehaviorParams::Arm(a) => BehaviorParams::Arm(arm(condition, a, f)),

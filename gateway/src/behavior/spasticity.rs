@@ -16,7 +16,7 @@ use crate::params::SpasticityParams;
 
 /// Which muscle is spastic.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Muscle {
+pub(super) enum Muscle {
     Biceps,
     Triceps,
 }
@@ -49,7 +49,7 @@ enum State {
 
 /// The spasticity phase, for the trace.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum SpPhase {
+pub(super) enum SpPhase {
     PreCatch,
     Catch,
     PostCatch,
@@ -57,7 +57,7 @@ pub enum SpPhase {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Spasticity {
+pub(super) struct Spasticity {
     p: SpasticityParams,
     muscle: Muscle,
     level: usize,
@@ -74,14 +74,14 @@ pub struct Spasticity {
 
 /// A catch this tick: the clinical angle and stretch speed at its onset.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct CatchOnset {
+pub(super) struct CatchOnset {
     pub angle_deg: f64,
     pub stretch_velocity_dps: f64,
 }
 
 impl Spasticity {
     /// `mas` is the Modified Ashworth score 1–4 (clamped).
-    pub fn new(p: SpasticityParams, muscle: Muscle, mas: u8, dt_s: f64) -> Self {
+    pub(super) fn new(p: SpasticityParams, muscle: Muscle, mas: u8, dt_s: f64) -> Self {
         Self {
             p,
             muscle,
@@ -99,7 +99,7 @@ impl Spasticity {
     /// not by the motion, as far as the present state knows it: the catch or release edge
     /// under way, the release a catch has scheduled (it ends after ΔTcatch), the reset decay
     /// (4.7). What `C_FF` feeds forward; limb on hand.
-    pub fn time_rate_at_nm_s(&self, t_s: f64) -> f64 {
+    pub(super) fn time_rate_at_nm_s(&self, t_s: f64) -> f64 {
         let p = &self.p;
         let rate = match self.state {
             State::Rest | State::Pre { .. } => 0.0,
@@ -161,7 +161,7 @@ impl Spasticity {
         }
     }
 
-    pub fn phase(&self) -> SpPhase {
+    pub(super) fn phase(&self) -> SpPhase {
         match self.state {
             State::Rest | State::Pre { .. } => SpPhase::PreCatch,
             State::Catch { .. } => SpPhase::Catch,
@@ -171,7 +171,12 @@ impl Spasticity {
     }
 
     /// One tick: limb-on-hand muscle torque and, on the catch's first tick, its onset.
-    pub fn step(&mut self, t_s: f64, elbow_deg: f64, elbow_dps: f64) -> (f64, Option<CatchOnset>) {
+    pub(super) fn step(
+        &mut self,
+        t_s: f64,
+        elbow_deg: f64,
+        elbow_dps: f64,
+    ) -> (f64, Option<CatchOnset>) {
         let p = self.p;
         let i = self.level;
         let (s, v) = self.stretch(elbow_deg, elbow_dps);

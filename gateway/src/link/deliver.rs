@@ -15,19 +15,19 @@ use tokio::sync::Notify;
 
 /// Delivery figures, for logs and the state queryable.
 #[derive(Debug, Default)]
-pub struct DeliveryStats {
+pub(super) struct DeliveryStats {
     pub delivered: AtomicU64,
     pub failed_attempts: AtomicU64,
 }
 
-pub struct Backoff {
+pub(super) struct Backoff {
     current: Duration,
     min: Duration,
     max: Duration,
 }
 
 impl Backoff {
-    pub fn new(min: Duration, max: Duration) -> Self {
+    pub(super) fn new(min: Duration, max: Duration) -> Self {
         Backoff {
             current: min,
             min,
@@ -35,17 +35,17 @@ impl Backoff {
         }
     }
     /// The wait after a failure; each failure doubles it up to the maximum.
-    pub fn fail(&mut self) -> Duration {
+    pub(super) fn fail(&mut self) -> Duration {
         let d = self.current;
         self.current = (self.current * 2).min(self.max);
         d
     }
-    pub fn reset(&mut self) {
+    pub(super) fn reset(&mut self) {
         self.current = self.min;
     }
 }
 
-pub async fn run(
+pub(super) async fn run(
     session: zenoh::Session,
     key: String,
     spool: Spool,

@@ -27,13 +27,13 @@ use uuid::Uuid;
 const COMMAND_TIMEOUT: Duration = Duration::from_millis(500);
 
 /// A command from the queryable, with where its reply goes.
-pub struct CommandRequest {
+pub(super) struct CommandRequest {
     pub command: Command,
     pub reply: oneshot::Sender<CommandReply>,
 }
 
 /// What the pump publishes to.
-pub struct Outputs {
+pub(super) struct Outputs {
     pub trace: zenoh::pubsub::Publisher<'static>,
     pub event: zenoh::pubsub::Publisher<'static>,
 }
@@ -66,7 +66,7 @@ struct Recording {
     ended: Option<TrialEnd>,
 }
 
-pub struct Pump {
+pub(super) struct Pump {
     pub site: String,
     pub device: String,
     pub trainer: TrainerKind,
@@ -87,7 +87,7 @@ pub struct Pump {
 
 impl Pump {
     #[allow(clippy::too_many_arguments)]
-    pub fn new(
+    pub(super) fn new(
         site: &str,
         device: &str,
         trainer: TrainerKind,
@@ -118,7 +118,7 @@ impl Pump {
     }
 
     /// Runs until `stop` is notified. Then ends a trial in progress, records it, and returns.
-    pub async fn run(mut self, stop: Arc<Notify>) -> Self {
+    pub(super) async fn run(mut self, stop: Arc<Notify>) -> Self {
         let mut every = tokio::time::interval(Duration::from_millis(5));
         every.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         loop {
@@ -315,7 +315,10 @@ impl Pump {
     async fn on_sample(&mut self, s: &Sample) {
         let ts = TickSample::from_sample(s);
         let trial_id = match &mut self.recording {
-            Some(r) if s.tick >= r.start_tick && r.ended.as_ref().is_none_or(|e| s.tick <= e.end_tick) => {
+            Some(r)
+                if s.tick >= r.start_tick
+                    && r.ended.as_ref().is_none_or(|e| s.tick <= e.end_tick) =>
+            {
                 r.trace.push(&ts);
                 Some(r.trial_id)
             }

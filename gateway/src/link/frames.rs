@@ -8,13 +8,13 @@ use uuid::Uuid;
 /// Collects consecutive samples into frames of [`SAMPLES_PER_FRAME`]. A frame is closed early
 /// when the next sample is not the next tick or belongs to another trial, so every frame's
 /// samples are contiguous from `first_tick`.
-pub struct FrameBatcher {
+pub(super) struct FrameBatcher {
     device: String,
     current: Option<TraceFrame>,
 }
 
 impl FrameBatcher {
-    pub fn new(device: &str) -> Self {
+    pub(super) fn new(device: &str) -> Self {
         FrameBatcher {
             device: device.to_owned(),
             current: None,
@@ -22,7 +22,7 @@ impl FrameBatcher {
     }
 
     /// Adds a sample; returns a finished frame when one is complete or had to be closed.
-    pub fn push(&mut self, s: &TickSample, trial_id: Option<Uuid>) -> Option<TraceFrame> {
+    pub(super) fn push(&mut self, s: &TickSample, trial_id: Option<Uuid>) -> Option<TraceFrame> {
         let mut done = None;
         if let Some(f) = &self.current {
             let contiguous = f.first_tick + f.len() as u64 == s.tick;
@@ -58,7 +58,7 @@ impl FrameBatcher {
     }
 
     /// The partial frame, for a flush at shutdown or at a trial's end.
-    pub fn flush(&mut self) -> Option<TraceFrame> {
+    pub(super) fn flush(&mut self) -> Option<TraceFrame> {
         self.current.take()
     }
 }

@@ -2,10 +2,10 @@
 //! and the trial spool. The only gateway module that touches the network; the rt thread never
 //! waits on anything here.
 
-pub mod deliver;
-pub mod device;
-pub mod frames;
-pub mod spool;
+mod deliver;
+mod device;
+mod frames;
+mod spool;
 
 use anyhow::Context;
 use clap::Args;

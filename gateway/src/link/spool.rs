@@ -10,21 +10,23 @@ use std::str::FromStr;
 use uuid::Uuid;
 
 #[derive(Clone)]
-pub struct Spool {
+pub(super) struct Spool {
     pool: SqlitePool,
 }
 
 /// A spooled record with its delivery bookkeeping.
 #[derive(Debug, Clone)]
-pub struct Spooled {
+pub(super) struct Spooled {
     pub trial_id: Uuid,
     pub payload: Vec<u8>,
+    /// Failed offers so far: kept in the spool for diagnosis (only the tests read it here).
+    #[allow(dead_code)]
     pub attempts: i64,
 }
 
 impl Spool {
     /// Opens (creating if needed) the spool file. Writes are durable (`synchronous = FULL`).
-    pub async fn open(path: &Path) -> anyhow::Result<Spool> {
+    pub(super) async fn open(path: &Path) -> anyhow::Result<Spool> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir)
                 .with_context(|| format!("failed to create {}", dir.display()))?;
@@ -55,7 +57,7 @@ impl Spool {
     }
 
     /// Stores a finished trial. Storing the same trial twice keeps the first copy.
-    pub async fn put(&self, record: &TrialRecord) -> anyhow::Result<()> {
+    pub(super) async fn put(&self, record: &TrialRecord) -> anyhow::Result<()> {
         let payload = protocol::encode(record);
         sqlx::query("INSERT OR IGNORE INTO spool (trial_id, payload) VALUES (?, ?)")
             .bind(record.trial_id.to_string())
@@ -67,7 +69,7 @@ impl Spool {
     }
 
     /// The oldest undelivered records first (UUIDv7 ids sort by creation time).
-    pub async fn pending(&self, limit: i64) -> anyhow::Result<Vec<Spooled>> {
+    pub(super) async fn pending(&self, limit: i64) -> anyhow::Result<Vec<Spooled>> {
         let rows: Vec<(String, Vec<u8>, i64)> = sqlx::query_as(
             "SELECT trial_id, payload, attempts FROM spool ORDER BY trial_id LIMIT ?",
         )
@@ -86,14 +88,14 @@ impl Spool {
             .collect()
     }
 
-    pub async fn count(&self) -> anyhow::Result<i64> {
+    pub(super) async fn count(&self) -> anyhow::Result<i64> {
         let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM spool")
             .fetch_one(&self.pool)
             .await?;
         Ok(n)
     }
 
-    pub async fn record_attempt(&self, trial_id: Uuid) -> anyhow::Result<()> {
+    pub(super) async fn record_attempt(&self, trial_id: Uuid) -> anyhow::Result<()> {
         sqlx::query("UPDATE spool SET attempts = attempts + 1 WHERE trial_id = ?")
             .bind(trial_id.to_string())
             .execute(&self.pool)
@@ -102,7 +104,7 @@ impl Spool {
     }
 
     /// Deletes a record the server confirmed.
-    pub async fn remove(&self, trial_id: Uuid) -> anyhow::Result<()> {
+    pub(super) async fn remove(&self, trial_id: Uuid) -> anyhow::Result<()> {
         sqlx::query("DELETE FROM spool WHERE trial_id = ?")
             .bind(trial_id.to_string())
             .execute(&self.pool)
@@ -111,7 +113,7 @@ impl Spool {
         Ok(())
     }
 
-    pub async fn close(&self) {
+    pub(super) async fn close(&self) {
         self.pool.close().await;
     }
 }

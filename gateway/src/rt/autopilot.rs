@@ -31,7 +31,7 @@ pub enum AutopilotOrder {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Autopilot {
+pub(super) struct Autopilot {
     next: usize,
     /// Tick at which the current phase ends.
     until_tick: u64,
@@ -45,7 +45,7 @@ impl Default for Autopilot {
 }
 
 impl Autopilot {
-    pub fn new() -> Self {
+    pub(super) fn new() -> Self {
         Self {
             next: 0,
             until_tick: 500,
@@ -54,7 +54,7 @@ impl Autopilot {
     }
 
     /// Called at the end of every tick, before the tick counter advances.
-    pub fn next_order(&mut self, v: &AutopilotView) -> Option<AutopilotOrder> {
+    pub(super) fn next_order(&mut self, v: &AutopilotView) -> Option<AutopilotOrder> {
         let now = v.tick;
         if now < self.until_tick {
             return None;

@@ -6,7 +6,7 @@
 use super::config::WaitStrategy;
 
 /// The loop period.
-pub const PERIOD_NS: u64 = 1_000_000;
+pub(super) const PERIOD_NS: u64 = 1_000_000;
 
 /// The hybrid wait's spin margin: a running estimate of the 95th percentile of how late the
 /// sleeps wake (stochastic quantile tracking, no memory), plus headroom, kept within
@@ -18,7 +18,7 @@ pub const PERIOD_NS: u64 = 1_000_000;
 /// more than [`SpinMargin::CONTENDED_FRACTION`] of recent sleeps overshoot the cap, the
 /// margin is zero and the hybrid wait is a plain sleep.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SpinMargin {
+pub(super) struct SpinMargin {
     q95_ns: u64,
     /// Exponentially weighted fraction of sleeps that overshot [`SpinMargin::MAX_NS`].
     overshoot_fraction: f64,
@@ -34,18 +34,18 @@ impl Default for SpinMargin {
 }
 
 impl SpinMargin {
-    pub const START_NS: u64 = 200_000;
-    pub const MIN_NS: u64 = 100_000;
+    pub(super) const START_NS: u64 = 200_000;
+    pub(super) const MIN_NS: u64 = 100_000;
     /// Never spin for more than 30 % of the period.
-    pub const MAX_NS: u64 = 300_000;
-    pub const CONTENDED_FRACTION: f64 = 0.01;
+    pub(super) const MAX_NS: u64 = 300_000;
+    pub(super) const CONTENDED_FRACTION: f64 = 0.01;
     const HEADROOM_NS: u64 = 30_000;
     /// Quantile-tracking step: up 19 steps on a late sample, down 1 on an early one (p95).
     const STEP_NS: u64 = 100;
     /// The contention estimate averages over about a second of ticks.
     const FRACTION_WEIGHT: f64 = 1.0 / 1024.0;
 
-    pub fn margin_ns(&self) -> u64 {
+    pub(super) fn margin_ns(&self) -> u64 {
         if self.contended() {
             0
         } else {
@@ -54,13 +54,13 @@ impl SpinMargin {
     }
 
     /// Whether the machine is too busy for spinning to pay.
-    pub fn contended(&self) -> bool {
+    pub(super) fn contended(&self) -> bool {
         self.overshoot_fraction > Self::CONTENDED_FRACTION
     }
 
     /// Learns from one sleep: `overshoot_ns` is how far past its own wake-up time
     /// (deadline − margin) the sleep returned.
-    pub fn learn(&mut self, overshoot_ns: u64) {
+    pub(super) fn learn(&mut self, overshoot_ns: u64) {
         if overshoot_ns > self.q95_ns {
             self.q95_ns += 19 * Self::STEP_NS;
         } else {

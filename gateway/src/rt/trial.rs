@@ -11,7 +11,7 @@ use uuid::Uuid;
 const REFLEX_WINDOW: usize = 1200;
 
 #[derive(Debug, Clone, Copy)]
-pub struct TrialAcc {
+pub(super) struct TrialAcc {
     pub id: Uuid,
     pub maneuver: Option<Maneuver>,
     pub factors: [f64; 4],
@@ -30,7 +30,12 @@ pub struct TrialAcc {
 }
 
 impl TrialAcc {
-    pub fn new(id: Uuid, maneuver: Option<Maneuver>, factors: [f64; 4], start_tick: u64) -> Self {
+    pub(super) fn new(
+        id: Uuid,
+        maneuver: Option<Maneuver>,
+        factors: [f64; 4],
+        start_tick: u64,
+    ) -> Self {
         TrialAcc {
             id,
             maneuver,
@@ -51,7 +56,7 @@ impl TrialAcc {
     }
 
     /// Accounts one tick's sample.
-    pub fn record(&mut self, sample: &Sample) {
+    pub(super) fn record(&mut self, sample: &Sample) {
         self.samples += 1;
         let err = sample.torque_desired_nm - sample.torque_user_nm;
         if err.is_finite() {
@@ -69,7 +74,7 @@ impl TrialAcc {
     /// The contract's summary of the trial, with the outcome `model` measured. Its technique
     /// list stays empty (an empty `Vec` does not allocate): it is graded from the trace on
     /// the async side.
-    pub fn summary(&self, model: &Model) -> protocol::TrialSummary {
+    pub(super) fn summary(&self, model: &Model) -> protocol::TrialSummary {
         let t = self;
         let mut s = protocol::TrialSummary {
             rmse_nm: Some(if t.samples > 0 {
