@@ -168,6 +168,34 @@ pub struct ArmParams {
     pub spasticity: SpasticityParams,
 }
 
+impl AnkleParams {
+    /// Checks every section's ranges.
+    pub(crate) fn check(&self, c: &Check<'_>) -> Result<(), ParamError> {
+        self.clonus.check_ranges(c, "clonus")?;
+        self.dtr.check_ranges(c, "dtr")
+    }
+}
+
+impl ArmParams {
+    /// Checks every section's ranges, and that no catch lies beyond its range of motion.
+    pub(crate) fn check(&self, c: &Check<'_>) -> Result<(), ParamError> {
+        self.forearm.check_ranges(c, "forearm")?;
+        self.lead_pipe.check_ranges(c, "lead_pipe")?;
+        self.cogwheel.check_ranges(c, "cogwheel")?;
+        let s = &self.spasticity;
+        s.check_ranges(c, "spasticity")?;
+        for i in 0..4 {
+            if s.catch_angle_deg[i] > s.rom_deg[i] {
+                return Err(c.invalid(
+                    &format!("spasticity.catch_angle_deg[{i}]"),
+                    format!("must not exceed spasticity.rom_deg[{i}]"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// The behaviour parameters of one trainer.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum BehaviorParams {

@@ -3,8 +3,6 @@
 //! its rule, so that a field and its range are written once, side by side.
 
 use super::ParamError;
-use super::behavior::{AnkleParams, ArmParams};
-use super::hardware::HwParams;
 
 /// Declares a `Copy` parameter struct (attributes as given) in which each field is followed
 /// by its rule, and an inherent `check_ranges(&self, &Check, section)` that applies the rules
@@ -111,34 +109,5 @@ impl Check<'_> {
 
     pub(crate) fn count(&self, key: &str, x: u32, lo: u32, hi: u32) -> Result<(), ParamError> {
         self.range(key, f64::from(x), f64::from(lo), f64::from(hi))
-    }
-
-    pub(crate) fn ankle(&self, p: &AnkleParams) -> Result<(), ParamError> {
-        p.clonus.check_ranges(self, "clonus")?;
-        p.dtr.check_ranges(self, "dtr")
-    }
-
-    pub(crate) fn arm(&self, p: &ArmParams) -> Result<(), ParamError> {
-        p.forearm.check_ranges(self, "forearm")?;
-        p.lead_pipe.check_ranges(self, "lead_pipe")?;
-        p.cogwheel.check_ranges(self, "cogwheel")?;
-        let s = &p.spasticity;
-        s.check_ranges(self, "spasticity")?;
-        for i in 0..4 {
-            if s.catch_angle_deg[i] > s.rom_deg[i] {
-                return Err(self.invalid(
-                    &format!("spasticity.catch_angle_deg[{i}]"),
-                    format!("must not exceed spasticity.rom_deg[{i}]"),
-                ));
-            }
-        }
-        Ok(())
-    }
-
-    pub(crate) fn hw(&self, h: &HwParams) -> Result<(), ParamError> {
-        h.plant.check_ranges(self, "plant")?;
-        h.trainee.check_ranges(self, "trainee")?;
-        h.control.check_ranges(self, "control")?;
-        h.safety.check_ranges(self, "safety")
     }
 }

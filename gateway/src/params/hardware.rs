@@ -163,6 +163,16 @@ pub struct HwParams {
     pub safety: SafetyParams,
 }
 
+impl HwParams {
+    /// Checks every section's ranges.
+    pub(crate) fn check(&self, c: &Check<'_>) -> Result<(), ParamError> {
+        self.plant.check_ranges(c, "plant")?;
+        self.trainee.check_ranges(c, "trainee")?;
+        self.control.check_ranges(c, "control")?;
+        self.safety.check_ranges(c, "safety")
+    }
+}
+
 /// A named, versioned hardware set.
 #[derive(Debug, Clone, PartialEq)]
 pub struct HwSet {

@@ -90,12 +90,12 @@ pub fn parse(file: &str, text: &str) -> Result<Loaded, ParamError> {
             let behavior = match trainer {
                 TrainerKind::Ankle => {
                     let p: AnkleParams = toml::Value::Table(body).try_into().map_err(syntax)?;
-                    v.ankle(&p)?;
+                    p.check(&v)?;
                     BehaviorParams::Ankle(p)
                 }
                 TrainerKind::Arm => {
                     let p: ArmParams = toml::Value::Table(body).try_into().map_err(syntax)?;
-                    v.arm(&p)?;
+                    p.check(&v)?;
                     BehaviorParams::Arm(p)
                 }
             };
@@ -108,7 +108,7 @@ pub fn parse(file: &str, text: &str) -> Result<Loaded, ParamError> {
         }
         "hardware" => {
             let hw: HwParams = toml::Value::Table(body).try_into().map_err(syntax)?;
-            v.hw(&hw)?;
+            hw.check(&v)?;
             Ok(Loaded::Hardware(HwSet {
                 name: head.name,
                 version: head.version,
