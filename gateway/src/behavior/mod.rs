@@ -9,16 +9,16 @@
 //!
 //! [`Model`] dispatches on the condition; [`jitter`] applies the per-trial random variation.
 
-pub mod arm;
+mod arm;
 pub mod clonus;
-pub mod cogwheel;
-pub mod forearm;
-pub mod lead_pipe;
-pub mod spasticity;
-pub mod tendon_reflex;
+mod cogwheel;
+mod forearm;
+mod lead_pipe;
+mod spasticity;
+mod tendon_reflex;
 
 use crate::params::{AnkleParams, ArmParams, BehaviorParams};
-use protocol::ConditionId;
+use protocol::{ConditionId, Phase};
 
 /// What a model renders this tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -33,44 +33,6 @@ pub struct Rendered {
     /// ankle models): the controller differentiates the whole muscle torque instead.
     pub time_rate_nm_s: Option<f64>,
     pub phase: Phase,
-}
-
-/// The model's phase, reported with every sample.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Phase {
-    #[default]
-    Idle,
-    NonClonus,
-    Clonus,
-    PreTap,
-    Reflex,
-    Passive,
-    Rigid,
-    PreCatch,
-    Catch,
-    PostCatch,
-    Reset,
-    Fault,
-}
-
-impl Phase {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Phase::Idle => "idle",
-            Phase::NonClonus => "non_clonus",
-            Phase::Clonus => "clonus",
-            Phase::PreTap => "pre_tap",
-            Phase::Reflex => "reflex",
-            Phase::Passive => "passive",
-            Phase::Rigid => "rigid",
-            Phase::PreCatch => "pre_catch",
-            Phase::Catch => "catch",
-            Phase::PostCatch => "post_catch",
-            Phase::Reset => "reset",
-            Phase::Fault => "fault",
-        }
-    }
 }
 
 /// Why a tap was not accepted.
@@ -200,11 +162,11 @@ impl Model {
 
 /// Per-trial random variation (seed 2.4): up to four multiplicative factors, each drawn in
 /// `[1 − pct/100, 1 + pct/100]`, applied to the parameters a clinician would notice.
-pub mod jitter {
+pub(crate) mod jitter {
     use super::*;
 
     /// The names of the jittered parameters of a condition, in factor order.
-    pub fn keys(condition: ConditionId) -> [&'static str; 4] {
+    pub(crate) fn keys(condition: ConditionId) -> [&'static str; 4] {
         match condition {
             ConditionId::Clonus => [
                 "clonus.amplitude_deg",
@@ -241,7 +203,11 @@ pub mod jitter {
     }
 
     /// Returns `params` with the condition's jitter factors applied.
-    pub fn apply(condition: ConditionId, params: BehaviorParams, f: [f64; 4]) -> BehaviorParams {
+    pub(crate) fn apply(
+        condition: ConditionId,
+        params: BehaviorParams,
+        f: [f64; 4],
+    ) -> BehaviorParams {
         match params {
             BehaviorParams::Ankle(a) => BehaviorParams::Ankle(ankle(condition, a, f)),
             BehaviorParams::Arm(a) => BehaviorParams::Arm(arm(condition, a, f)),
