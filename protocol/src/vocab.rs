@@ -134,7 +134,10 @@ impl Maneuver {
 
     /// The maneuvers meant for a trainer, in declaration order.
     pub fn for_trainer(trainer: crate::TrainerKind) -> impl Iterator<Item = Maneuver> {
-        Maneuver::ALL.iter().copied().filter(move |m| m.is_for(trainer))
+        Maneuver::ALL
+            .iter()
+            .copied()
+            .filter(move |m| m.is_for(trainer))
     }
 }
 
@@ -208,7 +211,11 @@ mod tests {
         let arm: Vec<_> = Maneuver::for_trainer(TrainerKind::Arm).collect();
         assert_eq!(
             arm,
-            [Maneuver::PassiveStretch, Maneuver::SlowStretch, Maneuver::Rest]
+            [
+                Maneuver::PassiveStretch,
+                Maneuver::SlowStretch,
+                Maneuver::Rest
+            ]
         );
         assert_eq!(Maneuver::for_trainer(TrainerKind::Ankle).count(), 10);
     }
