@@ -86,7 +86,7 @@ async fn main() -> anyhow::Result<()> {
         t0.elapsed().as_secs_f64()
     );
     // The plan of the history read as the student runs it (must walk an index, no sort).
-    let scope = server::auth::policy::Scope {
+    let scope = server::db::Scope {
         user_id: student,
         role: server::domain::Role::Student,
         site_id,

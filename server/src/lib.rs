@@ -3,6 +3,7 @@
 //! sessions and the actor, `db` every SQL statement, `ingest` the zenoh side.
 
 pub mod analytics;
+pub mod assessment;
 pub mod api;
 pub mod auth;
 pub mod clock;
@@ -10,13 +11,9 @@ pub mod curriculum;
 pub mod db;
 pub mod domain;
 pub mod export;
-pub mod ingest;
 pub mod link;
-pub mod live;
 pub mod seed;
 pub mod settings;
 pub mod startup;
 pub mod state;
 pub mod telemetry;
-pub mod testrun;
-pub mod trial_ingest;

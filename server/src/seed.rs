@@ -26,18 +26,13 @@ pub async fn seed_demo(pool: &SqlitePool, params: HashParams) -> anyhow::Result<
     let site_id = db::sites::ensure(&mut tx, DEMO_SITE, None)
         .await
         .context("failed to seed the demo site")?;
-    sqlx::query("UPDATE sites SET name = 'Demo site' WHERE id = ? AND name = code")
-        .bind(site_id)
-        .execute(&mut *tx)
+    db::sites::name_if_unnamed(&mut tx, site_id, "Demo site")
         .await
         .context("failed to name the demo site")?;
     let mut ids = Vec::new();
     for (email, name, role) in DEMO_USERS {
         let email = Email::parse(email).map_err(|e| anyhow::anyhow!("bad demo e-mail: {e}"))?;
-        let existing: Option<i64> = sqlx::query_scalar("SELECT id FROM users WHERE email = ?")
-            .bind(email.as_str())
-            .fetch_optional(&mut *tx)
-            .await?;
+        let existing = db::users::id_by_email(&mut tx, &email).await?;
         let id = match existing {
             Some(id) => id,
             None => {
@@ -67,21 +62,10 @@ pub async fn seed_demo(pool: &SqlitePool, params: HashParams) -> anyhow::Result<
     let student = ids.iter().find(|(r, _)| *r == Role::Student).map(|x| x.1);
     if let (Some(instructor), Some(student)) = (instructor, student) {
         let now = crate::clock::now_ms();
-        let cohort: i64 = sqlx::query_scalar(
-            "INSERT INTO cohorts (site_id, name, instructor_id, created_at_ms) VALUES (?, 'Demo cohort', ?, ?) \
-             ON CONFLICT (site_id, name) DO UPDATE SET name = excluded.name RETURNING id",
-        )
-        .bind(site_id)
-        .bind(instructor)
-        .bind(now)
-        .fetch_one(&mut *tx)
-        .await
-        .context("failed to seed the demo cohort")?;
-        sqlx::query("INSERT OR IGNORE INTO cohort_members (cohort_id, user_id, added_at_ms) VALUES (?, ?, ?)")
-            .bind(cohort)
-            .bind(student)
-            .bind(now)
-            .execute(&mut *tx)
+        let cohort = db::cohorts::ensure(&mut tx, site_id, "Demo cohort", instructor, now)
+            .await
+            .context("failed to seed the demo cohort")?;
+        db::cohorts::ensure_member(&mut tx, cohort, student, now)
             .await
             .context("failed to seed the demo cohort's member")?;
     }

@@ -1,12 +1,11 @@
 //! Builds the application from [`Settings`]: database (migrated), optional demo seed, zenoh
-//! peer and ingest, HTTP listener. `port()` tells where it listens (tests bind port 0), and
+//! peer and its tasks, HTTP listener. `port()` tells where it listens (tests bind port 0), and
 //! `run_until_stopped()` serves until SIGINT/SIGTERM or [`Application::stop_handle`] fires,
 //! then shuts down cleanly.
 
 use crate::auth::limiter::LoginLimiter;
 use crate::auth::password::HashParams;
-use crate::ingest::{self, Presence};
-use crate::link::{DeviceLink, DisabledLink, ZenohLink};
+use crate::link::{self, DeviceLink, DisabledLink, LiveHub, Presence, TrialCounters, ZenohLink};
 use crate::settings::Settings;
 use crate::state::{AppState, AuthConfig};
 use anyhow::Context;
@@ -47,39 +46,17 @@ impl Application {
                 .context("failed to seed the demo data")?;
         }
         let presence = Presence::default();
-        let live = crate::live::LiveHub::default();
-        let trials = Arc::new(crate::trial_ingest::TrialCounters::default());
+        let live = LiveHub::default();
+        let trials = Arc::new(TrialCounters::default());
         let device_timeout = Duration::from_millis(settings.device_timeout_ms);
 
         let zenoh = if settings.no_zenoh {
             None
         } else {
             let session =
-                ingest::open_session(&settings.zenoh_listen, &settings.zenoh_connect).await?;
+                link::open_session(&settings.zenoh_listen, &settings.zenoh_connect).await?;
             tracing::info!(listen = settings.zenoh_listen, "zenoh peer open");
-            let (s, d, p) = (session.clone(), db.clone(), presence.clone());
-            tokio::spawn(async move {
-                if let Err(e) = ingest::run(s, d, p, device_timeout).await {
-                    tracing::error!(error = ?e, "the zenoh ingest stopped");
-                }
-            });
-            let (s, h, c) = (session.clone(), live.clone(), presence.counters.clone());
-            tokio::spawn(async move {
-                if let Err(e) = crate::live::run(s, h, c).await {
-                    tracing::error!(error = ?e, "the live fan-out stopped");
-                }
-            });
-            let (s, d, c, t) = (
-                session.clone(),
-                db.clone(),
-                presence.counters.clone(),
-                trials.clone(),
-            );
-            tokio::spawn(async move {
-                if let Err(e) = crate::trial_ingest::run(s, d, c, t).await {
-                    tracing::error!(error = ?e, "the trial ingest stopped");
-                }
-            });
+            link::spawn_tasks(&session, &db, &presence, &live, &trials, device_timeout);
             Some(session)
         };
         let link: Arc<dyn DeviceLink> = match (link, &zenoh) {

@@ -2,8 +2,8 @@
 
 use crate::auth::limiter::LoginLimiter;
 use crate::auth::password::HashParams;
-use crate::ingest::Presence;
-use crate::link::DeviceLink;
+use crate::auth::cache::SessionCache;
+use crate::link::{DeviceLink, LiveHub, Presence, TrialCounters};
 use axum::extract::FromRef;
 use sqlx::SqlitePool;
 use std::sync::Arc;
@@ -15,13 +15,13 @@ pub struct AppState {
     pub auth: Arc<AuthConfig>,
     pub limiter: Arc<LoginLimiter>,
     /// Recently resolved sessions (a bounded, 2-second cache in front of `auth_sessions`).
-    pub sessions: Arc<crate::auth::cache::SessionCache>,
+    pub sessions: Arc<SessionCache>,
     pub presence: Presence,
     pub link: Arc<dyn DeviceLink>,
     /// Live trace and event fan-out to WebSocket clients.
-    pub live: crate::live::LiveHub,
+    pub live: LiveHub,
     /// Trials stored from zenoh, duplicates acknowledged, offers refused.
-    pub trials: Arc<crate::trial_ingest::TrialCounters>,
+    pub trials: Arc<TrialCounters>,
 }
 
 /// How sessions and passwords are made.
@@ -41,5 +41,11 @@ impl FromRef<AppState> for SqlitePool {
 impl FromRef<AppState> for Presence {
     fn from_ref(s: &AppState) -> Self {
         s.presence.clone()
+    }
+}
+
+impl FromRef<AppState> for Arc<SessionCache> {
+    fn from_ref(s: &AppState) -> Self {
+        s.sessions.clone()
     }
 }

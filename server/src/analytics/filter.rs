@@ -1,10 +1,8 @@
 //! The filters every analytics endpoint and export takes, parsed once from the query string.
-//! A bad value is a 400 naming the parameter; a cohort, site or study the actor may not see
-//! is a 404 naming it (its existence is not confirmed).
+//! A bad value is a [`BadParam`] naming the parameter (the API answers 400); a cohort, site or
+//! study the actor may not see is a 404 naming it (its existence is not confirmed).
 
-use crate::api::error::ApiError;
 use crate::clock::rfc3339_to_ms;
-use axum::http::StatusCode;
 use serde::Deserialize;
 use std::collections::BTreeSet;
 use utoipa::IntoParams;
@@ -55,13 +53,23 @@ pub struct AnalyticsParams {
     pub count_only: Option<String>,
 }
 
-/// 400 `invalid_parameter` naming `field`.
-pub fn bad_param(field: &str, message: impl Into<String>) -> ApiError {
-    ApiError::new(StatusCode::BAD_REQUEST, "invalid_parameter", message).with_field(field)
+/// A query parameter that cannot be used, and why.
+#[derive(Debug, thiserror::Error)]
+#[error("{field}: {message}")]
+pub struct BadParam {
+    pub field: String,
+    pub message: String,
+}
+
+pub fn bad_param(field: &str, message: impl Into<String>) -> BadParam {
+    BadParam {
+        field: field.to_owned(),
+        message: message.into(),
+    }
 }
 
 /// Parses a query string into [`AnalyticsParams`], naming the parameter at fault.
-pub fn parse_query(raw: Option<&str>) -> Result<AnalyticsParams, ApiError> {
+pub fn parse_query(raw: Option<&str>) -> Result<AnalyticsParams, BadParam> {
     let raw = raw.unwrap_or("");
     let de = serde_urlencoded::Deserializer::new(form_urlencoded::parse(raw.as_bytes()));
     serde_path_to_error::deserialize::<_, AnalyticsParams>(de).map_err(|e| {
@@ -91,7 +99,7 @@ pub struct Filter {
     pub exclude: BTreeSet<String>,
 }
 
-fn id(field: &str, v: &Option<String>) -> Result<Option<i64>, ApiError> {
+fn id(field: &str, v: &Option<String>) -> Result<Option<i64>, BadParam> {
     v.as_deref()
         .map(|s| {
             s.trim()
@@ -103,7 +111,7 @@ fn id(field: &str, v: &Option<String>) -> Result<Option<i64>, ApiError> {
         .transpose()
 }
 
-fn time(field: &str, v: &Option<String>) -> Result<Option<i64>, ApiError> {
+fn time(field: &str, v: &Option<String>) -> Result<Option<i64>, BadParam> {
     v.as_deref()
         .map(|s| {
             rfc3339_to_ms(s)
@@ -112,7 +120,7 @@ fn time(field: &str, v: &Option<String>) -> Result<Option<i64>, ApiError> {
         .transpose()
 }
 
-fn text(field: &str, v: &Option<String>) -> Result<Option<String>, ApiError> {
+fn text(field: &str, v: &Option<String>) -> Result<Option<String>, BadParam> {
     match v.as_deref() {
         None => Ok(None),
         Some(s) if s.is_empty() || s.len() > 200 || s.chars().any(char::is_control) => Err(
@@ -123,7 +131,7 @@ fn text(field: &str, v: &Option<String>) -> Result<Option<String>, ApiError> {
 }
 
 /// A boolean parameter: `true`/`false`/`1`/`0`.
-pub fn flag(field: &str, v: &Option<String>, default: bool) -> Result<bool, ApiError> {
+pub fn flag(field: &str, v: &Option<String>, default: bool) -> Result<bool, BadParam> {
     match v.as_deref() {
         None => Ok(default),
         Some("true" | "1") => Ok(true),
@@ -136,7 +144,7 @@ pub fn flag(field: &str, v: &Option<String>, default: bool) -> Result<bool, ApiE
 }
 
 impl Filter {
-    pub fn parse(p: &AnalyticsParams) -> Result<Filter, ApiError> {
+    pub fn parse(p: &AnalyticsParams) -> Result<Filter, BadParam> {
         let from_ms = time("from", &p.from)?;
         let to_ms = time("to", &p.to)?;
         if let (Some(f), Some(t)) = (from_ms, to_ms)
@@ -188,10 +196,7 @@ mod tests {
     fn field_of(query: &str) -> Option<String> {
         match parse_query(Some(query)).and_then(|p| Filter::parse(&p)) {
             Ok(_) => None,
-            Err(e) => {
-                assert_eq!(e.status, StatusCode::BAD_REQUEST, "{query}");
-                e.field
-            }
+            Err(e) => Some(e.field),
         }
     }
 

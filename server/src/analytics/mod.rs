@@ -1,10 +1,9 @@
-//! Cohort analytics (issue 6): the research's analyses over many participants, scoped like
+//! Cohort analytics: the research's analyses over many participants, scoped like
 //! every other read. `stats` (descriptive statistics, Welch's t-test), `breakdown`
 //! (participant subgroups), `classification` (confusion matrices and agreement) and
-//! `likert` / `curves` are pure functions; `filter` parses the query string; `api` holds the
-//! handlers of `/api/v1/analytics/…`, which fetch through `db::analytics`.
+//! `likert` / `curves` are pure functions; `filter` parses the query string. The handlers of
+//! `/api/v1/analytics/…` are `api::analytics`; they fetch through `db::analytics`.
 
-pub mod api;
 pub mod breakdown;
 pub mod classification;
 pub mod clonus;

@@ -2,7 +2,7 @@
 //!
 //! A login sets the `nmt_session` cookie (HttpOnly, SameSite=Strict, Path=/) and returns the
 //! session's `csrf_token`, which every later state-changing request sends back as the
-//! `X-CSRF-Token` header (see `auth::middleware`).
+//! `X-CSRF-Token` header (see `api::middleware`).
 
 use super::error::{ApiError, ApiResult};
 use super::extract::ApiJson;

@@ -162,3 +162,24 @@ impl IntoResponse for ApiError {
 }
 
 pub type ApiResult<T> = Result<T, ApiError>;
+
+impl From<crate::db::curriculum::CurriculumError> for ApiError {
+    fn from(e: crate::db::curriculum::CurriculumError) -> Self {
+        match e {
+            crate::db::curriculum::CurriculumError::Sql(e) => e.into(),
+            e => ApiError::internal(anyhow::Error::new(e)),
+        }
+    }
+}
+
+impl From<crate::analytics::filter::BadParam> for ApiError {
+    fn from(e: crate::analytics::filter::BadParam) -> Self {
+        ApiError::new(StatusCode::BAD_REQUEST, "invalid_parameter", e.message).with_field(e.field)
+    }
+}
+
+impl From<crate::auth::policy::Forbidden> for ApiError {
+    fn from(e: crate::auth::policy::Forbidden) -> Self {
+        ApiError::forbidden(e.to_string())
+    }
+}

@@ -1,14 +1,19 @@
 //! The HTTP edge: one module per resource, all routes assembled here.
 
+pub mod analytics;
 pub mod audit;
 pub mod auth;
 pub mod cohorts;
 pub mod curriculum;
 pub mod devices;
 pub mod error;
+pub mod exports;
 pub mod extract;
 pub mod health;
+pub mod ingest;
 pub mod instruments;
+pub mod live;
+pub mod middleware;
 pub mod openapi;
 pub mod parameter_sets;
 pub mod sessions;
@@ -58,10 +63,10 @@ pub fn router(state: AppState, web_dir: &Path, max_body_bytes: usize) -> Router 
         .route("/devices/{site}/{device}/commands", post(devices::command))
         // The router needs one name per position: `{site}` here is the device id (the contract's
         // `/devices/{id}/live`), resolved within the actor's scope.
-        .route("/devices/{site}/live", get(crate::live::ws::live))
+        .route("/devices/{site}/live", get(live::live))
         // Likewise `{site}` is the device id here (the contract's `/devices/{id}/commands`).
         .route("/devices/{site}/commands", post(devices::command_by_id))
-        .route("/ingest", get(crate::live::stats::ingest))
+        .route("/ingest", get(ingest::ingest))
         .route(
             "/parameter-sets",
             get(parameter_sets::list).post(parameter_sets::create),
@@ -98,25 +103,25 @@ pub fn router(state: AppState, web_dir: &Path, max_body_bytes: usize) -> Router 
         .route("/audit", get(audit::list))
         .route(
             "/analytics/classification",
-            get(crate::analytics::api::classification),
+            get(analytics::classification),
         )
-        .route("/analytics/reflex", get(crate::analytics::api::reflex))
-        .route("/analytics/clonus", get(crate::analytics::api::clonus))
-        .route("/analytics/likert", get(crate::analytics::api::likert))
-        .route("/analytics/ttest", get(crate::analytics::api::ttest))
+        .route("/analytics/reflex", get(analytics::reflex))
+        .route("/analytics/clonus", get(analytics::clonus))
+        .route("/analytics/likert", get(analytics::likert))
+        .route("/analytics/ttest", get(analytics::ttest))
         .route(
             "/analytics/learning-curves",
-            get(crate::analytics::api::learning_curves),
+            get(analytics::learning_curves),
         )
-        .route("/exports/xapi.json", get(crate::export::api::xapi))
-        .route("/exports/{file}", get(crate::export::api::entity_csv))
+        .route("/exports/xapi.json", get(exports::xapi))
+        .route("/exports/{file}", get(exports::entity_csv))
         .route(
             "/exports/trials/{id}/trace.csv",
-            get(crate::export::api::trace_csv),
+            get(exports::trace_csv),
         )
         .route(
             "/exports/studies/{id}/{file}",
-            get(crate::export::api::study_csv),
+            get(exports::study_csv),
         )
         .route("/openapi.json", get(openapi::document));
 
@@ -130,7 +135,7 @@ pub fn router(state: AppState, web_dir: &Path, max_body_bytes: usize) -> Router 
         .method_not_allowed_fallback(method_not_allowed)
         .layer(axum::middleware::from_fn_with_state(
             state.clone(),
-            crate::auth::middleware::resolve_actor,
+            middleware::resolve_actor,
         ))
         .layer(DefaultBodyLimit::max(max_body_bytes));
 

@@ -15,7 +15,7 @@ use crate::db::sessions::{ItemRow, NewSession, SessionRow};
 use crate::domain::{Configuration, Page, SessionMode, TestProtocol};
 use crate::link::LinkError;
 use crate::state::AppState;
-use crate::testrun::{self, ClonusProgress, Scored, TestResults};
+use crate::assessment::{self, ClonusProgress, Scored, TestResults};
 use axum::Json;
 use axum::extract::State;
 use axum::http::StatusCode;
@@ -84,7 +84,7 @@ fn view(session: SessionRow, items: Vec<ItemRow>, actor: &Actor) -> SessionView 
                 })
             })
             .collect();
-        testrun::score(&scored)
+        assessment::score(&scored)
     });
     let clonus = (protocol == Some(TestProtocol::ClonusInduction)).then(|| {
         let attempts: Vec<_> = items
@@ -99,7 +99,7 @@ fn view(session: SessionRow, items: Vec<ItemRow>, actor: &Actor) -> SessionView 
                 (c, i.outcome.clone())
             })
             .collect();
-        testrun::clonus_progress(&attempts)
+        assessment::clonus_progress(&attempts)
     });
     let items = items
         .into_iter()
@@ -223,7 +223,7 @@ pub async fn create(
         ));
     }
     let sequence = protocol
-        .map(|p| testrun::draw_sequence(p, &mut rand::thread_rng()))
+        .map(|p| assessment::draw_sequence(p, &mut rand::thread_rng()))
         .unwrap_or_default();
     let id = Uuid::now_v7().to_string();
     let mut tx = db::begin_write(&state.db).await?;
@@ -361,7 +361,7 @@ pub async fn next(
             .iter()
             .filter(|i| i.configuration.as_deref() == Some(configuration.as_str()))
             .count();
-        if attempts >= testrun::MAX_CLONUS_ATTEMPTS {
+        if attempts >= assessment::MAX_CLONUS_ATTEMPTS {
             return Err(ApiError::conflict(
                 "configuration",
                 "the attempt limit for this configuration is reached",

@@ -4,7 +4,6 @@
 pub mod actor;
 pub mod cache;
 pub mod limiter;
-pub mod middleware;
 pub mod password;
 pub mod policy;
 pub mod token;

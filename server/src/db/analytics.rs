@@ -4,7 +4,7 @@
 //! for learning curves). The statistics themselves are in `crate::analytics`.
 
 use crate::analytics::filter::Filter;
-use crate::auth::policy::Scope;
+use super::Scope;
 use crate::domain::Role;
 use sqlx::{FromRow, QueryBuilder, Sqlite, SqlitePool};
 

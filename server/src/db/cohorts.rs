@@ -1,6 +1,6 @@
 //! Cohorts (a group of trainees with their instructor) and membership.
 
-use crate::auth::policy::Scope;
+use super::Scope;
 use crate::domain::Page;
 use serde::Serialize;
 use sqlx::{FromRow, QueryBuilder, Sqlite, SqliteConnection, SqlitePool};
@@ -82,6 +82,45 @@ pub async fn create(
     )
     .await?;
     Ok(c)
+}
+
+/// The id of the cohort `name` at the site, creating it with `instructor_id` when it is
+/// missing (unaudited: for seeding).
+pub async fn ensure(
+    conn: &mut SqliteConnection,
+    site_id: i64,
+    name: &str,
+    instructor_id: i64,
+    now_ms: i64,
+) -> Result<i64, sqlx::Error> {
+    sqlx::query_scalar(
+        "INSERT INTO cohorts (site_id, name, instructor_id, created_at_ms) VALUES (?, ?, ?, ?) \
+         ON CONFLICT (site_id, name) DO UPDATE SET name = excluded.name RETURNING id",
+    )
+    .bind(site_id)
+    .bind(name)
+    .bind(instructor_id)
+    .bind(now_ms)
+    .fetch_one(&mut *conn)
+    .await
+}
+
+/// Adds a member unless they already are one (unaudited: for seeding).
+pub async fn ensure_member(
+    conn: &mut SqliteConnection,
+    cohort_id: i64,
+    user_id: i64,
+    now_ms: i64,
+) -> Result<(), sqlx::Error> {
+    sqlx::query(
+        "INSERT OR IGNORE INTO cohort_members (cohort_id, user_id, added_at_ms) VALUES (?, ?, ?)",
+    )
+    .bind(cohort_id)
+    .bind(user_id)
+    .bind(now_ms)
+    .execute(&mut *conn)
+    .await?;
+    Ok(())
 }
 
 pub async fn add_member(

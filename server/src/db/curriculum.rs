@@ -68,15 +68,6 @@ pub enum CurriculumError {
     },
 }
 
-impl From<CurriculumError> for crate::api::error::ApiError {
-    fn from(e: CurriculumError) -> Self {
-        match e {
-            CurriculumError::Sql(e) => e.into(),
-            e => crate::api::error::ApiError::internal(anyhow::Error::new(e)),
-        }
-    }
-}
-
 struct Loaded {
     modules: Vec<Module>,
     criteria: Vec<(Criterion, Rule)>,

@@ -1,6 +1,6 @@
 //! Devices (trainers), keyed by site and device code as their gateways name them.
 
-use crate::auth::policy::Scope;
+use super::Scope;
 use crate::clock::ms_to_rfc3339;
 use protocol::{DeviceInfo, TrainerKind};
 use sqlx::{FromRow, QueryBuilder, Sqlite, SqlitePool};

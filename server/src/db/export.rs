@@ -6,10 +6,11 @@
 //! caller replaces by the keyed pseudonym.
 
 use crate::analytics::filter::Filter;
-use crate::auth::policy::Scope;
+use super::Scope;
 use crate::db::analytics::{Cols, push_participant_expr, push_scope_and_filter};
 use crate::domain::Role;
-use sqlx::{QueryBuilder, Sqlite, SqlitePool};
+use futures::TryStreamExt;
+use sqlx::{QueryBuilder, Row, Sqlite, SqlitePool};
 
 /// What can be exported as tidy CSV.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -308,6 +309,145 @@ pub async fn count(pool: &SqlitePool, e: &ExportQuery) -> Result<i64, sqlx::Erro
     push_query(&mut q, e, true);
     q.push(")");
     q.build_query_scalar().fetch_one(pool).await
+}
+
+/// Reads the export's rows from a database cursor, one at a time, as text fields in
+/// [`Entity::columns`] order, and hands each to `each`; stops early (with `Ok(false)`) when
+/// `each` returns false. Nothing is collected: the rows go wherever `each` sends them.
+pub async fn for_each_row(
+    pool: &SqlitePool,
+    e: &ExportQuery,
+    mut each: impl AsyncFnMut(Vec<Option<String>>) -> bool,
+) -> Result<bool, sqlx::Error> {
+    let width = e.entity.columns().len();
+    let mut q = QueryBuilder::<Sqlite>::new("");
+    push_query(&mut q, e, false);
+    let mut stream = q.build().fetch(pool);
+    while let Some(row) = stream.try_next().await? {
+        let mut fields: Vec<Option<String>> = Vec::with_capacity(width);
+        for i in 0..width {
+            fields.push(row.try_get::<Option<String>, _>(i).unwrap_or(None));
+        }
+        if !each(fields).await {
+            return Ok(false);
+        }
+    }
+    Ok(true)
+}
+
+/// How many trial and answer statements an xAPI export will have.
+pub async fn count_xapi(
+    pool: &SqlitePool,
+    scope: &Scope,
+    f: &Filter,
+) -> Result<(i64, i64), sqlx::Error> {
+    let count = |answers: bool| {
+        let mut q = QueryBuilder::<Sqlite>::new("SELECT COUNT(*) FROM (");
+        if answers {
+            push_xapi_answers(&mut q, scope, f);
+        } else {
+            push_xapi_trials(&mut q, scope, f);
+        }
+        q.push(")");
+        q
+    };
+    let trials: i64 = count(false).build_query_scalar().fetch_one(pool).await?;
+    let answers: i64 = count(true).build_query_scalar().fetch_one(pool).await?;
+    Ok((trials, answers))
+}
+
+/// One trial of an xAPI export.
+#[derive(Debug)]
+pub struct XapiTrial {
+    pub participant: String,
+    pub trial_id: String,
+    pub session_id: Option<String>,
+    pub mode: Option<String>,
+    pub condition: String,
+    pub judgment: Option<String>,
+    pub outcome: Option<String>,
+    pub started_at_ms: i64,
+    pub ended_at_ms: Option<i64>,
+}
+
+/// One questionnaire answer of an xAPI export.
+#[derive(Debug)]
+pub struct XapiAnswer {
+    pub participant: String,
+    pub response_id: i64,
+    pub item_id: i64,
+    pub instrument: String,
+    pub version: i64,
+    pub item: String,
+    pub prompt: String,
+    pub score: i64,
+    pub scale_min: i64,
+    pub scale_max: i64,
+    pub session_id: Option<String>,
+    pub submitted_at_ms: i64,
+}
+
+/// The xAPI trials in time order, from a cursor, to `each` (see [`for_each_row`]).
+pub async fn for_each_xapi_trial(
+    pool: &SqlitePool,
+    scope: &Scope,
+    f: &Filter,
+    mut each: impl AsyncFnMut(XapiTrial) -> bool,
+) -> Result<bool, sqlx::Error> {
+    let mut q = QueryBuilder::<Sqlite>::new("");
+    push_xapi_trials(&mut q, scope, f);
+    q.push(" ORDER BY t.started_at_ms, t.id");
+    let mut stream = q.build().fetch(pool);
+    while let Some(r) = stream.try_next().await? {
+        let trial = XapiTrial {
+            participant: r.try_get(0).unwrap_or_default(),
+            trial_id: r.try_get(1).unwrap_or_default(),
+            session_id: r.try_get(2).unwrap_or(None),
+            mode: r.try_get(3).unwrap_or(None),
+            condition: r.try_get(4).unwrap_or_default(),
+            judgment: r.try_get(5).unwrap_or(None),
+            outcome: r.try_get(6).unwrap_or(None),
+            started_at_ms: r.try_get(7).unwrap_or(0),
+            ended_at_ms: r.try_get(8).unwrap_or(None),
+        };
+        if !each(trial).await {
+            return Ok(false);
+        }
+    }
+    Ok(true)
+}
+
+/// The xAPI answers by response and item position, from a cursor, to `each`.
+pub async fn for_each_xapi_answer(
+    pool: &SqlitePool,
+    scope: &Scope,
+    f: &Filter,
+    mut each: impl AsyncFnMut(XapiAnswer) -> bool,
+) -> Result<bool, sqlx::Error> {
+    let mut q = QueryBuilder::<Sqlite>::new("");
+    push_xapi_answers(&mut q, scope, f);
+    q.push(" ORDER BY r.id, it.position");
+    let mut stream = q.build().fetch(pool);
+    while let Some(r) = stream.try_next().await? {
+        let answer = XapiAnswer {
+            participant: r.try_get(0).unwrap_or_default(),
+            response_id: r.try_get(1).unwrap_or(0),
+            item_id: r.try_get(2).unwrap_or(0),
+            instrument: r.try_get(3).unwrap_or_default(),
+            version: r.try_get(4).unwrap_or(1),
+            item: r.try_get(5).unwrap_or_default(),
+            prompt: r.try_get(6).unwrap_or_default(),
+            score: r.try_get(7).unwrap_or(0),
+            scale_min: r.try_get(8).unwrap_or(1),
+            scale_max: r.try_get(9).unwrap_or(5),
+            session_id: r.try_get(10).unwrap_or(None),
+            submitted_at_ms: r.try_get(11).unwrap_or(0),
+        };
+        if !each(answer).await {
+            return Ok(false);
+        }
+    }
+    Ok(true)
 }
 
 /// The study's export secret, made (32 random bytes) on first use.

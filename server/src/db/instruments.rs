@@ -1,7 +1,7 @@
 //! Questionnaire instruments (versioned, never edited), their items and scale labels, and the
 //! responses to them.
 
-use crate::auth::policy::Scope;
+use super::Scope;
 use crate::domain::Page;
 use serde::Serialize;
 use sqlx::{FromRow, QueryBuilder, Sqlite, SqliteConnection, SqlitePool};

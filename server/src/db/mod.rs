@@ -1,6 +1,6 @@
 //! Every SQL statement of the server lives under this module; handlers call these functions.
-//! Reads that are scoped to an actor take an [`crate::auth::policy`] scope and push its
-//! condition into the query, so authorization is decided in one place.
+//! Reads that are scoped to an actor take its [`Scope`] and push its condition into the
+//! query, so read authorization is decided in one place (`scope.rs`).
 
 pub mod analytics;
 pub mod audit;
@@ -11,11 +11,14 @@ pub mod devices;
 pub mod export;
 pub mod instruments;
 pub mod parameter_sets;
+mod scope;
 pub mod sessions;
 pub mod sites;
 pub mod studies;
 pub mod trials;
 pub mod users;
+
+pub use scope::Scope;
 
 use anyhow::Context;
 use serde::de::DeserializeOwned;

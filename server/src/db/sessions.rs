@@ -1,6 +1,6 @@
 //! Practice sessions and the items of blind/classification tests.
 
-use crate::auth::policy::Scope;
+use super::Scope;
 use crate::clock::ms_to_rfc3339;
 use crate::domain::{Configuration, Page, SessionMode, TestProtocol};
 use protocol::ConditionId;

@@ -1,6 +1,6 @@
 //! Sites (hospitals, schools): the unit every query is scoped by.
 
-use crate::auth::policy::Scope;
+use super::Scope;
 use crate::domain::Page;
 use serde::Serialize;
 use sqlx::{FromRow, QueryBuilder, Sqlite, SqliteConnection, SqlitePool};
@@ -50,6 +50,20 @@ pub async fn ensure(
     )
     .await?;
     Ok(id)
+}
+
+/// Gives a site `name` if it still carries its code as its name (as `ensure` made it).
+pub async fn name_if_unnamed(
+    conn: &mut SqliteConnection,
+    site_id: i64,
+    name: &str,
+) -> Result<(), sqlx::Error> {
+    sqlx::query("UPDATE sites SET name = ? WHERE id = ? AND name = code")
+        .bind(name)
+        .bind(site_id)
+        .execute(&mut *conn)
+        .await?;
+    Ok(())
 }
 
 pub async fn create(

@@ -1,6 +1,6 @@
 //! Studies: a multi-site protocol with member sites, researchers and consenting participants.
 
-use crate::auth::policy::Scope;
+use super::Scope;
 use crate::domain::Page;
 use serde::Serialize;
 use sqlx::{FromRow, QueryBuilder, Sqlite, SqliteConnection, SqlitePool};

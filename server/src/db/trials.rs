@@ -4,7 +4,7 @@
 //! [`insert_idempotent`] is the store for trial records arriving from gateways (ids are
 //! UUIDv7 made at the origin, so a re-delivered trial is recognised and ignored).
 
-use crate::auth::policy::Scope;
+use super::Scope;
 use crate::clock::ms_to_rfc3339;
 use crate::domain::{Configuration, Page, SessionMode};
 use protocol::{ConditionId, TrainerKind};

@@ -1,6 +1,6 @@
 //! Users, their roles and research profiles, invitations.
 
-use crate::auth::policy::Scope;
+use super::Scope;
 use crate::domain::{Degree, Email, JobTitle, Page, Role};
 use serde::Serialize;
 use sqlx::{FromRow, QueryBuilder, Sqlite, SqliteConnection, SqlitePool};
@@ -39,6 +39,17 @@ pub struct Profile {
 }
 
 /// Id and password hash for a login.
+/// The id of the user with this e-mail, whatever the actor's scope.
+pub async fn id_by_email(
+    conn: &mut SqliteConnection,
+    email: &Email,
+) -> Result<Option<i64>, sqlx::Error> {
+    sqlx::query_scalar("SELECT id FROM users WHERE email = ?")
+        .bind(email.as_str())
+        .fetch_optional(&mut *conn)
+        .await
+}
+
 pub async fn credentials(
     pool: &SqlitePool,
     email: &Email,

@@ -1,4 +1,4 @@
-//! The zenoh side of the server: which devices are alive, and what they are.
+//! Device presence: which devices are alive, and what they are.
 //!
 //! A liveliness subscriber on `nmt/v1/*/*/alive` (with history, so gateways that were up
 //! before the server are seen too) learns of devices coming and going. For each new one the
@@ -6,21 +6,19 @@
 //! upserts it into the database (creating the site when unknown) and marks it online; when
 //! the token goes away the device is marked offline and its `last_seen_at` updated.
 //! Malformed payloads are counted by kind and logged, never fatal.
-//!
-//! Trial records and trace frames (issue 4) hook in here: the trial store is
-//! `db::trials::insert_idempotent`.
 
 use anyhow::Context;
 use protocol::keys::{self, DeviceKey, leaf};
-use protocol::{DecodeError, DeviceState};
+use super::counters::IngestCounters;
+use protocol::DeviceState;
 use sqlx::SqlitePool;
 use std::collections::HashMap;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use zenoh::sample::SampleKind;
 
-/// Devices currently online, shared between ingest and the API.
+/// Devices currently online, shared between the liveliness follower and the API.
 #[derive(Clone, Default)]
 pub struct Presence {
     inner: Arc<Mutex<HashMap<DeviceKey, DeviceSeen>>>,
@@ -33,42 +31,6 @@ struct DeviceSeen {
     /// that left meanwhile.
     generation: u64,
     online: bool,
-}
-
-/// Counts of payloads that were dropped, by cause.
-#[derive(Debug, Default)]
-pub struct IngestCounters {
-    pub malformed: AtomicU64,
-    pub wrong_version: AtomicU64,
-    pub shape: AtomicU64,
-    pub bad_key: AtomicU64,
-    pub mismatched_state: AtomicU64,
-    pub state_unanswered: AtomicU64,
-}
-
-impl IngestCounters {
-    pub fn count_decode_error(&self, e: &DecodeError) {
-        let c = match e {
-            DecodeError::Malformed(_) => &self.malformed,
-            DecodeError::WrongVersion { .. } => &self.wrong_version,
-            DecodeError::Shape(_) => &self.shape,
-        };
-        c.fetch_add(1, Ordering::Relaxed);
-    }
-
-    /// Total dropped payloads.
-    pub fn dropped(&self) -> u64 {
-        [
-            &self.malformed,
-            &self.wrong_version,
-            &self.shape,
-            &self.bad_key,
-            &self.mismatched_state,
-        ]
-        .iter()
-        .map(|c| c.load(Ordering::Relaxed))
-        .sum()
-    }
 }
 
 impl Presence {
@@ -116,36 +78,6 @@ impl Presence {
     fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<DeviceKey, DeviceSeen>> {
         self.inner.lock().unwrap_or_else(|p| p.into_inner())
     }
-}
-
-/// Opens the server's zenoh peer: listening on `listen`, connecting to `connect`, with
-/// multicast scouting off (endpoints are always explicit).
-pub async fn open_session(listen: &str, connect: &[String]) -> anyhow::Result<zenoh::Session> {
-    let mut config = zenoh::Config::default();
-    let set = |c: &mut zenoh::Config, k: &str, v: String| {
-        c.insert_json5(k, &v)
-            .map_err(|e| anyhow::anyhow!("failed to set zenoh {k} = {v}: {e}"))
-    };
-    set(&mut config, "mode", "\"peer\"".into())?;
-    set(&mut config, "scouting/multicast/enabled", "false".into())?;
-    let listen_list = if listen.is_empty() {
-        Vec::new()
-    } else {
-        vec![listen.to_owned()]
-    };
-    set(
-        &mut config,
-        "listen/endpoints",
-        serde_json::to_string(&listen_list)?,
-    )?;
-    set(
-        &mut config,
-        "connect/endpoints",
-        serde_json::to_string(connect)?,
-    )?;
-    zenoh::open(config)
-        .await
-        .map_err(|e| anyhow::anyhow!("failed to open the zenoh session (listen {listen}): {e}"))
 }
 
 /// Follows liveliness until the session closes.

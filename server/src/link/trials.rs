@@ -9,8 +9,7 @@
 //! reason; nothing is stored.
 
 use crate::db;
-use crate::ingest::IngestCounters;
-use crate::live::LogOnce;
+use super::counters::{IngestCounters, LogOnce};
 use protocol::keys::{DeviceKey, leaf};
 use protocol::{SCHEMA_VERSION, TrialAck, TrialRecord};
 use sqlx::SqlitePool;

@@ -235,7 +235,7 @@ impl Fixture {
             id
         };
         let instrument_b = {
-            let scope = server::auth::policy::Scope {
+            let scope = server::db::Scope {
                 user_id: ib,
                 role: Role::Instructor,
                 site_id: site_b,

@@ -5,9 +5,13 @@
 //! have no session yet and are exempt (they take JSON only, which a cross-site form cannot
 //! send without a CORS preflight this server never grants).
 
-use super::{Actor, CSRF_HEADER, SESSION_COOKIE, token};
 use crate::api::error::ApiError;
-use crate::state::AppState;
+use crate::auth::cache::SessionCache;
+use crate::auth::{Actor, CSRF_HEADER, SESSION_COOKIE, token};
+use axum::extract::FromRequestParts;
+use axum::http::request::Parts;
+use sqlx::SqlitePool;
+use std::sync::Arc;
 use axum::extract::{Request, State};
 use axum::http::{Method, header};
 use axum::middleware::Next;
@@ -16,7 +20,8 @@ use axum::response::{IntoResponse, Response};
 const CSRF_EXEMPT: &[&str] = &["/api/v1/auth/login", "/api/v1/auth/accept-invite"];
 
 pub async fn resolve_actor(
-    State(state): State<AppState>,
+    State(db): State<SqlitePool>,
+    State(sessions): State<Arc<SessionCache>>,
     mut req: Request,
     next: Next,
 ) -> Response {
@@ -24,12 +29,12 @@ pub async fn resolve_actor(
         return next.run(req).await;
     };
     let digest = token::digest(&cookie_token);
-    let actor = match state.sessions.get(&digest) {
+    let actor = match sessions.get(&digest) {
         Some(a) => Some(a),
-        None => match crate::db::auth_sessions::lookup(&state.db, &digest).await {
+        None => match crate::db::auth_sessions::lookup(&db, &digest).await {
             Ok(a) => {
                 if let Some(a) = &a {
-                    state.sessions.put(&digest, a);
+                    sessions.put(&digest, a);
                 }
                 a
             }
@@ -69,4 +74,17 @@ pub fn session_cookie(req: &Request) -> Option<String> {
         .find(|(name, _)| *name == SESSION_COOKIE)
         .map(|(_, value)| value.trim().to_owned())
         .filter(|v| !v.is_empty())
+}
+
+/// Handlers take the actor the middleware resolved; without one the request is 401.
+impl<S: Send + Sync> FromRequestParts<S> for Actor {
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut Parts, _state: &S) -> Result<Self, Self::Rejection> {
+        parts
+            .extensions
+            .get::<Actor>()
+            .cloned()
+            .ok_or_else(ApiError::unauthenticated)
+    }
 }

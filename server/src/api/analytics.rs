@@ -3,16 +3,16 @@
 //! actor's scope allows (students their own records, instructors their cohorts', researchers
 //! their studies' consenting participants by pseudonym, admins all).
 
-use super::breakdown::Demographics;
-use super::classification::{self, ClassificationReport, JudgedItem, ReflexReport};
-use super::clonus::{self, ClonusReport, ConfigurationAttempts, ParticipantClonus};
-use super::curves::{self, LearningCurves, SessionPoint};
-use super::filter::{AnalyticsParams, Filter, bad_param, flag, parse_query};
-use super::likert::{self, LikertReport, RawRow, Sums};
-use super::stats::{Alternative, WelchOutcome, welch_from_summaries};
+use crate::analytics::breakdown::Demographics;
+use crate::analytics::classification::{self, ClassificationReport, JudgedItem, ReflexReport};
+use crate::analytics::clonus::{self, ClonusReport, ConfigurationAttempts, ParticipantClonus};
+use crate::analytics::curves::{self, LearningCurves, SessionPoint};
+use crate::analytics::filter::{AnalyticsParams, Filter, flag, parse_query};
+use crate::analytics::likert::{self, LikertReport, RawRow, Sums};
+use crate::analytics::stats::{Alternative, WelchOutcome, welch_from_summaries};
 use crate::api::error::{ApiError, ApiResult};
 use crate::auth::Actor;
-use crate::auth::policy::Scope;
+use crate::db::Scope;
 use crate::db;
 use crate::state::AppState;
 use axum::Json;
@@ -21,6 +21,11 @@ use protocol::ConditionId;
 use serde::Serialize;
 use sqlx::SqlitePool;
 use utoipa::ToSchema;
+
+/// 400 `invalid_parameter` naming `field`.
+pub fn bad_param(field: &str, message: impl Into<String>) -> ApiError {
+    crate::analytics::filter::bad_param(field, message).into()
+}
 
 /// Parses the query and checks every id in it against the actor's scope.
 pub async fn prepare(

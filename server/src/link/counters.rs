@@ -1,0 +1,62 @@
+//! What the zenoh side drops, counted by cause and logged once per kind, so that a flood of
+//! bad payloads costs a counter increment and never a task or a flooded log.
+
+use protocol::DecodeError;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Counts of payloads that were dropped, by cause.
+#[derive(Debug, Default)]
+pub(crate) struct IngestCounters {
+    pub(crate) malformed: AtomicU64,
+    pub(crate) wrong_version: AtomicU64,
+    pub(crate) shape: AtomicU64,
+    pub(crate) bad_key: AtomicU64,
+    pub(crate) mismatched_state: AtomicU64,
+    pub(crate) state_unanswered: AtomicU64,
+}
+
+impl IngestCounters {
+    pub(crate) fn count_decode_error(&self, e: &DecodeError) {
+        let c = match e {
+            DecodeError::Malformed(_) => &self.malformed,
+            DecodeError::WrongVersion { .. } => &self.wrong_version,
+            DecodeError::Shape(_) => &self.shape,
+        };
+        c.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Total dropped payloads.
+    pub(crate) fn dropped(&self) -> u64 {
+        [
+            &self.malformed,
+            &self.wrong_version,
+            &self.shape,
+            &self.bad_key,
+            &self.mismatched_state,
+        ]
+        .iter()
+        .map(|c| c.load(Ordering::Relaxed))
+        .sum()
+    }
+}
+
+/// Logs the first occurrence of each kind of problem, so a flood of bad payloads cannot flood
+/// the log; the counters keep the totals.
+#[derive(Default)]
+pub(crate) struct LogOnce {
+    seen: Mutex<std::collections::HashSet<String>>,
+}
+
+impl LogOnce {
+    pub(crate) fn warn(&self, kind: &str, message: &str) {
+        let mut seen = self.seen.lock().unwrap_or_else(|p| p.into_inner());
+        if seen.insert(kind.to_owned()) {
+            tracing::warn!(
+                kind,
+                "{message} (further payloads of this kind are counted, not logged)"
+            );
+        }
+    }
+}
+
