@@ -10,8 +10,9 @@
 //! 10 000-row export, which shows the memory does not grow with the export. Not part of
 //! `cargo test`.
 
-use server::settings::Settings;
-use server::startup::Application;
+use server::testkit::TestClient;
+use server::testkit::db::fixtures;
+use server::{Application, Settings};
 use std::time::Instant;
 
 const SITES: [&str; 3] = ["north", "south", "east"];
@@ -60,26 +61,14 @@ impl Rng {
 
 async fn seed(db: &sqlx::SqlitePool) -> anyhow::Result<(usize, Vec<i64>)> {
     let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
-    let mut tx = server::db::begin_write(db).await?;
+    let mut tx = server::testkit::db::begin_write(db).await?;
     let mut site_ids = Vec::new();
     let mut devices = Vec::new();
     for code in SITES {
-        let id: i64 = sqlx::query_scalar(
-            "INSERT INTO sites (code, name, created_at_ms) VALUES (?, ?, 0) RETURNING id",
-        )
-        .bind(code)
-        .bind(code)
-        .fetch_one(&mut *tx)
-        .await?;
+        let id = fixtures::site(&mut tx, code).await?;
         site_ids.push(id);
-        let arm: i64 = sqlx::query_scalar("INSERT INTO devices (site_id, code, trainer, first_seen_at_ms) VALUES (?, 'arm-1', 'arm', 0) RETURNING id")
-            .bind(id)
-            .fetch_one(&mut *tx)
-            .await?;
-        let ankle: i64 = sqlx::query_scalar("INSERT INTO devices (site_id, code, trainer, first_seen_at_ms) VALUES (?, 'ankle-1', 'ankle', 0) RETURNING id")
-            .bind(id)
-            .fetch_one(&mut *tx)
-            .await?;
+        let arm = fixtures::new_device(&mut tx, id, "arm-1", "arm").await?;
+        let ankle = fixtures::new_device(&mut tx, id, "ankle-1", "ankle").await?;
         devices.push((arm, ankle));
     }
     let jobs = [
@@ -93,44 +82,32 @@ async fn seed(db: &sqlx::SqlitePool) -> anyhow::Result<(usize, Vec<i64>)> {
     let mut trainees = Vec::new();
     for k in 0..TRAINEES {
         let site = k % SITES.len();
-        let id: i64 = sqlx::query_scalar(
-            "INSERT INTO users (email, name, role, site_id, job_title, degree, experience_years, assessments_per_month, created_at_ms) \
-             VALUES (?, ?, 'student', ?, ?, ?, ?, ?, 0) RETURNING id",
-        )
-        .bind(format!("trainee{k}@bench.local"))
-        .bind(format!("Trainee {k}"))
-        .bind(site_ids[site])
-        .bind(jobs[k % jobs.len()])
-        .bind(degrees[k % degrees.len()])
-        .bind((k % 25) as i64)
-        .bind((k % 40) as i64)
-        .fetch_one(&mut *tx)
-        .await?;
+        let (email, name) = (format!("trainee{k}@bench.local"), format!("Trainee {k}"));
+        let person = fixtures::Person {
+            job_title: Some(jobs[k % jobs.len()]),
+            degree: Some(degrees[k % degrees.len()]),
+            experience_years: Some((k % 25) as f64),
+            assessments_per_month: Some((k % 40) as f64),
+            ..fixtures::Person::student(&email, &name, site_ids[site])
+        };
+        let id = fixtures::person(&mut tx, &person).await?;
         trainees.push((id, site));
     }
     // A bench instructor per site, with a cohort of 60 of that site's trainees.
     let mut instructors = Vec::new();
     for (s, site_id) in site_ids.iter().enumerate() {
-        let ins: i64 = sqlx::query_scalar(
-            "INSERT INTO users (email, name, role, site_id, created_at_ms) VALUES (?, 'I', 'instructor', ?, 0) RETURNING id",
+        let email = format!("instructor{s}@bench.local");
+        let ins = fixtures::person(
+            &mut tx,
+            &fixtures::Person {
+                role: "instructor",
+                ..fixtures::Person::student(&email, "I", *site_id)
+            },
         )
-        .bind(format!("instructor{s}@bench.local"))
-        .bind(site_id)
-        .fetch_one(&mut *tx)
         .await?;
-        let cohort: i64 = sqlx::query_scalar("INSERT INTO cohorts (site_id, name, instructor_id, created_at_ms) VALUES (?, 'C', ?, 0) RETURNING id")
-            .bind(site_id)
-            .bind(ins)
-            .fetch_one(&mut *tx)
-            .await?;
+        let cohort = fixtures::cohort(&mut tx, *site_id, "C", ins).await?;
         for (t, _) in trainees.iter().filter(|(_, ts)| *ts == s).take(60) {
-            sqlx::query(
-                "INSERT INTO cohort_members (cohort_id, user_id, added_at_ms) VALUES (?, ?, 0)",
-            )
-            .bind(cohort)
-            .bind(t)
-            .execute(&mut *tx)
-            .await?;
+            fixtures::cohort_member(&mut tx, cohort, *t).await?;
         }
         instructors.push(ins);
     }
@@ -159,9 +136,22 @@ async fn seed(db: &sqlx::SqlitePool) -> anyhow::Result<(usize, Vec<i64>)> {
                 } else {
                     ankle_dev
                 };
-                sqlx::query("INSERT INTO practice_sessions (id, site_id, trainee_id, device_id, mode, protocol, status, started_at_ms, ended_at_ms) VALUES (?, ?, ?, ?, ?, ?, 'ended', ?, ?)")
-                    .bind(&sid).bind(site_ids[*site]).bind(trainee).bind(dev).bind(mode).bind(protocol).bind(at).bind(at + 3_600_000)
-                    .execute(&mut *tx).await?;
+                fixtures::session(
+                    &mut tx,
+                    &fixtures::Session {
+                        id: &sid,
+                        site_id: site_ids[*site],
+                        trainee_id: *trainee,
+                        device_id: Some(dev),
+                        mode,
+                        configuration: None,
+                        protocol,
+                        status: "ended",
+                        started_at_ms: at,
+                        ended_at_ms: Some(at + 3_600_000),
+                    },
+                )
+                .await?;
                 for k in 0..per {
                     let tid = uuid::Uuid::now_v7().to_string();
                     let (condition, judgment, configuration, outcome, set) = match protocol {
@@ -207,68 +197,59 @@ async fn seed(db: &sqlx::SqlitePool) -> anyhow::Result<(usize, Vec<i64>)> {
                         }
                     };
                     let t = at + k as i64 * 60_000;
-                    sqlx::query(
-                        "INSERT INTO trials (id, device_id, site_id, session_id, trainee_id, condition, parameter_set, jitter_pct, configuration, \
-                         outcome, judgment, metrics_json, started_at_ms, ended_at_ms, sample_count, created_at_ms) \
-                         VALUES (?, ?, ?, ?, ?, ?, ?, 10, ?, ?, ?, '{\"rmse_nm\":0.12}', ?, ?, 4000, 0)",
-                    )
-                    .bind(&tid).bind(dev).bind(site_ids[*site]).bind(&sid).bind(trainee).bind(&condition).bind(set)
-                    .bind(configuration).bind(outcome).bind(&judgment).bind(t).bind(t + 4000)
-                    .execute(&mut *tx).await?;
+                    let trial = fixtures::Trial {
+                        session_id: Some(&sid),
+                        trainee_id: Some(*trainee),
+                        jitter_pct: 10.0,
+                        configuration,
+                        outcome,
+                        judgment: judgment.as_deref(),
+                        metrics_json: Some("{\"rmse_nm\":0.12}"),
+                        ended_at_ms: Some(t + 4000),
+                        sample_count: 4000,
+                        ..fixtures::Trial::new(&tid, dev, site_ids[*site], &condition, set, t)
+                    };
+                    fixtures::trial(&mut tx, &trial).await?;
                     trials += 1;
                     if protocol.is_some() {
-                        sqlx::query("INSERT INTO test_items (session_id, position, condition, configuration, trial_id, presented_at_ms, judgment, judged_at_ms) VALUES (?, ?, ?, ?, ?, ?, ?, ?)")
-                            .bind(&sid).bind(k as i64 + 1).bind(&condition).bind(configuration).bind(&tid).bind(t).bind(&judgment).bind(t + 3000)
-                            .execute(&mut *tx).await?;
+                        let item = fixtures::TestItem {
+                            session_id: &sid,
+                            position: k as i64 + 1,
+                            condition: &condition,
+                            configuration,
+                            trial_id: Some(&tid),
+                            presented_at_ms: Some(t),
+                            judgment: judgment.as_deref(),
+                            judged_at_ms: Some(t + 3000),
+                        };
+                        fixtures::test_item(&mut tx, &item).await?;
                     }
                 }
             }
         }
     }
-    let items: Vec<i64> = sqlx::query_scalar(
-        "SELECT id FROM instrument_items WHERE instrument_id = 1 ORDER BY position",
-    )
-    .fetch_all(&mut *tx)
-    .await?;
+    let items = fixtures::item_ids(&mut tx, 1).await?;
     for k in 0..RESPONSES {
         let (trainee, site) = trainees[k % TRAINEES];
-        let rid: i64 = sqlx::query_scalar(
-            "INSERT INTO questionnaire_responses (submission_id, instrument_id, respondent_id, site_id, configuration, parameter_set, submitted_at_ms) \
-             VALUES (?, 1, ?, ?, ?, ?, ?) RETURNING id",
-        )
-        .bind(uuid::Uuid::now_v7().to_string())
-        .bind(trainee)
-        .bind(site_ids[site])
-        .bind(if k % 2 == 0 { "seated" } else { "supine" })
-        .bind(if k % 3 == 0 { "clonus-day1@1" } else { "clonus-day2@1" })
-        .bind(T0 + k as i64 * 60_000)
-        .fetch_one(&mut *tx)
-        .await?;
+        let submission = uuid::Uuid::now_v7().to_string();
+        let response = fixtures::Response {
+            submission_id: &submission,
+            instrument_id: 1,
+            respondent_id: trainee,
+            site_id: site_ids[site],
+            session_id: None,
+            configuration: Some(if k % 2 == 0 { "seated" } else { "supine" }),
+            parameter_set: Some(if k % 3 == 0 { "clonus-day1@1" } else { "clonus-day2@1" }),
+            submitted_at_ms: T0 + k as i64 * 60_000,
+        };
+        let rid = fixtures::response(&mut tx, &response).await?;
         for item in &items {
-            sqlx::query(
-                "INSERT INTO response_answers (response_id, item_id, score) VALUES (?, ?, ?)",
-            )
-            .bind(rid)
-            .bind(item)
-            .bind(1 + rng.below(5) as i64)
-            .execute(&mut *tx)
-            .await?;
+            fixtures::answer_item(&mut tx, rid, *item, 1 + rng.below(5) as i64).await?;
         }
     }
     tx.commit().await?;
-    sqlx::query("ANALYZE").execute(db).await?;
+    fixtures::analyze(&mut *db.acquire().await?).await?;
     Ok((trials, instructors))
-}
-
-async fn login(base: &str, email: &str, password: &str) -> anyhow::Result<reqwest::Client> {
-    let client = reqwest::Client::builder().cookie_store(true).build()?;
-    let r = client
-        .post(format!("{base}/api/v1/auth/login"))
-        .json(&serde_json::json!({"email": email, "password": password}))
-        .send()
-        .await?;
-    anyhow::ensure!(r.status() == 200, "login of {email} failed: {}", r.status());
-    Ok(client)
 }
 
 #[tokio::main]
@@ -276,7 +257,7 @@ async fn main() -> anyhow::Result<()> {
     let runs = env_usize("NMT_BENCH_RUNS", 5).max(1);
     let dir = tempfile::tempdir()?;
     let app = Application::build(Settings::demo_under(dir.path())).await?;
-    let db = app.state().db.clone();
+    let db = app.db();
     let port = app.port();
     let t0 = Instant::now();
     let (trials, instructors) = seed(&db).await?;
@@ -286,23 +267,21 @@ async fn main() -> anyhow::Result<()> {
         t0.elapsed().as_secs_f64()
     );
     // Bench instructors log in with the bench password.
-    let hash = server::auth::password::hash(
+    let hash = server::testkit::auth::password::hash(
         "bench-password".into(),
-        server::auth::password::HashParams {
+        server::testkit::auth::password::HashParams {
             memory_kib: 1024,
             iterations: 1,
         },
     )
     .await?;
-    sqlx::query("UPDATE users SET password_hash = ? WHERE id = ?")
-        .bind(&hash)
-        .bind(instructors[0])
-        .execute(&db)
-        .await?;
+    fixtures::set_password_hash(&mut *db.acquire().await?, instructors[0], &hash).await?;
     tokio::spawn(app.run_until_stopped());
     let base = format!("http://127.0.0.1:{port}");
-    let admin = login(&base, "admin@demo.local", "demo").await?;
-    let instructor = login(&base, "instructor0@bench.local", "bench-password").await?;
+    let admin = TestClient::login(&base, "admin@demo.local", "demo").await?.http;
+    let instructor = TestClient::login(&base, "instructor0@bench.local", "bench-password")
+        .await?
+        .http;
 
     let endpoints = [
         "/api/v1/analytics/classification",
@@ -345,7 +324,7 @@ async fn main() -> anyhow::Result<()> {
 
     // Exports: 10 000 rows (the first day's practice session of every trainee: 20 of their
     // 200 trials), then all 100 000, each with the peak RSS reset.
-    let to_10k = server::clock::ms_to_rfc3339(T0 + 2 * 86_400_000);
+    let to_10k = server::testkit::clock::ms_to_rfc3339(T0 + 2 * 86_400_000);
     for (label, query) in [
         ("export 1/10 of the trials", format!("?to={to_10k}")),
         ("export all trials", String::new()),

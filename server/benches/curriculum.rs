@@ -5,9 +5,10 @@
 //! `cargo bench -p server --bench curriculum` (release build). Prints figures; asserts
 //! nothing about time. `NMT_BENCH_ROUNDS` (default 5) recomputations are timed.
 
-use server::curriculum;
-use server::settings::Settings;
-use server::startup::Application;
+use server::testkit::curriculum;
+use db::{self, fixtures};
+use server::testkit::demo_device;
+use server::{Application, Settings};
 use std::time::Instant;
 
 const TRAINEES: usize = 500;
@@ -24,53 +25,21 @@ async fn main() -> anyhow::Result<()> {
     let rounds = env_u64("NMT_BENCH_ROUNDS", 5).max(1);
     let dir = tempfile::tempdir()?;
     let app = Application::build(Settings::demo_under(dir.path())).await?;
-    let db = app.state().db.clone();
+    let db = app.db();
 
     let t0 = Instant::now();
-    server::db::devices::upsert(
-        &db,
-        "demo",
-        "ankle-1",
-        protocol::TrainerKind::Ankle,
-        server::clock::now_ms(),
-    )
-    .await?;
-    let (device_id, site_id): (i64, i64) =
-        sqlx::query_as("SELECT id, site_id FROM devices WHERE code = 'ankle-1'")
-            .fetch_one(&db)
-            .await?;
-    let instructor: i64 =
-        sqlx::query_scalar("SELECT id FROM users WHERE email = 'instructor@demo.local'")
-            .fetch_one(&db)
-            .await?;
-    let mut tx = server::db::begin_write(&db).await?;
-    let cohort: i64 = sqlx::query_scalar(
-        "INSERT INTO cohorts (site_id, name, instructor_id, created_at_ms) VALUES (?, 'bench', ?, 0) RETURNING id",
-    )
-    .bind(site_id)
-    .bind(instructor)
-    .fetch_one(&mut *tx)
-    .await?;
+    let (device_id, site_id) = demo_device(&db, "ankle-1", protocol::TrainerKind::Ankle).await?;
+    let mut tx = db::begin_write(&db).await?;
+    let instructor = fixtures::user_id(&mut tx, "instructor@demo.local").await?;
+    let cohort = fixtures::cohort(&mut tx, site_id, "bench", instructor).await?;
     let arm = protocol::TrainerKind::Arm.conditions();
     let outcomes = ["no_clonus", "unsustained", "sustained", "sustained"];
     let (mut trials, mut items) = (0usize, 0usize);
     let base_ms = 1_700_000_000_000_i64;
     for u in 0..TRAINEES {
-        let user: i64 = sqlx::query_scalar(
-            "INSERT INTO users (email, name, role, site_id, created_at_ms) VALUES (?, ?, 'student', ?, 0) RETURNING id",
-        )
-        .bind(format!("bench{u}@demo.local"))
-        .bind(format!("Trainee {u}"))
-        .bind(site_id)
-        .fetch_one(&mut *tx)
-        .await?;
-        sqlx::query(
-            "INSERT INTO cohort_members (cohort_id, user_id, added_at_ms) VALUES (?, ?, 0)",
-        )
-        .bind(cohort)
-        .bind(user)
-        .execute(&mut *tx)
-        .await?;
+        let (email, name) = (format!("bench{u}@demo.local"), format!("Trainee {u}"));
+        let user = fixtures::person(&mut tx, &fixtures::Person::student(&email, &name, site_id)).await?;
+        fixtures::cohort_member(&mut tx, cohort, user).await?;
         let mut t_ms = base_ms;
         // 10 clonus sessions × 10 trials, alternating configurations; 4 classification tests
         // × 15 items; 4 blind DTR tests × 9 items; 4 practice trials: 200 trials.
@@ -86,19 +55,21 @@ async fn main() -> anyhow::Result<()> {
         sessions.push((None, "practice", None, 4));
         for (si, (conf, mode, proto, n)) in sessions.into_iter().enumerate() {
             let sid = uuid::Uuid::now_v7().to_string();
-            sqlx::query(
-                "INSERT INTO practice_sessions (id, site_id, trainee_id, device_id, mode, configuration, protocol, status, started_at_ms) \
-                 VALUES (?, ?, ?, ?, ?, ?, ?, 'ended', ?)",
+            fixtures::session(
+                &mut tx,
+                &fixtures::Session {
+                    id: &sid,
+                    site_id,
+                    trainee_id: user,
+                    device_id: Some(device_id),
+                    mode,
+                    configuration: conf,
+                    protocol: proto,
+                    status: "ended",
+                    started_at_ms: t_ms,
+                    ended_at_ms: None,
+                },
             )
-            .bind(&sid)
-            .bind(site_id)
-            .bind(user)
-            .bind(device_id)
-            .bind(mode)
-            .bind(conf)
-            .bind(proto)
-            .bind(t_ms)
-            .execute(&mut *tx)
             .await?;
             for k in 0..n {
                 t_ms += 1000;
@@ -109,20 +80,20 @@ async fn main() -> anyhow::Result<()> {
                     None => arm[k % arm.len()].to_string(),
                 };
                 let tid = uuid::Uuid::now_v7().to_string();
-                sqlx::query(
-                    "INSERT INTO trials (id, device_id, site_id, session_id, trainee_id, condition, parameter_set, started_at_ms, \
-                     outcome, created_at_ms) VALUES (?, ?, ?, ?, ?, ?, 'ankle-day1@1', ?, ?, 0)",
-                )
-                .bind(&tid)
-                .bind(device_id)
-                .bind(site_id)
-                .bind(&sid)
-                .bind(user)
-                .bind(&condition)
-                .bind(t_ms)
-                .bind((condition == "clonus").then(|| outcomes[(u + k + si) % 4]))
-                .execute(&mut *tx)
-                .await?;
+                let trial = fixtures::Trial {
+                    session_id: Some(&sid),
+                    trainee_id: Some(user),
+                    outcome: (condition == "clonus").then(|| outcomes[(u + k + si) % 4]),
+                    ..fixtures::Trial::new(
+                        &tid,
+                        device_id,
+                        site_id,
+                        &condition,
+                        "ankle-day1@1",
+                        t_ms,
+                    )
+                };
+                fixtures::trial(&mut tx, &trial).await?;
                 trials += 1;
                 if proto.is_some() {
                     // Right most of the time, wrong now and then.
@@ -131,26 +102,24 @@ async fn main() -> anyhow::Result<()> {
                     } else {
                         condition.clone()
                     };
-                    sqlx::query(
-                        "INSERT INTO test_items (session_id, position, condition, trial_id, presented_at_ms, judgment, judged_at_ms) \
-                         VALUES (?, ?, ?, ?, ?, ?, ?)",
-                    )
-                    .bind(&sid)
-                    .bind(k as i64 + 1)
-                    .bind(&condition)
-                    .bind(&tid)
-                    .bind(t_ms)
-                    .bind(&judgment)
-                    .bind(t_ms + 500)
-                    .execute(&mut *tx)
-                    .await?;
+                    let item = fixtures::TestItem {
+                        session_id: &sid,
+                        position: k as i64 + 1,
+                        condition: &condition,
+                        configuration: None,
+                        trial_id: Some(&tid),
+                        presented_at_ms: Some(t_ms),
+                        judgment: Some(&judgment),
+                        judged_at_ms: Some(t_ms + 500),
+                    };
+                    fixtures::test_item(&mut tx, &item).await?;
                     items += 1;
                 }
             }
         }
     }
     tx.commit().await?;
-    sqlx::query("ANALYZE").execute(&db).await?;
+    fixtures::analyze(&mut *db.acquire().await?).await?;
     println!(
         "seeded {TRAINEES} trainees, {trials} trials, {items} judged test items in {:.1} s",
         t0.elapsed().as_secs_f64()
@@ -160,12 +129,12 @@ async fn main() -> anyhow::Result<()> {
     let mut mastered = 0usize;
     for _ in 0..rounds {
         let t = Instant::now();
-        let n = server::db::curriculum::recompute_cohort(&db, cohort).await?;
+        let n = db::curriculum::recompute_cohort(&db, cohort).await?;
         full_ms.push(t.elapsed().as_secs_f64() * 1e3);
         assert_eq!(n, TRAINEES);
     }
-    let stored = server::db::curriculum::cohort_progress(&db, cohort).await?;
-    let model = server::db::curriculum::model(&db, cohort).await?;
+    let stored = db::curriculum::cohort_progress(&db, cohort).await?;
+    let model = db::curriculum::model(&db, cohort).await?;
     for progress in stored.values() {
         mastered += curriculum::statuses(&model, progress)
             .iter()

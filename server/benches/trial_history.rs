@@ -15,8 +15,9 @@
 //! 127.0.0.1. The load client runs on the same 2 cores as the server.
 
 use hdrhistogram::Histogram;
-use server::settings::Settings;
-use server::startup::Application;
+use server::testkit::db::{self, fixtures};
+use server::testkit::{TestClient, demo_device};
+use server::{Application, Settings};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -37,73 +38,63 @@ async fn main() -> anyhow::Result<()> {
     let max_requests = env_u64("NMT_BENCH_MAX_REQUESTS", 200_000);
     let dir = tempfile::tempdir()?;
     let app = Application::build(Settings::demo_under(dir.path())).await?;
-    let db = app.state().db.clone();
+    let db = app.db();
 
     // 100k trials on one device: half the student's, half with no trainee (site-level).
     let t0 = Instant::now();
-    server::db::devices::upsert(
-        &db,
-        "demo",
-        "arm-1",
-        protocol::TrainerKind::Arm,
-        server::clock::now_ms(),
-    )
-    .await?;
-    let (device_id, site_id): (i64, i64) =
-        sqlx::query_as("SELECT id, site_id FROM devices WHERE code = 'arm-1'")
-            .fetch_one(&db)
-            .await?;
-    let student: i64 =
-        sqlx::query_scalar("SELECT id FROM users WHERE email = 'student@demo.local'")
-            .fetch_one(&db)
-            .await?;
+    let (device_id, site_id) = demo_device(&db, "arm-1", protocol::TrainerKind::Arm).await?;
+    let mut tx = db::begin_write(&db).await?;
+    let student = fixtures::user_id(&mut tx, "student@demo.local").await?;
     let conditions: Vec<String> = protocol::TrainerKind::Arm
         .conditions()
         .iter()
         .map(|c| c.to_string())
         .collect();
-    let mut tx = server::db::begin_write(&db).await?;
     let base_ms = 1_700_000_000_000_i64;
     for i in 0..TRIALS {
-        sqlx::query(
-            "INSERT INTO trials (id, device_id, site_id, trainee_id, condition, parameter_set, jitter_pct, started_at_ms, \
-             sample_count, tick_gaps, metrics_json, created_at_ms) VALUES (?, ?, ?, ?, ?, 'arm-default@1', 10, ?, 2000, 0, '{\"rmse_nm\":0.12}', ?)",
-        )
-        .bind(uuid::Uuid::now_v7().to_string())
-        .bind(device_id)
-        .bind(site_id)
-        .bind(if i % 2 == 0 { Some(student) } else { None })
-        .bind(&conditions[i % conditions.len()])
-        .bind(base_ms + i as i64 * 1000)
-        .bind(base_ms)
-        .execute(&mut *tx)
-        .await?;
+        let id = uuid::Uuid::now_v7().to_string();
+        let trial = fixtures::Trial {
+            trainee_id: (i % 2 == 0).then_some(student),
+            jitter_pct: 10.0,
+            sample_count: 2000,
+            metrics_json: Some("{\"rmse_nm\":0.12}"),
+            created_at_ms: base_ms,
+            ..fixtures::Trial::new(
+                &id,
+                device_id,
+                site_id,
+                &conditions[i % conditions.len()],
+                "arm-default@1",
+                base_ms + i as i64 * 1000,
+            )
+        };
+        fixtures::trial(&mut tx, &trial).await?;
     }
     tx.commit().await?;
-    sqlx::query("ANALYZE").execute(&db).await?;
+    fixtures::analyze(&mut *db.acquire().await?).await?;
     println!(
         "seeded {TRIALS} trials in {:.1} s",
         t0.elapsed().as_secs_f64()
     );
     // The plan of the history read as the student runs it (must walk an index, no sort).
-    let scope = server::db::Scope {
+    let scope = db::Scope {
         user_id: student,
-        role: server::domain::Role::Student,
+        role: server::testkit::domain::Role::Student,
         site_id,
     };
-    let filter = server::db::trials::TrialFilter {
-        device: Some(server::db::trials::DeviceRef {
+    let filter = db::trials::TrialFilter {
+        device: Some(db::trials::DeviceRef {
             code: "arm-1".into(),
             site: None,
         }),
         ..Default::default()
     };
-    let page = server::domain::Page {
+    let page = server::testkit::domain::Page {
         limit: 50,
         offset: 0,
     };
     let t1 = Instant::now();
-    let rows = server::db::trials::list(&db, &scope, &filter, page).await?;
+    let rows = db::trials::list(&db, &scope, &filter, page).await?;
     println!(
         "one history query: {} rows in {:.2} ms",
         rows.len(),
@@ -111,13 +102,13 @@ async fn main() -> anyhow::Result<()> {
     );
     let t1 = Instant::now();
     for _ in 0..20 {
-        server::db::trials::list(&db, &scope, &filter, page).await?;
+        db::trials::list(&db, &scope, &filter, page).await?;
     }
     println!(
         "history query, warm: {:.2} ms each",
         t1.elapsed().as_secs_f64() * 1000.0 / 20.0
     );
-    for line in server::db::trials::explain_list(&db, &scope, &filter, page).await? {
+    for line in db::trials::explain_list(&db, &scope, &filter, page).await? {
         println!("  plan: {line}");
     }
 
@@ -166,12 +157,8 @@ async fn load(port: u16, seconds: u64, max_requests: u64) -> anyhow::Result<()> 
         );
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
-    let r = client
-        .post(format!("{base}/api/v1/auth/login"))
-        .json(&serde_json::json!({"email": "student@demo.local", "password": "demo"}))
-        .send()
-        .await?;
-    anyhow::ensure!(r.status() == 200, "login failed: {}", r.status());
+    let mut student = TestClient::with_http(&base, client.clone());
+    student.sign_in("student@demo.local", "demo").await?;
     let url = format!("{base}/api/v1/trials?device=arm-1&limit=50");
     let check: Vec<serde_json::Value> = client.get(&url).send().await?.json().await?;
     anyhow::ensure!(

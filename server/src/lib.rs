@@ -1,19 +1,32 @@
 //! The record of practice: people, sessions, trials, questionnaires and blind tests, with the
-//! roles that scope them. `startup` wires the pieces; `api` is the HTTP edge, `auth` the
-//! sessions and the actor, `db` every SQL statement, `ingest` the zenoh side.
+//! roles that scope them. The surface is what `main.rs` needs: [`Settings`], the
+//! [`Application`] they build, and [`init_telemetry`]; `testkit` (feature `testkit`) adds
+//! what the tests and benches build their worlds with.
+//!
+//! Inside, dependencies go one way: `api` (the HTTP edge, with its middleware) uses
+//! everything below it; `state` holds the pools and the zenoh side's handles; `link` (the
+//! zenoh side) stores through `db`; `db` (every SQL statement, and the read `Scope`) uses the
+//! pure rooms `analytics`, `assessment`, `curriculum`, `domain` and `auth`'s types.
+#![forbid(unsafe_code)]
 
-pub mod analytics;
-pub mod assessment;
-pub mod api;
-pub mod auth;
-pub mod clock;
-pub mod curriculum;
-pub mod db;
-pub mod domain;
-pub mod export;
-pub mod link;
-pub mod seed;
-pub mod settings;
-pub mod startup;
-pub mod state;
-pub mod telemetry;
+mod analytics;
+mod api;
+mod assessment;
+mod auth;
+mod clock;
+mod curriculum;
+mod db;
+mod domain;
+mod export;
+mod link;
+mod seed;
+mod settings;
+mod startup;
+mod state;
+mod telemetry;
+#[cfg(feature = "testkit")]
+pub mod testkit;
+
+pub use settings::Settings;
+pub use startup::Application;
+pub use telemetry::init as init_telemetry;

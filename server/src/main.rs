@@ -6,12 +6,12 @@
 
 use anyhow::Context;
 use clap::Parser;
-use server::settings::Settings;
-use server::startup::Application;
+use server::Settings;
+use server::Application;
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    server::telemetry::init();
+    server::init_telemetry();
     let settings = Settings::parse();
     let app = Application::build(settings)
         .await

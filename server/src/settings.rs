@@ -78,8 +78,9 @@ impl Settings {
         Settings::parse_from_defaults()
     }
 
-    /// A self-contained demo server for benchmarks: port 0, data and web dirs under `root`, no
-    /// zenoh, the demo site seeded, cheap password hashing.
+    /// A self-contained demo server for tests and benchmarks: port 0, data and web dirs under
+    /// `root`, no zenoh, the demo site seeded, password hashing cheap enough for tests.
+    #[cfg(feature = "testkit")]
     pub fn demo_under(root: &std::path::Path) -> Self {
         let mut s = Settings::defaults();
         s.port = 0;
@@ -87,7 +88,7 @@ impl Settings {
         s.web_dir = root.join("web");
         s.no_zenoh = true;
         s.seed_demo = true;
-        s.argon2_memory_kib = 1024;
+        s.argon2_memory_kib = 64;
         s.argon2_iterations = 1;
         s
     }

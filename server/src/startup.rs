@@ -31,7 +31,7 @@ impl Application {
 
     /// Like [`Application::build`], with a device link chosen by the caller (tests pass a
     /// fake gateway); `None` uses zenoh, or no link with `--no-zenoh`.
-    pub async fn build_with_link(
+    pub(crate) async fn build_with_link(
         settings: Settings,
         link: Option<Arc<dyn DeviceLink>>,
     ) -> anyhow::Result<Self> {
@@ -105,7 +105,7 @@ impl Application {
         self.port
     }
 
-    pub fn state(&self) -> &AppState {
+    pub(crate) fn state(&self) -> &AppState {
         &self.state
     }
 

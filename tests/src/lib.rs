@@ -323,74 +323,12 @@ pub fn start_gateway(
     )
 }
 
-/// A logged-in HTTP client (cookie jar + CSRF token).
-pub struct ApiClient {
-    pub http: reqwest::Client,
-    pub base: String,
-    pub csrf: Option<String>,
-}
+/// A logged-in HTTP client (cookie jar + CSRF token): the server's one test client.
+pub use server::testkit::TestClient as ApiClient;
 
-impl ApiClient {
-    pub async fn login(server: &Server, email: &str, password: &str) -> anyhow::Result<ApiClient> {
-        let http = reqwest::Client::builder().cookie_store(true).build()?;
-        let res = http
-            .post(server.url("/api/v1/auth/login"))
-            .json(&serde_json::json!({"email": email, "password": password}))
-            .send()
-            .await?;
-        let status = res.status();
-        let body: serde_json::Value = res.json().await.unwrap_or_default();
-        if !status.is_success() {
-            bail!("login as {email} failed: {status} {body}");
-        }
-        let csrf = body
-            .get("csrf_token")
-            .and_then(|v| v.as_str())
-            .map(str::to_owned);
-        Ok(ApiClient {
-            http,
-            base: server.url(""),
-            csrf,
-        })
-    }
-
-    pub async fn get_json(&self, path: &str) -> anyhow::Result<serde_json::Value> {
-        let res = self.http.get(format!("{}{path}", self.base)).send().await?;
-        let status = res.status();
-        let body: serde_json::Value = res.json().await?;
-        if !status.is_success() {
-            bail!("GET {path}: {status} {body}");
-        }
-        Ok(body)
-    }
-}
-
-impl ApiClient {
-    pub async fn post_json(
-        &self,
-        path: &str,
-        body: &serde_json::Value,
-    ) -> anyhow::Result<(u16, serde_json::Value)> {
-        let mut req = self.http.post(format!("{}{path}", self.base)).json(body);
-        if let Some(t) = &self.csrf {
-            req = req.header("X-CSRF-Token", t);
-        }
-        let res = req.send().await?;
-        let status = res.status().as_u16();
-        let text = res.text().await?;
-        Ok((
-            status,
-            serde_json::from_str(&text).unwrap_or(serde_json::Value::Null),
-        ))
-    }
-
-    /// The logged-in user's id.
-    pub async fn my_id(&self) -> anyhow::Result<i64> {
-        self.get_json("/api/v1/auth/me")
-            .await?
-            .get("id")
-            .and_then(serde_json::Value::as_i64)
-            .context("`GET /auth/me` has no id")
+impl server::testkit::BaseUrl for Server {
+    fn base_url(&self) -> String {
+        self.url("")
     }
 }
 

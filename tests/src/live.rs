@@ -8,62 +8,39 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use tokio_tungstenite::tungstenite::Message;
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 
-use crate::Server;
+use crate::{ApiClient, Server};
 
-/// A signed-in user: the session cookie and CSRF token, for requests made by hand.
+/// A signed-in user with what a WebSocket handshake and external tools need by hand: the
+/// session cookie, the CSRF token and the user's id.
 #[derive(Clone)]
 pub struct Login {
-    pub base: String,
+    pub client: ApiClient,
     pub ws_base: String,
     pub cookie: String,
     pub csrf: String,
     pub user_id: i64,
-    pub http: reqwest::Client,
 }
 
 impl Login {
     pub async fn new(server: &Server, email: &str, password: &str) -> anyhow::Result<Login> {
-        let http = reqwest::Client::new();
-        let res = http
-            .post(server.url("/api/v1/auth/login"))
-            .json(&serde_json::json!({"email": email, "password": password}))
-            .send()
-            .await?;
-        if !res.status().is_success() {
-            bail!("login as {email}: {}", res.status());
-        }
-        let cookie = res
-            .headers()
-            .get_all(reqwest::header::SET_COOKIE)
-            .iter()
-            .filter_map(|v| v.to_str().ok())
-            .filter_map(|v| v.split(';').next())
-            .collect::<Vec<_>>()
-            .join("; ");
-        let body: serde_json::Value = res.json().await?;
-        let csrf = body["csrf_token"]
-            .as_str()
-            .context("login reply without csrf_token")?
-            .to_owned();
-        let user_id = body["id"].as_i64().context("login reply without id")?;
+        let client = ApiClient::login(server, email, password).await?;
+        let csrf = client
+            .csrf
+            .clone()
+            .context("login reply without csrf_token")?;
+        let user_id = client.me["id"].as_i64().context("login reply without id")?;
         Ok(Login {
-            user_id,
-            base: server.url(""),
             ws_base: format!("ws://127.0.0.1:{}", server.port),
-            cookie,
+            cookie: client.cookie.clone().unwrap_or_default(),
             csrf,
-            http,
+            user_id,
+            client,
         })
     }
 
     /// GET as this user; the status and the JSON body.
     pub async fn get(&self, path: &str) -> anyhow::Result<(u16, serde_json::Value)> {
-        let res = self
-            .http
-            .get(format!("{}{path}", self.base))
-            .header("cookie", &self.cookie)
-            .send()
-            .await?;
+        let res = self.client.http.get(self.client.url(path)).send().await?;
         let status = res.status().as_u16();
         Ok((status, res.json().await.unwrap_or_default()))
     }
@@ -74,16 +51,7 @@ impl Login {
         path: &str,
         body: serde_json::Value,
     ) -> anyhow::Result<(u16, serde_json::Value)> {
-        let res = self
-            .http
-            .post(format!("{}{path}", self.base))
-            .header("cookie", &self.cookie)
-            .header("x-csrf-token", &self.csrf)
-            .json(&body)
-            .send()
-            .await?;
-        let status = res.status().as_u16();
-        Ok((status, res.json().await.unwrap_or_default()))
+        self.client.post_json(path, &body).await
     }
 
     /// POST that must succeed; its JSON body.

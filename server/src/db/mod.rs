@@ -9,6 +9,8 @@ pub mod cohorts;
 pub mod curriculum;
 pub mod devices;
 pub mod export;
+#[cfg(feature = "testkit")]
+pub mod fixtures;
 pub mod instruments;
 pub mod parameter_sets;
 mod scope;
@@ -96,24 +98,4 @@ pub fn is_unique_violation(e: &sqlx::Error) -> bool {
 /// Whether an error is a FOREIGN KEY violation (a reference to something that is not there).
 pub fn is_foreign_key_violation(e: &sqlx::Error) -> bool {
     matches!(e, sqlx::Error::Database(d) if d.is_foreign_key_violation())
-}
-
-/// Row counts of every table, for tests that check bad input changed nothing.
-pub async fn row_counts(pool: &SqlitePool) -> anyhow::Result<Vec<(String, i64)>> {
-    let tables: Vec<(String,)> = sqlx::query_as(
-        "SELECT name FROM sqlite_master WHERE type = 'table' AND name NOT LIKE 'sqlite_%' \
-         AND name NOT LIKE '_sqlx%' ORDER BY name",
-    )
-    .fetch_all(pool)
-    .await
-    .context("failed to list the tables")?;
-    let mut out = Vec::with_capacity(tables.len());
-    for (t,) in tables {
-        let (n,): (i64,) = sqlx::query_as(&format!("SELECT COUNT(*) FROM \"{t}\""))
-            .fetch_one(pool)
-            .await
-            .with_context(|| format!("failed to count {t}"))?;
-        out.push((t, n));
-    }
-    Ok(out)
 }

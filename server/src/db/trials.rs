@@ -498,6 +498,7 @@ pub async fn list(
 }
 
 /// `EXPLAIN QUERY PLAN` of [`list`], for benchmarks and tuning.
+#[cfg(feature = "testkit")]
 pub async fn explain_list(
     pool: &SqlitePool,
     scope: &Scope,

@@ -1,11 +1,11 @@
 //! Commands to devices. The server drives a gateway through its `cmd` queryable
 //! (`nmt/v1/{site}/{device}/cmd`, a CBOR `CommandEnvelope` in, a `CommandReply` out). The
-//! [`DeviceLink`] trait lets tests drive a recording fake instead of a gateway.
+//! [`DeviceLink`] trait lets tests drive a recording fake instead of a gateway
+//! (`testkit::RecordingLink`).
 
 use futures::future::BoxFuture;
 use protocol::keys::{DeviceKey, leaf};
 use protocol::{Command, CommandEnvelope, CommandReply, SCHEMA_VERSION};
-use std::sync::Mutex;
 use std::time::Duration;
 
 #[derive(Debug, thiserror::Error)]
@@ -104,44 +104,5 @@ impl DeviceLink for DisabledLink {
         _command: Command,
     ) -> BoxFuture<'a, Result<CommandReply, LinkError>> {
         Box::pin(async { Err(LinkError::Disabled) })
-    }
-}
-
-/// A fake gateway for tests: acknowledges every command and remembers it.
-#[derive(Default)]
-pub struct RecordingLink {
-    sent: Mutex<Vec<(DeviceKey, Command)>>,
-}
-
-impl RecordingLink {
-    pub fn sent(&self) -> Vec<(DeviceKey, Command)> {
-        self.sent.lock().unwrap_or_else(|p| p.into_inner()).clone()
-    }
-}
-
-impl DeviceLink for RecordingLink {
-    fn send<'a>(
-        &'a self,
-        device: &'a DeviceKey,
-        command: Command,
-    ) -> BoxFuture<'a, Result<CommandReply, LinkError>> {
-        Box::pin(async move {
-            let trial_id = match &command {
-                Command::StartTrial { trial_id, .. } => {
-                    Some(trial_id.unwrap_or_else(uuid::Uuid::now_v7))
-                }
-                _ => None,
-            };
-            self.sent
-                .lock()
-                .unwrap_or_else(|p| p.into_inner())
-                .push((device.clone(), command));
-            Ok(CommandReply {
-                v: SCHEMA_VERSION,
-                ok: true,
-                reason: None,
-                trial_id,
-            })
-        })
     }
 }

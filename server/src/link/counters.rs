@@ -7,17 +7,17 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Counts of payloads that were dropped, by cause.
 #[derive(Debug, Default)]
-pub(crate) struct IngestCounters {
-    pub(crate) malformed: AtomicU64,
-    pub(crate) wrong_version: AtomicU64,
-    pub(crate) shape: AtomicU64,
-    pub(crate) bad_key: AtomicU64,
-    pub(crate) mismatched_state: AtomicU64,
-    pub(crate) state_unanswered: AtomicU64,
+pub struct IngestCounters {
+    pub malformed: AtomicU64,
+    pub wrong_version: AtomicU64,
+    pub shape: AtomicU64,
+    pub bad_key: AtomicU64,
+    pub mismatched_state: AtomicU64,
+    pub state_unanswered: AtomicU64,
 }
 
 impl IngestCounters {
-    pub(crate) fn count_decode_error(&self, e: &DecodeError) {
+    pub fn count_decode_error(&self, e: &DecodeError) {
         let c = match e {
             DecodeError::Malformed(_) => &self.malformed,
             DecodeError::WrongVersion { .. } => &self.wrong_version,
@@ -27,7 +27,7 @@ impl IngestCounters {
     }
 
     /// Total dropped payloads.
-    pub(crate) fn dropped(&self) -> u64 {
+    pub fn dropped(&self) -> u64 {
         [
             &self.malformed,
             &self.wrong_version,

@@ -15,11 +15,13 @@ mod live;
 mod presence;
 mod trials;
 
-pub use command::{DeviceLink, DisabledLink, LinkError, RecordingLink, ZenohLink};
-pub(crate) use counters::IngestCounters;
+pub(crate) use command::{DeviceLink, DisabledLink, LinkError, ZenohLink};
+pub use counters::IngestCounters;
 pub(crate) use live::{LiveHub, TraceStats};
 pub(crate) use presence::Presence;
 pub(crate) use trials::TrialCounters;
+#[cfg(feature = "testkit")]
+pub(crate) use trials::offer_trial;
 
 use sqlx::SqlitePool;
 use std::sync::Arc;

@@ -63,6 +63,20 @@ pub async fn run(
     Ok(())
 }
 
+/// [`handle`] with counters of its own.
+#[cfg(feature = "testkit")]
+pub(crate) async fn offer_trial(db: &SqlitePool, key: &str, payload: &[u8]) -> TrialAck {
+    handle(
+        key,
+        Some(payload),
+        db,
+        &IngestCounters::default(),
+        &TrialCounters::default(),
+        &LogOnce::default(),
+    )
+    .await
+}
+
 pub async fn handle(
     key: &str,
     payload: Option<&[u8]>,

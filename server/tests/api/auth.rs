@@ -198,9 +198,9 @@ async fn seeding_twice_is_idempotent() {
     let mut counts = Vec::new();
     for _ in 0..2 {
         let settings = test_settings(&dir);
-        let app = server::startup::Application::build(settings).await.unwrap();
-        counts.push(server::db::row_counts(&app.state().db).await.unwrap());
-        app.state().db.close().await;
+        let app = server::Application::build(settings).await.unwrap();
+        counts.push(server::testkit::db::fixtures::row_counts(&app.db()).await.unwrap());
+        app.db().close().await;
     }
     assert_eq!(counts[0], counts[1]);
     let users = counts[0].iter().find(|(t, _)| t == "users").unwrap().1;

@@ -191,7 +191,7 @@ async fn bad_writes_elsewhere_name_their_field_and_change_nothing() {
     let admin = app.login_demo(ADMIN).await;
     let instructor = app.login_demo(INSTRUCTOR).await;
     let before = app.counts().await;
-    let cases: Vec<(&Session, &str, Value, u16, &str)> = vec![
+    let cases: Vec<(&TestClient, &str, Value, u16, &str)> = vec![
         (
             &admin,
             "/api/v1/sites",

@@ -6,12 +6,12 @@ use crate::helpers::*;
 use protocol::{ConditionId, SCHEMA_VERSION, TraceColumns, TrainerKind, TrialAck, TrialRecord};
 use reqwest::{Method, StatusCode};
 use serde_json::{Value, json};
-use server::db;
+use server::testkit::db;
 use uuid::Uuid;
 
 struct World {
     app: TestApp,
-    instructor: Session,
+    instructor: TestClient,
     student: i64,
     cohort: i64,
 }
@@ -51,35 +51,37 @@ async fn judged_test(app: &TestApp, trainee: i64, protocol: &str, items: &[(&str
     } else {
         "classification"
     };
-    sqlx::query(
-        "INSERT INTO practice_sessions (id, site_id, trainee_id, mode, protocol, status, started_at_ms) VALUES (?, ?, ?, ?, ?, 'ended', 0)",
-    )
-    .bind(&id)
-    .bind(site)
-    .bind(trainee)
-    .bind(mode)
-    .bind(protocol)
-    .execute(&app.db)
-    .await
-    .unwrap();
+    let mut conn = app.db.acquire().await.unwrap();
+    let session = db::fixtures::Session {
+        id: &id,
+        site_id: site,
+        trainee_id: trainee,
+        device_id: None,
+        mode,
+        configuration: None,
+        protocol: Some(protocol),
+        status: "ended",
+        started_at_ms: 0,
+        ended_at_ms: None,
+    };
+    db::fixtures::session(&mut conn, &session).await.unwrap();
     for (i, (condition, judgment)) in items.iter().enumerate() {
-        sqlx::query(
-            "INSERT INTO test_items (session_id, position, condition, presented_at_ms, judgment, judged_at_ms) VALUES (?, ?, ?, ?, ?, ?)",
-        )
-        .bind(&id)
-        .bind(i as i64 + 1)
-        .bind(condition)
-        .bind(i as i64)
-        .bind(judgment)
-        .bind(i as i64 + 1)
-        .execute(&app.db)
-        .await
-        .unwrap();
+        let item = db::fixtures::TestItem {
+            session_id: &id,
+            position: i as i64 + 1,
+            condition,
+            configuration: None,
+            trial_id: None,
+            presented_at_ms: Some(i as i64),
+            judgment: Some(judgment),
+            judged_at_ms: Some(i as i64 + 1),
+        };
+        db::fixtures::test_item(&mut conn, &item).await.unwrap();
     }
 }
 
 /// The progress row of `criterion` in `user`'s progress as `s` sees it.
-async fn row(s: &Session, user: i64, criterion: &str) -> Value {
+async fn row(s: &TestClient, user: i64, criterion: &str) -> Value {
     let r = s
         .get(&format!("/api/v1/curriculum/progress?user={user}"))
         .await;
@@ -263,15 +265,7 @@ fn record(name: &str, condition: ConditionId, trainer: TrainerKind) -> TrialReco
 
 async fn offer(app: &TestApp, r: &TrialRecord) -> TrialAck {
     let key = format!("nmt/v1/{}/{}/trial", r.site, r.device);
-    server::trial_ingest::handle(
-        &key,
-        Some(&protocol::encode(r)),
-        &app.db,
-        &Default::default(),
-        &Default::default(),
-        &Default::default(),
-    )
-    .await
+    server::testkit::offer_trial(&app.db, &key, &protocol::encode(r)).await
 }
 
 #[tokio::test]
@@ -283,7 +277,7 @@ async fn ingest_recomputes_technique_from_the_trace_and_progress_of_the_trainee(
         "demo",
         "ankle-1",
         TrainerKind::Ankle,
-        server::clock::now_ms(),
+        server::testkit::clock::now_ms(),
     )
     .await
     .unwrap();

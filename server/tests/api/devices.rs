@@ -5,14 +5,14 @@ use reqwest::StatusCode;
 #[tokio::test]
 async fn devices_are_listed_for_the_actors_site_only_and_admins_see_all() {
     let app = spawn_app().await;
-    let now = server::clock::now_ms();
-    server::db::devices::upsert(&app.db, "demo", "arm-1", TrainerKind::Arm, now)
+    let now = server::testkit::clock::now_ms();
+    server::testkit::db::devices::upsert(&app.db, "demo", "arm-1", TrainerKind::Arm, now)
         .await
         .unwrap();
-    server::db::devices::upsert(&app.db, "demo", "ankle-1", TrainerKind::Ankle, now)
+    server::testkit::db::devices::upsert(&app.db, "demo", "ankle-1", TrainerKind::Ankle, now)
         .await
         .unwrap();
-    server::db::devices::upsert(&app.db, "other", "arm-9", TrainerKind::Arm, now)
+    server::testkit::db::devices::upsert(&app.db, "other", "arm-9", TrainerKind::Arm, now)
         .await
         .unwrap();
 

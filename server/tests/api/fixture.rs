@@ -4,9 +4,9 @@
 
 use crate::helpers::*;
 use protocol::{ConditionId, TrainerKind};
-use server::db;
-use server::db::trials::TrialInsert;
-use server::domain::{Email, Role, SessionMode};
+use server::testkit::db;
+use server::testkit::db::trials::TrialInsert;
+use server::testkit::domain::{Email, Role, SessionMode};
 use uuid::Uuid;
 
 pub struct Fixture {
@@ -32,9 +32,9 @@ pub struct Fixture {
 }
 
 async fn user(app: &TestApp, email: &str, role: Role, site: i64) -> i64 {
-    let hash = server::auth::password::hash(
+    let hash = server::testkit::auth::password::hash(
         "password-1".into(),
-        server::auth::password::HashParams {
+        server::testkit::auth::password::HashParams {
             memory_kib: 64,
             iterations: 1,
         },
@@ -91,7 +91,7 @@ pub fn trial(
         maneuver: Some("passive-stretch".into()),
         outcome: None,
         metrics: Some(serde_json::json!({"rmse_nm": 0.1})),
-        started_at_ms: server::clock::now_ms(),
+        started_at_ms: server::testkit::clock::now_ms(),
         ended_at_ms: None,
         sample_count: 2000,
         tick_gaps: 0,
@@ -163,7 +163,7 @@ async fn response(app: &TestApp, respondent: i64, site: i64) -> i64 {
 
 impl Fixture {
     pub async fn build(app: &TestApp) -> Fixture {
-        let now = server::clock::now_ms();
+        let now = server::testkit::clock::now_ms();
         db::devices::upsert(&app.db, "demo", "arm-a", TrainerKind::Arm, now)
             .await
             .unwrap();
@@ -235,7 +235,7 @@ impl Fixture {
             id
         };
         let instrument_b = {
-            let scope = server::db::Scope {
+            let scope = server::testkit::db::Scope {
                 user_id: ib,
                 role: Role::Instructor,
                 site_id: site_b,

@@ -71,7 +71,7 @@ async fn wait_for(what: &str, mut cond: impl AsyncFnMut() -> bool) {
     panic!("timed out waiting for {what}");
 }
 
-async fn devices(s: &Session) -> Vec<protocol::DeviceInfo> {
+async fn devices(s: &TestClient) -> Vec<protocol::DeviceInfo> {
     s.get("/api/v1/devices").await.json().await.unwrap()
 }
 
@@ -198,7 +198,7 @@ async fn malformed_state_payloads_are_counted_not_fatal() {
         .await
         .unwrap();
 
-    let counters = app.presence.counters.clone();
+    let counters = app.counters.clone();
     wait_for("malformed counted", async || {
         counters.malformed.load(Ordering::Relaxed) >= 1
             && counters.mismatched_state.load(Ordering::Relaxed) >= 1

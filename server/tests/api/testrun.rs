@@ -7,13 +7,13 @@ use protocol::{Command, ConditionId, TrainerKind};
 use serde_json::{Value, json};
 use std::collections::HashMap;
 
-async fn setup() -> (TestApp, Session, Session) {
+async fn setup() -> (TestApp, TestClient, TestClient) {
     let app = spawn_app().await;
-    let now = server::clock::now_ms();
-    server::db::devices::upsert(&app.db, "demo", "arm-1", TrainerKind::Arm, now)
+    let now = server::testkit::clock::now_ms();
+    server::testkit::db::devices::upsert(&app.db, "demo", "arm-1", TrainerKind::Arm, now)
         .await
         .unwrap();
-    server::db::devices::upsert(&app.db, "demo", "ankle-1", TrainerKind::Ankle, now)
+    server::testkit::db::devices::upsert(&app.db, "demo", "ankle-1", TrainerKind::Ankle, now)
         .await
         .unwrap();
     let student = app.login_demo(STUDENT).await;
@@ -22,7 +22,7 @@ async fn setup() -> (TestApp, Session, Session) {
 }
 
 /// Everything a trainee can read about the test, as text.
-async fn trainee_reads(s: &Session, session_id: &str) -> Vec<String> {
+async fn trainee_reads(s: &TestClient, session_id: &str) -> Vec<String> {
     let mut out = Vec::new();
     for path in [
         format!("/api/v1/sessions/{session_id}"),
@@ -122,7 +122,7 @@ async fn an_arm_classification_test_runs_blind_and_reveals_only_at_the_end() {
         assert_eq!(p["total"], 15);
         let body = p.to_string();
         assert!(!body.contains(&format!(":\"{truth_i}\"")));
-        // The gateway delivers the trial record, as issue 4's ingest will.
+        // The gateway delivers the trial record; it is stored as the trial queryable stores it.
         let mut t = trial(
             "demo",
             "arm-1",
@@ -132,7 +132,7 @@ async fn an_arm_classification_test_runs_blind_and_reveals_only_at_the_end() {
             None,
         );
         t.id = p["trial_id"].as_str().unwrap().parse().unwrap();
-        server::db::trials::insert_idempotent(&app.db, &t)
+        server::testkit::db::trials::insert_idempotent(&app.db, &t)
             .await
             .unwrap();
         // Asking for the next one before judging is refused.
@@ -379,7 +379,7 @@ async fn clonus_induction_counts_sustained_attempts_per_configuration() {
         );
         t.id = p["trial_id"].as_str().unwrap().parse().unwrap();
         t.outcome = Some(outcome.into());
-        server::db::trials::insert_idempotent(&app.db, &t)
+        server::testkit::db::trials::insert_idempotent(&app.db, &t)
             .await
             .unwrap();
     }
@@ -408,16 +408,16 @@ async fn a_test_fails_cleanly_when_the_device_does_not_answer() {
     // Replace nothing: use a server without any link.
     let dir = tempfile::tempdir().unwrap();
     let settings = test_settings(&dir);
-    let no_link = server::startup::Application::build(settings).await.unwrap();
+    let no_link = server::Application::build(settings).await.unwrap();
     let base = format!("http://127.0.0.1:{}", no_link.port());
-    let db = no_link.state().db.clone();
+    let db = no_link.db();
     tokio::spawn(no_link.run_until_stopped());
-    server::db::devices::upsert(
+    server::testkit::db::devices::upsert(
         &db,
         "demo",
         "arm-1",
         TrainerKind::Arm,
-        server::clock::now_ms(),
+        server::testkit::clock::now_ms(),
     )
     .await
     .unwrap();
@@ -427,7 +427,7 @@ async fn a_test_fails_cleanly_when_the_device_does_not_answer() {
         link: app.link.clone(),
         _dir: dir,
         stop: app.stop.clone(),
-        presence: app.presence.clone(),
+        counters: app.counters.clone(),
     };
     let student = other.login_demo(STUDENT).await;
     let r = student
@@ -496,7 +496,7 @@ async fn a_test_trial_that_arrives_after_the_test_ended_is_filed_under_its_test(
         None,
     );
     late.id = trial_id.parse().unwrap();
-    server::db::trials::insert_idempotent(&app.db, &late)
+    server::testkit::db::trials::insert_idempotent(&app.db, &late)
         .await
         .unwrap();
     let stored: Value = student
@@ -516,7 +516,7 @@ async fn a_test_trial_that_arrives_after_the_test_ended_is_filed_under_its_test(
         ConditionId::LeadPipe(2),
         None,
     );
-    server::db::trials::insert_idempotent(&app.db, &practice)
+    server::testkit::db::trials::insert_idempotent(&app.db, &practice)
         .await
         .unwrap();
     let stored: Value = student

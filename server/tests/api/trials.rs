@@ -4,7 +4,7 @@ use crate::fixture::trial;
 use crate::helpers::*;
 use protocol::{ConditionId, TrainerKind};
 use serde_json::Value;
-use server::db::trials::{InsertOutcome, insert_idempotent};
+use server::testkit::db::trials::{InsertOutcome, insert_idempotent};
 
 #[tokio::test]
 async fn trials_are_stored_once_and_listed_newest_first_in_the_contract_shape() {
@@ -318,7 +318,7 @@ async fn a_gateway_trial_record_maps_to_a_stored_trial() {
         },
         trace_zstd: vec![0x28, 0xb5, 0x2f, 0xfd],
     };
-    let row = server::db::trials::TrialInsert::from_record(&record).unwrap();
+    let row = server::testkit::db::trials::TrialInsert::from_record(&record).unwrap();
     assert_eq!(
         insert_idempotent(&app.db, &row).await.unwrap(),
         InsertOutcome::Inserted
@@ -336,5 +336,5 @@ async fn a_gateway_trial_record_maps_to_a_stored_trial() {
     assert_eq!(t["tick_gaps"], 10);
     let mut bad = record.clone();
     bad.started_at = "soon".into();
-    assert!(server::db::trials::TrialInsert::from_record(&bad).is_err());
+    assert!(server::testkit::db::trials::TrialInsert::from_record(&bad).is_err());
 }

@@ -89,11 +89,11 @@ async fn exports_stream_tidy_csv_with_row_counts() {
     // Researchers get pseudonyms only (the student takes part in a study of theirs).
     let researcher = demo_id(&app, RESEARCHER).await;
     let study = {
-        let mut tx = server::db::begin_write(&app.db).await.unwrap();
-        let id = server::db::studies::create(&mut tx, "arm-2025", "Arm", demo, researcher, true)
+        let mut tx = server::testkit::db::begin_write(&app.db).await.unwrap();
+        let id = server::testkit::db::studies::create(&mut tx, "arm-2025", "Arm", demo, researcher, true)
             .await
             .unwrap();
-        server::db::studies::enrol(&mut tx, id, student, "v1", student)
+        server::testkit::db::studies::enrol(&mut tx, id, student, "v1", student)
             .await
             .unwrap();
         tx.commit().await.unwrap();
@@ -185,17 +185,17 @@ async fn study_export_is_keyed_consented_and_site_bound() {
     )
     .await;
     let study = {
-        let mut tx = server::db::begin_write(&app.db).await.unwrap();
-        let id = server::db::studies::create(&mut tx, "arm-2025", "Arm", demo, researcher, true)
+        let mut tx = server::testkit::db::begin_write(&app.db).await.unwrap();
+        let id = server::testkit::db::studies::create(&mut tx, "arm-2025", "Arm", demo, researcher, true)
             .await
             .unwrap();
-        server::db::studies::enrol(&mut tx, id, student, "v1", student)
+        server::testkit::db::studies::enrol(&mut tx, id, student, "v1", student)
             .await
             .unwrap();
-        server::db::studies::enrol(&mut tx, id, withdrawn, "v1", withdrawn)
+        server::testkit::db::studies::enrol(&mut tx, id, withdrawn, "v1", withdrawn)
             .await
             .unwrap();
-        server::db::studies::withdraw(&mut tx, id, withdrawn)
+        server::testkit::db::studies::withdraw(&mut tx, id, withdrawn)
             .await
             .unwrap();
         tx.commit().await.unwrap();
@@ -269,7 +269,7 @@ async fn a_trials_trace_as_csv() {
     );
     t.trace = Some(("cbor+zstd".into(), bytes));
     t.sample_count = n;
-    server::db::trials::insert_idempotent(&app.db, &t)
+    server::testkit::db::trials::insert_idempotent(&app.db, &t)
         .await
         .unwrap();
     let s = app.login_demo(STUDENT).await;

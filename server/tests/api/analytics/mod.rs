@@ -10,6 +10,7 @@ mod filters;
 mod likert;
 
 use crate::helpers::*;
+use server::testkit::db::fixtures;
 use protocol::{ConditionId, TrainerKind};
 use reqwest::StatusCode;
 use serde_json::Value;
@@ -18,57 +19,39 @@ use uuid::Uuid;
 const T0: i64 = 1_735_689_600_000; // 2025-01-01T00:00:00Z
 
 async fn site(app: &TestApp, code: &str) -> i64 {
-    sqlx::query("INSERT OR IGNORE INTO sites (code, name, created_at_ms) VALUES (?, ?, 0)")
-        .bind(code)
-        .bind(code)
-        .execute(&app.db)
-        .await
-        .unwrap();
-    sqlx::query_scalar("SELECT id FROM sites WHERE code = ?")
-        .bind(code)
-        .fetch_one(&app.db)
-        .await
-        .unwrap()
+    fixtures::site(&mut *conn(app).await, code).await.unwrap()
 }
 
 async fn demo_id(app: &TestApp, email: &str) -> i64 {
-    sqlx::query_scalar("SELECT id FROM users WHERE email = ?")
-        .bind(email)
-        .fetch_one(&app.db)
-        .await
-        .unwrap()
+    fixtures::user_id(&mut *conn(app).await, email).await.unwrap()
+}
+
+async fn conn(app: &TestApp) -> sqlx::pool::PoolConnection<sqlx::Sqlite> {
+    app.db.acquire().await.unwrap()
 }
 
 /// A student with a research profile (no password: these never log in).
 async fn person(app: &TestApp, email: &str, site_id: i64, profile: (&str, &str, f64, f64)) -> i64 {
-    sqlx::query_scalar(
-        "INSERT INTO users (email, name, role, site_id, job_title, degree, experience_years, assessments_per_month, created_at_ms) \
-         VALUES (?, ?, 'student', ?, ?, ?, ?, ?, 0) RETURNING id",
-    )
-    .bind(email)
-    .bind(email)
-    .bind(site_id)
-    .bind(profile.0)
-    .bind(profile.1)
-    .bind(profile.2)
-    .bind(profile.3)
-    .fetch_one(&app.db)
-    .await
-    .unwrap()
+    let person = fixtures::Person {
+        job_title: Some(profile.0),
+        degree: Some(profile.1),
+        experience_years: Some(profile.2),
+        assessments_per_month: Some(profile.3),
+        ..fixtures::Person::student(email, email, site_id)
+    };
+    fixtures::person(&mut *conn(app).await, &person)
+        .await
+        .unwrap()
 }
 
 async fn device(app: &TestApp, site_code: &str, code: &str, trainer: TrainerKind) -> i64 {
-    server::db::devices::upsert(&app.db, site_code, code, trainer, 0)
+    server::testkit::db::devices::upsert(&app.db, site_code, code, trainer, 0)
         .await
         .unwrap();
-    sqlx::query_scalar(
-        "SELECT d.id FROM devices d JOIN sites s ON s.id = d.site_id WHERE s.code = ? AND d.code = ?",
-    )
-    .bind(site_code)
-    .bind(code)
-    .fetch_one(&app.db)
-    .await
-    .unwrap()
+    fixtures::device(&mut *conn(app).await, site_code, code)
+        .await
+        .unwrap()
+        .0
 }
 
 #[derive(Clone, Copy)]
@@ -103,59 +86,46 @@ async fn session(
     items: &[Item<'_>],
 ) -> String {
     let id = Uuid::now_v7().to_string();
-    sqlx::query(
-        "INSERT INTO practice_sessions (id, site_id, trainee_id, device_id, mode, protocol, status, started_at_ms, ended_at_ms) \
-         VALUES (?, ?, ?, ?, ?, ?, 'ended', ?, ?)",
-    )
-    .bind(&id)
-    .bind(site_id)
-    .bind(trainee)
-    .bind(device_id)
-    .bind(mode)
-    .bind(protocol)
-    .bind(started_at_ms)
-    .bind(started_at_ms + 600_000)
-    .execute(&app.db)
-    .await
-    .unwrap();
+    let mut c = conn(app).await;
+    let session = fixtures::Session {
+        id: &id,
+        site_id,
+        trainee_id: trainee,
+        device_id: Some(device_id),
+        mode,
+        configuration: None,
+        protocol,
+        status: "ended",
+        started_at_ms,
+        ended_at_ms: Some(started_at_ms + 600_000),
+    };
+    fixtures::session(&mut c, &session).await.unwrap();
     for (k, it) in items.iter().enumerate() {
         let trial = Uuid::now_v7().to_string();
         let at = started_at_ms + k as i64 * 10_000;
-        sqlx::query(
-            "INSERT INTO trials (id, device_id, site_id, session_id, trainee_id, condition, parameter_set, configuration, \
-             outcome, judgment, started_at_ms, ended_at_ms, sample_count, created_at_ms) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 100, 0)",
-        )
-        .bind(&trial)
-        .bind(device_id)
-        .bind(site_id)
-        .bind(&id)
-        .bind(trainee)
-        .bind(it.condition)
-        .bind(it.parameter_set)
-        .bind(it.configuration)
-        .bind(it.outcome)
-        .bind(it.judgment)
-        .bind(at)
-        .bind(at + 2_500)
-        .execute(&app.db)
-        .await
-        .unwrap();
+        let row = fixtures::Trial {
+            session_id: Some(&id),
+            trainee_id: Some(trainee),
+            configuration: it.configuration,
+            outcome: it.outcome,
+            judgment: it.judgment,
+            ended_at_ms: Some(at + 2_500),
+            sample_count: 100,
+            ..fixtures::Trial::new(&trial, device_id, site_id, it.condition, it.parameter_set, at)
+        };
+        fixtures::trial(&mut c, &row).await.unwrap();
         if protocol.is_some() {
-            sqlx::query(
-                "INSERT INTO test_items (session_id, position, condition, configuration, trial_id, presented_at_ms, judgment, judged_at_ms) \
-                 VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-            )
-            .bind(&id)
-            .bind(k as i64 + 1)
-            .bind(it.condition)
-            .bind(it.configuration)
-            .bind(&trial)
-            .bind(at)
-            .bind(it.judgment)
-            .bind(it.judgment.map(|_| at + 2_000))
-            .execute(&app.db)
-            .await
-            .unwrap();
+            let item = fixtures::TestItem {
+                session_id: &id,
+                position: k as i64 + 1,
+                condition: it.condition,
+                configuration: it.configuration,
+                trial_id: Some(&trial),
+                presented_at_ms: Some(at),
+                judgment: it.judgment,
+                judged_at_ms: it.judgment.map(|_| at + 2_000),
+            };
+            fixtures::test_item(&mut c, &item).await.unwrap();
         }
     }
     id
@@ -169,35 +139,27 @@ async fn respond(
     parameter_set: &str,
     answers: &[(&str, i64)],
 ) {
-    let rid: i64 = sqlx::query_scalar(
-        "INSERT INTO questionnaire_responses (submission_id, instrument_id, respondent_id, site_id, parameter_set, submitted_at_ms) \
-         VALUES (?, ?, ?, ?, ?, ?) RETURNING id",
-    )
-    .bind(Uuid::now_v7().to_string())
-    .bind(instrument)
-    .bind(respondent)
-    .bind(site_id)
-    .bind(parameter_set)
-    .bind(T0)
-    .fetch_one(&app.db)
-    .await
-    .unwrap();
+    let mut c = conn(app).await;
+    let submission = Uuid::now_v7().to_string();
+    let response = fixtures::Response {
+        submission_id: &submission,
+        instrument_id: instrument,
+        respondent_id: respondent,
+        site_id,
+        session_id: None,
+        configuration: None,
+        parameter_set: Some(parameter_set),
+        submitted_at_ms: T0,
+    };
+    let rid = fixtures::response(&mut c, &response).await.unwrap();
     for (code, score) in answers {
-        sqlx::query(
-            "INSERT INTO response_answers (response_id, item_id, score) \
-             VALUES (?, (SELECT id FROM instrument_items WHERE instrument_id = ? AND code = ?), ?)",
-        )
-        .bind(rid)
-        .bind(instrument)
-        .bind(code)
-        .bind(score)
-        .execute(&app.db)
-        .await
-        .unwrap();
+        fixtures::answer(&mut c, rid, instrument, code, *score)
+            .await
+            .unwrap();
     }
 }
 
-async fn get_json(s: &Session, path: &str) -> Value {
+async fn get_json(s: &TestClient, path: &str) -> Value {
     let r = s.get(path).await;
     let status = r.status();
     let body = r.text().await.unwrap();
