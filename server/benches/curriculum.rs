@@ -6,7 +6,7 @@
 //! nothing about time. `NMT_BENCH_ROUNDS` (default 5) recomputations are timed.
 
 use server::testkit::curriculum;
-use db::{self, fixtures};
+use server::testkit::db::{self, fixtures};
 use server::testkit::demo_device;
 use server::{Application, Settings};
 use std::time::Instant;

@@ -312,7 +312,7 @@ pub async fn ttest(
             .iter()
             .find(|g| g.group.get(dims[0]).map(String::as_str) == Some(value))
             .map(|g| g.summary)
-            .unwrap_or(super::stats::Summary::EMPTY)
+            .unwrap_or(crate::analytics::stats::Summary::EMPTY)
     };
     let result = welch_from_summaries(summary_of(&a), summary_of(&b), alternative, alpha);
     Ok(Json(TTestReport {

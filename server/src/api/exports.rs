@@ -18,7 +18,8 @@ use axum::body::Body;
 use axum::extract::{RawQuery, State};
 use axum::http::{HeaderMap, HeaderValue, Method, StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use sqlx::SqlitePool;
+use futures::TryStreamExt;
+use sqlx::{QueryBuilder, Row, Sqlite, SqlitePool};
 
 /// The header carrying the row count of a streamed export.
 pub const TOTAL_ROWS: &str = "x-total-rows";
@@ -76,22 +77,35 @@ async fn csv_response(
     let body = spawn_body(move |mut sink: Sink| async move {
         let columns = e.entity.columns();
         csv_record(sink.buf(), columns.iter().map(|c| Some(*c)));
-        let rows = db::export::for_each_row(&pool, &e, async |mut fields| {
+        let mut q = QueryBuilder::<Sqlite>::new("");
+        db::export::push_query(&mut q, &e, false);
+        let mut stream = q.build().fetch(&pool);
+        let width = columns.len();
+        loop {
+            let row = match stream.try_next().await {
+                Ok(Some(r)) => r,
+                Ok(None) => break,
+                Err(err) => {
+                    drop(stream);
+                    sink.fail(anyhow::Error::new(err).context("failed to read an export row"))
+                        .await;
+                    return;
+                }
+            };
+            let mut fields: Vec<Option<String>> = Vec::with_capacity(width);
+            for i in 0..width {
+                fields.push(row.try_get::<Option<String>, _>(i).unwrap_or(None));
+            }
             if let (Some(secret), Some(Some(user))) = (&secret, fields.first()) {
                 fields[0] = Some(crate::export::pseudonym::participant_id(secret, user));
             }
             csv_record(sink.buf(), fields.iter().map(|f| f.as_deref()));
-            sink.maybe_flush().await
-        })
-        .await;
-        match rows {
-            Ok(true) => sink.flush().await,
-            Ok(false) => {}
-            Err(err) => {
-                sink.fail(anyhow::Error::new(err).context("failed to read an export row"))
-                    .await
+            if !sink.maybe_flush().await {
+                return;
             }
         }
+        drop(stream);
+        sink.flush().await;
     });
     Ok((h, body).into_response())
 }
@@ -239,7 +253,24 @@ pub async fn xapi(
 ) -> ApiResult<Response> {
     let (p, filter, scope) = prepare(&state.db, &actor, raw).await?;
     let count_only = flag("count_only", &p.count_only, false)?;
-    let (trials, answers) = db::export::count_xapi(&state.db, &scope, &filter).await?;
+    let count = |answers: bool| {
+        let mut q = QueryBuilder::<Sqlite>::new("SELECT COUNT(*) FROM (");
+        if answers {
+            db::export::push_xapi_answers(&mut q, &scope, &filter);
+        } else {
+            db::export::push_xapi_trials(&mut q, &scope, &filter);
+        }
+        q.push(")");
+        q
+    };
+    let trials: i64 = count(false)
+        .build_query_scalar()
+        .fetch_one(&state.db)
+        .await?;
+    let answers: i64 = count(true)
+        .build_query_scalar()
+        .fetch_one(&state.db)
+        .await?;
     let rows = trials + answers;
     if count_only {
         return Ok(Json(serde_json::json!({"rows": rows})).into_response());
@@ -261,59 +292,94 @@ pub async fn xapi(
             sink.buf().push('\n');
             sink.buf().push_str(&v.to_string());
         };
-        let trials = db::export::for_each_xapi_trial(&pool, &scope, &filter, async |t| {
-            let facts = TrialFacts {
-                participant: &t.participant,
-                trial_id: &t.trial_id,
-                session_id: t.session_id.as_deref(),
-                mode: t.mode.as_deref(),
-                condition: &t.condition,
-                judgment: t.judgment.as_deref(),
-                outcome: t.outcome.as_deref(),
-                started_at_ms: t.started_at_ms,
-                ended_at_ms: t.ended_at_ms,
-            };
-            emit(&mut sink, trial_statement(&home, &facts));
-            sink.maybe_flush().await
-        })
-        .await;
-        match trials {
-            Ok(true) => {}
-            Ok(false) => return,
-            Err(err) => {
-                sink.fail(anyhow::Error::new(err).context("failed to read a trial for xAPI"))
-                    .await;
-                return;
+        let mut q = QueryBuilder::<Sqlite>::new("");
+        db::export::push_xapi_trials(&mut q, &scope, &filter);
+        q.push(" ORDER BY t.started_at_ms, t.id");
+        let mut stream = q.build().fetch(&pool);
+        loop {
+            match stream.try_next().await {
+                Ok(Some(r)) => {
+                    let participant: String = r.try_get(0).unwrap_or_default();
+                    let trial_id: String = r.try_get(1).unwrap_or_default();
+                    let session: Option<String> = r.try_get(2).unwrap_or(None);
+                    let mode: Option<String> = r.try_get(3).unwrap_or(None);
+                    let condition: String = r.try_get(4).unwrap_or_default();
+                    let judgment: Option<String> = r.try_get(5).unwrap_or(None);
+                    let outcome: Option<String> = r.try_get(6).unwrap_or(None);
+                    let started: i64 = r.try_get(7).unwrap_or(0);
+                    let ended: Option<i64> = r.try_get(8).unwrap_or(None);
+                    emit(
+                        &mut sink,
+                        trial_statement(
+                            &home,
+                            &TrialFacts {
+                                participant: &participant,
+                                trial_id: &trial_id,
+                                session_id: session.as_deref(),
+                                mode: mode.as_deref(),
+                                condition: &condition,
+                                judgment: judgment.as_deref(),
+                                outcome: outcome.as_deref(),
+                                started_at_ms: started,
+                                ended_at_ms: ended,
+                            },
+                        ),
+                    );
+                    if !sink.maybe_flush().await {
+                        return;
+                    }
+                }
+                Ok(None) => break,
+                Err(err) => {
+                    drop(stream);
+                    sink.fail(anyhow::Error::new(err).context("failed to read a trial for xAPI"))
+                        .await;
+                    return;
+                }
             }
         }
-        let answers = db::export::for_each_xapi_answer(&pool, &scope, &filter, async |a| {
-            let facts = AnswerFacts {
-                participant: &a.participant,
-                response_id: a.response_id,
-                item_id: a.item_id,
-                instrument: &a.instrument,
-                version: a.version,
-                item: &a.item,
-                prompt: &a.prompt,
-                score: a.score,
-                scale_min: a.scale_min,
-                scale_max: a.scale_max,
-                session_id: a.session_id.as_deref(),
-                submitted_at_ms: a.submitted_at_ms,
-            };
-            emit(&mut sink, answer_statement(&home, &facts));
-            sink.maybe_flush().await
-        })
-        .await;
-        match answers {
-            Ok(true) => {}
-            Ok(false) => return,
-            Err(err) => {
-                sink.fail(anyhow::Error::new(err).context("failed to read an answer for xAPI"))
-                    .await;
-                return;
+        drop(stream);
+        let mut q = QueryBuilder::<Sqlite>::new("");
+        db::export::push_xapi_answers(&mut q, &scope, &filter);
+        q.push(" ORDER BY r.id, it.position");
+        let mut stream = q.build().fetch(&pool);
+        loop {
+            match stream.try_next().await {
+                Ok(Some(r)) => {
+                    let participant: String = r.try_get(0).unwrap_or_default();
+                    let instrument: String = r.try_get(3).unwrap_or_default();
+                    let item: String = r.try_get(5).unwrap_or_default();
+                    let prompt: String = r.try_get(6).unwrap_or_default();
+                    let session: Option<String> = r.try_get(10).unwrap_or(None);
+                    let facts = AnswerFacts {
+                        participant: &participant,
+                        response_id: r.try_get(1).unwrap_or(0),
+                        item_id: r.try_get(2).unwrap_or(0),
+                        instrument: &instrument,
+                        version: r.try_get(4).unwrap_or(1),
+                        item: &item,
+                        prompt: &prompt,
+                        score: r.try_get(7).unwrap_or(0),
+                        scale_min: r.try_get(8).unwrap_or(1),
+                        scale_max: r.try_get(9).unwrap_or(5),
+                        session_id: session.as_deref(),
+                        submitted_at_ms: r.try_get(11).unwrap_or(0),
+                    };
+                    emit(&mut sink, answer_statement(&home, &facts));
+                    if !sink.maybe_flush().await {
+                        return;
+                    }
+                }
+                Ok(None) => break,
+                Err(err) => {
+                    drop(stream);
+                    sink.fail(anyhow::Error::new(err).context("failed to read an answer for xAPI"))
+                        .await;
+                    return;
+                }
             }
         }
+        drop(stream);
         sink.buf().push_str("\n]\n");
         sink.flush().await;
     });

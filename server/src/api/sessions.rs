@@ -151,7 +151,8 @@ async fn authorize_run(
             trainee_site_id: site_id,
             in_my_cohort,
         },
-    )
+    )?;
+    Ok(())
 }
 
 #[utoipa::path(post, path = "/api/v1/sessions", tag = "sessions", request_body = CreateSession,

@@ -3,8 +3,6 @@
 use super::*;
 use crate::helpers::*;
 use protocol::{ConditionId, TrainerKind};
-use reqwest::StatusCode;
-use serde_json::Value;
 
 /// The seed's classification test: 7 subjects; 16 trials with the wrong behaviour, 6 by
 /// subject 4 and 4 by subject 7 → 92 % without them.

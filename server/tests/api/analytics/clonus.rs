@@ -2,9 +2,7 @@
 
 use super::*;
 use crate::helpers::*;
-use protocol::{ConditionId, TrainerKind};
-use reqwest::StatusCode;
-use serde_json::Value;
+use protocol::TrainerKind;
 
 /// Table 2.3's 17 clinicians, fed through the clonus analytics: the subgroup sizes are the
 /// table's.

@@ -2,9 +2,7 @@
 
 use super::*;
 use crate::helpers::*;
-use protocol::{ConditionId, TrainerKind};
-use reqwest::StatusCode;
-use serde_json::Value;
+use protocol::TrainerKind;
 
 #[tokio::test]
 async fn learning_curves_per_trainee_and_cohort() {

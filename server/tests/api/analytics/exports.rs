@@ -72,7 +72,7 @@ async fn exports_stream_tidy_csv_with_row_counts() {
             table[1..].iter().all(|r| r[0] == student.to_string()),
             "{file}"
         );
-        let head = admin.client.head(admin.url(&path)).send().await.unwrap();
+        let head = admin.http.head(admin.url(&path)).send().await.unwrap();
         assert_eq!(head.headers()["x-total-rows"], rows.to_string().as_str());
         let count = get_json(&admin, &format!("{path}?count_only=true")).await;
         assert_eq!(count["rows"], rows);

@@ -1,10 +1,7 @@
 //! The filters every analytics endpoint takes: a bad value is a 400 naming it.
 
-use super::*;
 use crate::helpers::*;
-use protocol::{ConditionId, TrainerKind};
 use reqwest::StatusCode;
-use serde_json::Value;
 
 #[tokio::test]
 async fn bad_filters_are_400_naming_the_parameter() {

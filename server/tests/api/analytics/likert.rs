@@ -2,8 +2,6 @@
 
 use super::*;
 use crate::helpers::*;
-use protocol::{ConditionId, TrainerKind};
-use reqwest::StatusCode;
 use serde_json::Value;
 
 fn fixture_case(name: &str) -> (Vec<f64>, Vec<f64>, Value) {

@@ -11,7 +11,7 @@ mod likert;
 
 use crate::helpers::*;
 use server::testkit::db::fixtures;
-use protocol::{ConditionId, TrainerKind};
+use protocol::TrainerKind;
 use reqwest::StatusCode;
 use serde_json::Value;
 use uuid::Uuid;
