@@ -3,8 +3,8 @@
 //! and counts for Likert items, attempts to first success per session, per-session counts
 //! for learning curves). The statistics themselves are in `crate::analytics`.
 
+use super::Scope;
 use crate::analytics::filter::Filter;
-use crate::auth::policy::Scope;
 use crate::domain::Role;
 use sqlx::{FromRow, QueryBuilder, Sqlite, SqlitePool};
 

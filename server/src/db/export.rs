@@ -5,8 +5,8 @@
 //! consenting participants at its sites and gets raw user ids in the first column, which the
 //! caller replaces by the keyed pseudonym.
 
+use super::Scope;
 use crate::analytics::filter::Filter;
-use crate::auth::policy::Scope;
 use crate::db::analytics::{Cols, push_participant_expr, push_scope_and_filter};
 use crate::domain::Role;
 use sqlx::{QueryBuilder, Sqlite, SqlitePool};

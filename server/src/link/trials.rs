@@ -8,9 +8,8 @@
 //! decoded or does not match its key is counted, logged once per kind, and refused with a
 //! reason; nothing is stored.
 
+use super::counters::{IngestCounters, LogOnce};
 use crate::db;
-use crate::ingest::IngestCounters;
-use crate::live::LogOnce;
 use protocol::keys::{DeviceKey, leaf};
 use protocol::{SCHEMA_VERSION, TrialAck, TrialRecord};
 use sqlx::SqlitePool;
@@ -62,6 +61,20 @@ pub async fn run(
         });
     }
     Ok(())
+}
+
+/// [`handle`] with counters of its own.
+#[cfg(feature = "testkit")]
+pub(crate) async fn offer_trial(db: &SqlitePool, key: &str, payload: &[u8]) -> TrialAck {
+    handle(
+        key,
+        Some(payload),
+        db,
+        &IngestCounters::default(),
+        &TrialCounters::default(),
+        &LogOnce::default(),
+    )
+    .await
 }
 
 pub async fn handle(

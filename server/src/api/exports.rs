@@ -2,9 +2,7 @@
 //! a study's de-identified export. Every response carries `X-Total-Rows`; `HEAD` and
 //! `?count_only=true` answer with the count only (see the module docs of `export`).
 
-use super::stream::{Sink, csv_record, spawn_body};
-use super::xapi::{AnswerFacts, TrialFacts, answer_statement, trial_statement};
-use crate::analytics::api::prepare;
+use super::analytics::{bad_param, prepare};
 use crate::analytics::filter::flag;
 use crate::api::error::{ApiError, ApiResult};
 use crate::api::extract::ApiPath;
@@ -12,6 +10,8 @@ use crate::auth::Actor;
 use crate::auth::policy::{Action, authorize};
 use crate::db;
 use crate::db::export::{Entity, ExportQuery};
+use crate::export::stream::{Sink, csv_record, spawn_body};
+use crate::export::xapi::{AnswerFacts, TrialFacts, answer_statement, trial_statement};
 use crate::state::AppState;
 use axum::Json;
 use axum::body::Body;
@@ -97,7 +97,7 @@ async fn csv_response(
                 fields.push(row.try_get::<Option<String>, _>(i).unwrap_or(None));
             }
             if let (Some(secret), Some(Some(user))) = (&secret, fields.first()) {
-                fields[0] = Some(super::pseudonym::participant_id(secret, user));
+                fields[0] = Some(crate::export::pseudonym::participant_id(secret, user));
             }
             csv_record(sink.buf(), fields.iter().map(|f| f.as_deref()));
             if !sink.maybe_flush().await {
@@ -152,10 +152,7 @@ pub async fn study_csv(
     let entity = entity_of(&file, true)?;
     let (p, mut filter, scope) = prepare(&state.db, &actor, raw).await?;
     if filter.study_id.is_some_and(|s| s != study_id) {
-        return Err(crate::analytics::filter::bad_param(
-            "study",
-            "the path names the study already",
-        ));
+        return Err(bad_param("study", "the path names the study already"));
     }
     if !db::analytics::visible_study(&state.db, &scope, study_id).await? {
         return Err(ApiError::not_found("study"));
@@ -205,11 +202,14 @@ pub async fn trace_csv(
         return Ok((h, Body::empty()).into_response());
     }
     let body = spawn_body(move |mut sink: Sink| async move {
-        csv_record(sink.buf(), super::trace::HEADER.iter().map(|c| Some(*c)));
+        csv_record(
+            sink.buf(),
+            crate::export::trace::HEADER.iter().map(|c| Some(*c)),
+        );
         let mut i = 0;
         while i < trace.len() {
             let end = (i + 1000).min(trace.len());
-            super::trace::write_rows(sink.buf(), &trace, i..end);
+            crate::export::trace::write_rows(sink.buf(), &trace, i..end);
             i = end;
             if !sink.maybe_flush().await {
                 return;
