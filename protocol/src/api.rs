@@ -1,10 +1,13 @@
-//! The JSON bodies of the server's REST API (`/api/v1/…`) as the web app reads and writes
-//! them: paths, requests and responses. Plain serde types, wasm-compatible, so that the
-//! dashboard never redefines a wire type. The server's OpenAPI document
-//! (`GET /api/v1/openapi.json`) is the reference; its handlers keep their own structs
-//! (they derive the OpenAPI schema), with the same field names as here.
+//! The JSON bodies of the server's REST API (`/api/v1/…`): paths, requests and responses.
+//! The server serialises and reads these very types and the web app reads and writes them,
+//! so a field cannot drift between the two. With the `openapi` feature (the server's) each
+//! derives its OpenAPI schema; the server's document (`GET /api/v1/openapi.json`) is built
+//! from them. A request the server parses into its own domain types (an e-mail address, a
+//! password) arrives here as a string and is parsed by the server right after.
 
+use crate::{Configuration, Role, SessionMode, TestProtocol};
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 
 /// Percent-encodes one path segment or query value (device ids are plain, but user input
 /// such as a search string may not be).
@@ -50,185 +53,191 @@ pub fn device_live_path(site: &str, device: &str) -> String {
 }
 
 /// The server's answer to a command: the device's acknowledgement (`crate::CommandReply`
-/// without its schema version). A refusal normally arrives as an error status instead.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+/// without its schema version). A refusal arrives as an error status instead.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct CommandAck {
     pub ok: bool,
-    #[serde(default)]
     pub trial_id: Option<String>,
-    #[serde(default)]
-    pub reason: Option<String>,
 }
 
 /// `{"error": {"code", "message", "field"}}`, the server's error body for every 4xx/5xx.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ErrorBody {
     pub error: ErrorDetail,
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ErrorDetail {
+    /// A stable machine-readable code (`invalid_field`, `not_found`, `unauthenticated`, ...).
     pub code: String,
+    /// A sentence for people.
     pub message: String,
-    #[serde(default)]
+    /// The request field at fault (a JSON path such as `answers[2].score`), if any.
     pub field: Option<String>,
 }
 
-/// `POST /api/v1/auth/login`.
-#[derive(Debug, Clone, Serialize)]
+/// `POST /api/v1/auth/login`. The server parses `email` as an e-mail address and
+/// `password` as 1–1024 bytes.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
 pub struct LoginRequest {
+    #[cfg_attr(feature = "openapi", schema(format = "email"))]
     pub email: String,
+    #[cfg_attr(feature = "openapi", schema(format = Password))]
     pub password: String,
 }
 
-/// What a login response may carry besides the cookie: the CSRF token, at the top level or
-/// beside the user.
-#[derive(Debug, Clone, Default, Deserialize)]
-pub struct LoginResponse {
-    #[serde(default)]
-    pub csrf_token: Option<String>,
-}
-
-/// Who is logged in.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Role {
-    Student,
-    Instructor,
-    Researcher,
-    Admin,
-}
-
-impl Role {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Role::Student => "student",
-            Role::Instructor => "instructor",
-            Role::Researcher => "researcher",
-            Role::Admin => "admin",
-        }
-    }
-
-    /// Instructors and admins run devices and see cohorts.
-    pub fn teaches(self) -> bool {
-        matches!(self, Role::Instructor | Role::Admin)
-    }
-
-    /// Researchers and admins see studies and exports.
-    pub fn researches(self) -> bool {
-        matches!(self, Role::Researcher | Role::Admin)
-    }
-}
-
-/// `GET /api/v1/auth/me` (200), also the user part of the login response.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+/// Who the session belongs to, and the CSRF token to send on writes: `GET /api/v1/auth/me`
+/// and the body of a successful login.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Me {
     pub id: i64,
     pub email: String,
     pub name: String,
     pub role: Role,
-    /// The user's site: its code as a string, or an object with `code` and `name`.
-    #[serde(default)]
-    pub site: serde_json::Value,
-    #[serde(default)]
-    pub csrf_token: Option<String>,
-}
-
-impl Me {
-    /// The site as people read it.
-    pub fn site_label(&self) -> String {
-        value_label(&self.site)
-    }
-}
-
-/// Text for a JSON value that is a plain string or an object naming itself (`name`, `code`).
-pub fn value_label(v: &serde_json::Value) -> String {
-    match v {
-        serde_json::Value::String(s) => s.clone(),
-        serde_json::Value::Object(o) => ["name", "code", "id"]
-            .iter()
-            .find_map(|k| o.get(*k))
-            .map(value_label)
-            .unwrap_or_default(),
-        serde_json::Value::Null => String::new(),
-        other => other.to_string(),
-    }
+    /// The user's site code.
+    pub site: String,
+    pub site_id: i64,
+    /// Send this as `X-CSRF-Token` on every POST, PUT, PATCH and DELETE.
+    pub csrf_token: String,
 }
 
 /// `POST /api/v1/sessions`: a practice session, or a blind / classification test.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
 pub struct CreateSession {
-    /// The trainee; the server takes the logged-in user when absent.
+    /// The trainee (default: the actor).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub trainee_id: Option<i64>,
     /// Device code at the trainee's site.
     pub device: String,
-    /// `practice`, `blind`, `disclosed` or `classification`.
-    pub mode: String,
+    pub mode: SessionMode,
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub configuration: Option<String>,
-    /// `arm-classification`, `dtr-blind` or `clonus-induction`.
+    pub configuration: Option<Configuration>,
+    /// Required for `blind` and `classification`; `clonus-induction` runs in `practice` or
+    /// `disclosed` mode.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub protocol: Option<String>,
+    pub protocol: Option<TestProtocol>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub study_id: Option<i64>,
 }
 
-/// A session as `GET/POST /api/v1/sessions…` return it (the fields the pages read).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-pub struct SessionView {
+/// Whether a session still runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum SessionStatus {
+    Open,
+    Ended,
+}
+
+/// A session as `GET /api/v1/sessions` lists it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct Session {
     pub id: String,
+    pub site_id: i64,
     /// Site code of the session's device.
-    #[serde(default)]
     pub site: String,
     pub trainee_id: i64,
-    #[serde(default)]
+    pub instructor_id: Option<i64>,
+    pub device_id: Option<i64>,
+    /// Device code.
     pub device: Option<String>,
-    pub mode: String,
-    #[serde(default)]
-    pub protocol: Option<String>,
-    /// `open` or `ended`.
-    pub status: String,
-    #[serde(default)]
-    pub started_at: Option<String>,
-    #[serde(default)]
+    pub study_id: Option<i64>,
+    pub mode: SessionMode,
+    pub configuration: Option<Configuration>,
+    pub protocol: Option<TestProtocol>,
+    pub status: SessionStatus,
+    pub started_at_ms: i64,
+    pub ended_at_ms: Option<i64>,
+}
+
+impl Session {
+    pub fn is_open(&self) -> bool {
+        self.status == SessionStatus::Open
+    }
+}
+
+/// A session with its test items and, once it has ended, its score: `GET /api/v1/sessions/{id}`,
+/// `POST /api/v1/sessions` and `POST /api/v1/sessions/{id}/end`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct SessionView {
+    #[serde(flatten)]
+    #[cfg_attr(feature = "openapi", schema(inline))]
+    pub session: Session,
+    /// RFC 3339.
+    pub started_at: String,
+    /// The test's items; conditions are null while hidden from the reader.
     pub items: Vec<ItemView>,
-    /// The score, once a blind or classification test has ended.
-    #[serde(default)]
+    /// Blind/classification score, once the test has ended.
     pub results: Option<TestResults>,
-    /// Clonus induction: progress per configuration.
-    #[serde(default)]
+    /// Clonus induction per configuration (not blind, so always shown).
     pub clonus: Option<Vec<ClonusProgress>>,
 }
 
+impl SessionView {
+    pub fn is_open(&self) -> bool {
+        self.session.is_open()
+    }
+}
+
 /// The score of an ended blind or classification test.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct TestResults {
     pub items: usize,
     pub judged: usize,
     pub correct: usize,
-    /// Correct / items, in percent.
+    /// Correct / items, in percent (unanswered items count as wrong).
     pub agreement_pct: f64,
+    /// Per true condition: how often each answer was given (`"none"` for no answer).
+    #[cfg_attr(feature = "openapi", schema(value_type = Object))]
+    pub confusion: BTreeMap<String, BTreeMap<String, usize>>,
+    /// Per behaviour (lead_pipe, cogwheel, ...): % of items whose answer had the right
+    /// behaviour, severity aside.
+    #[cfg_attr(feature = "openapi", schema(value_type = Object))]
+    pub behavior_classified_pct: BTreeMap<String, f64>,
 }
 
-/// Clonus induction per configuration (seated, supine, ...).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+/// Clonus induction per configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ClonusProgress {
-    pub configuration: String,
+    pub configuration: Configuration,
     pub attempts: usize,
     pub sustained: usize,
     /// 1-based attempt of the first sustained clonus.
-    #[serde(default)]
     pub attempts_to_first_success: Option<usize>,
     pub done: bool,
 }
 
-/// `GET /api/v1/cohorts` (and `/cohorts/{id}`, which adds `member_ids`).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-pub struct CohortView {
+/// A cohort as `GET /api/v1/cohorts` lists it and `POST /api/v1/cohorts` creates it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct Cohort {
     pub id: i64,
+    pub site_id: i64,
     pub name: String,
     pub instructor_id: i64,
+    /// How many trainees it has.
     pub members: i64,
-    #[serde(default)]
+}
+
+/// `GET /api/v1/cohorts/{id}`: the cohort with its members.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct CohortView {
+    #[serde(flatten)]
+    #[cfg_attr(feature = "openapi", schema(inline))]
+    pub cohort: Cohort,
     pub member_ids: Vec<i64>,
 }
 
@@ -242,42 +251,52 @@ pub struct StudyView {
     pub participants: i64,
 }
 
-impl SessionView {
-    pub fn is_open(&self) -> bool {
-        self.status == "open"
-    }
-}
-
 /// One item of a test; `condition` is null while it is hidden from the reader.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ItemView {
     pub position: i64,
     pub presented: bool,
-    #[serde(default)]
     pub trial_id: Option<String>,
-    #[serde(default)]
+    pub configuration: Option<Configuration>,
+    /// The condition id the trainee answered.
     pub judgment: Option<String>,
-    #[serde(default)]
+    /// Null while the test is open and the reader is the trainee.
     pub condition: Option<String>,
-    #[serde(default)]
     pub correct: Option<bool>,
-    #[serde(default)]
     pub outcome: Option<String>,
 }
 
 /// `POST /api/v1/sessions/{id}/next`.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct NextRequest {
+    /// Clonus induction only: the configuration of this attempt (default: the session's, or
+    /// seated).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub configuration: Option<Configuration>,
+}
+
+/// The answer to `POST /api/v1/sessions/{id}/next`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Presented {
     pub position: i64,
-    #[serde(default)]
+    /// Items in the test (null for clonus induction, which runs until done).
     pub total: Option<i64>,
+    /// The trial the device was told to start.
     pub trial_id: String,
 }
 
 /// `POST /api/v1/sessions/{id}/judgments`.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
 pub struct JudgmentRequest {
     pub position: i64,
+    /// The condition the trainee believes they felt.
+    #[cfg_attr(feature = "openapi", schema(value_type = String))]
     pub judgment: crate::ConditionId,
 }
 
@@ -292,14 +311,14 @@ pub struct TrialView {
     #[serde(default)]
     pub trainee_id: Option<i64>,
     #[serde(default)]
-    pub mode: Option<String>,
+    pub mode: Option<SessionMode>,
     /// Null while the condition is withheld from this reader (blind tests).
     #[serde(default)]
     pub condition: Option<String>,
     #[serde(default)]
     pub parameter_set: Option<String>,
     #[serde(default)]
-    pub maneuver: Option<String>,
+    pub maneuver: Option<crate::Maneuver>,
     #[serde(default)]
     pub outcome: Option<String>,
     /// The gateway's `crate::TrialSummary`, as stored.
@@ -445,7 +464,7 @@ pub struct Module {
     pub id: i64,
     pub code: String,
     pub title: String,
-    pub trainer: String,
+    pub trainer: crate::TrainerKind,
     pub position: i64,
     pub description: String,
 }
@@ -458,7 +477,7 @@ pub struct Criterion {
     pub description: String,
     pub metric: String,
     #[serde(default)]
-    pub protocol: Option<String>,
+    pub protocol: Option<TestProtocol>,
     pub threshold: f64,
 }
 
@@ -539,18 +558,43 @@ mod tests {
     use super::*;
 
     #[test]
-    fn me_reads_with_a_site_code_or_object() {
-        let a: Me = serde_json::from_str(
-            r#"{"id":1,"email":"s@demo.local","name":"Sam","role":"student","site":"demo","csrf_token":"t"}"#,
+    fn me_reads_as_the_server_writes_it() {
+        let me: Me = serde_json::from_str(
+            r#"{"id":1,"email":"s@demo.local","name":"Sam","role":"student","site":"demo","site_id":1,"csrf_token":"t"}"#,
         )
         .unwrap();
-        assert_eq!((a.role, a.site_label().as_str()), (Role::Student, "demo"));
-        assert_eq!(a.csrf_token.as_deref(), Some("t"));
-        let b: Me = serde_json::from_str(
-            r#"{"id":2,"email":"i@demo.local","name":"Ida","role":"instructor","site":{"code":"demo","name":"Demo hospital"}}"#,
-        )
-        .unwrap();
-        assert_eq!(b.site_label(), "Demo hospital");
-        assert!(b.role.teaches() && !b.role.researches());
+        assert_eq!((me.role, me.site.as_str()), (Role::Student, "demo"));
+        assert_eq!(me.csrf_token, "t");
+    }
+
+    #[test]
+    fn a_session_view_flattens_its_session() {
+        let v = SessionView {
+            session: Session {
+                id: "s1".into(),
+                site_id: 1,
+                site: "demo".into(),
+                trainee_id: 3,
+                instructor_id: None,
+                device_id: Some(2),
+                device: Some("ankle-1".into()),
+                study_id: None,
+                mode: SessionMode::Practice,
+                configuration: Some(Configuration::Seated),
+                protocol: Some(TestProtocol::ClonusInduction),
+                status: SessionStatus::Open,
+                started_at_ms: 0,
+                ended_at_ms: None,
+            },
+            started_at: "1970-01-01T00:00:00Z".into(),
+            items: vec![],
+            results: None,
+            clonus: None,
+        };
+        let json = serde_json::to_value(&v).unwrap();
+        assert_eq!(json["mode"], "practice");
+        assert_eq!(json["protocol"], "clonus-induction");
+        assert_eq!(json["status"], "open");
+        assert_eq!(serde_json::from_value::<SessionView>(json).unwrap(), v);
     }
 }

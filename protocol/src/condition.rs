@@ -6,6 +6,7 @@ use std::str::FromStr;
 
 /// Which limb a trainer is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum TrainerKind {
     /// Lower leg with an actuated ankle (clonus, Achilles tendon reflex).

@@ -1,7 +1,6 @@
 //! The closed vocabularies of the wire and the REST API: each a Rust enum whose serde form is
 //! the contract's string, so that a value outside the list is refused where it is decoded
-//! instead of travelling on as a free string (the web's maneuver list once drifted from the
-//! gateway's this way).
+//! instead of travelling on as a free string.
 
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -60,6 +59,18 @@ wire_enum!(
     /// What a user may do; the server derives every authorization from it in one place.
     Role("role") { Student => "student", Instructor => "instructor", Researcher => "researcher", Admin => "admin" }
 );
+impl Role {
+    /// Instructors and admins run devices and see cohorts.
+    pub fn teaches(self) -> bool {
+        matches!(self, Role::Instructor | Role::Admin)
+    }
+
+    /// Researchers and admins see studies and exports.
+    pub fn researches(self) -> bool {
+        matches!(self, Role::Researcher | Role::Admin)
+    }
+}
+
 wire_enum!(
     /// Job title, as the research breaks results down by it.
     JobTitle("job title") {
@@ -87,6 +98,21 @@ wire_enum!(
         ClonusInduction => "clonus-induction"
     }
 );
+impl TestProtocol {
+    /// The trainer the protocol runs on.
+    pub fn trainer(self) -> crate::TrainerKind {
+        match self {
+            TestProtocol::ArmClassification => crate::TrainerKind::Arm,
+            TestProtocol::DtrBlind | TestProtocol::ClonusInduction => crate::TrainerKind::Ankle,
+        }
+    }
+
+    /// Whether the trainee must not learn the condition before the end.
+    pub fn is_blind(self) -> bool {
+        !matches!(self, TestProtocol::ClonusInduction)
+    }
+}
+
 wire_enum!(
     /// A trial's clonus outcome as the research reports it.
     ClonusState("clonus state") { NoClonus => "no_clonus", Unsustained => "unsustained", Sustained => "sustained" }
@@ -134,7 +160,10 @@ impl Maneuver {
 
     /// The maneuvers meant for a trainer, in declaration order.
     pub fn for_trainer(trainer: crate::TrainerKind) -> impl Iterator<Item = Maneuver> {
-        Maneuver::ALL.iter().copied().filter(move |m| m.is_for(trainer))
+        Maneuver::ALL
+            .iter()
+            .copied()
+            .filter(move |m| m.is_for(trainer))
     }
 }
 
@@ -208,7 +237,11 @@ mod tests {
         let arm: Vec<_> = Maneuver::for_trainer(TrainerKind::Arm).collect();
         assert_eq!(
             arm,
-            [Maneuver::PassiveStretch, Maneuver::SlowStretch, Maneuver::Rest]
+            [
+                Maneuver::PassiveStretch,
+                Maneuver::SlowStretch,
+                Maneuver::Rest
+            ]
         );
         assert_eq!(Maneuver::for_trainer(TrainerKind::Ankle).count(), 10);
     }

@@ -129,6 +129,7 @@ pub struct CommandReply {
 
 /// A device as the server's HTTP API shows it (`GET /api/v1/devices`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct DeviceInfo {
     pub id: String,
     pub site: String,

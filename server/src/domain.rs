@@ -1,8 +1,10 @@
 //! Domain types, parsed once at the edge: a value of one of these types is valid by
 //! construction. Each deserialises through its `parse`, so a JSON rejection names the field.
 
+use protocol::UnknownValue;
 use serde::{Deserialize, Serialize};
 use std::fmt;
+use std::str::FromStr;
 use utoipa::ToSchema;
 
 /// Why a raw value is not a valid domain value. The field is filled in by the caller (serde's
@@ -221,67 +223,24 @@ impl From<LikertScore> for i64 {
     }
 }
 
-/// Generates a closed enum stored and serialised as its kebab/snake-case name.
-macro_rules! text_enum {
-    ($(#[$m:meta])* $name:ident { $($variant:ident => $s:literal),+ $(,)? }) => {
-        $(#[$m])*
-        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]
-        pub enum $name {
-            $(#[serde(rename = $s)] $variant),+
-        }
-        impl $name {
-            pub const ALL: &'static [$name] = &[$($name::$variant),+];
-            pub fn as_str(self) -> &'static str {
-                match self { $($name::$variant => $s),+ }
-            }
-            pub fn parse(raw: &str) -> Result<Self, DomainError> {
-                match raw {
-                    $($s => Ok($name::$variant),)+
-                    other => Err(err(format!(
-                        "unknown value `{other}` (expected one of: {})",
-                        [$($s),+].join(", ")
-                    ))),
-                }
-            }
-        }
-        impl fmt::Display for $name {
-            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-                f.write_str(self.as_str())
-            }
-        }
-    };
+pub use protocol::{Configuration, Degree, JobTitle, Role, SessionMode, TestProtocol};
+
+/// Parsing for `protocol`'s closed vocabularies (`Role`, `SessionMode`, ...): their own
+/// `FromStr`, with the refusal worded as every other domain error.
+pub trait ParseWord: Sized {
+    fn parse(raw: &str) -> Result<Self, DomainError>;
 }
 
-text_enum!(
-    /// What a user may do; authorization derives from this in `auth::policy` only.
-    Role { Student => "student", Instructor => "instructor", Researcher => "researcher", Admin => "admin" }
-);
-text_enum!(
-    /// Job title, as the research breaks results down by it.
-    JobTitle {
-        Student => "student", Resident => "resident", Physician => "physician",
-        PhysicalTherapist => "physical_therapist", Nurse => "nurse", Other => "other"
+impl<T: FromStr<Err = UnknownValue>> ParseWord for T {
+    fn parse(raw: &str) -> Result<Self, DomainError> {
+        raw.parse().map_err(|e: UnknownValue| {
+            err(format!(
+                "unknown value `{}` (expected one of: {})",
+                e.found, e.expected
+            ))
+        })
     }
-);
-text_enum!(
-    Degree { None => "none", Bachelor => "bachelor", Master => "master", Doctorate => "doctorate", Other => "other" }
-);
-text_enum!(
-    /// How a practice session runs: free practice, or one of the research's tests.
-    SessionMode { Practice => "practice", Blind => "blind", Disclosed => "disclosed", Classification => "classification" }
-);
-text_enum!(
-    /// The trainee's position for the ankle trainer.
-    Configuration { Seated => "seated", Supine => "supine" }
-);
-text_enum!(
-    /// The test protocols of shared/models.md §5.
-    TestProtocol {
-        ArmClassification => "arm-classification",
-        DtrBlind => "dtr-blind",
-        ClonusInduction => "clonus-induction"
-    }
-);
+}
 
 /// Page parameters shared by every list endpoint: `limit` 1–500 (default 50), `offset` ≥ 0.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -353,7 +312,10 @@ mod tests {
     #[test]
     fn enums_parse_their_names_only() {
         assert_eq!(Role::parse("admin").unwrap(), Role::Admin);
-        check(Role::parse("root"), false);
+        assert_eq!(
+            Role::parse("root").unwrap_err().0,
+            "unknown value `root` (expected one of: student, instructor, researcher, admin)"
+        );
         assert_eq!(
             serde_json::to_string(&JobTitle::PhysicalTherapist).unwrap(),
             "\"physical_therapist\""

@@ -8,31 +8,16 @@
 //!   (seated, supine), recording attempts to first success (seed ch. 2).
 
 use crate::domain::{Configuration, TestProtocol};
+pub use protocol::api::{ClonusProgress, TestResults};
 use protocol::{Behavior, ConditionId, TrainerKind};
 use rand::Rng;
 use rand::seq::SliceRandom;
-use serde::Serialize;
 use std::collections::BTreeMap;
-use utoipa::ToSchema;
 
 /// Sustained clonus needed per configuration in a clonus-induction test.
 pub const SUSTAINED_PER_CONFIGURATION: usize = 3;
 /// Attempts per configuration after which a clonus-induction test stops drawing.
 pub const MAX_CLONUS_ATTEMPTS: usize = 30;
-
-impl TestProtocol {
-    pub fn trainer(self) -> TrainerKind {
-        match self {
-            TestProtocol::ArmClassification => TrainerKind::Arm,
-            TestProtocol::DtrBlind | TestProtocol::ClonusInduction => TrainerKind::Ankle,
-        }
-    }
-
-    /// Whether the trainee must not learn the condition before the end.
-    pub fn is_blind(self) -> bool {
-        !matches!(self, TestProtocol::ClonusInduction)
-    }
-}
 
 /// The hidden sequence of a test; empty for clonus induction (its attempts are open-ended).
 pub fn draw_sequence(protocol: TestProtocol, rng: &mut impl Rng) -> Vec<ConditionId> {
@@ -53,22 +38,6 @@ pub struct Scored {
     pub truth: ConditionId,
     /// The trainee's answer (a condition id), if they gave one.
     pub judgment: Option<String>,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
-pub struct TestResults {
-    pub items: usize,
-    pub judged: usize,
-    pub correct: usize,
-    /// Correct / items, in percent (unanswered items count as wrong).
-    pub agreement_pct: f64,
-    /// Per true condition: how often each answer was given (`"none"` for no answer).
-    #[schema(value_type = Object)]
-    pub confusion: BTreeMap<String, BTreeMap<String, usize>>,
-    /// Per behaviour (lead_pipe, cogwheel, ...): % of items whose answer had the right
-    /// behaviour, severity aside.
-    #[schema(value_type = Object)]
-    pub behavior_classified_pct: BTreeMap<String, f64>,
 }
 
 fn behavior_name(b: Behavior) -> String {
@@ -127,17 +96,6 @@ pub fn score(items: &[Scored]) -> TestResults {
     }
 }
 
-/// Clonus induction per configuration.
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
-pub struct ClonusProgress {
-    pub configuration: String,
-    pub attempts: usize,
-    pub sustained: usize,
-    /// 1-based attempt of the first sustained clonus.
-    pub attempts_to_first_success: Option<usize>,
-    pub done: bool,
-}
-
 /// Attempts in order, as `(configuration, outcome)`; outcome `None` while the trial is out.
 pub fn clonus_progress(attempts: &[(Configuration, Option<String>)]) -> Vec<ClonusProgress> {
     Configuration::ALL
@@ -147,7 +105,7 @@ pub fn clonus_progress(attempts: &[(Configuration, Option<String>)]) -> Vec<Clon
             let is_sustained = |o: &Option<String>| o.as_deref() == Some("sustained");
             let sustained = mine.iter().filter(|(_, o)| is_sustained(o)).count();
             ClonusProgress {
-                configuration: c.to_string(),
+                configuration: c,
                 attempts: mine.len(),
                 sustained,
                 attempts_to_first_success: mine
@@ -248,7 +206,7 @@ mod tests {
         assert_eq!(
             p[0],
             ClonusProgress {
-                configuration: "seated".into(),
+                configuration: Seated,
                 attempts: 5,
                 sustained: 3,
                 attempts_to_first_success: Some(2),

@@ -1,6 +1,5 @@
 //! The app: auth state, header, and the route table.
 
-use crate::api::bodies::Role;
 use crate::auth::Auth;
 use crate::components::{Header, RequireAuth, RequireRole};
 use crate::pages::{
@@ -10,6 +9,7 @@ use crate::pages::{
 use leptos::prelude::*;
 use leptos_router::components::{Route, Router, Routes};
 use leptos_router::path;
+use protocol::Role;
 
 #[component]
 pub fn App() -> impl IntoView {

@@ -1,10 +1,10 @@
 //! Who is logged in, for every page: one [`Auth`] in the context, filled from
 //! `GET /api/v1/auth/me` at start and by the login form, emptied by logout or by any 401.
 
-use crate::api::bodies::{LOGIN_PATH, LOGOUT_PATH, LoginRequest, LoginResponse, ME_PATH, Me};
 use crate::api::{self, ApiError};
 use leptos::prelude::*;
 use leptos::task::spawn_local;
+use protocol::api::{LOGIN_PATH, LOGOUT_PATH, LoginRequest, ME_PATH, Me};
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum AuthState {
@@ -54,19 +54,14 @@ impl Auth {
 
     async fn fetch_me(&self) -> Result<Me, ApiError> {
         let me: Me = api::get(ME_PATH).await?;
-        if me.csrf_token.is_some() {
-            api::set_csrf_token(me.csrf_token.clone());
-        }
+        api::set_csrf_token(Some(me.csrf_token.clone()));
         Ok(me)
     }
 
     /// Logs in; on success the session cookie is set and the user is known.
     pub async fn login(&self, email: String, password: String) -> Result<(), ApiError> {
-        let resp: Option<LoginResponse> =
-            api::post(LOGIN_PATH, &LoginRequest { email, password }).await?;
-        if let Some(token) = resp.and_then(|r| r.csrf_token) {
-            api::set_csrf_token(Some(token));
-        }
+        let me: Me = api::post(LOGIN_PATH, &LoginRequest { email, password }).await?;
+        api::set_csrf_token(Some(me.csrf_token));
         let me = self.fetch_me().await?;
         self.state.set(AuthState::LoggedIn(me));
         Ok(())

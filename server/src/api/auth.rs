@@ -16,42 +16,21 @@ use axum::extract::{ConnectInfo, FromRequestParts, State};
 use axum::http::request::Parts;
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use serde::{Deserialize, Serialize};
+use protocol::api::{LoginRequest, Me};
+use serde::Deserialize;
 use std::net::{IpAddr, SocketAddr};
 use utoipa::ToSchema;
 
-#[derive(Debug, Deserialize, ToSchema)]
-#[serde(deny_unknown_fields)]
-pub struct LoginRequest {
-    pub email: Email,
-    pub password: Password,
-}
-
-/// Who the session belongs to, and the CSRF token to send on writes.
-#[derive(Debug, Serialize, ToSchema)]
-pub struct Me {
-    pub id: i64,
-    pub email: String,
-    pub name: String,
-    pub role: String,
-    /// The user's site code.
-    pub site: String,
-    pub site_id: i64,
-    /// Send this as `X-CSRF-Token` on every POST, PUT, PATCH and DELETE.
-    pub csrf_token: String,
-}
-
-impl From<&Actor> for Me {
-    fn from(a: &Actor) -> Self {
-        Me {
-            id: a.user_id,
-            email: a.email.clone(),
-            name: a.name.clone(),
-            role: a.role.to_string(),
-            site: a.site_code.clone(),
-            site_id: a.site_id,
-            csrf_token: a.csrf_token.clone(),
-        }
+/// Who the actor is, as `GET /auth/me` and a login answer.
+fn me_of(a: &Actor) -> Me {
+    Me {
+        id: a.user_id,
+        email: a.email.clone(),
+        name: a.name.clone(),
+        role: a.role,
+        site: a.site_code.clone(),
+        site_id: a.site_id,
+        csrf_token: a.csrf_token.clone(),
     }
 }
 
@@ -79,24 +58,22 @@ pub async fn login(
     ClientAddr(ip): ClientAddr,
     ApiJson(req): ApiJson<LoginRequest>,
 ) -> ApiResult<Response> {
-    let email_key = format!("email:{}", req.email);
+    let email = Email::parse(&req.email).map_err(|e| ApiError::invalid("email", e.0))?;
+    let password =
+        Password::parse(&req.password).map_err(|e| ApiError::invalid("password", e.0))?;
+    let email_key = format!("email:{email}");
     let mut keys = vec![email_key.clone()];
     if let Some(ip) = ip {
         keys.push(format!("ip:{ip}"));
     }
     state.limiter.check(&keys).map_err(ApiError::rate_limited)?;
 
-    let found = db::users::credentials(&state.db, &req.email).await?;
+    let found = db::users::credentials(&state.db, &email).await?;
     let (user_id, stored) = match found {
         Some((id, hash)) => (Some(id), hash),
         None => (None, None),
     };
-    let ok = password::verify(
-        req.password.expose().to_owned(),
-        stored,
-        state.auth.hash_params,
-    )
-    .await?;
+    let ok = password::verify(password.expose().to_owned(), stored, state.auth.hash_params).await?;
     let Some(user_id) = user_id.filter(|_| ok) else {
         state.limiter.record_failure(&keys);
         return Err(ApiError::bad_credentials());
@@ -130,7 +107,7 @@ pub async fn login(
     let mut headers = HeaderMap::new();
     headers.insert(header::SET_COOKIE, cookie);
     headers.insert(header::CACHE_CONTROL, HeaderValue::from_static("no-store"));
-    Ok((StatusCode::OK, headers, Json(Me::from(&actor))).into_response())
+    Ok((StatusCode::OK, headers, Json(me_of(&actor))).into_response())
 }
 
 fn session_cookie(value: &str, max_age_secs: u64, secure: bool) -> HeaderValue {
@@ -159,7 +136,7 @@ pub async fn logout(State(state): State<AppState>, actor: Actor) -> ApiResult<Re
 #[utoipa::path(get, path = "/api/v1/auth/me", tag = "auth",
     responses((status = 200, body = Me), (status = 401, body = super::error::ErrorBody)))]
 pub async fn me(actor: Actor) -> Json<Me> {
-    Json(Me::from(&actor))
+    Json(me_of(&actor))
 }
 
 #[derive(Debug, Deserialize, ToSchema)]

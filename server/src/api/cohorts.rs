@@ -6,14 +6,26 @@ use super::extract::{ApiJson, ApiPath, ApiQuery};
 use crate::auth::Actor;
 use crate::auth::policy::{Action, authorize};
 use crate::db;
-use crate::db::cohorts::Cohort;
 use crate::domain::{Role, Text};
 use crate::state::AppState;
 use axum::Json;
 use axum::extract::State;
 use axum::http::StatusCode;
-use serde::{Deserialize, Serialize};
+use protocol::api::{Cohort, CohortView};
+use serde::Deserialize;
 use utoipa::ToSchema;
+
+impl From<db::cohorts::Cohort> for Cohort {
+    fn from(c: db::cohorts::Cohort) -> Self {
+        Cohort {
+            id: c.id,
+            site_id: c.site_id,
+            name: c.name,
+            instructor_id: c.instructor_id,
+            members: c.members,
+        }
+    }
+}
 
 #[utoipa::path(get, path = "/api/v1/cohorts", tag = "cohorts", params(PageQuery), responses((status = 200, body = [Cohort])))]
 pub async fn list(
@@ -21,17 +33,8 @@ pub async fn list(
     actor: Actor,
     ApiQuery(q): ApiQuery<PageQuery>,
 ) -> ApiResult<Json<Vec<Cohort>>> {
-    Ok(Json(
-        db::cohorts::list(&state.db, &actor.scope(), q.page()?).await?,
-    ))
-}
-
-#[derive(Debug, Serialize, ToSchema)]
-pub struct CohortView {
-    #[serde(flatten)]
-    #[schema(inline)]
-    pub cohort: Cohort,
-    pub member_ids: Vec<i64>,
+    let rows = db::cohorts::list(&state.db, &actor.scope(), q.page()?).await?;
+    Ok(Json(rows.into_iter().map(Cohort::from).collect()))
 }
 
 #[utoipa::path(get, path = "/api/v1/cohorts/{id}", tag = "cohorts", params(("id" = i64, Path)),
@@ -45,7 +48,10 @@ pub async fn get(
         .await?
         .ok_or_else(|| ApiError::not_found("cohort"))?;
     let member_ids = db::cohorts::members(&state.db, id).await?;
-    Ok(Json(CohortView { cohort, member_ids }))
+    Ok(Json(CohortView {
+        cohort: cohort.into(),
+        member_ids,
+    }))
 }
 
 #[derive(Debug, Deserialize, ToSchema)]
@@ -103,7 +109,7 @@ pub async fn create(
         r => r?,
     };
     tx.commit().await?;
-    Ok((StatusCode::CREATED, Json(cohort)))
+    Ok((StatusCode::CREATED, Json(cohort.into())))
 }
 
 #[derive(Debug, Deserialize, ToSchema)]
@@ -112,7 +118,7 @@ pub struct AddMember {
     pub user_id: i64,
 }
 
-async fn managed(state: &AppState, actor: &Actor, id: i64) -> ApiResult<Cohort> {
+async fn managed(state: &AppState, actor: &Actor, id: i64) -> ApiResult<db::cohorts::Cohort> {
     let cohort = db::cohorts::get(&state.db, &actor.scope(), id)
         .await?
         .ok_or_else(|| ApiError::not_found("cohort"))?;

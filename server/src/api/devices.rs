@@ -10,6 +10,7 @@ use crate::state::AppState;
 use axum::Json;
 use axum::extract::State;
 use protocol::DeviceInfo;
+use protocol::api::CommandAck;
 use serde::Deserialize;
 use utoipa::{IntoParams, ToSchema};
 
@@ -30,21 +31,8 @@ impl PageQuery {
     }
 }
 
-/// `protocol::DeviceInfo` as documented in the OpenAPI document.
-#[derive(ToSchema)]
-#[allow(dead_code)]
-pub struct DeviceInfoDoc {
-    id: String,
-    site: String,
-    /// `ankle` or `arm`.
-    trainer: String,
-    online: bool,
-    /// RFC 3339, the last time the device was seen online.
-    last_seen_at: Option<String>,
-}
-
 #[utoipa::path(get, path = "/api/v1/devices", tag = "devices", params(PageQuery),
-    responses((status = 200, body = [DeviceInfoDoc]), (status = 401, body = super::error::ErrorBody)))]
+    responses((status = 200, body = [DeviceInfo]), (status = 401, body = super::error::ErrorBody)))]
 pub async fn list(
     State(state): State<AppState>,
     actor: Actor,
@@ -66,13 +54,6 @@ pub async fn list(
 pub struct CommandDoc {
     /// select_condition, start_trial, stop_trial, set_jitter, e_stop, reset_e_stop.
     cmd: String,
-}
-
-/// The device's acknowledgement.
-#[derive(serde::Serialize, ToSchema)]
-pub struct CommandAck {
-    pub ok: bool,
-    pub trial_id: Option<String>,
 }
 
 #[utoipa::path(post, path = "/api/v1/devices/{site}/{device}/commands", tag = "devices",

@@ -4,9 +4,8 @@
 
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use serde::Serialize;
+pub use protocol::api::{ErrorBody, ErrorDetail};
 use std::time::Duration;
-use utoipa::ToSchema;
 
 #[derive(Debug)]
 pub struct ApiError {
@@ -17,22 +16,6 @@ pub struct ApiError {
     /// The internal cause of a 5xx, logged and withheld.
     pub source: Option<anyhow::Error>,
     pub retry_after: Option<Duration>,
-}
-
-/// The JSON body of every error response.
-#[derive(Debug, Serialize, ToSchema)]
-pub struct ErrorBody {
-    pub error: ErrorDetail,
-}
-
-#[derive(Debug, Serialize, ToSchema)]
-pub struct ErrorDetail {
-    /// A stable machine-readable code (`invalid_field`, `not_found`, `unauthenticated`, ...).
-    pub code: String,
-    /// A sentence for people.
-    pub message: String,
-    /// The request field at fault (a JSON path such as `answers[2].score`), if any.
-    pub field: Option<String>,
 }
 
 impl ApiError {

@@ -33,7 +33,7 @@ use utoipa::OpenApi;
         crate::export::api::entity_csv, crate::export::api::study_csv, crate::export::api::trace_csv, crate::export::api::xapi,
         document,
     ),
-    components(schemas(super::error::ErrorBody, super::error::ErrorDetail)),
+    components(schemas(protocol::api::ErrorBody, protocol::api::ErrorDetail)),
     modifiers(&SessionCookie),
     security(("session_cookie" = []))
 )]

@@ -12,63 +12,67 @@ use crate::auth::Actor;
 use crate::auth::policy::{Action, authorize};
 use crate::db;
 use crate::db::sessions::{ItemRow, NewSession, SessionRow};
-use crate::domain::{Configuration, Page, SessionMode, TestProtocol};
+use crate::domain::{Configuration, Page, ParseWord, SessionMode, TestProtocol};
 use crate::link::LinkError;
 use crate::state::AppState;
-use crate::testrun::{self, ClonusProgress, Scored, TestResults};
+use crate::testrun::{self, Scored};
 use axum::Json;
 use axum::extract::State;
 use axum::http::StatusCode;
+use protocol::api::{
+    CreateSession, ItemView, JudgmentRequest, NextRequest, Presented, Session, SessionStatus,
+    SessionView,
+};
 use protocol::keys::DeviceKey;
 use protocol::{Command, ConditionId};
-use serde::{Deserialize, Serialize};
-use utoipa::{IntoParams, ToSchema};
+use serde::Deserialize;
+use utoipa::IntoParams;
 use uuid::Uuid;
 
-#[derive(Debug, Deserialize, ToSchema)]
-#[serde(deny_unknown_fields)]
-pub struct CreateSession {
-    /// The trainee (default: the actor).
-    pub trainee_id: Option<i64>,
-    /// Device code at the trainee's site.
-    pub device: String,
-    pub mode: SessionMode,
-    pub configuration: Option<Configuration>,
-    /// Required for `blind` and `classification`; `clonus-induction` runs in `practice` or
-    /// `disclosed` mode.
-    pub protocol: Option<TestProtocol>,
-    pub study_id: Option<i64>,
+/// A word of a stored row. The row's words were written by this server from the same
+/// vocabularies, so one that does not parse is a fault of the database, not the client.
+fn word<T: ParseWord>(column: &str, raw: &str) -> ApiResult<T> {
+    T::parse(raw).map_err(|e| ApiError::internal(anyhow::anyhow!("{column}: {}", e.0)))
 }
 
-#[derive(Debug, Serialize, ToSchema)]
-pub struct SessionView {
-    #[serde(flatten)]
-    #[schema(inline)]
-    pub session: SessionRow,
-    /// RFC 3339.
-    pub started_at: String,
-    /// The test's items; conditions are null while hidden from the reader.
-    pub items: Vec<ItemView>,
-    /// Blind/classification score, once the test has ended.
-    pub results: Option<TestResults>,
-    /// Clonus induction per configuration (not blind, so always shown).
-    pub clonus: Option<Vec<ClonusProgress>>,
+/// The session as the API shows it.
+fn session_body(row: SessionRow) -> ApiResult<Session> {
+    let status = match row.status.as_str() {
+        "open" => SessionStatus::Open,
+        "ended" => SessionStatus::Ended,
+        other => {
+            return Err(ApiError::internal(anyhow::anyhow!(
+                "practice_sessions.status: unknown value `{other}`"
+            )));
+        }
+    };
+    Ok(Session {
+        mode: word("practice_sessions.mode", &row.mode)?,
+        configuration: row
+            .configuration
+            .as_deref()
+            .map(|c| word("practice_sessions.configuration", c))
+            .transpose()?,
+        protocol: row
+            .protocol
+            .as_deref()
+            .map(|p| word("practice_sessions.protocol", p))
+            .transpose()?,
+        status,
+        id: row.id,
+        site_id: row.site_id,
+        site: row.site,
+        trainee_id: row.trainee_id,
+        instructor_id: row.instructor_id,
+        device_id: row.device_id,
+        device: row.device,
+        study_id: row.study_id,
+        started_at_ms: row.started_at_ms,
+        ended_at_ms: row.ended_at_ms,
+    })
 }
 
-#[derive(Debug, Serialize, ToSchema)]
-pub struct ItemView {
-    pub position: i64,
-    pub presented: bool,
-    pub trial_id: Option<String>,
-    pub configuration: Option<String>,
-    pub judgment: Option<String>,
-    /// Null while the test is open and the reader is the trainee.
-    pub condition: Option<String>,
-    pub correct: Option<bool>,
-    pub outcome: Option<String>,
-}
-
-fn view(session: SessionRow, items: Vec<ItemRow>, actor: &Actor) -> SessionView {
+fn view(session: SessionRow, items: Vec<ItemRow>, actor: &Actor) -> ApiResult<SessionView> {
     let protocol = session.protocol();
     let hide = session.is_open()
         && protocol.is_some_and(TestProtocol::is_blind)
@@ -103,28 +107,35 @@ fn view(session: SessionRow, items: Vec<ItemRow>, actor: &Actor) -> SessionView 
     });
     let items = items
         .into_iter()
-        .map(|i| ItemView {
-            position: i.position,
-            presented: i.presented_at_ms.is_some(),
-            trial_id: i.trial_id,
-            configuration: i.configuration,
-            correct: if hide {
-                None
-            } else {
-                i.judgment.as_ref().map(|j| *j == i.condition)
-            },
-            judgment: i.judgment,
-            condition: (!hide).then_some(i.condition),
-            outcome: if hide { None } else { i.outcome },
+        .map(|i| {
+            let configuration = i
+                .configuration
+                .as_deref()
+                .map(|c| word("test_items.configuration", c))
+                .transpose()?;
+            Ok(ItemView {
+                position: i.position,
+                presented: i.presented_at_ms.is_some(),
+                trial_id: i.trial_id,
+                configuration,
+                correct: if hide {
+                    None
+                } else {
+                    i.judgment.as_ref().map(|j| *j == i.condition)
+                },
+                judgment: i.judgment,
+                condition: (!hide).then_some(i.condition),
+                outcome: if hide { None } else { i.outcome },
+            })
         })
-        .collect();
-    SessionView {
+        .collect::<ApiResult<_>>()?;
+    Ok(SessionView {
         started_at: session.started_at(),
-        session,
+        session: session_body(session)?,
         items,
         results,
         clonus,
-    }
+    })
 }
 
 async fn load(state: &AppState, actor: &Actor, id: &Uuid) -> ApiResult<(SessionRow, Vec<ItemRow>)> {
@@ -249,7 +260,7 @@ pub async fn create(
     let row = db::sessions::create(&mut tx, &new, actor.user_id).await?;
     let items = db::sessions::items(&mut tx, &id).await?;
     tx.commit().await?;
-    Ok((StatusCode::CREATED, Json(view(row, items, &actor))))
+    Ok((StatusCode::CREATED, Json(view(row, items, &actor)?)))
 }
 
 #[derive(Debug, Deserialize, IntoParams)]
@@ -262,15 +273,18 @@ pub struct SessionQuery {
 }
 
 #[utoipa::path(get, path = "/api/v1/sessions", tag = "sessions", params(SessionQuery),
-    responses((status = 200, body = [SessionRow]), (status = 401, body = super::error::ErrorBody)))]
+    responses((status = 200, body = [Session]), (status = 401, body = super::error::ErrorBody)))]
 pub async fn list(
     State(state): State<AppState>,
     actor: Actor,
     ApiQuery(q): ApiQuery<SessionQuery>,
-) -> ApiResult<Json<Vec<SessionRow>>> {
+) -> ApiResult<Json<Vec<Session>>> {
     let page = Page::parse(q.limit, q.offset).map_err(|(f, e)| ApiError::invalid(f, e.0))?;
+    let rows = db::sessions::list(&state.db, &actor.scope(), q.trainee, page).await?;
     Ok(Json(
-        db::sessions::list(&state.db, &actor.scope(), q.trainee, page).await?,
+        rows.into_iter()
+            .map(session_body)
+            .collect::<ApiResult<_>>()?,
     ))
 }
 
@@ -282,24 +296,7 @@ pub async fn get(
     ApiPath(id): ApiPath<Uuid>,
 ) -> ApiResult<Json<SessionView>> {
     let (s, items) = load(&state, &actor, &id).await?;
-    Ok(Json(view(s, items, &actor)))
-}
-
-#[derive(Debug, Default, Deserialize, ToSchema)]
-#[serde(deny_unknown_fields)]
-pub struct NextRequest {
-    /// Clonus induction only: the configuration of this attempt (default: the session's, or
-    /// seated).
-    pub configuration: Option<Configuration>,
-}
-
-#[derive(Debug, Serialize, ToSchema)]
-pub struct Presented {
-    pub position: i64,
-    /// Items in the test (null for clonus induction, which runs until done).
-    pub total: Option<i64>,
-    /// The trial the device was told to start.
-    pub trial_id: String,
+    Ok(Json(view(s, items, &actor)?))
 }
 
 #[utoipa::path(post, path = "/api/v1/sessions/{id}/next", tag = "sessions", params(("id" = String, Path)), request_body = NextRequest,
@@ -420,15 +417,6 @@ pub async fn next(
     }))
 }
 
-#[derive(Debug, Deserialize, ToSchema)]
-#[serde(deny_unknown_fields)]
-pub struct JudgmentRequest {
-    pub position: i64,
-    /// The condition the trainee believes they felt.
-    #[schema(value_type = String)]
-    pub judgment: ConditionId,
-}
-
 #[utoipa::path(post, path = "/api/v1/sessions/{id}/judgments", tag = "sessions", params(("id" = String, Path)), request_body = JudgmentRequest,
     responses((status = 204), (status = 409, body = super::error::ErrorBody), (status = 422, body = super::error::ErrorBody)))]
 pub async fn judge(
@@ -514,5 +502,5 @@ pub async fn end(
     }
     db::curriculum::recompute_user(&state.db, s.trainee_id).await?;
     let (s, items) = load(&state, &actor, &id).await?;
-    Ok(Json(view(s, items, &actor)))
+    Ok(Json(view(s, items, &actor)?))
 }

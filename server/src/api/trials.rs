@@ -7,7 +7,7 @@ use crate::auth::Actor;
 use crate::clock::rfc3339_to_ms;
 use crate::db;
 use crate::db::trials::{DeviceRef, Trial, TrialFilter};
-use crate::domain::{Page, SessionMode};
+use crate::domain::{Page, ParseWord, SessionMode};
 use crate::state::AppState;
 use axum::Json;
 use axum::extract::State;

@@ -7,7 +7,7 @@ use crate::auth::policy::{Action, authorize};
 use crate::auth::{Actor, token};
 use crate::db;
 use crate::db::users::{Profile, User};
-use crate::domain::{Degree, Email, JobTitle, Page, Role, Text};
+use crate::domain::{Degree, Email, JobTitle, Page, ParseWord, Role, Text};
 use crate::state::AppState;
 use axum::Json;
 use axum::extract::State;

@@ -1,7 +1,6 @@
 //! Server-side login sessions.
 
 use crate::auth::Actor;
-use crate::domain::Role;
 use sqlx::{FromRow, SqlitePool};
 
 #[derive(FromRow)]
@@ -60,7 +59,7 @@ pub async fn lookup(pool: &SqlitePool, token_digest: &str) -> Result<Option<Acto
             user_id: r.user_id,
             email: r.email,
             name: r.name,
-            role: Role::parse(&r.role).ok()?,
+            role: r.role.parse().ok()?,
             site_id: r.site_id,
             site_code: r.site_code,
             csrf_token: r.csrf_token,

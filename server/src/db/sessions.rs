@@ -29,9 +29,7 @@ pub struct SessionRow {
 
 impl SessionRow {
     pub fn protocol(&self) -> Option<TestProtocol> {
-        self.protocol
-            .as_deref()
-            .and_then(|p| TestProtocol::parse(p).ok())
+        self.protocol.as_deref().and_then(|p| p.parse().ok())
     }
     pub fn is_open(&self) -> bool {
         self.status == "open"

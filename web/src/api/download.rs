@@ -4,9 +4,9 @@
 //! arrived whole; at the end the chunks become one `Blob` behind an object URL, for an
 //! `<a download>` link.
 
-use super::bodies::{ExportCount, TOTAL_ROWS_HEADER};
 use super::{ApiError, refused};
 use gloo_net::http::{Method, RequestBuilder};
+use protocol::api::{ExportCount, TOTAL_ROWS_HEADER};
 use wasm_bindgen::{JsCast, JsValue};
 use wasm_bindgen_futures::JsFuture;
 use web_sys::{

@@ -4,9 +4,7 @@
 //! The session itself is an HttpOnly cookie the browser sends on its own (same origin); the
 //! CSRF token comes from the login response and `GET /api/v1/auth/me` and is kept here.
 
-/// The REST bodies live in `protocol`, shared with every other client.
-pub use protocol::api as bodies;
-pub use protocol::api::encode_component;
+pub(crate) use protocol::api::encode_component;
 
 pub mod download;
 
@@ -65,7 +63,7 @@ impl ApiError {
     /// Turns a non-2xx response body into an error; a body that is not the server's error
     /// format still yields a readable message.
     pub fn from_response(status: u16, body: &str) -> Self {
-        match serde_json::from_str::<bodies::ErrorBody>(body) {
+        match serde_json::from_str::<protocol::api::ErrorBody>(body) {
             Ok(b) => ApiError {
                 status,
                 code: b.error.code,
@@ -158,24 +156,6 @@ pub async fn post_empty<T: DeserializeOwned>(path: impl AsRef<str>) -> Result<T,
     send(Method::POST, path.as_ref(), None::<&()>).await
 }
 
-pub async fn put<B: Serialize, T: DeserializeOwned>(
-    path: impl AsRef<str>,
-    body: &B,
-) -> Result<T, ApiError> {
-    send(Method::PUT, path.as_ref(), Some(body)).await
-}
-
-pub async fn patch<B: Serialize, T: DeserializeOwned>(
-    path: impl AsRef<str>,
-    body: &B,
-) -> Result<T, ApiError> {
-    send(Method::PATCH, path.as_ref(), Some(body)).await
-}
-
-pub async fn delete<T: DeserializeOwned>(path: impl AsRef<str>) -> Result<T, ApiError> {
-    send(Method::DELETE, path.as_ref(), None::<&()>).await
-}
-
 async fn send<B: Serialize, T: DeserializeOwned>(
     method: Method,
     path: &str,
@@ -209,7 +189,7 @@ async fn send<B: Serialize, T: DeserializeOwned>(
 /// also sends the user back to the login screen.
 fn refused(status: u16, path: &str, body: &str) -> ApiError {
     let err = ApiError::from_response(status, body);
-    if err.is_unauthorized() && path != bodies::LOGIN_PATH {
+    if err.is_unauthorized() && path != protocol::api::LOGIN_PATH {
         unauthorized();
     }
     err

@@ -1,10 +1,10 @@
 //! Pages that need a login (or a role) are wrapped in these. The server refuses on its own
 //! whatever the menu shows; the guards only keep the screen honest.
 
-use crate::api::bodies::Role;
 use crate::auth::{Auth, AuthState};
 use leptos::prelude::*;
 use leptos_router::components::Redirect;
+use protocol::Role;
 
 /// Shows its children to a logged-in user, a loading line while we ask the server, and
 /// sends everyone else to `/login`.

@@ -2,8 +2,8 @@
 //! buttons in the cells, required items marked; [`missing_required`] says what blocks
 //! submission.
 
-use crate::api::bodies::{Answer, Instrument, InstrumentItem};
 use leptos::prelude::*;
+use protocol::api::{Answer, Instrument, InstrumentItem};
 use std::collections::BTreeMap;
 
 /// Chosen score per item code.

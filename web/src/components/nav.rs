@@ -1,12 +1,12 @@
 //! The header: where you are, what your role lets you open, and the logout button.
 
-use crate::api::bodies::Role;
 use crate::auth::Auth;
 use leptos::prelude::*;
 use leptos::task::spawn_local;
 use leptos_router::NavigateOptions;
 use leptos_router::components::A;
 use leptos_router::hooks::use_navigate;
+use protocol::Role;
 
 /// The menu entries a role sees, in order.
 pub fn nav_links(role: Role) -> Vec<(&'static str, &'static str)> {
@@ -55,7 +55,7 @@ pub fn Header() -> impl IntoView {
                                 <ul>{links}</ul>
                             </nav>
                             <span class="who" id="who">
-                                {me.name.clone()} " · " {me.role.as_str()} " · " {me.site_label()}
+                                {me.name.clone()} " · " {me.role.as_str()} " · " {me.site.clone()}
                             </span>
                         }
                     })

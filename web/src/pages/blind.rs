@@ -2,9 +2,6 @@
 //! one — the trainee enters a judgment per presented trial; whoever runs the test presents
 //! the next item and ends it; at the end the truth is revealed with the confusion matrix.
 
-use crate::api::bodies::{
-    JudgmentRequest, Presented, SESSIONS_PATH, SessionView, TRIALS_PATH, TrialView,
-};
 use crate::api::{self, ApiError, encode_component};
 use crate::components::confusion::{ConfusionMatrix, confusion};
 use crate::components::errors_fallback;
@@ -14,31 +11,35 @@ use leptos::prelude::*;
 use leptos::task::spawn_local;
 use leptos_router::components::A;
 use leptos_router::hooks::use_params_map;
-use protocol::{Command, ConditionId, TrainerKind};
+use protocol::api::{
+    JudgmentRequest, NextRequest, Presented, SESSIONS_PATH, Session, SessionView, TRIALS_PATH,
+    TrialView,
+};
+use protocol::{Command, ConditionId, TestProtocol, TrainerKind};
 use std::time::Duration;
 
 /// The answers a test protocol accepts, in the order the form offers them.
-pub fn answers_for(protocol: Option<&str>) -> Vec<ConditionId> {
+pub fn answers_for(protocol: Option<TestProtocol>) -> Vec<ConditionId> {
     match protocol {
-        Some("dtr-blind") => (2..=4).map(ConditionId::Dtr).collect(),
-        Some("clonus-induction") => Vec::new(),
-        _ => TrainerKind::Arm.conditions(),
+        Some(TestProtocol::DtrBlind) => (2..=4).map(ConditionId::Dtr).collect(),
+        Some(TestProtocol::ClonusInduction) => Vec::new(),
+        Some(TestProtocol::ArmClassification) | None => TrainerKind::Arm.conditions(),
     }
 }
 
-pub fn protocol_label(p: Option<&str>) -> &'static str {
+pub fn protocol_label(p: Option<TestProtocol>) -> &'static str {
     match p {
-        Some("arm-classification") => "Arm classification",
-        Some("dtr-blind") => "Achilles reflex (blind)",
-        Some("clonus-induction") => "Clonus induction",
-        _ => "Practice",
+        Some(TestProtocol::ArmClassification) => "Arm classification",
+        Some(TestProtocol::DtrBlind) => "Achilles reflex (blind)",
+        Some(TestProtocol::ClonusInduction) => "Clonus induction",
+        None => "Practice",
     }
 }
 
 #[component]
 pub fn Tests() -> impl IntoView {
     let sessions =
-        LocalResource::new(|| api::get::<Vec<SessionView>>(format!("{SESSIONS_PATH}?limit=100")));
+        LocalResource::new(|| api::get::<Vec<Session>>(format!("{SESSIONS_PATH}?limit=100")));
     view! {
         <section id="tests-page">
             <h1>"Tests"</h1>
@@ -54,11 +55,11 @@ pub fn Tests() -> impl IntoView {
                                 {tests.into_iter().map(|s| {
                                     let state = if s.is_open() { "open" } else { "ended" };
                                     let href = format!("/tests/{}", encode_component(&s.id));
-                                    let label = protocol_label(s.protocol.as_deref());
+                                    let label = protocol_label(s.protocol);
                                     view! {
-                                        <li class="test" data-session=s.id data-status=s.status>
+                                        <li class="test" data-session=s.id data-status=state>
                                             <A href=href>{label}</A>
-                                            " · " {s.mode} " · " {s.device.unwrap_or_default()} " · " {state}
+                                            " · " {s.mode.as_str()} " · " {s.device.unwrap_or_default()} " · " {state}
                                         </li>
                                     }
                                 }).collect_view()}
@@ -148,7 +149,7 @@ fn TestSession(id: String) -> impl IntoView {
         let current = session.get_untracked();
         let device = current
             .as_ref()
-            .and_then(|s| Some((s.site.clone(), s.device.clone()?)));
+            .and_then(|s| Some((s.session.site.clone(), s.session.device.clone()?)));
         // The trial of the last presented item, which may still be running.
         let last_trial = current.as_ref().and_then(|s| {
             s.items
@@ -164,7 +165,7 @@ fn TestSession(id: String) -> impl IntoView {
                 let _ = send_command(site, device, &Command::StopTrial).await;
             }
             let r = if what == "next" {
-                api::post::<_, Presented>(&path, &serde_json::json!({}))
+                api::post::<_, Presented>(&path, &NextRequest::default())
                     .await
                     .map(|_| ())
             } else {
@@ -220,20 +221,20 @@ fn TestSession(id: String) -> impl IntoView {
 
     view! {
         <section id="test-page" data-session=id.clone()
-            data-status=move || session.get().map(|s| s.status).unwrap_or_default()>
+            data-status=move || session.get().map(|s| if s.is_open() { "open" } else { "ended" }).unwrap_or_default()>
             <ErrorBoundary fallback=errors_fallback>{move || load_error.get().map(Err::<(), _>)}</ErrorBoundary>
             {move || session.get().map(|s| {
                 let open = s.is_open();
-                let answers = answers_for(s.protocol.as_deref());
+                let answers = answers_for(s.session.protocol);
                 let presented = s.items.iter().filter(|i| i.presented).count();
                 let judged = s.items.iter().filter(|i| i.judgment.is_some()).count();
                 let current = s.items.iter().find(|i| i.presented && i.judgment.is_none()).map(|i| i.position);
                 let blind = !answers.is_empty();
                 view! {
-                    <h1>{protocol_label(s.protocol.as_deref())} " test"</h1>
+                    <h1>{protocol_label(s.session.protocol)} " test"</h1>
                     <p class="muted">
-                        {s.mode.clone()} " · device " {s.device.clone().unwrap_or_default()}
-                        {s.started_at.clone().map(|t| format!(" · started {}", short_time(&t)))}
+                        {s.session.mode.as_str()} " · device " {s.session.device.clone().unwrap_or_default()}
+                        {format!(" · started {}", short_time(&s.started_at))}
                     </p>
                     <p id="test-progress" data-presented=presented data-judged=judged data-total=s.items.len()>
                         {format!("{presented} of {} presented, {judged} judged", s.items.len())}
@@ -340,15 +341,15 @@ mod tests {
 
     #[test]
     fn each_protocol_offers_its_own_answers() {
-        assert_eq!(answers_for(Some("arm-classification")).len(), 15);
+        assert_eq!(answers_for(Some(TestProtocol::ArmClassification)).len(), 15);
         assert_eq!(
-            answers_for(Some("dtr-blind")),
+            answers_for(Some(TestProtocol::DtrBlind)),
             [
                 ConditionId::Dtr(2),
                 ConditionId::Dtr(3),
                 ConditionId::Dtr(4)
             ]
         );
-        assert!(answers_for(Some("clonus-induction")).is_empty());
+        assert!(answers_for(Some(TestProtocol::ClonusInduction)).is_empty());
     }
 }

@@ -3,21 +3,21 @@
 //! attempts to first success, learning curves (agreement per test over time), and a
 //! per-student drill-down.
 //!
-//! Everything is computed here from the scoped resources that exist now (`/cohorts`,
-//! `/sessions`, `/instruments/{id}/summary`, `/curriculum/progress`). [`CohortData`] is the
-//! one seam: when the server's `/api/v1/analytics/…` endpoints land, [`load_cohort_data`]
-//! reads them instead and the components below stay as they are.
+//! Everything is computed here from scoped resources (`/cohorts`, `/sessions`,
+//! `/instruments/{id}/summary`, `/curriculum/progress`). [`CohortData`] is the one seam
+//! between where the data comes from ([`load_cohort_data`]) and the components below.
 
-use crate::api::bodies::{
-    COHORTS_PATH, CohortView, INSTRUMENTS_PATH, Instrument, InstrumentRow, ItemSummary,
-    PROGRESS_PATH, Progress, SESSIONS_PATH, SessionView, USERS_PATH, UserView,
-};
 use crate::api::{self, ApiError};
 use crate::components::confusion::{ConfusionMatrix, confusion};
 use crate::components::errors_fallback;
 use crate::pages::blind::{answers_for, protocol_label};
 use crate::pages::history::short_time;
 use leptos::prelude::*;
+use protocol::TestProtocol;
+use protocol::api::{
+    COHORTS_PATH, Cohort, CohortView, INSTRUMENTS_PATH, Instrument, InstrumentRow, ItemSummary,
+    PROGRESS_PATH, Progress, SESSIONS_PATH, Session, SessionView, USERS_PATH, UserView,
+};
 use std::collections::BTreeMap;
 
 /// What the dashboard shows, whatever endpoint it came from.
@@ -35,21 +35,21 @@ impl CohortData {
     pub fn sessions_of<'a>(&'a self, who: &'a [i64]) -> impl Iterator<Item = &'a SessionView> {
         self.sessions
             .iter()
-            .filter(move |s| who.contains(&s.trainee_id))
+            .filter(move |s| who.contains(&s.session.trainee_id))
     }
 }
 
 /// Reads the dashboard's data from the scoped REST resources.
 pub async fn load_cohort_data() -> Result<CohortData, ApiError> {
-    let list: Vec<CohortView> = api::get(COHORTS_PATH).await?;
+    let list: Vec<Cohort> = api::get(COHORTS_PATH).await?;
     let mut cohorts = Vec::with_capacity(list.len());
     for c in list {
         cohorts.push(api::get::<CohortView>(format!("{COHORTS_PATH}/{}", c.id)).await?);
     }
     let users: Vec<UserView> = api::get(format!("{USERS_PATH}?role=student&limit=500")).await?;
     // The list carries no items or scores; each test is read whole (practice sessions do not
-    // feed the dashboard). One request per test until the analytics endpoints exist.
-    let list: Vec<SessionView> = api::get(format!("{SESSIONS_PATH}?limit=500")).await?;
+    // feed the dashboard), one request per test.
+    let list: Vec<Session> = api::get(format!("{SESSIONS_PATH}?limit=500")).await?;
     let mut sessions = Vec::new();
     for s in list.into_iter().filter(|s| s.protocol.is_some()) {
         sessions.push(api::get::<SessionView>(format!("{SESSIONS_PATH}/{}", s.id)).await?);
@@ -77,15 +77,18 @@ pub struct CurvePoint {
 /// Per trainee, the agreement of each ended test of `protocol`, oldest first.
 pub fn learning_curves<'a>(
     sessions: impl Iterator<Item = &'a SessionView>,
-    protocol: &str,
+    protocol: TestProtocol,
 ) -> BTreeMap<i64, Vec<CurvePoint>> {
     let mut curves: BTreeMap<i64, Vec<CurvePoint>> = BTreeMap::new();
-    for s in sessions.filter(|s| s.protocol.as_deref() == Some(protocol)) {
+    for s in sessions.filter(|s| s.session.protocol == Some(protocol)) {
         if let Some(r) = &s.results {
-            curves.entry(s.trainee_id).or_default().push(CurvePoint {
-                started_at: s.started_at.clone().unwrap_or_default(),
-                agreement_pct: r.agreement_pct,
-            });
+            curves
+                .entry(s.session.trainee_id)
+                .or_default()
+                .push(CurvePoint {
+                    started_at: s.started_at.clone(),
+                    agreement_pct: r.agreement_pct,
+                });
         }
     }
     curves
@@ -110,11 +113,11 @@ pub fn CohortDashboard() -> impl IntoView {
 fn Dashboard(data: CohortData) -> impl IntoView {
     let data = StoredValue::new(data);
     let cohort = RwSignal::new(
-        data.with_value(|d| d.cohorts.first().map(|c| c.id.to_string()))
+        data.with_value(|d| d.cohorts.first().map(|c| c.cohort.id.to_string()))
             .unwrap_or_default(),
     );
     let student = RwSignal::new(String::new());
-    let protocol = RwSignal::new("arm-classification".to_string());
+    let protocol = RwSignal::new(TestProtocol::ArmClassification);
     // The trainees in view: the chosen student, else the chosen cohort's members.
     let who = Memo::new(move |_| {
         if let Ok(id) = student.get().parse::<i64>() {
@@ -124,7 +127,7 @@ fn Dashboard(data: CohortData) -> impl IntoView {
         data.with_value(|d| {
             d.cohorts
                 .iter()
-                .find(|x| x.id.to_string() == c)
+                .find(|x| x.cohort.id.to_string() == c)
                 .map(|x| x.member_ids.clone())
                 .unwrap_or_default()
         })
@@ -136,12 +139,12 @@ fn Dashboard(data: CohortData) -> impl IntoView {
 
     let matrix = move || {
         let p = protocol.get();
-        let answers = answers_for(Some(&p));
+        let answers = answers_for(Some(p));
         data.with_value(|d| {
             let who = who.get();
             let items: Vec<(String, Option<String>)> = d
                 .sessions_of(&who)
-                .filter(|s| s.protocol.as_deref() == Some(p.as_str()) && !s.is_open())
+                .filter(|s| s.session.protocol == Some(p) && !s.is_open())
                 .flat_map(|s| s.items.iter())
                 .filter_map(|i| Some((i.condition.clone()?, i.judgment.clone())))
                 .collect();
@@ -154,20 +157,20 @@ fn Dashboard(data: CohortData) -> impl IntoView {
     let clonus_rows = move || {
         data.with_value(|d| {
             d.sessions_of(&who.get())
-                .filter(|s| s.protocol.as_deref() == Some("clonus-induction"))
+                .filter(|s| s.session.protocol == Some(TestProtocol::ClonusInduction))
                 .flat_map(|s| {
                     s.clonus
                         .clone()
                         .unwrap_or_default()
                         .into_iter()
-                        .map(move |c| (s.trainee_id, s.started_at.clone().unwrap_or_default(), c))
+                        .map(move |c| (s.session.trainee_id, s.started_at.clone(), c))
                 })
                 .collect::<Vec<_>>()
         })
     };
     let curves = move || {
         let p = protocol.get();
-        data.with_value(|d| learning_curves(d.sessions_of(&who.get()), &p))
+        data.with_value(|d| learning_curves(d.sessions_of(&who.get()), p))
     };
 
     view! {
@@ -177,7 +180,7 @@ fn Dashboard(data: CohortData) -> impl IntoView {
                 <select id="cohort-select" prop:value=move || cohort.get()
                     on:change=move |ev| { cohort.set(event_target_value(&ev)); student.set(String::new()); }>
                     {data.with_value(|d| d.cohorts.iter().map(|c| view! {
-                        <option value=c.id.to_string()>{format!("{} ({} {})", c.name, c.members, if c.members == 1 { "member" } else { "members" })}</option>
+                        <option value=c.cohort.id.to_string()>{format!("{} ({} {})", c.cohort.name, c.cohort.members, if c.cohort.members == 1 { "member" } else { "members" })}</option>
                     }).collect_view())}
                 </select>
             </div>
@@ -189,7 +192,7 @@ fn Dashboard(data: CohortData) -> impl IntoView {
                     {move || {
                         let c = cohort.get();
                         let ids = data
-                            .with_value(|d| d.cohorts.iter().find(|x| x.id.to_string() == c).map(|x| x.member_ids.clone()))
+                            .with_value(|d| d.cohorts.iter().find(|x| x.cohort.id.to_string() == c).map(|x| x.member_ids.clone()))
                             .unwrap_or_default();
                         ids.into_iter().map(|id| view! {
                             <option value=id.to_string()>{name_of(id)}</option>
@@ -199,8 +202,12 @@ fn Dashboard(data: CohortData) -> impl IntoView {
             </div>
             <div>
                 <label for="cohort-protocol">"Test"</label>
-                <select id="cohort-protocol" prop:value=move || protocol.get()
-                    on:change=move |ev| protocol.set(event_target_value(&ev))>
+                <select id="cohort-protocol" prop:value=move || protocol.get().as_str()
+                    on:change=move |ev| {
+                        if let Ok(p) = event_target_value(&ev).parse() {
+                            protocol.set(p);
+                        }
+                    }>
                     <option value="arm-classification">"Arm classification"</option>
                     <option value="dtr-blind">"Achilles reflex (blind)"</option>
                 </select>
@@ -217,7 +224,7 @@ fn Dashboard(data: CohortData) -> impl IntoView {
             </div>
             <div class="card" id="cohort-curves">
                 <h2>"Learning curves"</h2>
-                <p class="muted">{move || format!("{}: agreement (%) per test, oldest first", protocol_label(Some(&protocol.get())))}</p>
+                <p class="muted">{move || format!("{}: agreement (%) per test, oldest first", protocol_label(Some(protocol.get())))}</p>
                 {move || view! { <LearningCurves curves=curves() names=data.with_value(|d| d.trainees.clone())/> }}
             </div>
             <div class="card" id="cohort-clonus">
@@ -233,7 +240,7 @@ fn Dashboard(data: CohortData) -> impl IntoView {
                                 <th scope="col">"Attempts"</th><th scope="col">"Sustained"</th><th scope="col">"First success at attempt"</th></tr></thead>
                             <tbody>{rows.into_iter().map(|(t, at, c)| view! {
                                 <tr>
-                                    <td>{name_of(t)}</td><td>{short_time(&at)}</td><td>{c.configuration}</td>
+                                    <td>{name_of(t)}</td><td>{short_time(&at)}</td><td>{c.configuration.as_str()}</td>
                                     <td>{c.attempts}</td><td>{c.sustained}</td>
                                     <td>{c.attempts_to_first_success.map(|n| n.to_string()).unwrap_or_else(|| "—".into())}</td>
                                 </tr>
@@ -462,24 +469,36 @@ fn StudentDrillDown(id: i64, name: String) -> impl IntoView {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::api::bodies::TestResults;
+    use protocol::SessionMode;
+    use protocol::api::{SessionStatus, TestResults};
 
-    fn ended(trainee: i64, at: &str, protocol: &str, pct: f64) -> SessionView {
+    fn ended(trainee: i64, at: &str, protocol: TestProtocol, pct: f64) -> SessionView {
         SessionView {
-            id: at.into(),
-            site: "demo".into(),
-            trainee_id: trainee,
-            device: Some("arm-1".into()),
-            mode: "classification".into(),
-            protocol: Some(protocol.into()),
-            status: "ended".into(),
-            started_at: Some(at.into()),
+            session: Session {
+                id: at.into(),
+                site_id: 1,
+                site: "demo".into(),
+                trainee_id: trainee,
+                instructor_id: None,
+                device_id: Some(1),
+                device: Some("arm-1".into()),
+                study_id: None,
+                mode: SessionMode::Classification,
+                configuration: None,
+                protocol: Some(protocol),
+                status: SessionStatus::Ended,
+                started_at_ms: 0,
+                ended_at_ms: Some(1),
+            },
+            started_at: at.into(),
             items: vec![],
             results: Some(TestResults {
                 items: 15,
                 judged: 15,
                 correct: 0,
                 agreement_pct: pct,
+                confusion: Default::default(),
+                behavior_classified_pct: Default::default(),
             }),
             clonus: None,
         }
@@ -488,12 +507,12 @@ mod tests {
     #[test]
     fn curves_follow_each_trainee_in_order() {
         let s = [
-            ended(1, "a", "arm-classification", 40.0),
-            ended(2, "b", "arm-classification", 60.0),
-            ended(1, "c", "arm-classification", 80.0),
-            ended(1, "d", "dtr-blind", 10.0),
+            ended(1, "a", TestProtocol::ArmClassification, 40.0),
+            ended(2, "b", TestProtocol::ArmClassification, 60.0),
+            ended(1, "c", TestProtocol::ArmClassification, 80.0),
+            ended(1, "d", TestProtocol::DtrBlind, 10.0),
         ];
-        let c = learning_curves(s.iter(), "arm-classification");
+        let c = learning_curves(s.iter(), TestProtocol::ArmClassification);
         let pct = |t: i64| c[&t].iter().map(|p| p.agreement_pct).collect::<Vec<_>>();
         assert_eq!(pct(1), [40.0, 80.0]);
         assert_eq!(pct(2), [60.0]);

@@ -1,12 +1,12 @@
 //! `/devices`: every trainer the user may see, with its online state, refreshed every 2 s.
 
-use crate::api::bodies::DEVICES_PATH;
 use crate::api::{self, ApiError};
 use crate::components::errors_fallback;
 use leptos::prelude::*;
 use leptos::task::spawn_local;
 use leptos_router::components::A;
 use protocol::DeviceInfo;
+use protocol::api::DEVICES_PATH;
 use std::time::Duration;
 
 const REFRESH: Duration = Duration::from_secs(2);

@@ -1,12 +1,12 @@
 //! `/history`: my trials by condition and date (an instructor sees their trainees', a
 //! researcher the pseudonymised ones), each linking to its record and replay.
 
-use crate::api::bodies::{TRIALS_PATH, TrialView};
 use crate::api::{self, encode_component};
 use crate::components::errors_fallback;
 use leptos::prelude::*;
 use leptos_router::components::A;
 use protocol::ConditionId;
+use protocol::api::{TRIALS_PATH, TrialView};
 use std::collections::BTreeMap;
 
 /// The trial-list query for the chosen filters (`from`/`to` are `YYYY-MM-DD`, whole days in
@@ -110,7 +110,7 @@ fn TrialTable(trials: Vec<TrialView>) -> impl IntoView {
                     <td>{short_time(&t.started_at)}</td>
                     <td>{t.device.clone()}</td>
                     <td>{t.condition_label()}</td>
-                    <td>{t.mode.clone().unwrap_or_else(|| "—".into())}</td>
+                    <td>{t.mode.map_or("—", |m| m.as_str())}</td>
                     <td>{t.outcome.clone().unwrap_or_else(|| "—".into())}</td>
                     <td>{t.sample_count}</td>
                     <td>{t.tick_gaps}</td>

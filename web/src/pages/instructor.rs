@@ -2,10 +2,6 @@
 //! trainer, trials started and stopped by hand, a blind or classification test started for
 //! a chosen trainee — with the e-stop always on screen.
 
-use crate::api::bodies::{
-    CreateSession, PARAMETER_SETS_PATH, ParameterSetView, Role, SESSIONS_PATH, SessionView,
-    USERS_PATH, UserView,
-};
 use crate::api::{self, ApiError, encode_component};
 use crate::components::errors_fallback;
 use crate::pages::devices::{poll_devices, trainer_label};
@@ -15,15 +11,22 @@ use leptos::task::spawn_local;
 use leptos_router::NavigateOptions;
 use leptos_router::components::A;
 use leptos_router::hooks::use_navigate;
-use protocol::{Command, ConditionId, DeviceInfo, TrainerKind};
+use protocol::api::{
+    CreateSession, PARAMETER_SETS_PATH, ParameterSetView, SESSIONS_PATH, SessionView, USERS_PATH,
+    UserView,
+};
+use protocol::{Command, ConditionId, DeviceInfo, Role, SessionMode, TestProtocol, TrainerKind};
 
-/// The test protocols a trainer can run.
-pub fn protocols_for(trainer: TrainerKind) -> &'static [(&'static str, &'static str)] {
+/// The test protocols a trainer can run, with their labels.
+pub fn protocols_for(trainer: TrainerKind) -> &'static [(TestProtocol, &'static str)] {
     match trainer {
-        TrainerKind::Arm => &[("arm-classification", "Arm classification (15 conditions)")],
+        TrainerKind::Arm => &[(
+            TestProtocol::ArmClassification,
+            "Arm classification (15 conditions)",
+        )],
         TrainerKind::Ankle => &[
-            ("dtr-blind", "Achilles reflex, blind"),
-            ("clonus-induction", "Clonus induction"),
+            (TestProtocol::DtrBlind, "Achilles reflex, blind"),
+            (TestProtocol::ClonusInduction, "Clonus induction"),
         ],
     }
 }
@@ -194,8 +197,8 @@ fn StartTest(device: DeviceInfo) -> impl IntoView {
     });
     let trainee = RwSignal::new(String::new());
     let protocols = protocols_for(device.trainer);
-    let protocol = RwSignal::new(protocols[0].0.to_string());
-    let mode = RwSignal::new("classification".to_string());
+    let protocol = RwSignal::new(protocols[0].0);
+    let mode = RwSignal::new(SessionMode::Classification);
     let error = RwSignal::new(None::<ApiError>);
     let code = StoredValue::new(device.id.clone());
 
@@ -209,8 +212,8 @@ fn StartTest(device: DeviceInfo) -> impl IntoView {
             return;
         };
         let protocol = protocol.get_untracked();
-        let mode = if protocol == "clonus-induction" {
-            "practice".to_string()
+        let mode = if protocol == TestProtocol::ClonusInduction {
+            SessionMode::Practice
         } else {
             mode.get_untracked()
         };
@@ -220,12 +223,13 @@ fn StartTest(device: DeviceInfo) -> impl IntoView {
             mode,
             configuration: None,
             protocol: Some(protocol),
+            study_id: None,
         };
         let navigate = navigate.clone();
         spawn_local(async move {
             match api::post::<_, SessionView>(SESSIONS_PATH, &body).await {
                 Ok(s) => navigate(
-                    &format!("/tests/{}", encode_component(&s.id)),
+                    &format!("/tests/{}", encode_component(&s.session.id)),
                     NavigateOptions::default(),
                 ),
                 Err(e) => {
@@ -252,15 +256,17 @@ fn StartTest(device: DeviceInfo) -> impl IntoView {
                 </div>
                 <div>
                     <label for="test-protocol">"Protocol"</label>
-                    <select id="test-protocol" prop:value=move || protocol.get() on:change=move |ev| protocol.set(event_target_value(&ev))>
-                        {protocols.iter().map(|(v, l)| view! { <option value=*v>{*l}</option> }).collect_view()}
+                    <select id="test-protocol" prop:value=move || protocol.get().as_str()
+                        on:change=move |ev| if let Ok(p) = event_target_value(&ev).parse() { protocol.set(p) }>
+                        {protocols.iter().map(|(v, l)| view! { <option value=v.as_str()>{*l}</option> }).collect_view()}
                     </select>
                 </div>
                 <div>
                     <label for="test-mode">"Mode"</label>
-                    <select id="test-mode" prop:value=move || mode.get() on:change=move |ev| mode.set(event_target_value(&ev))>
-                        <option value="classification">"Classification"</option>
-                        <option value="blind">"Blind"</option>
+                    <select id="test-mode" prop:value=move || mode.get().as_str()
+                        on:change=move |ev| if let Ok(m) = event_target_value(&ev).parse() { mode.set(m) }>
+                        <option value=SessionMode::Classification.as_str()>"Classification"</option>
+                        <option value=SessionMode::Blind.as_str()>"Blind"</option>
                     </select>
                 </div>
                 <button id="test-start" type="button" on:click=start>"Start test"</button>

@@ -1,9 +1,9 @@
 //! `/progress`: my curriculum — each module's mastery criteria with how far I am.
 
 use crate::api;
-use crate::api::bodies::{CURRICULUM_PATH, Curriculum, PROGRESS_PATH, Progress};
 use crate::components::errors_fallback;
 use leptos::prelude::*;
+use protocol::api::{CURRICULUM_PATH, Curriculum, PROGRESS_PATH, Progress};
 
 #[component]
 pub fn ProgressPage() -> impl IntoView {

@@ -1,9 +1,6 @@
 //! `/questionnaires`: the instruments the user may answer; `/questionnaires/:id`: one of them
 //! as a Likert matrix. Nothing is sent until every required item has an answer.
 
-use crate::api::bodies::{
-    INSTRUMENTS_PATH, Instrument, InstrumentRow, RESPONSES_PATH, ResponseView, SubmitResponse,
-};
 use crate::api::{self, ApiError};
 use crate::components::errors_fallback;
 use crate::components::likert::{
@@ -14,6 +11,9 @@ use leptos::prelude::*;
 use leptos::task::spawn_local;
 use leptos_router::components::A;
 use leptos_router::hooks::{use_params_map, use_query_map};
+use protocol::api::{
+    INSTRUMENTS_PATH, Instrument, InstrumentRow, RESPONSES_PATH, ResponseView, SubmitResponse,
+};
 use wasm_bindgen::JsCast;
 
 #[component]

@@ -4,14 +4,14 @@
 
 use crate::api;
 use crate::api::ApiError;
-use crate::api::bodies::{
-    STUDIES_PATH, STUDY_EXPORT_FILES, StudyView, XAPI_EXPORT_FILE, study_export_path,
-    study_xapi_path,
-};
 use crate::api::download::{self, Download, Progress, RowFormat};
 use crate::components::errors_fallback;
 use leptos::prelude::*;
 use leptos::task::spawn_local;
+use protocol::api::{
+    STUDIES_PATH, STUDY_EXPORT_FILES, StudyView, XAPI_EXPORT_FILE, study_export_path,
+    study_xapi_path,
+};
 use web_sys::AbortController;
 
 #[component]

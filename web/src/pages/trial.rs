@@ -2,7 +2,6 @@
 //! replay of its trace through the live view's plot: the whole trial at once, or played
 //! back in real time through the 10 s window.
 
-use crate::api::bodies::{TRIALS_PATH, TrialView};
 use crate::api::{self, ApiError, encode_component};
 use crate::components::errors_fallback;
 use crate::pages::history::short_time;
@@ -15,6 +14,7 @@ use crate::time::{FrameCallback, Slot};
 use leptos::html;
 use leptos::prelude::*;
 use leptos_router::hooks::use_params_map;
+use protocol::api::{TRIALS_PATH, TrialView};
 use protocol::{ConditionId, TraceColumns};
 use std::cell::{Cell, RefCell};
 use std::rc::Rc;

@@ -93,12 +93,6 @@ impl AutoRange {
         self.current = Some(next);
         next
     }
-
-    pub fn step(&self) -> f32 {
-        self.current
-            .map(|r| nice_step(r.width(), self.max_ticks))
-            .unwrap_or(1.0)
-    }
 }
 
 #[cfg(test)]
