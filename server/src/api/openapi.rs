@@ -63,3 +63,17 @@ impl utoipa::Modify for SessionCookie {
         );
     }
 }
+
+#[cfg(test)]
+mod tests {
+    /// `NMT_OPENAPI_DUMP=path cargo test -p server --lib openapi` writes the document to
+    /// `path`, to compare two versions of it.
+    #[test]
+    fn the_document_can_be_dumped() {
+        use utoipa::OpenApi;
+        let doc = serde_json::to_string_pretty(&super::ApiDoc::openapi()).unwrap();
+        if let Ok(path) = std::env::var("NMT_OPENAPI_DUMP") {
+            std::fs::write(path, doc).unwrap();
+        }
+    }
+}
