@@ -33,7 +33,7 @@ use utoipa::OpenApi;
         super::exports::entity_csv, super::exports::study_csv, super::exports::trace_csv, super::exports::xapi,
         document,
     ),
-    components(schemas(super::error::ErrorBody, super::error::ErrorDetail)),
+    components(schemas(protocol::api::ErrorBody, protocol::api::ErrorDetail)),
     modifiers(&SessionCookie),
     security(("session_cookie" = []))
 )]
@@ -61,5 +61,19 @@ impl utoipa::Modify for SessionCookie {
             "csrf_header",
             SecurityScheme::ApiKey(ApiKey::Header(ApiKeyValue::new("X-CSRF-Token"))),
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    /// `NMT_OPENAPI_DUMP=path cargo test -p server --lib openapi` writes the document to
+    /// `path`, to compare two versions of it.
+    #[test]
+    fn the_document_can_be_dumped() {
+        use utoipa::OpenApi;
+        let doc = serde_json::to_string_pretty(&super::ApiDoc::openapi()).unwrap();
+        if let Ok(path) = std::env::var("NMT_OPENAPI_DUMP") {
+            std::fs::write(path, doc).unwrap();
+        }
     }
 }
