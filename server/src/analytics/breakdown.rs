@@ -39,19 +39,6 @@ impl Dimension {
         Dimension::Degree,
     ];
 
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Dimension::JobTitle => "job_title",
-            Dimension::ExperienceYears => "experience_years",
-            Dimension::AssessmentsPerMonth => "assessments_per_month",
-            Dimension::Degree => "degree",
-        }
-    }
-
-    pub fn parse(raw: &str) -> Option<Dimension> {
-        Dimension::ALL.into_iter().find(|d| d.as_str() == raw)
-    }
-
     /// The group a participant falls in along this dimension.
     pub fn group_of(self, d: &Demographics) -> String {
         let unknown = || "unknown".to_owned();

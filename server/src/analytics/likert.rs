@@ -23,6 +23,8 @@ pub struct Sums {
 }
 
 impl Sums {
+    /// The sums of raw scores; the analyses get theirs from SQL, the SciPy checks from this.
+    #[cfg(test)]
     pub fn of(scores: &[i64], ideal: i64) -> Sums {
         let mut s = Sums::default();
         for &x in scores {

@@ -157,7 +157,9 @@ pub enum WelchOutcome {
 }
 
 /// Welch's unequal-variance two-sample t-test on two samples, as
-/// `scipy.stats.ttest_ind(a, b, equal_var=False, alternative=…)`.
+/// `scipy.stats.ttest_ind(a, b, equal_var=False, alternative=…)`. The analyses aggregate in
+/// SQL and call [`welch_from_summaries`]; this form is the one the SciPy fixture checks.
+#[cfg(test)]
 pub fn welch_t_test(a: &[f64], b: &[f64], alternative: Alternative, alpha: f64) -> WelchOutcome {
     welch_from_summaries(Summary::of(a), Summary::of(b), alternative, alpha)
 }

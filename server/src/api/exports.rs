@@ -405,7 +405,7 @@ mod tests {
             Entity::Responses,
             Entity::Sessions,
         ] {
-            assert!(listed.contains(&e), "{} is not listed", e.as_str());
+            assert!(listed.contains(&e), "{e:?} is not listed");
         }
         assert_eq!(listed.len(), 5);
         assert!(entity_of("participants.csv", false).is_err());

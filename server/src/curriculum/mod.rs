@@ -519,8 +519,9 @@ fn severity_separation(h: &History, window: u32, min_pct: f64) -> (f64, bool, St
     )
 }
 
-/// The seeded modules and their default criteria (the same as the migration seeds; tests and
-/// benches use them without a database).
+/// The seeded modules and their default criteria (the same as the migration seeds), for the
+/// unit tests that replay criteria without a database.
+#[cfg(test)]
 pub fn seeded() -> Vec<Module> {
     let c = |id, code: &str, protocol: Option<&str>, rule| Criterion {
         id,

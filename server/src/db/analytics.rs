@@ -297,7 +297,6 @@ pub async fn clonus(
 pub struct LikertSums {
     pub item: String,
     pub item_group: Option<String>,
-    pub position: i64,
     /// The group's raw key: the dimension values joined by `\u{1f}`.
     pub group_key: String,
     pub n: i64,

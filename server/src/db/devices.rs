@@ -147,14 +147,3 @@ pub async fn find_by_code(
     q.push(" ORDER BY s.code");
     q.build_query_as().fetch_all(pool).await
 }
-
-pub async fn get(
-    pool: &SqlitePool,
-    scope: &Scope,
-    id: i64,
-) -> Result<Option<DeviceRow>, sqlx::Error> {
-    let mut q = QueryBuilder::<Sqlite>::new(SELECT);
-    q.push("d.id = ").push_bind(id).push(" AND ");
-    scope.push_site_filter(&mut q, "d.site_id");
-    q.build_query_as().fetch_optional(pool).await
-}

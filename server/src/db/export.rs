@@ -34,16 +34,6 @@ impl Entity {
         })
     }
 
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Entity::Trials => "trials",
-            Entity::Judgments => "judgments",
-            Entity::Responses => "responses",
-            Entity::Sessions => "sessions",
-            Entity::Participants => "participants",
-        }
-    }
-
     /// The CSV header.
     pub fn columns(self) -> &'static [&'static str] {
         match self {

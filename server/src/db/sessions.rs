@@ -152,7 +152,6 @@ pub struct ItemRow {
     pub trial_id: Option<String>,
     pub presented_at_ms: Option<i64>,
     pub judgment: Option<String>,
-    pub judged_at_ms: Option<i64>,
     /// The outcome of the item's trial, once stored.
     pub outcome: Option<String>,
 }
@@ -162,7 +161,7 @@ pub async fn items(
     session_id: &str,
 ) -> Result<Vec<ItemRow>, sqlx::Error> {
     sqlx::query_as(
-        "SELECT i.position, i.condition, i.configuration, i.trial_id, i.presented_at_ms, i.judgment, i.judged_at_ms, \
+        "SELECT i.position, i.condition, i.configuration, i.trial_id, i.presented_at_ms, i.judgment, \
          t.outcome FROM test_items i LEFT JOIN trials t ON t.id = i.trial_id WHERE i.session_id = ? ORDER BY i.position",
     )
     .bind(session_id)
