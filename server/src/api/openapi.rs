@@ -66,14 +66,54 @@ impl utoipa::Modify for SessionCookie {
 
 #[cfg(test)]
 mod tests {
-    /// `NMT_OPENAPI_DUMP=path cargo test -p server --lib openapi` writes the document to
-    /// `path`, to compare two versions of it.
+    /// Every string the document lists as an allowed value, wherever it stands.
+    fn enum_values(node: &serde_json::Value, out: &mut Vec<String>) {
+        match node {
+            serde_json::Value::Object(map) => {
+                for (key, value) in map {
+                    if key == "enum" {
+                        if let Some(values) = value.as_array() {
+                            out.extend(values.iter().filter_map(|v| v.as_str().map(str::to_owned)));
+                        }
+                    }
+                    enum_values(value, out);
+                }
+            }
+            serde_json::Value::Array(items) => items.iter().for_each(|v| enum_values(v, out)),
+            _ => {}
+        }
+    }
+
+    /// The document lists the words the server accepts (`"arm-classification"`), not the Rust
+    /// variant names (`"ArmClassification"`): utoipa misses a `serde(rename)` whose string came
+    /// through a macro as an opaque `literal`. `NMT_OPENAPI_DUMP=path` also writes the document
+    /// to `path`, to compare two versions of it.
     #[test]
-    fn the_document_can_be_dumped() {
+    fn the_document_lists_the_wire_words_of_every_vocabulary() {
         use utoipa::OpenApi;
-        let doc = serde_json::to_string_pretty(&super::ApiDoc::openapi()).unwrap();
+        let doc = serde_json::to_value(super::ApiDoc::openapi()).unwrap();
+        let mut values = Vec::new();
+        enum_values(&doc, &mut values);
+        for word in protocol::SessionMode::ALL
+            .iter()
+            .map(|m| m.as_str())
+            .chain(protocol::TestProtocol::ALL.iter().map(|p| p.as_str()))
+        {
+            assert!(
+                values.iter().any(|v| v == word),
+                "`{word}` is not in the document"
+            );
+        }
+        let variant_names: Vec<&String> = values
+            .iter()
+            .filter(|v| v.chars().any(|c| c.is_ascii_uppercase()))
+            .collect();
+        assert!(
+            variant_names.is_empty(),
+            "Rust names in the document: {variant_names:?}"
+        );
         if let Ok(path) = std::env::var("NMT_OPENAPI_DUMP") {
-            std::fs::write(path, doc).unwrap();
+            std::fs::write(path, serde_json::to_string_pretty(&doc).unwrap()).unwrap();
         }
     }
 }
