@@ -71,10 +71,10 @@ mod tests {
         match node {
             serde_json::Value::Object(map) => {
                 for (key, value) in map {
-                    if key == "enum" {
-                        if let Some(values) = value.as_array() {
-                            out.extend(values.iter().filter_map(|v| v.as_str().map(str::to_owned)));
-                        }
+                    if key == "enum"
+                        && let Some(values) = value.as_array()
+                    {
+                        out.extend(values.iter().filter_map(|v| v.as_str().map(str::to_owned)));
                     }
                     enum_values(value, out);
                 }
