@@ -114,16 +114,23 @@ pub fn wire_summary(end: &TrialEnd, trace: &TraceColumns) -> protocol::TrialSumm
     }
 }
 
+/// A sample whose angle grows with its tick, for the tests of everything that batches or
+/// records samples.
+#[cfg(test)]
+pub(crate) fn test_sample(tick: u64) -> TickSample {
+    TickSample {
+        tick,
+        angle_deg: tick as f32 * 0.1,
+        ..Default::default()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn sample(tick: u64) -> TickSample {
-        TickSample {
-            tick,
-            angle_deg: tick as f32 * 0.1,
-            ..Default::default()
-        }
+        test_sample(tick)
     }
 
     #[test]

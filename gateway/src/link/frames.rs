@@ -66,14 +66,7 @@ impl FrameBatcher {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn sample(tick: u64) -> TickSample {
-        TickSample {
-            tick,
-            angle_deg: tick as f32 * 0.1,
-            ..Default::default()
-        }
-    }
+    use crate::record::test_sample as sample;
 
     #[test]
     fn frames_hold_twenty_contiguous_ticks() {
