@@ -78,14 +78,27 @@ fn every_fault_turns_the_torque_off_and_the_loop_keeps_running() {
         maneuver: Some(Maneuver::Rest),
     })
     .unwrap();
-    p.pump_for(Duration::from_millis(300));
-    // The controller is driving the motor before each fault.
+    // The controller is driving the motor before each fault. Without real-time priority on a
+    // busy machine the loop may overrun at first and fault itself off; it clears on its own,
+    // so wait (boundedly) for a stretch of driven ticks rather than sampling one moment.
+    let mut driven = false;
+    for _ in 0..100 {
+        p.pump_for(Duration::from_millis(50));
+        driven = !p.rt.stats().faulted
+            && p.samples.len() >= 50
+            && p.samples
+                .iter()
+                .rev()
+                .take(50)
+                .any(|s| s.motor_command_a != 0.0);
+        if driven {
+            break;
+        }
+    }
     assert!(
-        p.samples
-            .iter()
-            .rev()
-            .take(50)
-            .any(|s| s.motor_command_a != 0.0)
+        driven,
+        "the motor was never driven after the trial started; events {:?}",
+        p.events
     );
 
     let faults = [
