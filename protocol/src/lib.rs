@@ -7,12 +7,14 @@
 pub mod api;
 pub mod condition;
 pub mod keys;
+pub mod sealed;
 mod trace_codec;
 pub mod trial;
 pub mod vocab;
 pub mod wire;
 
 pub use condition::{Behavior, ConditionId, ParseConditionError, TrainerKind};
+pub use sealed::Sealed;
 pub use trace_codec::{MAX_TRACE_BYTES, TRACE_ENCODING, TraceError};
 #[cfg(feature = "codec")]
 pub use trace_codec::{decode_stored_trace, decode_trace, encode_trace};
