@@ -1,15 +1,22 @@
 //! The zenoh bus as the gateway and the server join it: [`BusSettings`] (mode, the endpoints
 //! to connect to and listen on, multicast scouting) becomes a `zenoh::Config` in one place,
 //! [`BusSettings::to_config`], and [`BusSettings::open`] opens the session. Errors are
-//! [`BusError`]. Transport security and access control belong here too, so that both
-//! programs get them from the same settings.
+//! [`BusError`]. Transport security ([`Tls`]: mutual TLS on the site CA) and access control
+//! ([`access::AccessPolicy`]: who may put, declare and query which keys, by certificate name)
+//! are set here too, so that both programs get them from the same settings.
+//!
+//! Plain TCP is refused unless [`BusSettings::insecure_loopback`] is set, and even then only on
+//! 127.0.0.0/8: a trainer holds a person's limb, and anything that reaches its bus can move it.
 //!
 //! Endpoints are always explicit: multicast scouting is off unless a deployment turns it on,
 //! so nothing leaves loopback unless the settings say so.
 
 #![forbid(unsafe_code)]
 
+pub mod access;
+
 use std::fmt;
+use std::path::PathBuf;
 
 /// How the session takes part in the zenoh network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -40,17 +47,40 @@ impl fmt::Display for Mode {
     }
 }
 
-/// Where a program's zenoh session connects and listens.
+/// Where a program's zenoh session connects and listens, and how it proves who it is.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub struct BusSettings {
     pub mode: Mode,
-    /// Endpoints to connect to, e.g. `tcp/127.0.0.1:7447`.
+    /// Endpoints to connect to, e.g. `tls/127.0.0.1:7447`.
     pub connect: Vec<String>,
     /// Endpoints to listen on (none: only outgoing connections).
     pub listen: Vec<String>,
     /// Multicast scouting for peers on the local network.
     pub multicast_scouting: bool,
+    /// Mutual TLS from the site's credentials. Without it only plain TCP on loopback is
+    /// possible, and only with `insecure_loopback`.
+    pub tls: Option<Tls>,
+    /// Allow `tcp/` endpoints on 127.0.0.0/8 (development and tests that say so).
+    pub insecure_loopback: bool,
+    /// Zenoh access control: who may put, declare and query which keys.
+    pub access: Option<access::AccessPolicy>,
+    /// A zenoh json5 configuration to start from (routers, extra endpoints); the settings
+    /// above are applied on top of it.
+    pub config_file: Option<PathBuf>,
 }
+
+/// The files of a party's TLS identity (see `identity::Credentials`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Tls {
+    /// The site CA: the only root trusted, for both directions.
+    pub ca: PathBuf,
+    pub cert: PathBuf,
+    pub key: PathBuf,
+}
+
+/// The largest zenoh message accepted (a trial record with its whole trace fits easily; zenoh's
+/// own default is 1 GiB, which a hostile peer could make us buffer).
+pub const MAX_MESSAGE_BYTES: usize = 16 * 1024 * 1024;
 
 /// Why the settings do not make a zenoh session.
 #[derive(Debug, thiserror::Error)]
@@ -61,6 +91,16 @@ pub enum BusError {
         value: String,
         reason: String,
     },
+    #[error(
+        "endpoint `{0}` is plain TCP: use `tls/` with credentials, or `--insecure-loopback` for a 127.0.0.0/8 address"
+    )]
+    PlainTcp(String),
+    #[error("endpoint `{0}` is TLS but no credentials were given")]
+    TlsWithoutCredentials(String),
+    #[error("endpoint `{0}`: only `tls/` (and `tcp/` on loopback when insecure) are supported")]
+    Protocol(String),
+    #[error("zenoh configuration {path}: {reason}")]
+    ConfigFile { path: PathBuf, reason: String },
     #[error("failed to open the zenoh session: {0}")]
     Open(String),
 }
@@ -72,22 +112,95 @@ impl BusSettings {
             mode: Mode::Peer,
             connect,
             listen,
-            multicast_scouting: false,
+            ..Default::default()
         }
     }
 
     /// The zenoh configuration of these settings (zenoh's defaults for everything else).
     pub fn to_config(&self) -> Result<zenoh::Config, BusError> {
-        let mut config = zenoh::Config::default();
+        let mut config = match &self.config_file {
+            Some(path) => zenoh::Config::from_file(path).map_err(|e| BusError::ConfigFile {
+                path: path.clone(),
+                reason: e.to_string(),
+            })?,
+            None => zenoh::Config::default(),
+        };
         set(&mut config, "mode", json(&self.mode.as_str()))?;
         set(
             &mut config,
             "scouting/multicast/enabled",
             json(&self.multicast_scouting),
         )?;
-        set(&mut config, "connect/endpoints", json(&self.connect))?;
-        set(&mut config, "listen/endpoints", json(&self.listen))?;
+        let mut connect = endpoints(&config, "connect/endpoints");
+        connect.extend(self.connect.iter().cloned());
+        let mut listen = endpoints(&config, "listen/endpoints");
+        listen.extend(self.listen.iter().cloned());
+        for e in connect.iter().chain(&listen) {
+            self.check_endpoint(e)?;
+        }
+        set(&mut config, "connect/endpoints", json(&connect))?;
+        set(&mut config, "listen/endpoints", json(&listen))?;
+        set(
+            &mut config,
+            "transport/link/rx/max_message_size",
+            json(&MAX_MESSAGE_BYTES),
+        )?;
+        if let Some(tls) = &self.tls {
+            let path = |p: &PathBuf| json(&p.to_string_lossy());
+            set(
+                &mut config,
+                "transport/link/tls/root_ca_certificate",
+                path(&tls.ca),
+            )?;
+            set(
+                &mut config,
+                "transport/link/tls/listen_certificate",
+                path(&tls.cert),
+            )?;
+            set(
+                &mut config,
+                "transport/link/tls/listen_private_key",
+                path(&tls.key),
+            )?;
+            set(
+                &mut config,
+                "transport/link/tls/connect_certificate",
+                path(&tls.cert),
+            )?;
+            set(
+                &mut config,
+                "transport/link/tls/connect_private_key",
+                path(&tls.key),
+            )?;
+            set(&mut config, "transport/link/tls/enable_mtls", json(&true))?;
+            set(
+                &mut config,
+                "transport/link/tls/verify_name_on_connect",
+                json(&true),
+            )?;
+            // A link ends when a certificate expires, so an old device cannot linger.
+            set(
+                &mut config,
+                "transport/link/tls/close_link_on_expiration",
+                json(&true),
+            )?;
+        }
+        if let Some(access) = &self.access {
+            set(&mut config, "access_control", access.to_json())?;
+        }
         Ok(config)
+    }
+
+    /// `tls/` needs credentials; `tcp/` needs `insecure_loopback` and a 127.0.0.0/8 address.
+    fn check_endpoint(&self, endpoint: &str) -> Result<(), BusError> {
+        let (proto, rest) = endpoint.split_once('/').unwrap_or(("", endpoint));
+        match proto {
+            "tls" if self.tls.is_some() => Ok(()),
+            "tls" => Err(BusError::TlsWithoutCredentials(endpoint.to_owned())),
+            "tcp" if self.insecure_loopback && is_loopback(rest) => Ok(()),
+            "tcp" => Err(BusError::PlainTcp(endpoint.to_owned())),
+            _ => Err(BusError::Protocol(endpoint.to_owned())),
+        }
     }
 
     /// Opens a session with [`BusSettings::to_config`].
@@ -96,6 +209,21 @@ impl BusSettings {
             .await
             .map_err(|e| BusError::Open(e.to_string()))
     }
+}
+
+/// `127.x.y.z:port` (an IPv4 loopback address; names are not resolved here).
+fn is_loopback(addr: &str) -> bool {
+    let addr = addr.split(['?', '#']).next().unwrap_or(addr);
+    addr.parse::<std::net::SocketAddrV4>()
+        .is_ok_and(|a| a.ip().is_loopback())
+}
+
+fn endpoints(config: &zenoh::Config, key: &str) -> Vec<String> {
+    config
+        .get_json(key)
+        .ok()
+        .and_then(|j| serde_json::from_str::<Vec<String>>(&j).ok())
+        .unwrap_or_default()
 }
 
 fn json<T: serde::Serialize + ?Sized>(value: &T) -> String {
@@ -123,30 +251,76 @@ mod tests {
 
     #[test]
     fn a_peer_has_its_endpoints_and_no_multicast() {
-        let s = BusSettings::peer(
+        let mut s = BusSettings::peer(
             vec!["tcp/127.0.0.1:7447".into()],
             vec!["tcp/127.0.0.1:0".into()],
         );
+        s.insecure_loopback = true;
         let c = s.to_config().unwrap();
         assert_eq!(get(&c, "mode"), "\"peer\"");
         assert_eq!(get(&c, "scouting/multicast/enabled"), "false");
         assert_eq!(get(&c, "connect/endpoints"), "[\"tcp/127.0.0.1:7447\"]");
         assert_eq!(get(&c, "listen/endpoints"), "[\"tcp/127.0.0.1:0\"]");
+        assert_eq!(
+            get(&c, "transport/link/rx/max_message_size"),
+            MAX_MESSAGE_BYTES.to_string()
+        );
     }
 
     #[test]
-    fn a_bad_endpoint_names_the_setting() {
-        let s = BusSettings::peer(vec!["nonsense".into()], vec![]);
-        let e = s.to_config().unwrap_err();
-        assert!(
-            matches!(
-                &e,
-                BusError::Setting {
-                    key: "connect/endpoints",
-                    ..
-                }
-            ),
-            "{e}"
+    fn plain_tcp_needs_the_flag_and_loopback() {
+        let s = BusSettings::peer(vec!["tcp/127.0.0.1:7447".into()], vec![]);
+        assert!(matches!(s.to_config().unwrap_err(), BusError::PlainTcp(_)));
+        let mut s = BusSettings::peer(vec![], vec!["tcp/0.0.0.0:7447".into()]);
+        s.insecure_loopback = true;
+        assert!(matches!(s.to_config().unwrap_err(), BusError::PlainTcp(_)));
+        let mut s = BusSettings::peer(vec!["tcp/10.0.0.1:7447".into()], vec![]);
+        s.insecure_loopback = true;
+        assert!(matches!(s.to_config().unwrap_err(), BusError::PlainTcp(_)));
+        let s = BusSettings::peer(vec!["tls/127.0.0.1:7447".into()], vec![]);
+        assert!(matches!(
+            s.to_config().unwrap_err(),
+            BusError::TlsWithoutCredentials(_)
+        ));
+        let s = BusSettings::peer(vec!["udp/127.0.0.1:7447".into()], vec![]);
+        assert!(matches!(s.to_config().unwrap_err(), BusError::Protocol(_)));
+    }
+
+    #[test]
+    fn tls_sets_mutual_authentication_on_the_site_ca() {
+        let mut s = BusSettings::peer(vec!["tls/127.0.0.1:7447".into()], vec![]);
+        s.tls = Some(Tls {
+            ca: "/c/ca.pem".into(),
+            cert: "/c/cert.pem".into(),
+            key: "/c/key.pem".into(),
+        });
+        let c = s.to_config().unwrap();
+        assert_eq!(get(&c, "transport/link/tls/enable_mtls"), "true");
+        assert_eq!(
+            get(&c, "transport/link/tls/root_ca_certificate"),
+            "\"/c/ca.pem\""
         );
+        assert_eq!(
+            get(&c, "transport/link/tls/connect_private_key"),
+            "\"/c/key.pem\""
+        );
+    }
+
+    #[test]
+    fn a_config_file_is_the_base_and_is_checked_too() {
+        let dir = std::env::temp_dir().join(format!("bus-cfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = dir.join("z.json5");
+        std::fs::write(&f, "{ connect: { endpoints: [\"tcp/192.168.1.5:7447\"] } }").unwrap();
+        let mut s = BusSettings::peer(vec![], vec![]);
+        s.config_file = Some(f.clone());
+        s.insecure_loopback = true;
+        assert!(matches!(s.to_config().unwrap_err(), BusError::PlainTcp(_)));
+        std::fs::write(&f, "{ not json5").unwrap();
+        assert!(matches!(
+            s.to_config().unwrap_err(),
+            BusError::ConfigFile { .. }
+        ));
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
