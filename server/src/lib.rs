@@ -1,6 +1,6 @@
 //! The record of practice: people, sessions, trials, questionnaires and blind tests, with the
 //! roles that scope them. The surface is what `main.rs` needs: [`Settings`], the
-//! [`Application`] they build, and [`init_telemetry`]; `testkit` (feature `testkit`) adds
+//! [`Application`] they build, [`init_telemetry`], and [`run_command`] for `server device ...`; `testkit` (feature `testkit`) adds
 //! what the tests and benches build their worlds with.
 //!
 //! Inside, dependencies go one way: `api` (the HTTP edge, with its middleware) uses
@@ -16,9 +16,11 @@ mod auth;
 mod clock;
 mod curriculum;
 mod db;
+mod device_cli;
 mod domain;
 mod export;
 mod link;
+mod pki;
 mod seed;
 mod settings;
 mod startup;
@@ -27,6 +29,7 @@ mod telemetry;
 #[cfg(feature = "testkit")]
 pub mod testkit;
 
+pub use device_cli::{DeviceCommand, ServerCommand, run as run_command};
 pub use settings::Settings;
 pub use startup::Application;
 pub use telemetry::init as init_telemetry;

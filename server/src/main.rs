@@ -1,7 +1,7 @@
 //! The trainer platform's server: REST API, sessions, SQLite storage, zenoh ingest, web app.
 //!
 //! Run with `cargo run -p server --release -- [--port 8080] [--data-dir ./data]
-//! [--zenoh-listen tcp/127.0.0.1:7447] [--seed-demo]`; every flag is also an `NMT_…`
+//! [--zenoh-listen tls/127.0.0.1:7447] [--seed-demo]`, or `server device enroll|revoke|list`; every flag is also an `NMT_…`
 //! environment variable (see `--help`). Stops cleanly on SIGINT or SIGTERM.
 
 use anyhow::Context;
@@ -13,6 +13,9 @@ use server::Settings;
 async fn main() -> anyhow::Result<()> {
     server::init_telemetry();
     let settings = Settings::parse();
+    if let Some(command) = settings.command {
+        return server::run_command(command).await;
+    }
     let app = Application::build(settings)
         .await
         .context("failed to start the server")?;

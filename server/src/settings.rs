@@ -5,8 +5,17 @@ use std::net::IpAddr;
 use std::path::PathBuf;
 
 #[derive(Debug, Clone, Parser)]
-#[command(name = "server", version, about = "The trainer platform's server")]
+#[command(
+    name = "server",
+    version,
+    about = "The trainer platform's server",
+    args_conflicts_with_subcommands = true
+)]
 pub struct Settings {
+    /// Without a subcommand the server runs; `server device ...` manages enrolments.
+    #[command(subcommand)]
+    pub command: Option<crate::device_cli::ServerCommand>,
+
     /// HTTP port (0 picks a free one).
     #[arg(long, env = "NMT_PORT", default_value_t = 8080)]
     pub port: u16,
@@ -23,9 +32,30 @@ pub struct Settings {
     #[arg(long, env = "NMT_WEB_DIR", default_value = "web/dist")]
     pub web_dir: PathBuf,
 
-    /// Zenoh endpoint the server's peer listens on; gateways connect here.
-    #[arg(long, env = "NMT_ZENOH_LISTEN", default_value = "tcp/127.0.0.1:7447")]
+    /// Zenoh endpoint the server's peer listens on; gateways connect here. `tls/` with the
+    /// site CA's certificate (made in the data dir at first start); `tcp/` only with
+    /// `--insecure-loopback`.
+    #[arg(long, env = "NMT_ZENOH_LISTEN", default_value = "tls/127.0.0.1:7447")]
     pub zenoh_listen: String,
+
+    /// The sites this server serves (repeat the flag, or comma separated); it hears only their
+    /// devices. Default: the sites in its database (`demo` with `--seed-demo`). The first is
+    /// the one whose certificate the zenoh listener presents.
+    #[arg(long = "site", env = "NMT_SITES", value_delimiter = ',')]
+    pub sites: Vec<String>,
+
+    /// Host names or addresses devices reach the server by, added to its certificate when it
+    /// is first made (loopback is always in it).
+    #[arg(long = "zenoh-host", env = "NMT_ZENOH_HOSTS", value_delimiter = ',')]
+    pub zenoh_hosts: Vec<String>,
+
+    /// Allow plain TCP zenoh endpoints, on 127.0.0.0/8 only (development).
+    #[arg(long, env = "NMT_INSECURE_LOOPBACK")]
+    pub insecure_loopback: bool,
+
+    /// A zenoh json5 configuration to start from (routers, extra endpoints).
+    #[arg(long, env = "NMT_ZENOH_CONFIG")]
+    pub zenoh_config: Option<PathBuf>,
 
     /// Zenoh endpoints to connect to as well (a site router, for instance), comma separated.
     #[arg(long, env = "NMT_ZENOH_CONNECT", value_delimiter = ',')]
@@ -95,11 +125,16 @@ impl Settings {
 
     fn parse_from_defaults() -> Self {
         Settings {
+            command: None,
             port: 8080,
             host: IpAddr::from([127, 0, 0, 1]),
             data_dir: PathBuf::from("./data"),
             web_dir: PathBuf::from("web/dist"),
-            zenoh_listen: "tcp/127.0.0.1:7447".into(),
+            zenoh_listen: "tls/127.0.0.1:7447".into(),
+            sites: Vec::new(),
+            zenoh_hosts: Vec::new(),
+            insecure_loopback: false,
+            zenoh_config: None,
             zenoh_connect: Vec::new(),
             no_zenoh: false,
             seed_demo: false,

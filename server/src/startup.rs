@@ -24,6 +24,23 @@ pub struct Application {
     stop: Arc<Notify>,
 }
 
+/// `--site` as given, else the sites the database knows; at least one.
+async fn served_sites(settings: &Settings, db: &sqlx::SqlitePool) -> anyhow::Result<Vec<String>> {
+    let mut sites = settings.sites.clone();
+    if sites.is_empty() {
+        sites = crate::db::enrolments::site_codes(db).await?;
+    }
+    for s in &sites {
+        protocol::keys::DeviceKey::new(s, "server").context("invalid --site")?;
+    }
+    if sites.is_empty() {
+        anyhow::bail!(
+            "no site to serve: give --site CODE (or --seed-demo for the demo site), or --no-zenoh"
+        );
+    }
+    Ok(sites)
+}
+
 impl Application {
     pub async fn build(settings: Settings) -> anyhow::Result<Self> {
         Self::build_with_link(settings, None).await
@@ -53,10 +70,38 @@ impl Application {
         let zenoh = if settings.no_zenoh {
             None
         } else {
-            let session =
-                link::open_session(&settings.zenoh_listen, &settings.zenoh_connect).await?;
-            tracing::info!(listen = settings.zenoh_listen, "zenoh peer open");
-            link::spawn_tasks(&session, &db, &presence, &live, &trials, device_timeout);
+            let sites = served_sites(&settings, &db).await?;
+            let scope = link::SiteScope::new(sites.clone());
+            let own =
+                crate::pki::ensure_server(&settings.data_dir, &sites[0], &settings.zenoh_hosts)?;
+            let enrolled = link::Enrolled::default();
+            enrolled
+                .refresh(&db)
+                .await
+                .context("failed to read the device enrolments")?;
+            enrolled.spawn_refresh(db.clone());
+            let trust = link::Trust {
+                enrolled: enrolled.clone(),
+                signer: Some(own.signer().clone()),
+            };
+            let bus = link::bus_settings(&settings, Some(&own), &scope, &enrolled);
+            let session = link::open_session(&bus).await?;
+            tracing::info!(
+                listen = settings.zenoh_listen,
+                sites = %sites.join(","),
+                devices = enrolled.devices(&scope).len(),
+                "zenoh peer open"
+            );
+            link::spawn_tasks(
+                &session,
+                &scope,
+                &trust,
+                &db,
+                &presence,
+                &live,
+                &trials,
+                device_timeout,
+            );
             Some(session)
         };
         let link: Arc<dyn DeviceLink> = match (link, &zenoh) {

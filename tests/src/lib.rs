@@ -178,7 +178,7 @@ impl Server {
     }
 
     pub async fn start_in(data_dir: &Path, seed_demo: bool) -> anyhow::Result<Server> {
-        let zenoh_endpoint = format!("tcp/127.0.0.1:{}", free_port());
+        let zenoh_endpoint = format!("tls/127.0.0.1:{}", free_port());
         Self::launch(
             free_port(),
             zenoh_endpoint,
@@ -195,6 +195,7 @@ impl Server {
         data_dir: PathBuf,
         seed_demo: bool,
     ) -> anyhow::Result<Server> {
+        enrol_test_devices(&data_dir)?;
         let mut cmd = Command::new(binary("server")?);
         cmd.arg("--port")
             .arg(port.to_string())
@@ -265,6 +266,67 @@ impl Server {
     }
 }
 
+/// The devices the end-to-end tests run, enrolled at site `demo` before the server first
+/// starts: the server's link admits the devices enrolled when it starts.
+pub const TEST_DEVICES: &[&str] = &[
+    "arm-1", "arm-2", "ankle-1", "ankle-k", "ankle-t", "arm-k", "arm-lat", "arm-s", "arm-t",
+    "arm-w", "arm-p", "bad-1",
+];
+
+/// Gateways of the ingest load bench, enrolled with the others.
+pub const LOAD_DEVICES: usize = 50;
+
+/// Where `server device enroll` wrote a test device's credentials.
+pub fn credentials_dir(data_dir: &Path, device: &str) -> PathBuf {
+    data_dir.join("credentials").join(device)
+}
+
+/// Enrols [`TEST_DEVICES`] and the load bench's gateways with the real `server device enroll`,
+/// once per data dir.
+fn enrol_test_devices(data_dir: &Path) -> anyhow::Result<()> {
+    if data_dir.join("credentials").exists() {
+        return Ok(());
+    }
+    let load: Vec<String> = (0..LOAD_DEVICES).map(|i| format!("load-{i:02}")).collect();
+    let mut cmd = Command::new(binary("server")?);
+    cmd.args(["device", "enroll", "--site", "demo", "--data-dir"])
+        .arg(data_dir)
+        .arg("--out")
+        .arg(data_dir.join("credentials"));
+    for d in TEST_DEVICES
+        .iter()
+        .copied()
+        .chain(load.iter().map(String::as_str))
+    {
+        cmd.args(["--device", d]);
+    }
+    let out = cmd.output()?;
+    if !out.status.success() {
+        bail!(
+            "server device enroll failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    Ok(())
+}
+
+/// Runs `server device <args>` on a data dir (revoke, list...); its stdout.
+pub fn server_device(data_dir: &Path, args: &[&str]) -> anyhow::Result<String> {
+    let out = Command::new(binary("server")?)
+        .arg("device")
+        .args(args)
+        .arg("--data-dir")
+        .arg(data_dir)
+        .output()?;
+    if !out.status.success() {
+        bail!(
+            "server device {args:?} failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    Ok(String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
 /// A killed server's address and data, to start it again.
 pub struct StoppedServer {
     pub zenoh_endpoint: String,
@@ -297,11 +359,20 @@ pub fn start_gateway_to(
         trainer,
     ])
     .arg("--connect")
-    .arg(zenoh_endpoint)
-    .arg("--spool")
-    .arg(data_dir.join(format!("{device}.spool.sqlite")))
-    .args(extra)
-    .env("RUST_LOG", "info,zenoh=warn");
+    .arg(zenoh_endpoint);
+    // The device's own credentials unless the test brings others (or none).
+    let creds = credentials_dir(data_dir, device);
+    if !extra
+        .iter()
+        .any(|a| a.starts_with("--credentials") || *a == "--no-credentials")
+        && creds.exists()
+    {
+        cmd.arg("--credentials").arg(creds);
+    }
+    cmd.arg("--spool")
+        .arg(data_dir.join(format!("{device}.spool.sqlite")))
+        .args(extra.iter().filter(|a| **a != "--no-credentials"))
+        .env("RUST_LOG", "info,zenoh=warn");
     Proc::spawn(&format!("gateway-{device}-{}", free_port()), &mut cmd)
 }
 

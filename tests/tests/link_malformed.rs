@@ -37,6 +37,19 @@ async fn malformed_payloads_are_counted_and_dropped() -> anyhow::Result<()> {
         "connect/endpoints",
         &format!("[\"{}\"]", server.zenoh_endpoint),
     )?;
+    // An enrolled device's own credentials: the link admits it, the payloads are the attack.
+    let creds = e2e::credentials_dir(&server.data_dir, "bad-1");
+    for (k, file) in [
+        ("root_ca_certificate", "ca.pem"),
+        ("connect_certificate", "cert.pem"),
+        ("connect_private_key", "key.pem"),
+    ] {
+        set(
+            &mut config,
+            &format!("transport/link/tls/{k}"),
+            &format!("\"{}\"", creds.join(file).display()),
+        )?;
+    }
     let session = zenoh::open(config)
         .await
         .map_err(|e| anyhow::anyhow!("zenoh open: {e}"))?;
@@ -78,13 +91,15 @@ async fn malformed_payloads_are_counted_and_dropped() -> anyhow::Result<()> {
             .recv_async()
             .await
             .map_err(|e| anyhow::anyhow!("no reply: {e}"))?;
-        let ack: protocol::TrialAck = protocol::decode(
+        let sealed: protocol::Sealed = protocol::decode(
             &reply
                 .result()
                 .map_err(|_| anyhow::anyhow!("error reply"))?
                 .payload()
                 .to_bytes(),
         )?;
+        assert_eq!(sealed.signer, "server.demo", "the server seals its acks");
+        let ack: protocol::TrialAck = protocol::decode(&sealed.body)?;
         assert!(!ack.stored, "a bad offer is never stored");
         assert!(ack.reason.is_some(), "a refusal says why");
     }

@@ -57,7 +57,7 @@ async fn python_decodes_live_frames_to_the_values_the_server_forwards() -> anyho
         "demo",
         "arm-p",
         "arm",
-        &["--connect", &py_endpoint],
+        &["--connect", &py_endpoint, "--insecure-loopback"],
     )?;
     let instructor = Login::new(&server, "instructor@demo.local", "demo").await?;
     let mut ws = e2e::eventually(Duration::from_secs(30), "the live socket of arm-p", || {

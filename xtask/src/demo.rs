@@ -61,8 +61,28 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         .context("failed to resolve the data dir")?;
 
     install_signal_handlers();
-    let zenoh = format!("tcp/127.0.0.1:{}", args.zenoh_port);
+    let zenoh = format!("tls/127.0.0.1:{}", args.zenoh_port);
     let mut children: Vec<(&str, Child)> = Vec::new();
+
+    // The trainers prove who they are: enrol them at the demo site's CA (made in the data dir
+    // on first use) before the server starts, so its link admits them.
+    let credentials = data_dir.join("credentials");
+    for (device, trainer) in [("ankle-1", "ankle"), ("arm-1", "arm")] {
+        if credentials.join(device).join("identity.json").exists() {
+            continue;
+        }
+        say(format!(
+            "enrolling the simulated trainer `{device}` at site demo"
+        ));
+        run_cmd(
+            Command::new(bin.join("server"))
+                .args(["device", "enroll", "--site", "demo", "--device", device])
+                .args(["--trainer", trainer, "--data-dir"])
+                .arg(&data_dir)
+                .arg("--out")
+                .arg(credentials.join(device)),
+        )?;
+    }
 
     say(format!(
         "starting the server on 127.0.0.1:{} (SQLite in {})",
@@ -102,6 +122,8 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
                 ])
                 .arg("--connect")
                 .arg(&zenoh)
+                .arg("--credentials")
+                .arg(credentials.join(device))
                 .arg("--spool")
                 .arg(data_dir.join(format!("{device}.spool.sqlite")))
                 .arg("--autopilot")

@@ -7,7 +7,9 @@
 //! loop early. The server's insert is idempotent, so a record offered twice is stored once.
 
 use super::spool::Spool;
-use protocol::TrialAck;
+use identity::Signer;
+use protocol::{Sealed, TrialAck};
+use std::collections::HashMap;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
@@ -45,8 +47,17 @@ impl Backoff {
     }
 }
 
+/// How offers are sealed and acks checked: the device's signer and its server's key.
+#[derive(Clone)]
+pub(super) struct Sealing {
+    pub signer: Signer,
+    pub server_name: String,
+    pub server_key: ed25519_dalek::VerifyingKey,
+}
+
 pub(super) async fn run(
     session: zenoh::Session,
+    sealing: Option<Sealing>,
     key: String,
     spool: Spool,
     wake: Arc<Notify>,
@@ -70,7 +81,15 @@ pub(super) async fn run(
         }
         let mut failed = false;
         for item in batch {
-            match offer(&session, &key, &item.payload, reply_timeout).await {
+            match offer(
+                &session,
+                sealing.as_ref(),
+                &key,
+                &item.payload,
+                reply_timeout,
+            )
+            .await
+            {
                 Ok(ack) if ack.stored && ack.trial_id == item.trial_id => {
                     if let Err(e) = spool.remove(item.trial_id).await {
                         tracing::error!(error = ?e, "delivered but could not unspool");
@@ -107,19 +126,39 @@ pub(super) async fn run(
 
 async fn offer(
     session: &zenoh::Session,
+    sealing: Option<&Sealing>,
     key: &str,
     payload: &[u8],
     timeout: Duration,
 ) -> anyhow::Result<TrialAck> {
+    let payload = match sealing {
+        Some(s) => protocol::encode(&s.signer.seal(key, payload.to_vec())),
+        None => payload.to_vec(),
+    };
     let replies = session
         .get(key)
-        .payload(payload.to_vec())
+        .payload(payload)
         .timeout(timeout)
         .await
         .map_err(|e| anyhow::anyhow!("query failed: {e}"))?;
     match replies.recv_async().await {
         Ok(reply) => match reply.result() {
-            Ok(sample) => Ok(protocol::decode(&sample.payload().to_bytes())?),
+            Ok(sample) => {
+                let bytes = sample.payload().to_bytes();
+                match sealing {
+                    // Only the authenticated server's ack may unspool a record.
+                    Some(s) => {
+                        let sealed: Sealed = protocol::decode(&bytes)?;
+                        let keys: HashMap<String, _> = [(s.server_name.clone(), s.server_key)]
+                            .into_iter()
+                            .collect();
+                        let body = identity::open(&sealed, key, &s.server_name, &keys)
+                            .map_err(|e| anyhow::anyhow!("ack not from our server: {e}"))?;
+                        Ok(protocol::decode(body)?)
+                    }
+                    None => Ok(protocol::decode(&bytes)?),
+                }
+            }
             Err(err) => anyhow::bail!(
                 "server replied with an error: {}",
                 String::from_utf8_lossy(&err.payload().to_bytes())

@@ -33,10 +33,22 @@ pub struct RunArgs {
     #[arg(
         long,
         env = "NMT_CONNECT",
-        default_value = "tcp/127.0.0.1:7447",
+        default_value = "tls/127.0.0.1:7447",
         value_delimiter = ','
     )]
     pub connect: Vec<String>,
+    /// The directory `server device enroll` wrote for this device: its certificate and keys,
+    /// the site CA, the server's public key. Needed for `tls/` endpoints and for trials to be
+    /// stored.
+    #[arg(long, env = "NMT_CREDENTIALS")]
+    pub credentials: Option<std::path::PathBuf>,
+    /// Allow plain TCP endpoints on 127.0.0.0/8 (development; the server stores no trial
+    /// without credentials).
+    #[arg(long, env = "NMT_INSECURE_LOOPBACK")]
+    pub insecure_loopback: bool,
+    /// A zenoh json5 configuration to start from (routers, extra endpoints).
+    #[arg(long, env = "NMT_ZENOH_CONFIG")]
+    pub zenoh_config: Option<std::path::PathBuf>,
     /// Zenoh endpoints to listen on, so that other peers (a local tool, a second server) can
     /// connect to this gateway directly. None by default.
     #[arg(long, env = "NMT_LISTEN", value_delimiter = ',')]
@@ -103,9 +115,57 @@ async fn run_async(args: RunArgs, key: DeviceKey) -> anyhow::Result<()> {
         tracing::info!(backlog, spool = %spool_path.display(), "undelivered trials in the spool; delivering them");
     }
 
-    let session = bus::BusSettings::peer(args.connect.clone(), args.listen.clone())
-        .open()
-        .await?;
+    let credentials = match &args.credentials {
+        Some(dir) => Some(
+            identity::Credentials::load(dir)
+                .with_context(|| format!("cannot use the credentials in {}", dir.display()))?,
+        ),
+        None => None,
+    };
+    let mut bus = bus::BusSettings::peer(args.connect.clone(), args.listen.clone());
+    bus.insecure_loopback = args.insecure_loopback;
+    bus.config_file = args.zenoh_config.clone();
+    let mut sealing = None;
+    if let Some(c) = &credentials {
+        let expected = protocol::sealed::device_name(&key.site, &key.device);
+        if c.role.name() != expected {
+            tracing::warn!(
+                credentials = %c.role.name(),
+                running_as = %expected,
+                "these credentials are for another device: the server will refuse this gateway's trials"
+            );
+        }
+        bus.tls = Some(bus::Tls {
+            ca: c.ca_path(),
+            cert: c.cert_path(),
+            key: c.key_path(),
+        });
+        if !args.insecure_loopback {
+            // Whoever connects to a listening gateway must be its site's server.
+            bus.access = Some(bus::access::AccessPolicy::Device {
+                site: key.site.clone(),
+                device: key.device.clone(),
+            });
+        }
+        match c.peer_key {
+            Some(server_key) => {
+                sealing = Some(deliver::Sealing {
+                    signer: c.signer().clone(),
+                    server_name: protocol::sealed::server_name(c.role.site()),
+                    server_key,
+                })
+            }
+            None => anyhow::bail!(
+                "{}: no peer.pub (the server's key); enrol the device again",
+                c.dir.display()
+            ),
+        }
+    } else {
+        tracing::warn!(
+            "no --credentials: trials stay in the spool, the server stores only sealed records"
+        );
+    }
+    let session = bus.open().await?;
     tracing::info!(device = %key.key(""), connect = %args.connect.join(","), "zenoh session open");
 
     let outputs = device::Outputs {
@@ -172,6 +232,7 @@ async fn run_async(args: RunArgs, key: DeviceKey) -> anyhow::Result<()> {
     let stats = Arc::new(deliver::DeliveryStats::default());
     let delivery_task = tokio::spawn(deliver::run(
         session.clone(),
+        sealing,
         key.key(leaf::TRIAL),
         spool.clone(),
         wake.clone(),

@@ -19,6 +19,9 @@ pub struct IngestStats {
     pub trials_stored: u64,
     pub trials_duplicate: u64,
     pub trials_refused: u64,
+    /// Refused trial offers by reason (`bad_signature`, `not_enrolled`, `revoked`,
+    /// `wrong_signer`, `not_sealed`, `conflicting_duplicate`, ...).
+    pub trials_refused_by: std::collections::BTreeMap<&'static str, u64>,
     pub live_forwarded: u64,
     /// Trace frames, samples and lost ticks over all devices.
     pub trace_frames: u64,
@@ -64,6 +67,7 @@ pub async fn ingest(State(state): State<AppState>, _actor: Actor) -> ApiResult<J
         trials_stored: get(&state.trials.stored),
         trials_duplicate: get(&state.trials.duplicates),
         trials_refused: get(&state.trials.refused),
+        trials_refused_by: state.trials.refusals(),
         live_forwarded: get(&state.live.forwarded),
     }))
 }

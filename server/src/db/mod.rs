@@ -8,6 +8,7 @@ pub mod auth_sessions;
 pub mod cohorts;
 pub mod curriculum;
 pub mod devices;
+pub mod enrolments;
 pub mod export;
 #[cfg(feature = "testkit")]
 pub mod fixtures;

@@ -116,6 +116,8 @@ pub enum InsertOutcome {
     Inserted,
     /// A trial with this id was already stored; nothing changed.
     Duplicate,
+    /// The id is stored with other content: refused, the stored record kept.
+    Conflict,
 }
 
 /// Stores a trial exactly once.
@@ -130,7 +132,28 @@ pub async fn insert_idempotent(
         .fetch_optional(&mut *tx)
         .await?;
     if exists.is_some() {
-        return Ok(InsertOutcome::Duplicate);
+        // The same id again: a lost ack, or a restarted gateway. Only the same content is a
+        // duplicate; anything else is a different record under a stored id, and is refused.
+        let stored: Option<(String, String, i64, i64, Option<Vec<u8>>)> = sqlx::query_as(
+            "SELECT d.code, t.condition, t.started_at_ms, t.sample_count, tt.data \
+             FROM trials t JOIN devices d ON d.id = t.device_id \
+             LEFT JOIN trial_traces tt ON tt.trial_id = t.id WHERE t.id = ?",
+        )
+        .bind(&id)
+        .fetch_optional(&mut *tx)
+        .await?;
+        let same = stored.is_some_and(|(device, condition, started, samples, data)| {
+            device == t.device
+                && condition == t.condition.to_string()
+                && started == t.started_at_ms
+                && samples == i64::try_from(t.sample_count).unwrap_or(i64::MAX)
+                && data.as_deref() == t.trace.as_ref().map(|(_, d)| d.as_slice())
+        });
+        return Ok(if same {
+            InsertOutcome::Duplicate
+        } else {
+            InsertOutcome::Conflict
+        });
     }
     let site_id = super::sites::ensure(&mut tx, &t.site, None).await?;
     let now = crate::clock::now_ms();

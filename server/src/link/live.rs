@@ -125,15 +125,16 @@ impl LiveHub {
 /// by kind and logged once per kind, then dropped.
 pub async fn run(
     session: zenoh::Session,
+    scope: super::SiteScope,
     hub: LiveHub,
     counters: Arc<IngestCounters>,
 ) -> anyhow::Result<()> {
     let traces = session
-        .declare_subscriber(format!("{}/*/*/{}", protocol::keys::PREFIX, leaf::TRACE))
+        .declare_subscriber(scope.key(leaf::TRACE))
         .await
         .map_err(|e| anyhow::anyhow!("failed to subscribe to traces: {e}"))?;
     let events = session
-        .declare_subscriber(format!("{}/*/*/{}", protocol::keys::PREFIX, leaf::EVENT))
+        .declare_subscriber(scope.key(leaf::EVENT))
         .await
         .map_err(|e| anyhow::anyhow!("failed to subscribe to events: {e}"))?;
     let logged = LogOnce::default();
@@ -145,6 +146,9 @@ pub async fn run(
                     counters.bad_key.fetch_add(1, Ordering::Relaxed);
                     continue;
                 };
+                if !scope.serves(&key.site) {
+                    continue;
+                }
                 match protocol::decode::<TraceFrame>(&sample.payload().to_bytes()) {
                     Ok(frame) if frame.device == key.device && consistent(&frame) => {
                         hub.record_frame(&key, frame.first_tick, frame.len() as u64);

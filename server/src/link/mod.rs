@@ -11,69 +11,100 @@
 
 mod command;
 mod counters;
+mod enrolled;
 mod live;
 mod presence;
 mod trials;
 
 pub(crate) use command::{DeviceLink, DisabledLink, LinkError, ZenohLink};
 pub use counters::IngestCounters;
+pub(crate) use enrolled::{Enrolled, SiteScope};
 pub(crate) use live::{LiveHub, TraceStats};
 pub(crate) use presence::Presence;
-pub(crate) use trials::TrialCounters;
 #[cfg(feature = "testkit")]
 pub(crate) use trials::offer_trial;
+pub(crate) use trials::{TrialCounters, Trust};
 
 use sqlx::SqlitePool;
 use std::sync::Arc;
 use std::time::Duration;
 
-/// Opens the server's zenoh peer: listening on `listen`, connecting to `connect`, with
-/// multicast scouting off (endpoints are always explicit).
-pub(crate) async fn open_session(
-    listen: &str,
-    connect: &[String],
-) -> anyhow::Result<zenoh::Session> {
-    let listen_list = if listen.is_empty() {
+/// Opens the server's zenoh peer: listening on `settings.zenoh_listen` with the home site's
+/// certificate (mutual TLS on the site CA), connecting to `settings.zenoh_connect`, with the
+/// access policy of the devices enrolled at the served sites, multicast scouting off.
+pub(crate) fn bus_settings(
+    settings: &crate::settings::Settings,
+    own: Option<&identity::Credentials>,
+    scope: &SiteScope,
+    enrolled: &Enrolled,
+) -> bus::BusSettings {
+    let listen = if settings.zenoh_listen.is_empty() {
         Vec::new()
     } else {
-        vec![listen.to_owned()]
+        vec![settings.zenoh_listen.clone()]
     };
-    bus::BusSettings::peer(connect.to_vec(), listen_list)
-        .open()
+    let mut bus = bus::BusSettings::peer(settings.zenoh_connect.clone(), listen);
+    bus.insecure_loopback = settings.insecure_loopback;
+    bus.config_file = settings.zenoh_config.clone();
+    if let Some(own) = own {
+        bus.tls = Some(bus::Tls {
+            ca: own.ca_path(),
+            cert: own.cert_path(),
+            key: own.key_path(),
+        });
+        bus.access = Some(bus::access::AccessPolicy::Server {
+            devices: enrolled.devices(scope),
+        });
+    }
+    bus
+}
+
+pub(crate) async fn open_session(bus: &bus::BusSettings) -> anyhow::Result<zenoh::Session> {
+    bus.open()
         .await
-        .map_err(|e| anyhow::anyhow!("{e} (listen {listen})"))
+        .map_err(|e| anyhow::anyhow!("{e} (listen {})", bus.listen.join(",")))
 }
 
 /// Starts the liveliness follower, the live fan-out and the trial queryable on `session`;
 /// each runs until the session closes, and an error ends only that task (logged).
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn spawn_tasks(
     session: &zenoh::Session,
+    scope: &SiteScope,
+    trust: &trials::Trust,
     db: &SqlitePool,
     presence: &Presence,
     live: &LiveHub,
     trials: &Arc<TrialCounters>,
     device_timeout: Duration,
 ) {
-    let (s, d, p) = (session.clone(), db.clone(), presence.clone());
+    let (s, d, p, k) = (session.clone(), db.clone(), presence.clone(), scope.clone());
     tokio::spawn(async move {
-        if let Err(e) = presence::run(s, d, p, device_timeout).await {
+        if let Err(e) = presence::run(s, k, d, p, device_timeout).await {
             tracing::error!(error = ?e, "the zenoh ingest stopped");
         }
     });
-    let (s, h, c) = (session.clone(), live.clone(), presence.counters.clone());
+    let (s, h, c, k) = (
+        session.clone(),
+        live.clone(),
+        presence.counters.clone(),
+        scope.clone(),
+    );
     tokio::spawn(async move {
-        if let Err(e) = live::run(s, h, c).await {
+        if let Err(e) = live::run(s, k, h, c).await {
             tracing::error!(error = ?e, "the live fan-out stopped");
         }
     });
-    let (s, d, c, t) = (
+    let (s, d, c, t, k, tr) = (
         session.clone(),
         db.clone(),
         presence.counters.clone(),
         trials.clone(),
+        scope.clone(),
+        trust.clone(),
     );
     tokio::spawn(async move {
-        if let Err(e) = trials::run(s, d, c, t).await {
+        if let Err(e) = trials::run(s, k, tr, d, c, t).await {
             tracing::error!(error = ?e, "the trial ingest stopped");
         }
     });

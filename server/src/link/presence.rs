@@ -10,7 +10,7 @@
 use super::counters::IngestCounters;
 use anyhow::Context;
 use protocol::DeviceState;
-use protocol::keys::{self, DeviceKey, leaf};
+use protocol::keys::{DeviceKey, leaf};
 use sqlx::SqlitePool;
 use std::collections::HashMap;
 use std::sync::atomic::Ordering;
@@ -83,20 +83,23 @@ impl Presence {
 /// Follows liveliness until the session closes.
 pub async fn run(
     session: zenoh::Session,
+    scope: super::SiteScope,
     db: SqlitePool,
     presence: Presence,
     state_timeout: Duration,
 ) -> anyhow::Result<()> {
     let subscriber = session
         .liveliness()
-        .declare_subscriber(keys::ALL_ALIVE)
+        .declare_subscriber(scope.key(leaf::ALIVE))
         .history(true)
         .await
         .map_err(|e| anyhow::anyhow!("failed to subscribe to liveliness: {e}"))?;
-    tracing::info!(key = keys::ALL_ALIVE, "following device liveliness");
+    tracing::info!(key = scope.key(leaf::ALIVE), "following device liveliness");
     while let Ok(sample) = subscriber.recv_async().await {
         let key_str = sample.key_expr().as_str();
-        let Some((device, "alive")) = DeviceKey::parse(key_str) else {
+        let Some((device, "alive")) =
+            DeviceKey::parse(key_str).filter(|(d, _)| scope.serves(&d.site))
+        else {
             presence.counters.bad_key.fetch_add(1, Ordering::Relaxed);
             tracing::warn!(
                 key = key_str,

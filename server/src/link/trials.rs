@@ -7,14 +7,22 @@
 //! the gateway restarted — is stored once and acknowledged both times. A record that cannot be
 //! decoded or does not match its key is counted, logged once per kind, and refused with a
 //! reason; nothing is stored.
+//!
+//! Offers are `protocol::Sealed` envelopes: the record is believed only when the signature
+//! verifies against the key enrolled for the device named by the offer's key, so a peer with
+//! some other device's certificate, a revoked device, or a router in between cannot store
+//! anything in a device's name. Acks are sealed by the server in turn. Refusals are counted
+//! per reason (`GET /api/v1/ingest`, `trials_refused_by`).
 
 use super::counters::{IngestCounters, LogOnce};
 use crate::db;
 use protocol::keys::{DeviceKey, leaf};
-use protocol::{SCHEMA_VERSION, TrialAck, TrialRecord};
+use protocol::sealed::device_name;
+use protocol::{SCHEMA_VERSION, Sealed, TrialAck, TrialRecord};
 use sqlx::SqlitePool;
-use std::sync::Arc;
+use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use uuid::Uuid;
 
 /// Trials stored and duplicates acknowledged, for logs and tests.
@@ -23,38 +31,93 @@ pub struct TrialCounters {
     pub stored: AtomicU64,
     pub duplicates: AtomicU64,
     pub refused: AtomicU64,
+    /// Refusals by reason: `not_sealed`, `bad_signature`, `not_enrolled`, `revoked`,
+    /// `wrong_signer`, `conflicting_duplicate`, `undecodable`, `key_mismatch`, `invalid`...
+    pub refused_by: Mutex<BTreeMap<&'static str, u64>>,
+}
+
+impl TrialCounters {
+    fn refuse(&self, reason: &'static str) {
+        self.refused.fetch_add(1, Ordering::Relaxed);
+        *self
+            .refused_by
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .entry(reason)
+            .or_default() += 1;
+    }
+
+    pub fn refusals(&self) -> BTreeMap<&'static str, u64> {
+        self.refused_by
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
+    }
+}
+
+/// What the trial ingest checks seals against, and seals its acks with.
+#[derive(Clone, Default)]
+pub struct Trust {
+    pub enrolled: super::Enrolled,
+    /// The server's own signer; acks go unsealed without one (`--no-zenoh` tests only).
+    pub signer: Option<identity::Signer>,
 }
 
 pub async fn run(
     session: zenoh::Session,
+    scope: super::SiteScope,
+    trust: Trust,
     db: SqlitePool,
     counters: Arc<IngestCounters>,
     trials: Arc<TrialCounters>,
 ) -> anyhow::Result<()> {
-    let key = format!("{}/*/*/{}", protocol::keys::PREFIX, leaf::TRIAL);
+    let key = scope.key(leaf::TRIAL);
     let queryable = session
         .declare_queryable(&key)
         .await
         .map_err(|e| anyhow::anyhow!("failed to declare the trial queryable: {e}"))?;
     tracing::info!(key, "accepting trial records");
     let logged = Arc::new(LogOnce::default());
+    // Offers being decoded and stored at once; more wait (the gateway's query times out and it
+    // retries later), so a flood of offers cannot hold every record in memory together.
+    let in_flight = Arc::new(tokio::sync::Semaphore::new(MAX_CONCURRENT_OFFERS));
     while let Ok(query) = queryable.recv_async().await {
-        let (db, counters, trials, logged) =
-            (db.clone(), counters.clone(), trials.clone(), logged.clone());
+        if DeviceKey::parse(query.key_expr().as_str()).is_some_and(|(d, _)| !scope.serves(&d.site))
+        {
+            // Another server's site (linked routers): not ours to answer.
+            continue;
+        }
+        let Ok(permit) = in_flight.clone().acquire_owned().await else {
+            break;
+        };
+        let (db, counters, trials, logged, trust) = (
+            db.clone(),
+            counters.clone(),
+            trials.clone(),
+            logged.clone(),
+            trust.clone(),
+        );
         // Each offer is handled on its own task so a slow disk write for one gateway does not
         // hold up the others; SQLite serialises the writes.
         tokio::spawn(async move {
             let payload = query.payload().map(|p| p.to_bytes().into_owned());
+            let key = query.key_expr().as_str().to_owned();
             let ack = handle(
-                query.key_expr().as_str(),
+                &key,
                 payload.as_deref(),
+                &trust,
                 &db,
                 &counters,
                 &trials,
                 &logged,
             )
             .await;
-            let bytes = protocol::encode(&ack);
+            drop(permit);
+            let body = protocol::encode(&ack);
+            let bytes = match &trust.signer {
+                Some(signer) => protocol::encode(&signer.seal(&key, body)),
+                None => body,
+            };
             if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
                 tracing::warn!("failed to acknowledge trial {}: {e}", ack.trial_id);
             }
@@ -65,10 +128,16 @@ pub async fn run(
 
 /// [`handle`] with counters of its own.
 #[cfg(feature = "testkit")]
-pub(crate) async fn offer_trial(db: &SqlitePool, key: &str, payload: &[u8]) -> TrialAck {
+pub(crate) async fn offer_trial(
+    db: &SqlitePool,
+    trust: &Trust,
+    key: &str,
+    payload: &[u8],
+) -> TrialAck {
     handle(
         key,
         Some(payload),
+        trust,
         db,
         &IngestCounters::default(),
         &TrialCounters::default(),
@@ -77,16 +146,20 @@ pub(crate) async fn offer_trial(db: &SqlitePool, key: &str, payload: &[u8]) -> T
     .await
 }
 
+/// Offers handled at once (see `run`).
+const MAX_CONCURRENT_OFFERS: usize = 8;
+
 pub async fn handle(
     key: &str,
     payload: Option<&[u8]>,
+    trust: &Trust,
     db: &SqlitePool,
     counters: &IngestCounters,
     trials: &TrialCounters,
     logged: &LogOnce,
 ) -> TrialAck {
-    let refuse = |trial_id: Uuid, reason: String| {
-        trials.refused.fetch_add(1, Ordering::Relaxed);
+    let refuse = |trial_id: Uuid, why: &'static str, reason: String| {
+        trials.refuse(why);
         TrialAck {
             v: SCHEMA_VERSION,
             trial_id,
@@ -96,7 +169,11 @@ pub async fn handle(
     };
     let Some((device, _)) = DeviceKey::parse(key) else {
         counters.bad_key.fetch_add(1, Ordering::Relaxed);
-        return refuse(Uuid::nil(), format!("`{key}` is not a device trial key"));
+        return refuse(
+            Uuid::nil(),
+            "bad_key",
+            format!("`{key}` is not a device trial key"),
+        );
     };
     let Some(payload) = payload else {
         counters.shape.fetch_add(1, Ordering::Relaxed);
@@ -104,9 +181,39 @@ pub async fn handle(
             "trial_empty",
             "a trial offer came without a payload; refused",
         );
-        return refuse(Uuid::nil(), "the offer has no payload".into());
+        return refuse(Uuid::nil(), "empty", "the offer has no payload".into());
     };
-    let record: TrialRecord = match protocol::decode(payload) {
+    let sealed: Sealed = match protocol::decode(payload) {
+        Ok(s) => s,
+        Err(e) => {
+            counters.count_decode_error(&e);
+            logged.warn(
+                &format!("trial_{}", e.kind()),
+                &format!("refused a trial offer that is not a sealed record: {e}"),
+            );
+            return refuse(
+                Uuid::nil(),
+                "not_sealed",
+                format!("not a sealed record: {e}"),
+            );
+        }
+    };
+    let body = match identity::open(
+        &sealed,
+        key,
+        &device_name(&device.site, &device.device),
+        &trust.enrolled,
+    ) {
+        Ok(b) => b,
+        Err(e) => {
+            logged.warn(
+                &format!("trial_seal_{}", e.kind()),
+                &format!("refused a trial offered on {key}: {e}"),
+            );
+            return refuse(Uuid::nil(), e.kind(), e.to_string());
+        }
+    };
+    let record: TrialRecord = match protocol::decode(body) {
         Ok(r) => r,
         Err(e) => {
             counters.count_decode_error(&e);
@@ -114,7 +221,7 @@ pub async fn handle(
                 &format!("trial_{}", e.kind()),
                 &format!("refused an undecodable trial record: {e}"),
             );
-            return refuse(Uuid::nil(), e.to_string());
+            return refuse(Uuid::nil(), "undecodable", e.to_string());
         }
     };
     if record.site != device.site || record.device != device.device {
@@ -125,6 +232,7 @@ pub async fn handle(
         );
         return refuse(
             record.trial_id,
+            "key_mismatch",
             format!(
                 "record is for {}/{} but was offered on {key}",
                 record.site, record.device
@@ -147,7 +255,7 @@ pub async fn handle(
                 "trial_invalid",
                 &format!("refused an invalid trial record: {e}"),
             );
-            return refuse(record.trial_id, e.to_string());
+            return refuse(record.trial_id, "invalid", e.to_string());
         }
     };
     match db::trials::insert_idempotent(db, &insert).await {
@@ -167,6 +275,14 @@ pub async fn handle(
                         condition = %record.condition,
                         samples = record.sample_count,
                         "trial stored"
+                    );
+                }
+                db::trials::InsertOutcome::Conflict => {
+                    tracing::warn!(trial = %record.trial_id, device = %record.device, "a stored trial was offered again with other content; refused, the stored one kept");
+                    return refuse(
+                        record.trial_id,
+                        "conflicting_duplicate",
+                        "a trial with this id is stored with other content".into(),
                     );
                 }
                 db::trials::InsertOutcome::Duplicate => {

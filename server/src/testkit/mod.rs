@@ -120,6 +120,26 @@ pub async fn demo_device(
 }
 
 /// Offers a trial record on `key` as a gateway would, with fresh counters; the server's ack.
+/// The device is enrolled with a new key first, and the record sealed with it.
 pub async fn offer_trial(db: &SqlitePool, key: &str, payload: &[u8]) -> TrialAck {
-    crate::link::offer_trial(db, key, payload).await
+    let (device, _) = protocol::keys::DeviceKey::parse(key).expect("a device trial key");
+    let signer =
+        identity::Signer::generate(protocol::sealed::device_name(&device.site, &device.device));
+    crate::db::enrolments::enroll(
+        db,
+        &device.site,
+        &device.device,
+        None,
+        &identity::public_key_hex(&signer.verifying_key()),
+    )
+    .await
+    .expect("enrol the test device");
+    let trust = crate::link::Trust::default();
+    trust
+        .enrolled
+        .refresh(db)
+        .await
+        .expect("read the enrolments");
+    let sealed = signer.seal(key, payload.to_vec());
+    crate::link::offer_trial(db, &trust, key, &protocol::encode(&sealed)).await
 }

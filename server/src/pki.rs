@@ -1,0 +1,81 @@
+//! The site's keys in the data dir, and enrolment.
+//!
+//! `pki/{site}/ca.pem` and `ca.key` (0600) are the site CA, made at first start;
+//! `pki/{site}/server/` holds the server's own credentials (certificate for the zenoh listener,
+//! signing key for acks and commands). `server device enroll` issues a device's credentials
+//! from the same CA and records its public signing key; `revoke` ends that key.
+
+use anyhow::Context;
+use identity::{Credentials, Holder, Role, Signer, SiteCa};
+use sqlx::SqlitePool;
+use std::path::{Path, PathBuf};
+
+fn site_dir(data_dir: &Path, site: &str) -> PathBuf {
+    data_dir.join("pki").join(site)
+}
+
+/// The server's credentials for `site`, made (with the CA, if new) when missing. `hosts` are
+/// the extra names and addresses devices reach the server by, put in its certificate.
+pub(crate) fn ensure_server(
+    data_dir: &Path,
+    site: &str,
+    hosts: &[String],
+) -> anyhow::Result<Credentials> {
+    let dir = site_dir(data_dir, site);
+    let own = dir.join("server");
+    if own.join("identity.json").exists() {
+        return Credentials::load(&own).context("the server's credentials are damaged");
+    }
+    let ca = SiteCa::open_or_create(&dir, site).context("failed to create the site CA")?;
+    let issued = ca.issue(&Holder::Server {
+        site: site.to_owned(),
+        hosts: hosts.to_vec(),
+    })?;
+    let role = Role::Server {
+        site: site.to_owned(),
+    };
+    let signer = Signer::generate(role.name());
+    Credentials::write(&own, &role, &issued, ca.cert_pem(), &signer, None)?;
+    tracing::info!(site, dir = %dir.display(), "made the site CA and the server's certificate");
+    Ok(Credentials::load(&own)?)
+}
+
+/// Issues `device`'s credentials into `out` and records its key as the current one.
+pub(crate) async fn enroll(
+    db: &SqlitePool,
+    data_dir: &Path,
+    site: &str,
+    device: &str,
+    trainer: Option<protocol::TrainerKind>,
+    out: &Path,
+) -> anyhow::Result<()> {
+    let server = ensure_server(data_dir, site, &[])?;
+    let ca = SiteCa::open_or_create(&site_dir(data_dir, site), site)?;
+    let holder = Holder::device(site, device)?;
+    let issued = ca.issue(&holder)?;
+    let role = Role::Device {
+        site: site.to_owned(),
+        device: device.to_owned(),
+        trainer: trainer.map(|t| t.as_str().to_owned()),
+    };
+    let signer = Signer::generate(role.name());
+    Credentials::write(
+        out,
+        &role,
+        &issued,
+        ca.cert_pem(),
+        &signer,
+        Some(&server.signer().verifying_key()),
+    )
+    .with_context(|| format!("failed to write the credentials to {}", out.display()))?;
+    crate::db::enrolments::enroll(
+        db,
+        site,
+        device,
+        trainer.map(|t| t.as_str()),
+        &identity::public_key_hex(&signer.verifying_key()),
+    )
+    .await
+    .context("failed to record the enrolment")?;
+    Ok(())
+}
