@@ -49,6 +49,10 @@ struct Site {
 }
 
 async fn site() -> Site {
+    site_with(true).await
+}
+
+async fn site_with(policy: bool) -> Site {
     let dir = tempfile::tempdir().unwrap();
     let ca = SiteCa::open_or_create(&dir.path().join("pki"), "demo").unwrap();
     let server = enrol(
@@ -78,12 +82,14 @@ async fn site() -> Site {
     let endpoint = format!("tls/127.0.0.1:{}", free_port());
     let mut s = BusSettings::peer(vec![], vec![endpoint.clone()]);
     s.tls = tls(&server);
-    s.access = Some(AccessPolicy::Server {
-        devices: vec![
-            ("demo".into(), "arm-1".into()),
-            ("demo".into(), "arm-2".into()),
-        ],
-    });
+    if policy {
+        s.access = Some(AccessPolicy::Server {
+            devices: vec![
+                ("demo".into(), "arm-1".into()),
+                ("demo".into(), "arm-2".into()),
+            ],
+        });
+    }
     let server = s.open().await.unwrap();
     Site {
         _dir: dir,
@@ -136,7 +142,44 @@ async fn an_enrolled_device_is_heard_on_its_own_keys_only() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_device_cannot_answer_for_the_server_or_read_another_state() {
-    let site = site().await;
+    let (own, other, stolen) = cross_device(true).await;
+    assert_eq!(own, 1, "the server reads arm-2's state");
+    assert_eq!(other, 0, "arm-1 may not read arm-2's state");
+    assert_eq!(
+        stolen, 0,
+        "arm-2's trial offer never reaches arm-1's queryable"
+    );
+}
+
+/// The control: without the policy the forged put reaches the server, so its refusal above is
+/// the policy's doing. Between two devices there is no route even without the policy: the
+/// server's peer does not broker for the peers connected to it (seen here for a router-mode
+/// session too), so the device-to-device zeros above hold by topology as well; the policy is
+/// what keeps them once routers that do route sit in between (multi-site work).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn without_the_policy_the_same_attempts_succeed() {
+    let site = site_with(false).await;
+    let sub = site
+        .server
+        .declare_subscriber("nmt/v1/demo/*/trace")
+        .await
+        .unwrap();
+    let arm1 = device(&site, &site.arm1).await;
+    tokio::time::sleep(Duration::from_millis(700)).await;
+    arm1.put("nmt/v1/demo/arm-2/trace", b"forged".to_vec())
+        .await
+        .unwrap();
+    assert_eq!(
+        received(&sub).await,
+        vec!["nmt/v1/demo/arm-2/trace".to_owned()]
+    );
+    assert_eq!(cross_device(false).await, (1, 0, 0));
+}
+
+/// (replies to the server's state query, to arm-1's query of arm-2's state, and to arm-2's
+/// trial offer from arm-1's thief queryable)
+async fn cross_device(policy: bool) -> (usize, usize, usize) {
+    let site = site_with(policy).await;
     // arm-2 answers its own state query; arm-1 tries to take every device's trials.
     let arm2 = device(&site, &site.arm2).await;
     let _state = arm2
@@ -175,20 +218,20 @@ async fn a_device_cannot_answer_for_the_server_or_read_another_state() {
         .timeout(Duration::from_secs(2))
         .await
         .unwrap();
-    assert_eq!(count(by_server).await, 1);
+    let own = count(by_server).await;
     let by_arm1 = arm1
         .get("nmt/v1/demo/arm-2/state")
         .timeout(Duration::from_secs(2))
         .await
         .unwrap();
-    assert_eq!(count(by_arm1).await, 0);
-    // arm-2's trial offer never reaches the thief's queryable.
+    let other = count(by_arm1).await;
     let offer = arm2
         .get("nmt/v1/demo/arm-2/trial")
         .timeout(Duration::from_secs(2))
         .await
         .unwrap();
-    assert_eq!(count(offer).await, 0);
+    let stolen = count(offer).await;
+    (own, other, stolen)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -27,6 +27,8 @@ struct Cli {
 enum Cmd {
     /// Run a gateway on a (simulated) trainer, publishing over zenoh.
     Run(gateway::link::RunArgs),
+    /// The trial spool: what waits for delivery, and the dead letters the server refused.
+    Spool(gateway::link::SpoolArgs),
     /// Run one trial of the rt code path on the simulated trainer, faster than real time.
     Simulate(SimulateArgs),
     /// The seed's table 4.4 controller ablation on the simulated arm.
@@ -310,6 +312,7 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Cmd::Run(args) => gateway::link::run(args),
+        Cmd::Spool(args) => gateway::link::spool_command(args),
         Cmd::Simulate(a) => simulate(a),
         Cmd::Ablation(a) => ablation(a),
         Cmd::Bench(a) => bench(a),

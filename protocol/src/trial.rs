@@ -126,8 +126,13 @@ pub struct TrialAck {
     pub trial_id: Uuid,
     /// True once the record is durably stored (also when it was already stored).
     pub stored: bool,
-    /// Why it was not stored (`stored == false`): the gateway keeps it and retries later.
+    /// Why it was not stored (`stored == false`).
     pub reason: Option<String>,
+    /// The refusal will not change on a retry (bad content, a revoked or unknown signer): the
+    /// gateway moves the record to its dead letters instead of offering it again. False (and
+    /// absent from older servers) when the gateway should keep it and retry later.
+    #[serde(default)]
+    pub permanent: bool,
 }
 
 #[cfg(test)]

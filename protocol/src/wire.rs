@@ -169,23 +169,56 @@ pub fn encode<T: Serialize>(msg: &T) -> Vec<u8> {
     out
 }
 
-/// Decodes a CBOR message, checking its schema version first.
+/// The largest zenoh payload decoded (the bus refuses larger messages too).
+pub const MAX_PAYLOAD_BYTES: usize = 16 * 1024 * 1024;
+
+/// How deeply CBOR may nest: our messages nest three levels; a hostile payload of a million
+/// nested arrays is refused before it can exhaust the stack.
+pub const MAX_CBOR_DEPTH: usize = 16;
+
+/// Decodes a CBOR message, checking its size, nesting and schema version first. Nothing is
+/// built from a payload before those checks: the version is read without building a value
+/// tree, then the message is decoded straight into its type.
 pub fn decode<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, DecodeError> {
-    let value: ciborium::Value =
-        ciborium::from_reader(bytes).map_err(|e| DecodeError::Malformed(e.to_string()))?;
-    let version = value.as_map().and_then(|m| {
-        m.iter()
-            .find(|(k, _)| k.as_text() == Some("v"))
-            .map(|(_, v)| v.as_integer().and_then(|i| u64::try_from(i).ok()))
-    });
+    if bytes.len() > MAX_PAYLOAD_BYTES {
+        return Err(DecodeError::Malformed(format!(
+            "{} bytes is over the {MAX_PAYLOAD_BYTES}-byte limit",
+            bytes.len()
+        )));
+    }
+    #[derive(Deserialize)]
+    struct VersionOnly {
+        #[serde(default)]
+        v: Option<ciborium::Value>,
+    }
+    let classify = |e: ciborium::de::Error<std::io::Error>| match e {
+        ciborium::de::Error::Semantic(_, msg) => DecodeError::Shape(msg),
+        other => DecodeError::Malformed(other.to_string()),
+    };
+    let version = match ciborium::de::from_reader_with_recursion_limit::<VersionOnly, _>(
+        bytes,
+        MAX_CBOR_DEPTH,
+    ) {
+        Ok(head) => head
+            .v
+            .map(|v| v.as_integer().and_then(|i| u64::try_from(i).ok())),
+        // Valid CBOR that is not a map has no version to read; anything else is not CBOR.
+        Err(ciborium::de::Error::Semantic(..)) => {
+            ciborium::de::from_reader_with_recursion_limit::<serde::de::IgnoredAny, _>(
+                bytes,
+                MAX_CBOR_DEPTH,
+            )
+            .map_err(|e| DecodeError::Malformed(e.to_string()))?;
+            None
+        }
+        Err(e) => return Err(classify(e)),
+    };
     match version {
         Some(Some(v)) if v == u64::from(SCHEMA_VERSION) => {}
         Some(found) => return Err(DecodeError::WrongVersion { found }),
         None => return Err(DecodeError::WrongVersion { found: None }),
     }
-    value
-        .deserialized()
-        .map_err(|e| DecodeError::Shape(e.to_string()))
+    ciborium::de::from_reader_with_recursion_limit(bytes, MAX_CBOR_DEPTH).map_err(classify)
 }
 
 #[cfg(test)]
@@ -228,6 +261,17 @@ mod tests {
         let json = serde_json::to_value(&c).unwrap();
         assert_eq!(json["cmd"], "select_condition");
         assert_eq!(json["condition"], "sp-biceps-2");
+    }
+
+    #[test]
+    fn deep_nesting_and_oversize_payloads_are_refused_before_building_anything() {
+        // {"v": 1, "x": [[[[...]]]]} nested a million deep: 1 MB of 0x81 bytes.
+        let mut deep = vec![0xa2, 0x61, b'v', 0x01, 0x61, b'x'];
+        deep.extend(std::iter::repeat_n(0x81u8, 1_000_000));
+        deep.push(0x00);
+        assert_eq!(decode::<TraceFrame>(&deep).unwrap_err().kind(), "malformed");
+        let big = vec![0u8; MAX_PAYLOAD_BYTES + 1];
+        assert_eq!(decode::<TraceFrame>(&big).unwrap_err().kind(), "malformed");
     }
 
     #[test]

@@ -38,6 +38,8 @@ async fn malformed_payloads_are_counted_and_dropped() -> anyhow::Result<()> {
         &format!("[\"{}\"]", server.zenoh_endpoint),
     )?;
     // An enrolled device's own credentials: the link admits it, the payloads are the attack.
+    // (zenoh presents a client certificate only with mTLS on.)
+    set(&mut config, "transport/link/tls/enable_mtls", "true")?;
     let creds = e2e::credentials_dir(&server.data_dir, "bad-1");
     for (k, file) in [
         ("root_ca_certificate", "ca.pem"),

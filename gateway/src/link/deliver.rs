@@ -20,6 +20,7 @@ use tokio::sync::Notify;
 pub(super) struct DeliveryStats {
     pub delivered: AtomicU64,
     pub failed_attempts: AtomicU64,
+    pub dead_lettered: AtomicU64,
 }
 
 pub(super) struct Backoff {
@@ -99,6 +100,20 @@ pub(super) async fn run(
                     stats.delivered.fetch_add(1, Ordering::Relaxed);
                     tracing::info!(trial = %item.trial_id, "trial delivered");
                 }
+                Ok(ack)
+                    if ack.permanent && !ack.stored && ack.trial_id == item.trial_id
+                        || ack.permanent && !ack.stored && ack.trial_id.is_nil() =>
+                {
+                    // Refused for good: out of the way of the trials behind it, kept with why.
+                    let reason = ack.reason.unwrap_or_else(|| "refused".into());
+                    tracing::error!(trial = %item.trial_id, %reason, "the server refused the trial for good; moved to the dead letters (`gateway spool list`)");
+                    if let Err(e) = spool.bury(item.trial_id, &reason).await {
+                        tracing::error!(error = ?e, "cannot move a refused trial to the dead letters");
+                        failed = true;
+                        break;
+                    }
+                    stats.dead_lettered.fetch_add(1, Ordering::Relaxed);
+                }
                 Ok(ack) => {
                     tracing::warn!(trial = %item.trial_id, reason = ?ack.reason, "server did not store the trial; will retry");
                     failed = true;
@@ -171,6 +186,122 @@ async fn offer(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use protocol::{ConditionId, SCHEMA_VERSION, TrainerKind, TrialRecord, TrialSummary};
+    use uuid::Uuid;
+
+    fn record(i: u64) -> TrialRecord {
+        TrialRecord {
+            v: SCHEMA_VERSION,
+            trial_id: Uuid::now_v7(),
+            site: "demo".into(),
+            device: "arm-1".into(),
+            trainer: TrainerKind::Arm,
+            condition: ConditionId::Healthy,
+            parameter_set: "arm-default@1".into(),
+            jitter_pct: 0.0,
+            jitter: Default::default(),
+            maneuver: None,
+            started_at: "2026-12-13T00:00:00Z".into(),
+            first_tick: i,
+            last_tick: i,
+            sample_count: 1,
+            tick_gaps: 0,
+            summary: TrialSummary::default(),
+            trace_zstd: vec![1, 2, 3],
+        }
+    }
+
+    /// A real spool and real zenoh sessions on loopback; the answering side refuses the first
+    /// record for good, as the server does a record signed by a revoked key, and stores the
+    /// rest.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_refused_record_at_the_head_does_not_hold_up_the_other_99() {
+        let dir = tempfile::tempdir().unwrap();
+        let spool = Spool::open(&dir.path().join("spool.sqlite")).await.unwrap();
+        let records: Vec<TrialRecord> = (0..100).map(record).collect();
+        for r in &records {
+            spool.put(r).await.unwrap();
+        }
+        let poison = records[0].trial_id;
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let mut server = bus::BusSettings::peer(vec![], vec![endpoint.clone()]);
+        server.insecure_loopback = true;
+        let server = server.open().await.unwrap();
+        let stored = Arc::new(std::sync::Mutex::new(Vec::<Uuid>::new()));
+        let seen = stored.clone();
+        let _q = server
+            .declare_queryable("nmt/v1/demo/arm-1/trial")
+            .callback(move |q| {
+                let seen = seen.clone();
+                tokio::spawn(async move {
+                    let bytes = q
+                        .payload()
+                        .map(|p| p.to_bytes().into_owned())
+                        .unwrap_or_default();
+                    let r: TrialRecord = protocol::decode(&bytes).unwrap();
+                    let ack = if r.trial_id == poison {
+                        TrialAck {
+                            v: SCHEMA_VERSION,
+                            trial_id: r.trial_id,
+                            stored: false,
+                            reason: Some("`demo/arm-1` was revoked".into()),
+                            permanent: true,
+                        }
+                    } else {
+                        seen.lock().unwrap().push(r.trial_id);
+                        TrialAck {
+                            v: SCHEMA_VERSION,
+                            trial_id: r.trial_id,
+                            stored: true,
+                            reason: None,
+                            permanent: false,
+                        }
+                    };
+                    let _ = q.reply(q.key_expr().clone(), protocol::encode(&ack)).await;
+                });
+            })
+            .await
+            .unwrap();
+        let mut gw = bus::BusSettings::peer(vec![endpoint], vec![]);
+        gw.insecure_loopback = true;
+        let gw = gw.open().await.unwrap();
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let wake = Arc::new(Notify::new());
+        let stats = Arc::new(DeliveryStats::default());
+        let task = tokio::spawn(run(
+            gw,
+            None,
+            "nmt/v1/demo/arm-1/trial".into(),
+            spool.clone(),
+            wake.clone(),
+            stats.clone(),
+            Duration::from_secs(5),
+        ));
+        wake.notify_one();
+        for _ in 0..200 {
+            if spool.count().await.unwrap() == 0 {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        task.abort();
+        assert_eq!(spool.count().await.unwrap(), 0, "the queue drained");
+        let mut got = stored.lock().unwrap().clone();
+        got.sort();
+        got.dedup();
+        let want: Vec<Uuid> = records[1..].iter().map(|r| r.trial_id).collect();
+        assert_eq!(got, want, "the other 99 were delivered");
+        let dead = spool.dead_letters().await.unwrap();
+        assert_eq!(dead.len(), 1);
+        assert_eq!(dead[0].trial_id, poison.to_string());
+        assert!(dead[0].reason.contains("revoked"), "{}", dead[0].reason);
+        assert_eq!(stats.dead_lettered.load(Ordering::Relaxed), 1);
+    }
 
     #[test]
     fn backoff_doubles_to_its_cap_and_resets() {

@@ -386,3 +386,79 @@ async fn declare_publisher(
         .await
         .map_err(|e| anyhow::anyhow!("failed to declare the publisher on {key}: {e}"))
 }
+
+/// `gateway spool ...`: the trials waiting in a spool and the ones the server refused.
+#[derive(Debug, Clone, Args)]
+pub struct SpoolArgs {
+    /// The spool file (`gateway run --spool`).
+    #[arg(long, env = "NMT_SPOOL")]
+    pub spool: std::path::PathBuf,
+    #[command(subcommand)]
+    pub action: SpoolAction,
+}
+
+#[derive(Debug, Clone, clap::Subcommand)]
+pub enum SpoolAction {
+    /// Pending trials and dead letters (refused for good, with the reason).
+    List {
+        /// JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Put a dead letter (or all of them) back in the queue, e.g. after re-enrolling.
+    Retry {
+        /// The trial id; all dead letters if absent.
+        trial_id: Option<String>,
+    },
+    /// Write dead letters out as CBOR files (`<trial_id>.cbor`) into a directory.
+    Export { out: std::path::PathBuf },
+}
+
+pub fn spool_command(args: SpoolArgs) -> anyhow::Result<()> {
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("failed to start the async runtime")?;
+    runtime.block_on(async move {
+        anyhow::ensure!(args.spool.exists(), "no spool at {}", args.spool.display());
+        let spool = spool::Spool::open(&args.spool).await?;
+        match args.action {
+            SpoolAction::List { json } => {
+                let pending = spool.count().await?;
+                let dead = spool.dead_letters().await?;
+                if json {
+                    println!(
+                        "{}",
+                        serde_json::json!({ "pending": pending, "dead_letters": dead })
+                    );
+                } else {
+                    println!("{pending} trial(s) waiting for delivery");
+                    println!("{} dead letter(s)", dead.len());
+                    for d in &dead {
+                        println!(
+                            "  {}  refused {}  after {} offer(s): {}",
+                            d.trial_id, d.refused_at, d.attempts, d.reason
+                        );
+                    }
+                }
+            }
+            SpoolAction::Retry { trial_id } => {
+                let n = spool.retry(trial_id.as_deref()).await?;
+                println!("{n} trial(s) back in the queue");
+            }
+            SpoolAction::Export { out } => {
+                std::fs::create_dir_all(&out)
+                    .with_context(|| format!("failed to create {}", out.display()))?;
+                let dead = spool.dead_letters().await?;
+                for d in &dead {
+                    let path = out.join(format!("{}.cbor", d.trial_id));
+                    std::fs::write(&path, &d.payload)
+                        .with_context(|| format!("failed to write {}", path.display()))?;
+                }
+                println!("{} dead letter(s) written to {}", dead.len(), out.display());
+            }
+        }
+        spool.close().await;
+        Ok(())
+    })
+}

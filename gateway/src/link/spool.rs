@@ -1,6 +1,10 @@
 //! The trial spool: a SQLite file on the gateway where every finished trial is written before
 //! it is offered to the server, and from which it is deleted only once the server has
 //! confirmed that it is stored. A gateway restarted with a full spool delivers it.
+//!
+//! A record the server refuses for good (bad content, a revoked device) moves to the
+//! `dead_letters` table with the reason, so it cannot hold up the trials behind it; `gateway
+//! spool list | retry | export` shows, requeues or writes them out.
 
 use anyhow::Context;
 use protocol::TrialRecord;
@@ -22,6 +26,18 @@ pub(super) struct Spooled {
     /// Failed offers so far: kept in the spool for diagnosis (only the tests read it here).
     #[allow(dead_code)]
     pub attempts: i64,
+}
+
+/// A record the server refused for good.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct DeadLetter {
+    pub trial_id: String,
+    pub spooled_at: String,
+    pub refused_at: String,
+    pub attempts: i64,
+    pub reason: String,
+    #[serde(skip)]
+    pub payload: Vec<u8>,
 }
 
 impl Spool {
@@ -53,6 +69,19 @@ impl Spool {
         .execute(&pool)
         .await
         .context("failed to create the spool table")?;
+        sqlx::query(
+            "CREATE TABLE IF NOT EXISTS dead_letters (
+                trial_id TEXT PRIMARY KEY NOT NULL,
+                spooled_at TEXT NOT NULL,
+                refused_at TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now')),
+                attempts INTEGER NOT NULL,
+                reason TEXT NOT NULL,
+                payload BLOB NOT NULL
+            )",
+        )
+        .execute(&pool)
+        .await
+        .context("failed to create the dead-letter table")?;
         Ok(Spool { pool })
     }
 
@@ -113,6 +142,73 @@ impl Spool {
         Ok(())
     }
 
+    /// Moves a refused record out of the way, with why.
+    pub(super) async fn bury(&self, trial_id: Uuid, reason: &str) -> anyhow::Result<()> {
+        let mut tx = self.pool.begin().await?;
+        sqlx::query(
+            "INSERT OR REPLACE INTO dead_letters (trial_id, spooled_at, attempts, reason, payload) \
+             SELECT trial_id, spooled_at, attempts + 1, ?, payload FROM spool WHERE trial_id = ?",
+        )
+        .bind(reason)
+        .bind(trial_id.to_string())
+        .execute(&mut *tx)
+        .await?;
+        sqlx::query("DELETE FROM spool WHERE trial_id = ?")
+            .bind(trial_id.to_string())
+            .execute(&mut *tx)
+            .await?;
+        tx.commit()
+            .await
+            .with_context(|| format!("failed to move trial {trial_id} to the dead letters"))
+    }
+
+    /// The dead letters, oldest first.
+    pub(super) async fn dead_letters(&self) -> anyhow::Result<Vec<DeadLetter>> {
+        let rows: Vec<(String, String, String, i64, String, Vec<u8>)> = sqlx::query_as(
+            "SELECT trial_id, spooled_at, refused_at, attempts, reason, payload FROM dead_letters ORDER BY trial_id",
+        )
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows
+            .into_iter()
+            .map(
+                |(trial_id, spooled_at, refused_at, attempts, reason, payload)| DeadLetter {
+                    trial_id,
+                    spooled_at,
+                    refused_at,
+                    attempts,
+                    reason,
+                    payload,
+                },
+            )
+            .collect())
+    }
+
+    /// Puts dead letters back in the spool (one, or all with `None`); how many.
+    pub(super) async fn retry(&self, trial_id: Option<&str>) -> anyhow::Result<u64> {
+        let mut tx = self.pool.begin().await?;
+        let filter = if trial_id.is_some() {
+            "WHERE trial_id = ?"
+        } else {
+            ""
+        };
+        let mut q = sqlx::query(&format!(
+            "INSERT OR IGNORE INTO spool (trial_id, spooled_at, attempts, payload) \
+             SELECT trial_id, spooled_at, 0, payload FROM dead_letters {filter}"
+        ));
+        if let Some(id) = trial_id {
+            q = q.bind(id);
+        }
+        let n = q.execute(&mut *tx).await?.rows_affected();
+        let mut d = sqlx::query(&format!("DELETE FROM dead_letters {filter}"));
+        if let Some(id) = trial_id {
+            d = d.bind(id);
+        }
+        d.execute(&mut *tx).await?;
+        tx.commit().await?;
+        Ok(n)
+    }
+
     pub(super) async fn close(&self) {
         self.pool.close().await;
     }
@@ -169,5 +265,33 @@ mod tests {
         assert_eq!(spool.pending(1).await.unwrap()[0].attempts, 1);
         spool.remove(a.trial_id).await.unwrap();
         assert_eq!(spool.count().await.unwrap(), 1);
+    }
+
+    #[tokio::test]
+    async fn a_buried_record_leaves_the_queue_and_can_come_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let spool = Spool::open(&dir.path().join("s.sqlite")).await.unwrap();
+        let (a, b) = (record(), record());
+        spool.put(&a).await.unwrap();
+        spool.put(&b).await.unwrap();
+        spool.bury(a.trial_id, "revoked").await.unwrap();
+        let ids: Vec<_> = spool
+            .pending(10)
+            .await
+            .unwrap()
+            .iter()
+            .map(|p| p.trial_id)
+            .collect();
+        assert_eq!(ids, vec![b.trial_id]);
+        let dead = spool.dead_letters().await.unwrap();
+        assert_eq!(dead.len(), 1);
+        assert_eq!(dead[0].reason, "revoked");
+        assert_eq!(
+            protocol::decode::<TrialRecord>(&dead[0].payload).unwrap(),
+            a
+        );
+        assert_eq!(spool.retry(Some(&a.trial_id.to_string())).await.unwrap(), 1);
+        assert_eq!(spool.count().await.unwrap(), 2);
+        assert!(spool.dead_letters().await.unwrap().is_empty());
     }
 }

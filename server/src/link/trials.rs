@@ -165,6 +165,7 @@ pub async fn handle(
             trial_id,
             stored: false,
             reason: Some(reason),
+            permanent: true,
         }
     };
     let Some((device, _)) = DeviceKey::parse(key) else {
@@ -295,6 +296,7 @@ pub async fn handle(
                 trial_id: record.trial_id,
                 stored: true,
                 reason: None,
+                permanent: false,
             }
         }
         Err(e) => {
@@ -305,6 +307,7 @@ pub async fn handle(
                 trial_id: record.trial_id,
                 stored: false,
                 reason: Some("the server could not store the trial now; retry later".into()),
+                permanent: false,
             }
         }
     }
