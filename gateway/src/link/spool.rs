@@ -30,7 +30,7 @@ pub(super) struct Spooled {
 
 /// A record the server refused for good.
 #[derive(Debug, Clone, serde::Serialize)]
-pub struct DeadLetter {
+pub(super) struct DeadLetter {
     pub trial_id: String,
     pub spooled_at: String,
     pub refused_at: String,
@@ -192,15 +192,17 @@ impl Spool {
         } else {
             ""
         };
-        let mut q = sqlx::query(&format!(
+        let insert = format!(
             "INSERT OR IGNORE INTO spool (trial_id, spooled_at, attempts, payload) \
              SELECT trial_id, spooled_at, 0, payload FROM dead_letters {filter}"
-        ));
+        );
+        let delete = format!("DELETE FROM dead_letters {filter}");
+        let mut q = sqlx::query(&insert);
         if let Some(id) = trial_id {
             q = q.bind(id);
         }
         let n = q.execute(&mut *tx).await?.rows_affected();
-        let mut d = sqlx::query(&format!("DELETE FROM dead_letters {filter}"));
+        let mut d = sqlx::query(&delete);
         if let Some(id) = trial_id {
             d = d.bind(id);
         }
