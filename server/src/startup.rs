@@ -102,11 +102,15 @@ impl Application {
                 &trials,
                 device_timeout,
             );
-            Some(session)
+            Some((session, trust))
         };
         let link: Arc<dyn DeviceLink> = match (link, &zenoh) {
             (Some(l), _) => l,
-            (None, Some(session)) => Arc::new(ZenohLink::new(session.clone(), device_timeout)),
+            (None, Some((session, trust))) => Arc::new(ZenohLink::new(
+                session.clone(),
+                device_timeout,
+                trust.clone(),
+            )),
             (None, None) => Arc::new(DisabledLink),
         };
 
@@ -141,7 +145,7 @@ impl Application {
             listener,
             router,
             state,
-            zenoh,
+            zenoh: zenoh.map(|(session, _)| session),
             stop: Arc::new(Notify::new()),
         })
     }

@@ -35,6 +35,17 @@ def as_uuid(value):
     return str(uuid.UUID(value))
 
 
+def unseal(msg):
+    """Events and state replies come in a `Sealed` envelope (protocol/README.md): the message is
+    the CBOR in its `body`. (Checking the Ed25519 signature needs the enrolled key; this client
+    only reads.)"""
+    if isinstance(msg, dict) and {"signer", "body", "sig", "nonce"} <= msg.keys():
+        if len(msg["sig"]) != 64:
+            raise ValueError("a seal's signature is 64 bytes")
+        return cbor2.loads(msg["body"])
+    return msg
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--listen", required=True)
@@ -64,7 +75,7 @@ def main():
         if sample is None:
             ev = events.try_recv()
             if ev is not None:
-                e = cbor2.loads(ev.payload.to_bytes())
+                e = unseal(cbor2.loads(ev.payload.to_bytes()))
                 if e.get("v") != 1 or e.get("kind") not in EVENT_KINDS or not isinstance(e.get("tick"), int):
                     failures.append(f"bad event {e!r}")
                 kinds.append(e.get("kind"))
@@ -111,7 +122,7 @@ def main():
     state = None
     for reply in session.get(f"{base}/state", timeout=5.0):
         if reply.ok is not None:
-            state = cbor2.loads(reply.ok.payload.to_bytes())
+            state = unseal(cbor2.loads(reply.ok.payload.to_bytes()))
     if state is None:
         failures.append("no reply to the state query")
     else:

@@ -36,6 +36,8 @@ pub(super) struct CommandRequest {
 pub(super) struct Outputs {
     pub trace: zenoh::pubsub::Publisher<'static>,
     pub event: zenoh::pubsub::Publisher<'static>,
+    /// Events are sealed (trace frames rely on the link alone: protocol/README.md).
+    pub event_signer: Option<identity::Signer>,
 }
 
 /// Which event answers a command in flight.
@@ -342,7 +344,14 @@ impl Pump {
                 trial_id: e.trial_id,
                 detail: e.kind.detail(),
             };
-            if let Err(err) = self.outputs.event.put(protocol::encode(&ev)).await {
+            let body = protocol::encode(&ev);
+            let payload = match &self.outputs.event_signer {
+                Some(signer) => {
+                    protocol::encode(&signer.seal(self.outputs.event.key_expr().as_str(), body))
+                }
+                None => body,
+            };
+            if let Err(err) = self.outputs.event.put(payload).await {
                 tracing::debug!("event not published: {err}");
             }
         }

@@ -171,6 +171,7 @@ async fn run_async(args: RunArgs, key: DeviceKey) -> anyhow::Result<()> {
     let outputs = device::Outputs {
         trace: declare_publisher(&session, key.key(leaf::TRACE), false).await?,
         event: declare_publisher(&session, key.key(leaf::EVENT), true).await?,
+        event_signer: sealing.as_ref().map(|s| s.signer.clone()),
     };
 
     // The state queryable answers from the pump's mirror; it never touches the rt thread.
@@ -179,11 +180,41 @@ async fn run_async(args: RunArgs, key: DeviceKey) -> anyhow::Result<()> {
         .await
         .map_err(|e| anyhow::anyhow!("failed to declare the state queryable: {e}"))?;
     let state_for_q = state.clone();
+    let state_key = key.key(leaf::STATE);
+    let state_sealing = sealing.clone();
+    // The state names a blind test's hidden condition: with credentials only the server's
+    // sealed request is answered (in `--insecure-loopback` development anyone on loopback is),
+    // and the reply is sealed so the server can tell it came from this device.
+    let state_needs_seal = !args.insecure_loopback;
     let state_task = tokio::spawn(async move {
+        let mut replays = identity::ReplayGuard::new(COMMAND_WINDOW_MS, 4096);
         while let Ok(query) = state_q.recv_async().await {
-            let bytes = {
+            let request = query.payload().map(|p| p.to_bytes().into_owned());
+            let nonce = match (&state_sealing, request) {
+                (Some(s), Some(b)) => match open_request(&b, &state_key, s, &mut replays) {
+                    Ok(n) => Some(n),
+                    Err(reason) if state_needs_seal => {
+                        tracing::warn!(%reason, "refused a state query");
+                        continue;
+                    }
+                    Err(_) => None,
+                },
+                (Some(_), None) if state_needs_seal => {
+                    tracing::warn!("refused an unsealed state query");
+                    continue;
+                }
+                _ => None,
+            };
+            let body = {
                 let s = state_for_q.lock().unwrap_or_else(|p| p.into_inner());
                 protocol::encode(&*s)
+            };
+            let bytes = match (&state_sealing, nonce) {
+                (Some(s), Some(n)) => {
+                    protocol::encode(&s.signer.seal_with_nonce(&state_key, body, n))
+                }
+                (Some(s), None) => protocol::encode(&s.signer.seal(&state_key, body)),
+                (None, _) => body,
             };
             if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
                 tracing::warn!("failed to answer a state query: {e}");
@@ -197,31 +228,53 @@ async fn run_async(args: RunArgs, key: DeviceKey) -> anyhow::Result<()> {
         .declare_queryable(key.key(leaf::CMD))
         .await
         .map_err(|e| anyhow::anyhow!("failed to declare the cmd queryable: {e}"))?;
+    let cmd_key = key.key(leaf::CMD);
+    let cmd_sealing = sealing.clone();
     let cmd_task = tokio::spawn(async move {
+        // Commands move a limb: with credentials only the server's seal is obeyed, each once.
+        let mut replays = identity::ReplayGuard::new(COMMAND_WINDOW_MS, 4096);
         while let Ok(query) = cmd_q.recv_async().await {
-            let reply = match query.payload().map(|p| p.to_bytes()) {
-                None => nack("the command has no payload".into()),
-                Some(bytes) => match protocol::decode::<CommandEnvelope>(&bytes) {
-                    Err(e) => nack(format!("undecodable command: {e}")),
-                    Ok(env) => {
-                        let (tx, rx) = tokio::sync::oneshot::channel();
-                        let req = device::CommandRequest {
-                            command: env.command,
-                            reply: tx,
-                        };
-                        if cmd_tx.send(req).await.is_err() {
-                            nack("the gateway is shutting down".into())
-                        } else {
-                            rx.await
-                                .unwrap_or_else(|_| nack("the gateway is shutting down".into()))
-                        }
-                    }
+            let bytes = query.payload().map(|p| p.to_bytes().into_owned());
+            let (command, nonce) = match (bytes, &cmd_sealing) {
+                (None, _) => (Err("the command has no payload".to_owned()), None),
+                (Some(b), Some(s)) => match open_command(&b, &cmd_key, s, &mut replays) {
+                    Ok((env, nonce)) => (Ok(env), Some(nonce)),
+                    Err(e) => (Err(e), None),
                 },
+                (Some(b), None) => (
+                    protocol::decode::<CommandEnvelope>(&b)
+                        .map_err(|e| format!("undecodable command: {e}")),
+                    None,
+                ),
             };
-            if let Err(e) = query
-                .reply(query.key_expr().clone(), protocol::encode(&reply))
-                .await
-            {
+            let reply = match command {
+                Err(reason) => {
+                    tracing::warn!(%reason, "refused a command");
+                    nack(reason)
+                }
+                Ok(env) => {
+                    let (tx, rx) = tokio::sync::oneshot::channel();
+                    let req = device::CommandRequest {
+                        command: env.command,
+                        reply: tx,
+                    };
+                    if cmd_tx.send(req).await.is_err() {
+                        nack("the gateway is shutting down".into())
+                    } else {
+                        rx.await
+                            .unwrap_or_else(|_| nack("the gateway is shutting down".into()))
+                    }
+                }
+            };
+            let body = protocol::encode(&reply);
+            let bytes = match (&cmd_sealing, nonce) {
+                (Some(s), Some(n)) => {
+                    protocol::encode(&s.signer.seal_with_nonce(&cmd_key, body, n))
+                }
+                (Some(s), None) => protocol::encode(&s.signer.seal(&cmd_key, body)),
+                (None, _) => body,
+            };
+            if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
                 tracing::warn!("failed to answer a command: {e}");
             }
         }
@@ -353,6 +406,53 @@ async fn run_script(
         tokio::time::sleep(std::time::Duration::from_millis(200)).await;
     }
     tracing::info!(trials = n, "script finished");
+}
+
+/// How old (or how far ahead) a command's seal may be: clocks of a site agree within seconds.
+const COMMAND_WINDOW_MS: u64 = 30_000;
+
+/// A request sealed by this device's server, fresh and not seen before: its body and nonce.
+fn open_sealed(
+    bytes: &[u8],
+    key: &str,
+    sealing: &deliver::Sealing,
+    replays: &mut identity::ReplayGuard,
+) -> Result<(Vec<u8>, uuid::Uuid), String> {
+    let sealed: protocol::Sealed =
+        protocol::decode(bytes).map_err(|e| format!("not a sealed request: {e}"))?;
+    let keys: std::collections::HashMap<String, _> =
+        [(sealing.server_name.clone(), sealing.server_key)]
+            .into_iter()
+            .collect();
+    let body = identity::open(&sealed, key, &sealing.server_name, &keys)
+        .map_err(|e| format!("refused: {e}"))?
+        .to_vec();
+    replays
+        .check(&sealed, identity::now_unix_ms())
+        .map_err(|e| format!("refused: {e}"))?;
+    Ok((body, sealed.nonce))
+}
+
+fn open_request(
+    bytes: &[u8],
+    key: &str,
+    sealing: &deliver::Sealing,
+    replays: &mut identity::ReplayGuard,
+) -> Result<uuid::Uuid, String> {
+    open_sealed(bytes, key, sealing, replays).map(|(_, nonce)| nonce)
+}
+
+/// A command sealed by this device's server, fresh and not seen before.
+fn open_command(
+    bytes: &[u8],
+    key: &str,
+    sealing: &deliver::Sealing,
+    replays: &mut identity::ReplayGuard,
+) -> Result<(CommandEnvelope, uuid::Uuid), String> {
+    let (body, nonce) = open_sealed(bytes, key, sealing, replays)?;
+    let env = protocol::decode::<CommandEnvelope>(&body)
+        .map_err(|e| format!("undecodable command: {e}"))?;
+    Ok((env, nonce))
 }
 
 fn nack(reason: String) -> CommandReply {

@@ -15,6 +15,8 @@ pub struct IngestStats {
     pub shape: u64,
     pub bad_key: u64,
     pub mismatched: u64,
+    /// Events and state replies refused because their seal did not verify.
+    pub bad_seal: u64,
     pub dropped: u64,
     pub trials_stored: u64,
     pub trials_duplicate: u64,
@@ -63,6 +65,7 @@ pub async fn ingest(State(state): State<AppState>, _actor: Actor) -> ApiResult<J
         shape: get(&c.shape),
         bad_key: get(&c.bad_key),
         mismatched: get(&c.mismatched_state),
+        bad_seal: get(&c.bad_seal),
         dropped: c.dropped(),
         trials_stored: get(&state.trials.stored),
         trials_duplicate: get(&state.trials.duplicates),

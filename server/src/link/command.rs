@@ -5,7 +5,8 @@
 
 use futures::future::BoxFuture;
 use protocol::keys::{DeviceKey, leaf};
-use protocol::{Command, CommandEnvelope, CommandReply, SCHEMA_VERSION};
+use protocol::sealed::device_name;
+use protocol::{Command, CommandEnvelope, CommandReply, SCHEMA_VERSION, Sealed};
 use std::time::Duration;
 
 #[derive(Debug, thiserror::Error)]
@@ -31,15 +32,23 @@ pub trait DeviceLink: Send + Sync + 'static {
     ) -> BoxFuture<'a, Result<CommandReply, LinkError>>;
 }
 
-/// The real link: a zenoh query to the device's `cmd` queryable.
+/// The real link: a zenoh query to the device's `cmd` queryable. The command is sealed with
+/// the server's key (the gateway acts only on its server's seal, once: a nonce and a time
+/// window stop replays), and the reply is believed only when sealed by the device's enrolled
+/// key for the same nonce.
 pub struct ZenohLink {
     session: zenoh::Session,
     timeout: Duration,
+    trust: super::Trust,
 }
 
 impl ZenohLink {
-    pub fn new(session: zenoh::Session, timeout: Duration) -> Self {
-        ZenohLink { session, timeout }
+    pub fn new(session: zenoh::Session, timeout: Duration, trust: super::Trust) -> Self {
+        ZenohLink {
+            session,
+            timeout,
+            trust,
+        }
     }
 }
 
@@ -54,10 +63,19 @@ impl DeviceLink for ZenohLink {
                 v: SCHEMA_VERSION,
                 command,
             };
+            let key = device.key(leaf::CMD);
+            let (payload, nonce) = match &self.trust.signer {
+                Some(signer) => {
+                    let sealed = signer.seal(&key, protocol::encode(&envelope));
+                    let nonce = sealed.nonce;
+                    (protocol::encode(&sealed), Some(nonce))
+                }
+                None => (protocol::encode(&envelope), None),
+            };
             let replies = self
                 .session
-                .get(device.key(leaf::CMD))
-                .payload(protocol::encode(&envelope))
+                .get(&key)
+                .payload(payload)
                 .timeout(self.timeout)
                 .await
                 .map_err(|e| LinkError::Zenoh(e.to_string()))?;
@@ -67,11 +85,28 @@ impl DeviceLink for ZenohLink {
                 match reply.result() {
                     Ok(sample) => {
                         let bytes = sample.payload().to_bytes();
-                        let reply: CommandReply =
-                            protocol::decode(&bytes).map_err(|e| LinkError::BadReply {
-                                device: name.clone(),
-                                detail: e.to_string(),
-                            })?;
+                        let bad = |detail: String| LinkError::BadReply {
+                            device: name.clone(),
+                            detail,
+                        };
+                        let reply: CommandReply = match nonce {
+                            Some(nonce) => {
+                                let sealed: Sealed =
+                                    protocol::decode(&bytes).map_err(|e| bad(e.to_string()))?;
+                                let body = identity::open(
+                                    &sealed,
+                                    &key,
+                                    &device_name(&device.site, &device.device),
+                                    &self.trust.enrolled,
+                                )
+                                .map_err(|e| bad(format!("the reply's seal: {e}")))?;
+                                if sealed.nonce != nonce {
+                                    return Err(bad("the reply answers another command".into()));
+                                }
+                                protocol::decode(body).map_err(|e| bad(e.to_string()))?
+                            }
+                            None => protocol::decode(&bytes).map_err(|e| bad(e.to_string()))?,
+                        };
                         if !reply.ok {
                             return Err(LinkError::Refused {
                                 device: name,

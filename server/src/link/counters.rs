@@ -14,6 +14,8 @@ pub struct IngestCounters {
     pub bad_key: AtomicU64,
     pub mismatched_state: AtomicU64,
     pub state_unanswered: AtomicU64,
+    /// Events and state replies whose seal did not verify against the enrolled key.
+    pub bad_seal: AtomicU64,
 }
 
 impl IngestCounters {
@@ -34,6 +36,7 @@ impl IngestCounters {
             &self.shape,
             &self.bad_key,
             &self.mismatched_state,
+            &self.bad_seal,
         ]
         .iter()
         .map(|c| c.load(Ordering::Relaxed))

@@ -126,6 +126,7 @@ impl LiveHub {
 pub async fn run(
     session: zenoh::Session,
     scope: super::SiteScope,
+    trust: super::Trust,
     hub: LiveHub,
     counters: Arc<IngestCounters>,
 ) -> anyhow::Result<()> {
@@ -170,8 +171,36 @@ pub async fn run(
                     counters.bad_key.fetch_add(1, Ordering::Relaxed);
                     continue;
                 };
-                match protocol::decode::<Event>(&sample.payload().to_bytes()) {
-                    Ok(ev) => hub.publish(&key, &LiveMessage::Event(ev)),
+                if !scope.serves(&key.site) {
+                    continue;
+                }
+                let bytes = sample.payload().to_bytes();
+                let body = match protocol::decode::<protocol::Sealed>(&bytes) {
+                    Ok(sealed) => match identity::open(
+                        &sealed,
+                        sample.key_expr().as_str(),
+                        &protocol::sealed::device_name(&key.site, &key.device),
+                        &trust.enrolled,
+                    ) {
+                        Ok(b) => b.to_vec(),
+                        Err(e) => {
+                            counters.bad_seal.fetch_add(1, Ordering::Relaxed);
+                            logged.warn("event_seal", &format!("dropped an event: {e}"));
+                            continue;
+                        }
+                    },
+                    Err(e) => {
+                        counters.count_decode_error(&e);
+                        logged.warn(e.kind(), &format!("dropped an event that is not sealed: {e}"));
+                        continue;
+                    }
+                };
+                match protocol::decode::<Event>(&body) {
+                    Ok(ev) if ev.device == key.device => hub.publish(&key, &LiveMessage::Event(ev)),
+                    Ok(_) => {
+                        counters.shape.fetch_add(1, Ordering::Relaxed);
+                        logged.warn("event_device", "an event names another device than its key; dropped");
+                    }
                     Err(e) => {
                         counters.count_decode_error(&e);
                         logged.warn(e.kind(), &format!("dropped an undecodable event: {e}"));

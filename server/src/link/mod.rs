@@ -78,20 +78,27 @@ pub(crate) fn spawn_tasks(
     trials: &Arc<TrialCounters>,
     device_timeout: Duration,
 ) {
-    let (s, d, p, k) = (session.clone(), db.clone(), presence.clone(), scope.clone());
+    let (s, d, p, k, tr) = (
+        session.clone(),
+        db.clone(),
+        presence.clone(),
+        scope.clone(),
+        trust.clone(),
+    );
     tokio::spawn(async move {
-        if let Err(e) = presence::run(s, k, d, p, device_timeout).await {
+        if let Err(e) = presence::run(s, k, tr, d, p, device_timeout).await {
             tracing::error!(error = ?e, "the zenoh ingest stopped");
         }
     });
-    let (s, h, c, k) = (
+    let (s, h, c, k, tr) = (
         session.clone(),
         live.clone(),
         presence.counters.clone(),
         scope.clone(),
+        trust.clone(),
     );
     tokio::spawn(async move {
-        if let Err(e) = live::run(s, k, h, c).await {
+        if let Err(e) = live::run(s, k, tr, h, c).await {
             tracing::error!(error = ?e, "the live fan-out stopped");
         }
     });

@@ -84,6 +84,7 @@ impl Presence {
 pub async fn run(
     session: zenoh::Session,
     scope: super::SiteScope,
+    trust: super::Trust,
     db: SqlitePool,
     presence: Presence,
     state_timeout: Duration,
@@ -110,10 +111,19 @@ pub async fn run(
         match sample.kind() {
             SampleKind::Put => {
                 let generation = presence.appeared(&device);
-                let (session, db, presence) = (session.clone(), db.clone(), presence.clone());
+                let (session, db, presence, trust) =
+                    (session.clone(), db.clone(), presence.clone(), trust.clone());
                 tokio::spawn(async move {
-                    if let Err(e) =
-                        on_alive(&session, &db, &presence, &device, generation, state_timeout).await
+                    if let Err(e) = on_alive(
+                        &session,
+                        &trust,
+                        &db,
+                        &presence,
+                        &device,
+                        generation,
+                        state_timeout,
+                    )
+                    .await
                     {
                         tracing::warn!(site = device.site, device = device.device, error = ?e, "could not register a device");
                     }
@@ -141,6 +151,7 @@ pub async fn run(
 /// A device's token appeared: ask what it is (a few tries), store it, mark it online.
 async fn on_alive(
     session: &zenoh::Session,
+    trust: &super::Trust,
     db: &SqlitePool,
     presence: &Presence,
     device: &DeviceKey,
@@ -149,7 +160,7 @@ async fn on_alive(
 ) -> anyhow::Result<()> {
     let mut delay = Duration::from_millis(200);
     for attempt in 1..=5 {
-        match query_state(session, presence, device, timeout).await? {
+        match query_state(session, trust, presence, device, timeout).await? {
             Some(state) => {
                 let now = crate::clock::now_ms();
                 crate::db::devices::upsert(db, &device.site, &device.device, state.trainer, now)
@@ -182,18 +193,53 @@ async fn on_alive(
 /// Queries `.../state`; `None` when no reply decoded into a matching `DeviceState`.
 async fn query_state(
     session: &zenoh::Session,
+    trust: &super::Trust,
     presence: &Presence,
     device: &DeviceKey,
     timeout: Duration,
 ) -> anyhow::Result<Option<DeviceState>> {
-    let replies = session
-        .get(device.key(leaf::STATE))
-        .timeout(timeout)
+    let key = device.key(leaf::STATE);
+    // Sealed, so the device answers its own server only; the reply is sealed by the device.
+    let request = trust.signer.as_ref().map(|s| s.seal(&key, Vec::new()));
+    let mut get = session.get(&key).timeout(timeout);
+    if let Some(r) = &request {
+        get = get.payload(protocol::encode(r));
+    }
+    let replies = get
         .await
         .map_err(|e| anyhow::anyhow!("failed to query the device state: {e}"))?;
     while let Ok(reply) = replies.recv_async().await {
         let Ok(sample) = reply.result() else { continue };
-        match protocol::decode::<DeviceState>(&sample.payload().to_bytes()) {
+        let bytes = sample.payload().to_bytes();
+        let body = match &request {
+            Some(req) => {
+                let opened = protocol::decode::<protocol::Sealed>(&bytes)
+                    .map_err(|e| e.to_string())
+                    .and_then(|sealed| {
+                        if sealed.nonce != req.nonce {
+                            return Err("the reply answers another query".to_owned());
+                        }
+                        identity::open(
+                            &sealed,
+                            &key,
+                            &protocol::sealed::device_name(&device.site, &device.device),
+                            &trust.enrolled,
+                        )
+                        .map(<[u8]>::to_vec)
+                        .map_err(|e| e.to_string())
+                    });
+                match opened {
+                    Ok(b) => b,
+                    Err(e) => {
+                        presence.counters.bad_seal.fetch_add(1, Ordering::Relaxed);
+                        tracing::warn!(key = %key, error = %e, "dropped a state reply whose seal does not verify");
+                        continue;
+                    }
+                }
+            }
+            None => bytes.into_owned(),
+        };
+        match protocol::decode::<DeviceState>(&body) {
             Ok(state) if state.site == device.site && state.device == device.device => {
                 return Ok(Some(state));
             }
