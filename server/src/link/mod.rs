@@ -52,9 +52,13 @@ pub(crate) fn bus_settings(
             cert: own.cert_path(),
             key: own.key_path(),
         });
-        bus.access = Some(bus::access::AccessPolicy::Server {
-            devices: enrolled.devices(scope),
-        });
+        // `--insecure-loopback` (development, tests) admits plain-TCP peers, which carry no
+        // certificate name for a policy to match; seals are still checked.
+        if !settings.insecure_loopback {
+            bus.access = Some(bus::access::AccessPolicy::Server {
+                devices: enrolled.devices(scope),
+            });
+        }
     }
     bus
 }

@@ -119,6 +119,27 @@ pub async fn demo_device(
     Ok(crate::db::fixtures::device(&mut conn, crate::seed::DEMO_SITE, code).await?)
 }
 
+/// Enrols `site/device` with a new signing key, as `server device enroll` does; the key, to
+/// seal what a fake gateway sends.
+pub async fn enroll(db: &SqlitePool, site: &str, device: &str) -> identity::Signer {
+    let signer = identity::Signer::generate(protocol::sealed::device_name(site, device));
+    enroll_key(db, site, device, &signer).await;
+    signer
+}
+
+/// Enrols `site/device` with `signer`'s key.
+pub async fn enroll_key(db: &SqlitePool, site: &str, device: &str, signer: &identity::Signer) {
+    crate::db::enrolments::enroll(
+        db,
+        site,
+        device,
+        None,
+        &identity::public_key_hex(&signer.verifying_key()),
+    )
+    .await
+    .expect("enrol the test device");
+}
+
 /// Offers a trial record on `key` as a gateway would, with fresh counters; the server's ack.
 /// The device is enrolled with a new key first, and the record sealed with it.
 pub async fn offer_trial(db: &SqlitePool, key: &str, payload: &[u8]) -> TrialAck {

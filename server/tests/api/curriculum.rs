@@ -320,3 +320,43 @@ async fn ingest_recomputes_technique_from_the_trace_and_progress_of_the_trainee(
         "{p}"
     );
 }
+
+#[tokio::test]
+async fn a_stored_id_offered_again_with_other_content_keeps_the_first() {
+    let w = world().await;
+    let first = record(
+        "clonus_fast-dorsiflex-hold",
+        ConditionId::Clonus,
+        TrainerKind::Ankle,
+    );
+    let ack = offer(&w.app, &first).await;
+    assert!(ack.stored, "{ack:?}");
+    // A lost ack: the same record again is a duplicate, acknowledged.
+    let again = offer(&w.app, &first).await;
+    assert!(again.stored, "{again:?}");
+    // The same id with another trace (or condition) is not.
+    let mut altered = first.clone();
+    altered.condition = ConditionId::Healthy;
+    altered.trace_zstd = record(
+        "clonus_slow-dorsiflex",
+        ConditionId::Clonus,
+        TrainerKind::Ankle,
+    )
+    .trace_zstd;
+    let refused = offer(&w.app, &altered).await;
+    assert!(!refused.stored && refused.permanent, "{refused:?}");
+    assert!(
+        refused
+            .reason
+            .as_deref()
+            .unwrap_or("")
+            .contains("other content"),
+        "{refused:?}"
+    );
+    let (condition,): (String,) = sqlx::query_as("SELECT condition FROM trials WHERE id = ?")
+        .bind(first.trial_id.to_string())
+        .fetch_one(&w.app.db)
+        .await
+        .unwrap();
+    assert_eq!(condition, first.condition.to_string(), "the first is kept");
+}

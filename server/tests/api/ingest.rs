@@ -25,19 +25,27 @@ async fn gateway_session(port: u16) -> zenoh::Session {
     zenoh::open(c).await.unwrap()
 }
 
-/// Serves `state` for `dk` with `payload` until the session closes.
+/// Serves `state` for `dk` with `payload`, sealed by `signer` for the server's request as a
+/// gateway does, until the session closes.
 async fn serve_state(
     session: &zenoh::Session,
     dk: &DeviceKey,
     payload: Vec<u8>,
+    signer: identity::Signer,
 ) -> zenoh::query::Queryable<()> {
     let key = dk.key(leaf::STATE);
     session
         .declare_queryable(key.clone())
         .callback(move |q| {
-            let (key, payload) = (key.clone(), payload.clone());
+            let (key, payload, signer) = (key.clone(), payload.clone(), signer.clone());
             tokio::spawn(async move {
-                let _ = q.reply(key, payload).await;
+                let nonce = q
+                    .payload()
+                    .and_then(|p| protocol::decode::<protocol::Sealed>(&p.to_bytes()).ok())
+                    .map(|s| s.nonce)
+                    .unwrap_or_default();
+                let sealed = signer.seal_with_nonce(&key, payload, nonce);
+                let _ = q.reply(key, protocol::encode(&sealed)).await;
             });
         })
         .await
@@ -80,6 +88,7 @@ async fn devices_come_online_and_go_offline_with_their_liveliness() {
     let port = free_port();
     let app = spawn_app_with(|s| {
         s.no_zenoh = false;
+        s.insecure_loopback = true;
         s.zenoh_listen = format!("tcp/127.0.0.1:{port}");
     })
     .await;
@@ -87,7 +96,8 @@ async fn devices_come_online_and_go_offline_with_their_liveliness() {
 
     let gw = gateway_session(port).await;
     let arm = DeviceKey::new("demo", "arm-7").unwrap();
-    let _q = serve_state(&gw, &arm, state(&arm, TrainerKind::Arm)).await;
+    let signer = server::testkit::enroll(&app.db, "demo", "arm-7").await;
+    let _q = serve_state(&gw, &arm, state(&arm, TrainerKind::Arm), signer).await;
     let token = gw
         .liveliness()
         .declare_token(arm.key(leaf::ALIVE))
@@ -134,7 +144,14 @@ async fn gateways_up_before_the_server_are_seen_and_unknown_sites_created() {
         zenoh::open(c).await.unwrap()
     };
     let ankle = DeviceKey::new("clinic-b", "ankle-3").unwrap();
-    let _q = serve_state(&gw, &ankle, state(&ankle, TrainerKind::Ankle)).await;
+    let signer = identity::Signer::generate("clinic-b/ankle-3".into());
+    let _q = serve_state(
+        &gw,
+        &ankle,
+        state(&ankle, TrainerKind::Ankle),
+        signer.clone(),
+    )
+    .await;
     let _token = gw
         .liveliness()
         .declare_token(ankle.key(leaf::ALIVE))
@@ -144,10 +161,14 @@ async fn gateways_up_before_the_server_are_seen_and_unknown_sites_created() {
     let server_port = free_port();
     let app = spawn_app_with(|s| {
         s.no_zenoh = false;
+        s.insecure_loopback = true;
+        s.sites = vec!["demo".into(), "clinic-b".into()];
         s.zenoh_listen = format!("tcp/127.0.0.1:{server_port}");
         s.zenoh_connect = vec![format!("tcp/127.0.0.1:{port}")];
     })
     .await;
+    // Enrolled once the server runs: it reloads the enrolments within two seconds.
+    server::testkit::enroll_key(&app.db, "clinic-b", "ankle-3", &signer).await;
     let admin = app.login_demo(ADMIN).await;
     wait_for("ankle-3 online", async || {
         devices(&admin)
@@ -172,13 +193,18 @@ async fn malformed_state_payloads_are_counted_not_fatal() {
     let port = free_port();
     let app = spawn_app_with(|s| {
         s.no_zenoh = false;
+        s.insecure_loopback = true;
         s.zenoh_listen = format!("tcp/127.0.0.1:{port}");
         s.device_timeout_ms = 500;
     })
     .await;
     let gw = gateway_session(port).await;
     let bad = DeviceKey::new("demo", "bad-1").unwrap();
-    let _q = serve_state(&gw, &bad, vec![0xff, 0x00, 0x13]).await;
+    // Enrolled devices whose sealed state is garbage, or names another device.
+    let bad_signer = server::testkit::enroll(&app.db, "demo", "bad-1").await;
+    let liar_signer = server::testkit::enroll(&app.db, "demo", "liar-1").await;
+    tokio::time::sleep(Duration::from_millis(2500)).await;
+    let _q = serve_state(&gw, &bad, vec![0xff, 0x00, 0x13], bad_signer).await;
     let _t = gw
         .liveliness()
         .declare_token(bad.key(leaf::ALIVE))
@@ -190,6 +216,7 @@ async fn malformed_state_payloads_are_counted_not_fatal() {
         &gw,
         &wrong,
         state(&DeviceKey::new("demo", "arm-1").unwrap(), TrainerKind::Arm),
+        liar_signer,
     )
     .await;
     let _t2 = gw
