@@ -1,14 +1,16 @@
 //! Zenoh access control by certificate name: what each party may put, declare and query.
 //!
 //! A device (`site/device`) may publish only its own `trace` and `event`, declare only its own
-//! `state` and `cmd` queryables and `alive` token, offer trials only on its own `trial` key, and
-//! answer only its own queries. Only the server (`server.site`) may declare `*/trial`, send
+//! `state` and `cmd` queryables and `alive` token, and answer only its own queries. It may
+//! query `trial` keys of its site, which only the server answers: an offer in another device's
+//! name is refused there by its seal and counted, rather than dropped unseen. Only the server (`server.site`) may declare `*/trial`, send
 //! commands and read `state`. Everything not allowed is denied, so a peer whose certificate
 //! names nobody we know can connect (TLS lets it: it holds a site certificate) but do nothing.
 //!
 //! The policy is zenoh's `access_control` block (rules, subjects, policies); zenoh reads it
-//! when the session opens, so a change of the enrolled devices takes effect at the next start.
-//! Revocation in between is enforced end to end, by the sealed messages.
+//! when the session opens, so the server reopens its session when the enrolled devices change
+//! (`server/src/link/session.rs`). In the seconds between, revocation is enforced end to end,
+//! by the sealed messages.
 
 use protocol::keys::{PREFIX, leaf};
 use protocol::sealed::{device_name, server_name};
@@ -66,11 +68,14 @@ impl AccessPolicy {
                         &["liveliness_token"],
                         vec![own(leaf::ALIVE)],
                     );
+                    // Offers on another device's `trial` key can only reach the server (only it
+                    // may declare `trial`), which refuses them by their seal and counts them
+                    // (`wrong_signer`): a trainer run under the wrong name is seen, not silent.
                     rule(
                         "offers trials",
                         "ingress",
                         &["query"],
-                        vec![own(leaf::TRIAL)],
+                        vec![format!("{PREFIX}/{site}/*/{}", leaf::TRIAL)],
                     );
                     rule(
                         "answers",

@@ -11,8 +11,9 @@ use crate::trial::TraceColumns;
 pub const TRACE_ENCODING: &str = "cbor+zstd";
 
 /// The largest trace a decoder inflates: a 10-minute trial at 1 kHz is ≈ 20 MB, so this
-/// refuses only a corrupt or hostile frame (a few bytes may claim gigabytes).
-pub const MAX_TRACE_BYTES: usize = 64 * 1024 * 1024;
+/// refuses only a corrupt or hostile frame (a few bytes may claim gigabytes). It bounds what
+/// one decode can hold in memory; the server decodes at most two offered traces at once.
+pub const MAX_TRACE_BYTES: usize = 32 * 1024 * 1024;
 
 /// Why stored trace bytes are not a trace.
 #[derive(Debug, thiserror::Error)]
@@ -85,7 +86,7 @@ fn decode_trace_within(zstd_bytes: &[u8], max_bytes: usize) -> Result<TraceColum
     if cbor.len() > max_bytes {
         return Err(TraceError::TooLarge { max_bytes });
     }
-    Ok(crate::wire::decode(&cbor)?)
+    Ok(crate::wire::decode_within(&cbor, max_bytes)?)
 }
 
 #[cfg(all(test, feature = "codec"))]

@@ -180,9 +180,17 @@ pub const MAX_CBOR_DEPTH: usize = 16;
 /// built from a payload before those checks: the version is read without building a value
 /// tree, then the message is decoded straight into its type.
 pub fn decode<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, DecodeError> {
-    if bytes.len() > MAX_PAYLOAD_BYTES {
+    decode_within(bytes, MAX_PAYLOAD_BYTES)
+}
+
+/// [`decode`] with another size limit (a stored trace may be larger than a zenoh payload).
+pub fn decode_within<T: DeserializeOwned>(
+    bytes: &[u8],
+    max_bytes: usize,
+) -> Result<T, DecodeError> {
+    if bytes.len() > max_bytes {
         return Err(DecodeError::Malformed(format!(
-            "{} bytes is over the {MAX_PAYLOAD_BYTES}-byte limit",
+            "{} bytes is over the {max_bytes}-byte limit",
             bytes.len()
         )));
     }

@@ -20,7 +20,7 @@ pub struct Application {
     listener: TcpListener,
     router: axum::Router,
     state: AppState,
-    zenoh: Option<zenoh::Session>,
+    zenoh: Option<link::SessionCell>,
     stop: Arc<Notify>,
 }
 
@@ -85,22 +85,21 @@ impl Application {
                 signer: Some(own.signer().clone()),
             };
             let bus = link::bus_settings(&settings, Some(&own), &scope, &enrolled);
-            let session = link::open_session(&bus).await?;
+            let tasks = link::Tasks {
+                scope: scope.clone(),
+                trust: trust.clone(),
+                db: db.clone(),
+                presence: presence.clone(),
+                live: live.clone(),
+                trials: trials.clone(),
+                device_timeout,
+            };
+            let session = link::start_session(bus, enrolled.clone(), tasks).await?;
             tracing::info!(
                 listen = settings.zenoh_listen,
                 sites = %sites.join(","),
                 devices = enrolled.devices(&scope).len(),
                 "zenoh peer open"
-            );
-            link::spawn_tasks(
-                &session,
-                &scope,
-                &trust,
-                &db,
-                &presence,
-                &live,
-                &trials,
-                device_timeout,
             );
             Some((session, trust))
         };
@@ -179,7 +178,7 @@ impl Application {
             .await
             .context("the HTTP server failed")?;
         if let Some(session) = self.zenoh
-            && let Err(e) = session.close().await
+            && let Err(e) = session.current().close().await
         {
             tracing::warn!(error = %e, "failed to close the zenoh session");
         }

@@ -267,7 +267,7 @@ impl Server {
 }
 
 /// The devices the end-to-end tests run, enrolled at site `demo` before the server first
-/// starts: the server's link admits the devices enrolled when it starts.
+/// starts (a device enrolled later is admitted too, after the server reopens its session).
 pub const TEST_DEVICES: &[&str] = &[
     "arm-1", "arm-2", "ankle-1", "ankle-k", "ankle-t", "arm-k", "arm-lat", "arm-s", "arm-t",
     "arm-w", "arm-p", "bad-1",

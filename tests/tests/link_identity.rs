@@ -110,6 +110,16 @@ async fn only_an_enrolled_gateway_with_its_own_credentials_is_stored() -> anyhow
             "a refused gateway shows as online: {d}"
         );
     }
+    // The trainer run under the wrong name reached the server with arm-2's offers and was
+    // refused by the seal, and counted.
+    let stats = api.get_json("/api/v1/ingest").await?;
+    assert!(
+        stats["trials_refused_by"]["wrong_signer"]
+            .as_u64()
+            .unwrap_or(0)
+            >= 1,
+        "{stats}"
+    );
     // Each rogue still runs (refused, not crashed) and kept its trials.
     for r in rogues.iter_mut() {
         assert!(r.child.try_wait()?.is_none(), "{}", r.log_tail());
@@ -117,33 +127,83 @@ async fn only_an_enrolled_gateway_with_its_own_credentials_is_stored() -> anyhow
     Ok(())
 }
 
+async fn online(api: &ApiClient, device: &str) -> anyhow::Result<bool> {
+    let d = api.get_json("/api/v1/devices").await?;
+    Ok(d.as_array()
+        .is_some_and(|a| a.iter().any(|d| d["id"] == device && d["online"] == true)))
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_revoked_device_is_refused_at_once_and_at_the_link_after_a_restart() -> anyhow::Result<()>
-{
+async fn enrolment_and_revocation_take_effect_while_the_server_runs() -> anyhow::Result<()> {
     let server = Server::start(true).await?;
     let api = ApiClient::login(&server, "admin@demo.local", "demo").await?;
+
+    // A device enrolled now, with the server running, is admitted within seconds.
+    let creds = server.data_dir.join("late-creds");
+    server_device(
+        &server.data_dir,
+        &[
+            "enroll",
+            "--site",
+            "demo",
+            "--device",
+            "arm-late",
+            "--trainer",
+            "arm",
+            "--out",
+            creds.to_str().unwrap(),
+        ],
+    )?;
+    let _late = start_gateway(
+        &server,
+        "demo",
+        "arm-late",
+        "arm",
+        &[
+            "--trials",
+            "2",
+            &format!("--credentials={}", creds.display()),
+        ],
+    )?;
+    eventually(Duration::from_secs(90), "arm-late's 2 trials", || {
+        let api = &api;
+        async move { Ok((trials_of(api, "arm-late").await? >= 2).then_some(())) }
+    })
+    .await?;
+
+    // A device revoked while it runs: cut off, and nothing more of it stored.
+    let gw = start_gateway(&server, "demo", "ankle-k", "ankle", &["--autopilot"])?;
+    eventually(Duration::from_secs(90), "a first ankle-k trial", || {
+        let api = &api;
+        async move { Ok((trials_of(api, "ankle-k").await? >= 1).then_some(())) }
+    })
+    .await?;
     server_device(&server.data_dir, &["revoke", "demo", "ankle-k"])?;
     let list = server_device(&server.data_dir, &["list"])?;
     assert!(list.contains("revoked"), "{list}");
-    // Running server: the link was built before the revocation, the seal check was not.
-    let gw = start_gateway(&server, "demo", "ankle-k", "ankle", &["--trials", "2"])?;
-    eventually(Duration::from_secs(90), "a refusal as revoked", || {
+    eventually(Duration::from_secs(60), "ankle-k offline", || {
         let api = &api;
-        async move {
-            let s = api.get_json("/api/v1/ingest").await?;
-            Ok((s["trials_refused_by"]["revoked"].as_u64().unwrap_or(0) >= 1).then_some(()))
-        }
+        async move { Ok((!online(api, "ankle-k").await?).then_some(())) }
     })
     .await?;
-    assert_eq!(trials_of(&api, "ankle-k").await?, 0);
-    drop(gw);
-    // After a restart its link is refused too: nothing arrives, not even a refusal.
+    let at_revocation = trials_of(&api, "ankle-k").await?;
+    tokio::time::sleep(WAIT).await;
+    assert_eq!(
+        trials_of(&api, "ankle-k").await?,
+        at_revocation,
+        "a revoked device's trials were stored"
+    );
+    assert!(!online(&api, "ankle-k").await?);
+    assert!(
+        gw.log_tail_all().contains("trial spooled"),
+        "it kept practising"
+    );
+
+    // And after a restart too.
     let server = server.kill_and_restart(Duration::from_millis(200)).await?;
     let api = ApiClient::login(&server, "admin@demo.local", "demo").await?;
-    let _gw = start_gateway(&server, "demo", "ankle-k", "ankle", &["--trials", "2"])?;
     tokio::time::sleep(WAIT).await;
-    let s = api.get_json("/api/v1/ingest").await?;
-    assert_eq!(s["trials_refused"], 0, "{s}");
-    assert_eq!(trials_of(&api, "ankle-k").await?, 0);
+    assert_eq!(trials_of(&api, "ankle-k").await?, at_revocation);
+    assert!(!online(&api, "ankle-k").await?);
     Ok(())
 }

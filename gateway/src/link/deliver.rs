@@ -101,8 +101,9 @@ pub(super) async fn run(
                     tracing::info!(trial = %item.trial_id, "trial delivered");
                 }
                 Ok(ack)
-                    if ack.permanent && !ack.stored && ack.trial_id == item.trial_id
-                        || ack.permanent && !ack.stored && ack.trial_id.is_nil() =>
+                    if ack.permanent
+                        && !ack.stored
+                        && (ack.trial_id == item.trial_id || ack.trial_id.is_nil()) =>
                 {
                     // Refused for good: out of the way of the trials behind it, kept with why.
                     let reason = ack.reason.unwrap_or_else(|| "refused".into());

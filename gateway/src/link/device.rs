@@ -85,6 +85,9 @@ pub(super) struct Pump {
     events: VecDeque<RtEvent>,
     /// Trials finished since start.
     pub trials_finished: u64,
+    /// Why the spool could not take the last trial: no new trial starts until a restart, since
+    /// a trial that cannot be kept should not be practised.
+    spool_broken: Option<String>,
 }
 
 impl Pump {
@@ -116,6 +119,7 @@ impl Pump {
             samples: Vec::with_capacity(4096),
             events: VecDeque::with_capacity(256),
             trials_finished: 0,
+            spool_broken: None,
         }
     }
 
@@ -202,6 +206,12 @@ impl Pump {
                 )
             }
             Command::StartTrial { trial_id, maneuver } => {
+                if let Some(why) = &self.spool_broken {
+                    return nack(
+                        req.reply,
+                        format!("trials are stopped: the spool cannot be written ({why})"),
+                    );
+                }
                 let maneuver = match maneuver.as_deref().map(str::parse::<Maneuver>) {
                     None => None,
                     Some(Ok(m)) => Some(m),
@@ -306,10 +316,11 @@ impl Pump {
             });
         }
         let stats = self.rt.stats();
+        let spool_ok = self.spool_broken.is_none();
         let mut st = self.lock_state();
         st.tick = stats.ticks;
         st.estopped = stats.estopped;
-        if !stats.faulted {
+        if !stats.faulted && spool_ok {
             st.fault = None;
         }
     }
@@ -465,9 +476,29 @@ impl Pump {
                 );
                 self.delivery.notify_one();
             }
-            // The spool is the only copy: losing it is worth the loudest log line we have.
+            // The spool is the only copy: stop taking trials and say so on the bus, rather
+            // than practise trials that cannot be kept.
             Err(e) => {
-                tracing::error!(trial = %record.trial_id, error = ?e, "TRIAL LOST: cannot spool")
+                let why = format!("{e:#}");
+                tracing::error!(trial = %record.trial_id, error = %why, "the spool cannot be written: the trial is lost and no new trial will start");
+                let ev = Event {
+                    v: SCHEMA_VERSION,
+                    device: self.device.clone(),
+                    tick: record.last_tick,
+                    kind: protocol::EventKind::Fault,
+                    trial_id: Some(record.trial_id),
+                    detail: Some(format!("spool_unwritable: {why}")),
+                };
+                let body = protocol::encode(&ev);
+                let payload = match &self.outputs.event_signer {
+                    Some(signer) => {
+                        protocol::encode(&signer.seal(self.outputs.event.key_expr().as_str(), body))
+                    }
+                    None => body,
+                };
+                let _ = self.outputs.event.put(payload).await;
+                self.lock_state().fault = Some("spool_unwritable".into());
+                self.spool_broken = Some(why);
             }
         }
     }

@@ -29,7 +29,7 @@ pub(super) struct Spooled {
 }
 
 /// A record the server refused for good.
-#[derive(Debug, Clone, serde::Serialize)]
+#[derive(Debug, Clone, serde::Serialize, sqlx::FromRow)]
 pub(super) struct DeadLetter {
     pub trial_id: String,
     pub spooled_at: String,
@@ -164,24 +164,12 @@ impl Spool {
 
     /// The dead letters, oldest first.
     pub(super) async fn dead_letters(&self) -> anyhow::Result<Vec<DeadLetter>> {
-        let rows: Vec<(String, String, String, i64, String, Vec<u8>)> = sqlx::query_as(
+        let rows: Vec<DeadLetter> = sqlx::query_as(
             "SELECT trial_id, spooled_at, refused_at, attempts, reason, payload FROM dead_letters ORDER BY trial_id",
         )
         .fetch_all(&self.pool)
         .await?;
-        Ok(rows
-            .into_iter()
-            .map(
-                |(trial_id, spooled_at, refused_at, attempts, reason, payload)| DeadLetter {
-                    trial_id,
-                    spooled_at,
-                    refused_at,
-                    attempts,
-                    reason,
-                    payload,
-                },
-            )
-            .collect())
+        Ok(rows)
     }
 
     /// Puts dead letters back in the spool (one, or all with `None`); how many.

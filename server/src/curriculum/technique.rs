@@ -20,9 +20,9 @@ pub fn of_record(r: &TrialRecord) -> Result<Vec<TechniqueMetric>, FeedbackError>
     Ok(evaluate(&trace, r.condition, &Thresholds::SEED)?)
 }
 
-/// Replaces the record's technique list with the one computed from its trace. A trace that
-/// cannot be read leaves the gateway's list as it came (the record is still stored: the
-/// trace is kept for inspection) and returns why.
+/// Replaces the record's technique list with the one computed from its trace. When that fails
+/// the gateway's list is left as it came and the error says why (the ingest refuses a record
+/// whose trace cannot be read at all).
 pub fn recompute(r: &mut TrialRecord) -> Result<(), FeedbackError> {
     r.summary.technique = of_record(r)?;
     Ok(())

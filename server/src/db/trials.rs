@@ -111,6 +111,16 @@ impl TrialInsert {
     }
 }
 
+/// What makes a stored trial the same trial when its id is offered again.
+#[derive(sqlx::FromRow)]
+struct StoredIdentity {
+    device: String,
+    condition: String,
+    started_at_ms: i64,
+    sample_count: i64,
+    data: Option<Vec<u8>>,
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum InsertOutcome {
     Inserted,
@@ -134,20 +144,20 @@ pub async fn insert_idempotent(
     if exists.is_some() {
         // The same id again: a lost ack, or a restarted gateway. Only the same content is a
         // duplicate; anything else is a different record under a stored id, and is refused.
-        let stored: Option<(String, String, i64, i64, Option<Vec<u8>>)> = sqlx::query_as(
-            "SELECT d.code, t.condition, t.started_at_ms, t.sample_count, tt.data \
+        let stored: Option<StoredIdentity> = sqlx::query_as(
+            "SELECT d.code AS device, t.condition, t.started_at_ms, t.sample_count, tt.data \
              FROM trials t JOIN devices d ON d.id = t.device_id \
              LEFT JOIN trial_traces tt ON tt.trial_id = t.id WHERE t.id = ?",
         )
         .bind(&id)
         .fetch_optional(&mut *tx)
         .await?;
-        let same = stored.is_some_and(|(device, condition, started, samples, data)| {
-            device == t.device
-                && condition == t.condition.to_string()
-                && started == t.started_at_ms
-                && samples == i64::try_from(t.sample_count).unwrap_or(i64::MAX)
-                && data.as_deref() == t.trace.as_ref().map(|(_, d)| d.as_slice())
+        let same = stored.is_some_and(|s| {
+            s.device == t.device
+                && s.condition == t.condition.to_string()
+                && s.started_at_ms == t.started_at_ms
+                && s.sample_count == i64::try_from(t.sample_count).unwrap_or(i64::MAX)
+                && s.data.as_deref() == t.trace.as_ref().map(|(_, d)| d.as_slice())
         });
         return Ok(if same {
             InsertOutcome::Duplicate

@@ -37,13 +37,13 @@ pub trait DeviceLink: Send + Sync + 'static {
 /// window stop replays), and the reply is believed only when sealed by the device's enrolled
 /// key for the same nonce.
 pub struct ZenohLink {
-    session: zenoh::Session,
+    session: super::SessionCell,
     timeout: Duration,
     trust: super::Trust,
 }
 
 impl ZenohLink {
-    pub fn new(session: zenoh::Session, timeout: Duration, trust: super::Trust) -> Self {
+    pub fn new(session: super::SessionCell, timeout: Duration, trust: super::Trust) -> Self {
         ZenohLink {
             session,
             timeout,
@@ -74,6 +74,7 @@ impl DeviceLink for ZenohLink {
             };
             let replies = self
                 .session
+                .current()
                 .get(&key)
                 .payload(payload)
                 .timeout(self.timeout)

@@ -14,6 +14,7 @@ mod counters;
 mod enrolled;
 mod live;
 mod presence;
+mod session;
 mod trials;
 
 pub(crate) use command::{DeviceLink, DisabledLink, LinkError, ZenohLink};
@@ -21,6 +22,7 @@ pub use counters::IngestCounters;
 pub(crate) use enrolled::{Enrolled, SiteScope};
 pub(crate) use live::{LiveHub, TraceStats};
 pub(crate) use presence::Presence;
+pub(crate) use session::{SessionCell, Tasks, start as start_session};
 #[cfg(feature = "testkit")]
 pub(crate) use trials::offer_trial;
 pub(crate) use trials::{TrialCounters, Trust};

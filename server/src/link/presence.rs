@@ -65,6 +65,15 @@ impl Presence {
         }
     }
 
+    /// Every device offline: a new session is about to say again which ones are alive (a
+    /// device the new access policy shuts out never comes back).
+    pub(crate) fn all_gone(&self) {
+        for seen in self.lock().values_mut() {
+            seen.generation += 1;
+            seen.online = false;
+        }
+    }
+
     fn gone(&self, key: &DeviceKey) {
         let mut map = self.lock();
         let entry = map.entry(key.clone()).or_insert(DeviceSeen {

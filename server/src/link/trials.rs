@@ -146,8 +146,9 @@ pub(crate) async fn offer_trial(
     .await
 }
 
-/// Offers handled at once (see `run`).
-const MAX_CONCURRENT_OFFERS: usize = 8;
+/// Offers handled at once (see `run`): each may inflate a trace of up to
+/// `protocol::MAX_TRACE_BYTES`, so this bounds the memory a flood of hostile offers can take.
+const MAX_CONCURRENT_OFFERS: usize = 2;
 
 pub async fn handle(
     key: &str,
@@ -242,11 +243,25 @@ pub async fn handle(
     }
     // Technique feedback is recomputed from the trace itself (the `technique` crate).
     let mut record = record;
-    if let Err(e) = crate::curriculum::technique::recompute(&mut record) {
-        logged.warn(
-            "trial_trace_unreadable",
+    // A trace that cannot be read (corrupt, or a zstd bomb past `MAX_TRACE_BYTES`) is refused:
+    // nothing is stored that the server cannot believe or show.
+    match crate::curriculum::technique::recompute(&mut record) {
+        Ok(()) => {}
+        Err(crate::curriculum::technique::FeedbackError::Trace(e)) => {
+            logged.warn(
+                "trial_trace_unreadable",
+                &format!("refused a trial whose trace cannot be read: {e}"),
+            );
+            return refuse(
+                record.trial_id,
+                "trace_unreadable",
+                format!("the trace cannot be read: {e}"),
+            );
+        }
+        Err(e) => logged.warn(
+            "trial_technique",
             &format!("kept the gateway's technique list: {e}"),
-        );
+        ),
     }
     let insert = match db::trials::TrialInsert::from_record(&record) {
         Ok(i) => i,
