@@ -56,7 +56,7 @@ async fn only_an_enrolled_gateway_with_its_own_credentials_is_stored() -> anyhow
         "{}",
         bare.log_tail_all()
     );
-    let mut rogues = vec![
+    let mut rogues = [
         // No credentials at all, plain TCP at the TLS port.
         start_gateway_to(
             &plain,
