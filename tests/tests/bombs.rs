@@ -185,13 +185,18 @@ async fn bombs_and_deep_nesting_are_refused_and_the_server_stays_small() -> anyh
 
     // HTTP: a body over the limit, and JSON nested 400 000 deep (within the size limit).
     let http = reqwest::Client::new();
+    // The server answers 413 as soon as it sees the length, and may close the connection
+    // before the client has finished sending: either is a refusal.
     let big = http
         .post(server.url("/api/v1/auth/login"))
         .header("content-type", "application/json")
         .body(vec![b' '; 8 << 20])
         .send()
-        .await?;
-    assert_eq!(big.status().as_u16(), 413, "an oversized body");
+        .await;
+    match big {
+        Ok(r) => assert_eq!(r.status().as_u16(), 413, "an oversized body"),
+        Err(e) => assert!(e.is_request() || e.is_body() || e.is_connect(), "{e}"),
+    }
     let nested = format!("{}{}", "[".repeat(400_000), "]".repeat(400_000));
     let deep_json = http
         .post(server.url("/api/v1/auth/login"))
