@@ -16,6 +16,18 @@ use protocol::keys::{PREFIX, leaf};
 use protocol::sealed::{device_name, server_name};
 use serde_json::{Value, json};
 
+/// Every kind of message a server and a device exchange (zenoh's ACL names, less `delete`).
+const BETWEEN_SERVER_AND_DEVICE: &[&str] = &[
+    "put",
+    "declare_subscriber",
+    "query",
+    "declare_queryable",
+    "reply",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+];
+
 /// Whose messages this session accepts, and on which keys.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum AccessPolicy {
@@ -89,16 +101,7 @@ impl AccessPolicy {
                     rule(
                         "hears its site",
                         "egress",
-                        &[
-                            "put",
-                            "declare_subscriber",
-                            "query",
-                            "declare_queryable",
-                            "reply",
-                            "liveliness_token",
-                            "declare_liveliness_subscriber",
-                            "liveliness_query",
-                        ],
+                        BETWEEN_SERVER_AND_DEVICE,
                         vec![site_all],
                     );
                     subjects.push(json!({ "id": id, "cert_common_names": [id] }));
@@ -114,16 +117,7 @@ impl AccessPolicy {
                     "id": "server reaches the device",
                     "permission": "allow",
                     "flows": ["ingress", "egress"],
-                    "messages": [
-                        "put",
-                        "declare_subscriber",
-                        "query",
-                        "declare_queryable",
-                        "reply",
-                        "liveliness_token",
-                        "declare_liveliness_subscriber",
-                        "liveliness_query",
-                    ],
+                    "messages": BETWEEN_SERVER_AND_DEVICE,
                     "key_exprs": [format!("{PREFIX}/{site}/**")],
                 }));
                 subjects.push(json!({ "id": id, "cert_common_names": [id] }));

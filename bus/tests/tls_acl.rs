@@ -118,9 +118,9 @@ async fn received(
     keys
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn an_enrolled_device_is_heard_on_its_own_keys_only() {
-    let site = site().await;
+/// arm-1 puts on each of `keys`; which of them the server's subscriber receives.
+async fn heard_from_arm1(policy: bool, keys: &[&str]) -> Vec<String> {
+    let site = site_with(policy).await;
     let sub = site
         .server
         .declare_subscriber("nmt/v1/demo/*/trace")
@@ -128,16 +128,20 @@ async fn an_enrolled_device_is_heard_on_its_own_keys_only() {
         .unwrap();
     let arm1 = device(&site, &site.arm1).await;
     tokio::time::sleep(Duration::from_millis(700)).await;
-    arm1.put("nmt/v1/demo/arm-1/trace", b"own".to_vec())
-        .await
-        .unwrap();
-    arm1.put("nmt/v1/demo/arm-2/trace", b"forged".to_vec())
-        .await
-        .unwrap();
-    assert_eq!(
-        received(&sub).await,
-        vec!["nmt/v1/demo/arm-1/trace".to_owned()]
-    );
+    for k in keys {
+        arm1.put(*k, b"x".to_vec()).await.unwrap();
+    }
+    received(&sub).await
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_enrolled_device_is_heard_on_its_own_keys_only() {
+    let heard = heard_from_arm1(
+        true,
+        &["nmt/v1/demo/arm-1/trace", "nmt/v1/demo/arm-2/trace"],
+    )
+    .await;
+    assert_eq!(heard, vec!["nmt/v1/demo/arm-1/trace".to_owned()]);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -153,26 +157,13 @@ async fn a_device_cannot_answer_for_the_server_or_read_another_state() {
 
 /// The control: without the policy the forged put reaches the server, so its refusal above is
 /// the policy's doing. Between two devices there is no route even without the policy: the
-/// server's peer does not broker for the peers connected to it (seen here for a router-mode
-/// session too), so the device-to-device zeros above hold by topology as well; the policy is
-/// what keeps them once routers that do route sit in between (multi-site work).
+/// server's peer does not broker for the peers connected to it, so the device-to-device zeros
+/// above hold by topology as well; the policy is what keeps them once routers that do route sit
+/// in between (multi-site work).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn without_the_policy_the_same_attempts_succeed() {
-    let site = site_with(false).await;
-    let sub = site
-        .server
-        .declare_subscriber("nmt/v1/demo/*/trace")
-        .await
-        .unwrap();
-    let arm1 = device(&site, &site.arm1).await;
-    tokio::time::sleep(Duration::from_millis(700)).await;
-    arm1.put("nmt/v1/demo/arm-2/trace", b"forged".to_vec())
-        .await
-        .unwrap();
-    assert_eq!(
-        received(&sub).await,
-        vec!["nmt/v1/demo/arm-2/trace".to_owned()]
-    );
+    let heard = heard_from_arm1(false, &["nmt/v1/demo/arm-2/trace"]).await;
+    assert_eq!(heard, vec!["nmt/v1/demo/arm-2/trace".to_owned()]);
     assert_eq!(cross_device(false).await, (1, 0, 0));
 }
 

@@ -642,3 +642,74 @@ fn chromium_binary() -> String {
     }
     "chromium".to_owned()
 }
+
+/// A raw zenoh session as the enrolled test device `device` (its credentials from the server's
+/// data dir, mutual TLS): for tests that send what a real gateway never would.
+pub async fn device_session(server: &Server, device: &str) -> anyhow::Result<zenoh::Session> {
+    let creds = credentials_dir(&server.data_dir, device);
+    let mut c = zenoh::Config::default();
+    let mut set = |k: &str, v: String| {
+        c.insert_json5(k, &v)
+            .map_err(|e| anyhow::anyhow!("zenoh setting {k}: {e}"))
+    };
+    set("mode", "\"peer\"".into())?;
+    set("scouting/multicast/enabled", "false".into())?;
+    set(
+        "connect/endpoints",
+        format!("[\"{}\"]", server.zenoh_endpoint),
+    )?;
+    // zenoh presents a client certificate only with mTLS on.
+    set("transport/link/tls/enable_mtls", "true".into())?;
+    for (k, f) in [
+        ("root_ca_certificate", "ca.pem"),
+        ("connect_certificate", "cert.pem"),
+        ("connect_private_key", "key.pem"),
+    ] {
+        set(
+            &format!("transport/link/tls/{k}"),
+            format!("\"{}\"", creds.join(f).display()),
+        )?;
+    }
+    zenoh::open(c)
+        .await
+        .map_err(|e| anyhow::anyhow!("zenoh open: {e}"))
+}
+
+/// Offers `payload` on a `trial` key and returns the server's ack, checking that the server
+/// sealed it.
+pub async fn offer_trial(
+    session: &zenoh::Session,
+    key: &str,
+    payload: Vec<u8>,
+) -> anyhow::Result<protocol::TrialAck> {
+    let replies = session
+        .get(key)
+        .payload(payload)
+        .timeout(Duration::from_secs(20))
+        .await
+        .map_err(|e| anyhow::anyhow!("get: {e}"))?;
+    let reply = replies
+        .recv_async()
+        .await
+        .map_err(|e| anyhow::anyhow!("no reply: {e}"))?;
+    let sealed: protocol::Sealed = protocol::decode(
+        &reply
+            .result()
+            .map_err(|_| anyhow::anyhow!("error reply"))?
+            .payload()
+            .to_bytes(),
+    )?;
+    anyhow::ensure!(
+        sealed.signer.starts_with("server."),
+        "the ack is sealed by {}, not a server",
+        sealed.signer
+    );
+    Ok(protocol::decode(&sealed.body)?)
+}
+
+/// Whether the server shows `device` online.
+pub async fn is_online(api: &ApiClient, device: &str) -> anyhow::Result<bool> {
+    let d = api.get_json("/api/v1/devices").await?;
+    Ok(d.as_array()
+        .is_some_and(|a| a.iter().any(|d| d["id"] == device && d["online"] == true)))
+}

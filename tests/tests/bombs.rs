@@ -4,7 +4,7 @@
 //! trace frame, and oversized or deeply nested HTTP bodies. Each is refused and counted, nothing
 //! is stored, and the server's peak resident memory stays under 200 MiB; the test prints it.
 
-use e2e::{ApiClient, Server, credentials_dir};
+use e2e::{ApiClient, Server, credentials_dir, device_session, offer_trial as offer};
 use protocol::{ConditionId, SCHEMA_VERSION, TrainerKind, TrialRecord, TrialSummary};
 use std::io::Read;
 use std::time::Duration;
@@ -60,62 +60,6 @@ fn record(device: &str, trace_zstd: Vec<u8>) -> TrialRecord {
         summary: TrialSummary::default(),
         trace_zstd,
     }
-}
-
-async fn device_session(server: &Server, device: &str) -> anyhow::Result<zenoh::Session> {
-    let creds = credentials_dir(&server.data_dir, device);
-    let mut c = zenoh::Config::default();
-    let set = |c: &mut zenoh::Config, k: &str, v: String| {
-        c.insert_json5(k, &v)
-            .map_err(|e| anyhow::anyhow!("{k}: {e}"))
-    };
-    set(&mut c, "mode", "\"peer\"".into())?;
-    set(&mut c, "scouting/multicast/enabled", "false".into())?;
-    set(
-        &mut c,
-        "connect/endpoints",
-        format!("[\"{}\"]", server.zenoh_endpoint),
-    )?;
-    set(&mut c, "transport/link/tls/enable_mtls", "true".into())?;
-    for (k, f) in [
-        ("root_ca_certificate", "ca.pem"),
-        ("connect_certificate", "cert.pem"),
-        ("connect_private_key", "key.pem"),
-    ] {
-        set(
-            &mut c,
-            &format!("transport/link/tls/{k}"),
-            format!("\"{}\"", creds.join(f).display()),
-        )?;
-    }
-    zenoh::open(c)
-        .await
-        .map_err(|e| anyhow::anyhow!("zenoh open: {e}"))
-}
-
-async fn offer(
-    session: &zenoh::Session,
-    key: &str,
-    payload: Vec<u8>,
-) -> anyhow::Result<protocol::TrialAck> {
-    let replies = session
-        .get(key)
-        .payload(payload)
-        .timeout(Duration::from_secs(20))
-        .await
-        .map_err(|e| anyhow::anyhow!("get: {e}"))?;
-    let reply = replies
-        .recv_async()
-        .await
-        .map_err(|e| anyhow::anyhow!("no reply: {e}"))?;
-    let sealed: protocol::Sealed = protocol::decode(
-        &reply
-            .result()
-            .map_err(|_| anyhow::anyhow!("error reply"))?
-            .payload()
-            .to_bytes(),
-    )?;
-    Ok(protocol::decode(&sealed.body)?)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

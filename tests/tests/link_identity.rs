@@ -127,12 +127,6 @@ async fn only_an_enrolled_gateway_with_its_own_credentials_is_stored() -> anyhow
     Ok(())
 }
 
-async fn online(api: &ApiClient, device: &str) -> anyhow::Result<bool> {
-    let d = api.get_json("/api/v1/devices").await?;
-    Ok(d.as_array()
-        .is_some_and(|a| a.iter().any(|d| d["id"] == device && d["online"] == true)))
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn enrolment_and_revocation_take_effect_while_the_server_runs() -> anyhow::Result<()> {
     let server = Server::start(true).await?;
@@ -183,7 +177,7 @@ async fn enrolment_and_revocation_take_effect_while_the_server_runs() -> anyhow:
     assert!(list.contains("revoked"), "{list}");
     eventually(Duration::from_secs(60), "ankle-k offline", || {
         let api = &api;
-        async move { Ok((!online(api, "ankle-k").await?).then_some(())) }
+        async move { Ok((!e2e::is_online(api, "ankle-k").await?).then_some(())) }
     })
     .await?;
     let at_revocation = trials_of(&api, "ankle-k").await?;
@@ -193,7 +187,7 @@ async fn enrolment_and_revocation_take_effect_while_the_server_runs() -> anyhow:
         at_revocation,
         "a revoked device's trials were stored"
     );
-    assert!(!online(&api, "ankle-k").await?);
+    assert!(!e2e::is_online(&api, "ankle-k").await?);
     assert!(
         gw.log_tail_all().contains("trial spooled"),
         "it kept practising"
@@ -204,6 +198,6 @@ async fn enrolment_and_revocation_take_effect_while_the_server_runs() -> anyhow:
     let api = ApiClient::login(&server, "admin@demo.local", "demo").await?;
     tokio::time::sleep(WAIT).await;
     assert_eq!(trials_of(&api, "ankle-k").await?, at_revocation);
-    assert!(!online(&api, "ankle-k").await?);
+    assert!(!e2e::is_online(&api, "ankle-k").await?);
     Ok(())
 }

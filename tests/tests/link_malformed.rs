@@ -26,35 +26,8 @@ fn frame(v: u32) -> TraceFrame {
 async fn malformed_payloads_are_counted_and_dropped() -> anyhow::Result<()> {
     let server = Server::start(true).await?;
     let api = ApiClient::login(&server, "admin@demo.local", "demo").await?;
-    let mut config = zenoh::Config::default();
-    let set = |c: &mut zenoh::Config, k: &str, v: &str| {
-        c.insert_json5(k, v).map_err(|e| anyhow::anyhow!("{e}"))
-    };
-    set(&mut config, "mode", "\"peer\"")?;
-    set(&mut config, "scouting/multicast/enabled", "false")?;
-    set(
-        &mut config,
-        "connect/endpoints",
-        &format!("[\"{}\"]", server.zenoh_endpoint),
-    )?;
     // An enrolled device's own credentials: the link admits it, the payloads are the attack.
-    // (zenoh presents a client certificate only with mTLS on.)
-    set(&mut config, "transport/link/tls/enable_mtls", "true")?;
-    let creds = e2e::credentials_dir(&server.data_dir, "bad-1");
-    for (k, file) in [
-        ("root_ca_certificate", "ca.pem"),
-        ("connect_certificate", "cert.pem"),
-        ("connect_private_key", "key.pem"),
-    ] {
-        set(
-            &mut config,
-            &format!("transport/link/tls/{k}"),
-            &format!("\"{}\"", creds.join(file).display()),
-        )?;
-    }
-    let session = zenoh::open(config)
-        .await
-        .map_err(|e| anyhow::anyhow!("zenoh open: {e}"))?;
+    let session = e2e::device_session(&server, "bad-1").await?;
     let key = DeviceKey::new("demo", "bad-1")?;
     // Let the peers finish declaring their interests before publishing.
     tokio::time::sleep(Duration::from_secs(1)).await;
@@ -83,25 +56,7 @@ async fn malformed_payloads_are_counted_and_dropped() -> anyhow::Result<()> {
                 .map_err(|e| anyhow::anyhow!("put: {e}"))?;
         }
         // A trial offer with a bad payload is refused with a reason, not stored.
-        let replies = session
-            .get(key.key("trial"))
-            .payload(p.clone())
-            .timeout(Duration::from_secs(5))
-            .await
-            .map_err(|e| anyhow::anyhow!("get: {e}"))?;
-        let reply = replies
-            .recv_async()
-            .await
-            .map_err(|e| anyhow::anyhow!("no reply: {e}"))?;
-        let sealed: protocol::Sealed = protocol::decode(
-            &reply
-                .result()
-                .map_err(|_| anyhow::anyhow!("error reply"))?
-                .payload()
-                .to_bytes(),
-        )?;
-        assert_eq!(sealed.signer, "server.demo", "the server seals its acks");
-        let ack: protocol::TrialAck = protocol::decode(&sealed.body)?;
+        let ack = e2e::offer_trial(&session, &key.key("trial"), p.clone()).await?;
         assert!(!ack.stored, "a bad offer is never stored");
         assert!(ack.reason.is_some(), "a refusal says why");
     }

@@ -44,12 +44,7 @@ async fn a_rogue_peer_cannot_take_trials_command_a_trainer_or_read_its_state() -
     let gw = start_gateway(&server, "demo", "arm-1", "arm", &["--trials", "3"])?;
     eventually(Duration::from_secs(60), "arm-1 online", || {
         let api = &api;
-        async move {
-            let d = api.get_json("/api/v1/devices").await?;
-            Ok(d.as_array()
-                .is_some_and(|a| a.iter().any(|d| d["id"] == "arm-1" && d["online"] == true))
-                .then_some(()))
-        }
+        async move { Ok(e2e::is_online(api, "arm-1").await?.then_some(())) }
     })
     .await?;
 

@@ -187,29 +187,13 @@ async fn offer(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use protocol::{ConditionId, SCHEMA_VERSION, TrainerKind, TrialRecord, TrialSummary};
+    use protocol::{SCHEMA_VERSION, TrialRecord};
     use uuid::Uuid;
 
     fn record(i: u64) -> TrialRecord {
-        TrialRecord {
-            v: SCHEMA_VERSION,
-            trial_id: Uuid::now_v7(),
-            site: "demo".into(),
-            device: "arm-1".into(),
-            trainer: TrainerKind::Arm,
-            condition: ConditionId::Healthy,
-            parameter_set: "arm-default@1".into(),
-            jitter_pct: 0.0,
-            jitter: Default::default(),
-            maneuver: None,
-            started_at: "2026-12-13T00:00:00Z".into(),
-            first_tick: i,
-            last_tick: i,
-            sample_count: 1,
-            tick_gaps: 0,
-            summary: TrialSummary::default(),
-            trace_zstd: vec![1, 2, 3],
-        }
+        let mut r = super::super::spool::test_record();
+        (r.first_tick, r.last_tick, r.sample_count) = (i, i, 1);
+        r
     }
 
     /// A real spool and real zenoh sessions on loopback; the answering side refuses the first

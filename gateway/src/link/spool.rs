@@ -204,32 +204,35 @@ impl Spool {
     }
 }
 
+/// A small record of `demo/arm-1` with a new id, for the link's tests.
+#[cfg(test)]
+pub(super) fn test_record() -> TrialRecord {
+    use protocol::{ConditionId, SCHEMA_VERSION, TrainerKind, TrialSummary};
+    TrialRecord {
+        v: SCHEMA_VERSION,
+        trial_id: Uuid::now_v7(),
+        site: "demo".into(),
+        device: "arm-1".into(),
+        trainer: TrainerKind::Arm,
+        condition: ConditionId::Healthy,
+        parameter_set: "arm-default@1".into(),
+        jitter_pct: 0.0,
+        jitter: Default::default(),
+        maneuver: None,
+        started_at: "2026-12-13T00:00:00Z".into(),
+        first_tick: 0,
+        last_tick: 9,
+        sample_count: 10,
+        tick_gaps: 0,
+        summary: TrialSummary::default(),
+        trace_zstd: vec![1, 2, 3],
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    use super::test_record as record;
     use super::*;
-    use protocol::{ConditionId, SCHEMA_VERSION, TrainerKind, TrialSummary};
-
-    fn record() -> TrialRecord {
-        TrialRecord {
-            v: SCHEMA_VERSION,
-            trial_id: Uuid::now_v7(),
-            site: "demo".into(),
-            device: "arm-1".into(),
-            trainer: TrainerKind::Arm,
-            condition: ConditionId::Healthy,
-            parameter_set: "arm-default@1".into(),
-            jitter_pct: 0.0,
-            jitter: Default::default(),
-            maneuver: None,
-            started_at: "2026-12-13T00:00:00Z".into(),
-            first_tick: 0,
-            last_tick: 9,
-            sample_count: 10,
-            tick_gaps: 0,
-            summary: TrialSummary::default(),
-            trace_zstd: vec![1, 2, 3],
-        }
-    }
 
     #[tokio::test]
     async fn records_survive_a_reopen_until_removed() {
