@@ -178,7 +178,8 @@ impl Server {
     }
 
     pub async fn start_in(data_dir: &Path, seed_demo: bool) -> anyhow::Result<Server> {
-        let zenoh_endpoint = format!("tls/127.0.0.1:{}", free_port());
+        let proto = if plain_bus() { "tcp" } else { "tls" };
+        let zenoh_endpoint = format!("{proto}/127.0.0.1:{}", free_port());
         Self::launch(
             free_port(),
             zenoh_endpoint,
@@ -208,6 +209,9 @@ impl Server {
             .env("RUST_LOG", "info,zenoh=warn");
         if seed_demo {
             cmd.arg("--seed-demo");
+        }
+        if plain_bus() {
+            cmd.arg("--insecure-loopback");
         }
         let proc = Proc::spawn(&format!("server-{port}-{}", free_port()), &mut cmd)?;
         let mut server = Server {
@@ -264,6 +268,12 @@ impl Server {
             self.proc.log_tail()
         )
     }
+}
+
+/// `NMT_E2E_PLAIN_BUS=1`: server and gateways speak plain TCP on loopback
+/// (`--insecure-loopback`; records are still sealed), to measure what TLS costs beside it.
+pub fn plain_bus() -> bool {
+    std::env::var_os("NMT_E2E_PLAIN_BUS").is_some_and(|v| v == "1")
 }
 
 /// The devices the end-to-end tests run, enrolled at site `demo` before the server first
@@ -368,6 +378,9 @@ pub fn start_gateway_to(
         && creds.exists()
     {
         cmd.arg("--credentials").arg(creds);
+    }
+    if plain_bus() {
+        cmd.arg("--insecure-loopback");
     }
     cmd.arg("--spool")
         .arg(data_dir.join(format!("{device}.spool.sqlite")))
