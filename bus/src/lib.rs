@@ -147,31 +147,16 @@ impl BusSettings {
         )?;
         if let Some(tls) = &self.tls {
             let path = |p: &PathBuf| json(&p.to_string_lossy());
-            set(
-                &mut config,
-                "transport/link/tls/root_ca_certificate",
-                path(&tls.ca),
-            )?;
-            set(
-                &mut config,
-                "transport/link/tls/listen_certificate",
-                path(&tls.cert),
-            )?;
-            set(
-                &mut config,
-                "transport/link/tls/listen_private_key",
-                path(&tls.key),
-            )?;
-            set(
-                &mut config,
-                "transport/link/tls/connect_certificate",
-                path(&tls.cert),
-            )?;
-            set(
-                &mut config,
-                "transport/link/tls/connect_private_key",
-                path(&tls.key),
-            )?;
+            // The same certificate and key whichever side opens the link.
+            for (key, file) in [
+                ("transport/link/tls/root_ca_certificate", &tls.ca),
+                ("transport/link/tls/listen_certificate", &tls.cert),
+                ("transport/link/tls/listen_private_key", &tls.key),
+                ("transport/link/tls/connect_certificate", &tls.cert),
+                ("transport/link/tls/connect_private_key", &tls.key),
+            ] {
+                set(&mut config, key, path(file))?;
+            }
             set(&mut config, "transport/link/tls/enable_mtls", json(&true))?;
             set(
                 &mut config,

@@ -9,7 +9,6 @@
 use super::spool::Spool;
 use identity::Signer;
 use protocol::{Sealed, TrialAck};
-use std::collections::HashMap;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
@@ -54,6 +53,42 @@ pub(super) struct Sealing {
     pub signer: Signer,
     pub server_name: String,
     pub server_key: ed25519_dalek::VerifyingKey,
+}
+
+/// The one key a gateway believes: its server's.
+impl identity::Keyring for Sealing {
+    fn key_of(&self, signer: &str) -> Result<ed25519_dalek::VerifyingKey, identity::SealError> {
+        if signer == self.server_name {
+            Ok(self.server_key)
+        } else {
+            Err(identity::SealError::UnknownSigner(signer.to_owned()))
+        }
+    }
+}
+
+impl Sealing {
+    /// The body of a message its server sealed for `key`.
+    pub(super) fn open_from_server<'a>(
+        &self,
+        sealed: &'a Sealed,
+        key: &str,
+    ) -> Result<&'a [u8], identity::SealError> {
+        identity::open(sealed, key, &self.server_name, self)
+    }
+
+    /// `body` sealed for `key`, answering the request with `nonce` when there is one.
+    pub(super) fn seal_reply(
+        &self,
+        key: &str,
+        body: Vec<u8>,
+        nonce: Option<uuid::Uuid>,
+    ) -> Vec<u8> {
+        let sealed = match nonce {
+            Some(n) => self.signer.seal_with_nonce(key, body, n),
+            None => self.signer.seal(key, body),
+        };
+        protocol::encode(&sealed)
+    }
 }
 
 pub(super) async fn run(
@@ -165,10 +200,8 @@ async fn offer(
                     // Only the authenticated server's ack may unspool a record.
                     Some(s) => {
                         let sealed: Sealed = protocol::decode(&bytes)?;
-                        let keys: HashMap<String, _> = [(s.server_name.clone(), s.server_key)]
-                            .into_iter()
-                            .collect();
-                        let body = identity::open(&sealed, key, &s.server_name, &keys)
+                        let body = s
+                            .open_from_server(&sealed, key)
                             .map_err(|e| anyhow::anyhow!("ack not from our server: {e}"))?;
                         Ok(protocol::decode(body)?)
                     }

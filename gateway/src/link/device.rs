@@ -40,6 +40,18 @@ pub(super) struct Outputs {
     pub event_signer: Option<identity::Signer>,
 }
 
+impl Outputs {
+    /// Publishes an event on `…/event`, sealed when the gateway has credentials.
+    async fn publish_event(&self, ev: &Event) -> zenoh::Result<()> {
+        let body = protocol::encode(ev);
+        let payload = match &self.event_signer {
+            Some(signer) => protocol::encode(&signer.seal(self.event.key_expr().as_str(), body)),
+            None => body,
+        };
+        self.event.put(payload).await
+    }
+}
+
 /// Which event answers a command in flight.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Expect {
@@ -355,14 +367,7 @@ impl Pump {
                 trial_id: e.trial_id,
                 detail: e.kind.detail(),
             };
-            let body = protocol::encode(&ev);
-            let payload = match &self.outputs.event_signer {
-                Some(signer) => {
-                    protocol::encode(&signer.seal(self.outputs.event.key_expr().as_str(), body))
-                }
-                None => body,
-            };
-            if let Err(err) = self.outputs.event.put(payload).await {
+            if let Err(err) = self.outputs.publish_event(&ev).await {
                 tracing::debug!("event not published: {err}");
             }
         }
@@ -489,14 +494,7 @@ impl Pump {
                     trial_id: Some(record.trial_id),
                     detail: Some(format!("spool_unwritable: {why}")),
                 };
-                let body = protocol::encode(&ev);
-                let payload = match &self.outputs.event_signer {
-                    Some(signer) => {
-                        protocol::encode(&signer.seal(self.outputs.event.key_expr().as_str(), body))
-                    }
-                    None => body,
-                };
-                let _ = self.outputs.event.put(payload).await;
+                let _ = self.outputs.publish_event(&ev).await;
                 self.lock_state().fault = Some("spool_unwritable".into());
                 self.spool_broken = Some(why);
             }

@@ -209,12 +209,9 @@ async fn run_async(args: RunArgs, key: DeviceKey) -> anyhow::Result<()> {
                 let s = state_for_q.lock().unwrap_or_else(|p| p.into_inner());
                 protocol::encode(&*s)
             };
-            let bytes = match (&state_sealing, nonce) {
-                (Some(s), Some(n)) => {
-                    protocol::encode(&s.signer.seal_with_nonce(&state_key, body, n))
-                }
-                (Some(s), None) => protocol::encode(&s.signer.seal(&state_key, body)),
-                (None, _) => body,
+            let bytes = match &state_sealing {
+                Some(s) => s.seal_reply(&state_key, body, nonce),
+                None => body,
             };
             if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
                 tracing::warn!("failed to answer a state query: {e}");
@@ -267,12 +264,9 @@ async fn run_async(args: RunArgs, key: DeviceKey) -> anyhow::Result<()> {
                 }
             };
             let body = protocol::encode(&reply);
-            let bytes = match (&cmd_sealing, nonce) {
-                (Some(s), Some(n)) => {
-                    protocol::encode(&s.signer.seal_with_nonce(&cmd_key, body, n))
-                }
-                (Some(s), None) => protocol::encode(&s.signer.seal(&cmd_key, body)),
-                (None, _) => body,
+            let bytes = match &cmd_sealing {
+                Some(s) => s.seal_reply(&cmd_key, body, nonce),
+                None => body,
             };
             if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
                 tracing::warn!("failed to answer a command: {e}");
@@ -420,11 +414,8 @@ fn open_sealed(
 ) -> Result<(Vec<u8>, uuid::Uuid), String> {
     let sealed: protocol::Sealed =
         protocol::decode(bytes).map_err(|e| format!("not a sealed request: {e}"))?;
-    let keys: std::collections::HashMap<String, _> =
-        [(sealing.server_name.clone(), sealing.server_key)]
-            .into_iter()
-            .collect();
-    let body = identity::open(&sealed, key, &sealing.server_name, &keys)
+    let body = sealing
+        .open_from_server(&sealed, key)
         .map_err(|e| format!("refused: {e}"))?
         .to_vec();
     replays
