@@ -256,8 +256,13 @@ impl Server {
                     self.proc.log_tail()
                 );
             }
+            // The answer must be our server's: a port that was free a moment ago may have gone
+            // to another test's server, which would answer while ours fails to bind. Ours
+            // logs that it listens once its ports are its own.
             if let Ok(r) = client.get(self.url("/api/health")).send().await
                 && r.status().is_success()
+                && self.proc.log_tail_all().contains("server listening")
+                && self.proc.child.try_wait()?.is_none()
             {
                 return Ok(());
             }
