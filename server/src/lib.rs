@@ -28,6 +28,7 @@ mod state;
 mod telemetry;
 #[cfg(feature = "testkit")]
 pub mod testkit;
+mod trial_summary;
 
 pub use device_cli::{DeviceCommand, ServerCommand, run as run_command};
 pub use settings::Settings;

@@ -18,6 +18,10 @@
 
 #![forbid(unsafe_code)]
 
+mod outcome;
+
+pub use outcome::{BeatCounter, Outcome, OutcomeRules, outcome};
+
 use dsp::Butterworth4;
 use protocol::{ConditionId, TechniqueMetric, TraceColumns};
 
@@ -141,12 +145,23 @@ pub fn evaluate(
 }
 
 fn check_shape(c: &TraceColumns) -> Result<(), TechniqueError> {
+    check_columns(
+        c,
+        &[
+            ("angle_deg", c.angle_deg.len()),
+            ("velocity_dps", c.velocity_dps.len()),
+            ("torque_estimated_nm", c.torque_estimated_nm.len()),
+        ],
+    )
+}
+
+/// Every `required` column has one value per tick, so does every optional column that is
+/// there at all, and the ticks increase.
+fn check_columns(
+    c: &TraceColumns,
+    required: &[(&'static str, usize)],
+) -> Result<(), TechniqueError> {
     let n = c.tick.len();
-    let required = [
-        ("angle_deg", c.angle_deg.len()),
-        ("velocity_dps", c.velocity_dps.len()),
-        ("torque_estimated_nm", c.torque_estimated_nm.len()),
-    ];
     let optional = [
         ("fsr_contact_mask", c.fsr_contact_mask.len()),
         ("inversion_deg", c.inversion_deg.len()),
@@ -155,7 +170,8 @@ fn check_shape(c: &TraceColumns) -> Result<(), TechniqueError> {
         ("tap_across_mm", c.tap_across_mm.len()),
     ];
     for (column, found) in required
-        .into_iter()
+        .iter()
+        .copied()
         .chain(optional.into_iter().filter(|(_, len)| *len != 0))
     {
         if found != n {

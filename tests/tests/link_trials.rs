@@ -50,6 +50,13 @@ async fn two_gateways_each_deliver_ten_complete_trials() -> anyhow::Result<()> {
         assert_eq!(n, 10, "{device} delivered {n} trials");
     }
     check_complete(&trials);
+    // The server stores its own reading of each trace; an honest gateway's summaries agree.
+    let ingest = api.get_json("/api/v1/ingest").await?;
+    assert_eq!(
+        ingest["trials_summary_corrected"],
+        serde_json::json!({}),
+        "{ingest}"
+    );
     Ok(())
 }
 

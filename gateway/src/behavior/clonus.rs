@@ -1,6 +1,7 @@
 //! Ankle clonus (seed ch. 2): trigger and sustain criteria, the two impedance modes (2.2) and
-//! (2.3), beat counting from the angle trace, and the trial's `no_clonus / unsustained /
-//! sustained` state.
+//! (2.3), beat counting from the angle (`technique::BeatCounter`, the counter the server
+//! recomputes a trial's outcome with), and the trial's `no_clonus / unsustained / sustained`
+//! state.
 //!
 //! Angles follow the seed: dorsiflexion (DF) negative, 0 = neutral. The torque returned is the
 //! torque the foot exerts on the trainee's hand, positive toward plantarflexion, which is also
@@ -11,6 +12,7 @@ use crate::params::ClonusParams;
 use dsp::Biquad;
 use protocol::{ClonusState, Phase};
 use std::f64::consts::{FRAC_1_SQRT_2, PI};
+pub use technique::BeatCounter;
 
 /// What the clonus model reads each tick.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -24,61 +26,6 @@ pub struct ClonusInput {
     pub max_fsr_n: f64,
     /// Inversion/eversion angle; inversion negative.
     pub inversion_deg: f64,
-}
-
-/// Counts oscillation beats from an angle signal with hysteresis: one beat per completed
-/// DF excursion (a local minimum followed by a rise of more than the hysteresis).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BeatCounter {
-    hysteresis_deg: f64,
-    seeking_min: bool,
-    extreme_deg: f64,
-    pub beats: u32,
-    first_beat_s: f64,
-    last_beat_s: f64,
-}
-
-impl BeatCounter {
-    pub fn new(hysteresis_deg: f64, angle_deg: f64) -> Self {
-        Self {
-            hysteresis_deg,
-            seeking_min: true,
-            extreme_deg: angle_deg,
-            beats: 0,
-            first_beat_s: 0.0,
-            last_beat_s: 0.0,
-        }
-    }
-
-    /// Feeds one sample; returns true when a beat completes.
-    pub fn step(&mut self, t_s: f64, angle_deg: f64) -> bool {
-        if self.seeking_min {
-            if angle_deg < self.extreme_deg {
-                self.extreme_deg = angle_deg;
-            } else if angle_deg > self.extreme_deg + self.hysteresis_deg {
-                self.seeking_min = false;
-                self.extreme_deg = angle_deg;
-                if self.beats == 0 {
-                    self.first_beat_s = t_s;
-                }
-                self.beats += 1;
-                self.last_beat_s = t_s;
-                return true;
-            }
-        } else if angle_deg > self.extreme_deg {
-            self.extreme_deg = angle_deg;
-        } else if angle_deg < self.extreme_deg - self.hysteresis_deg {
-            self.seeking_min = true;
-            self.extreme_deg = angle_deg;
-        }
-        false
-    }
-
-    /// Mean beat frequency, from the first to the last beat.
-    pub fn frequency_hz(&self) -> Option<f64> {
-        (self.beats >= 2 && self.last_beat_s > self.first_beat_s)
-            .then(|| f64::from(self.beats - 1) / (self.last_beat_s - self.first_beat_s))
-    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]

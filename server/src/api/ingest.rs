@@ -24,6 +24,9 @@ pub struct IngestStats {
     /// Refused trial offers by reason (`bad_signature`, `not_enrolled`, `revoked`,
     /// `wrong_signer`, `not_sealed`, `conflicting_duplicate`, ...).
     pub trials_refused_by: std::collections::BTreeMap<&'static str, u64>,
+    /// Stored trials whose device-sent summary disagreed with the server's reading of the
+    /// trace, by field (`clonus_state`, `catch_angle_deg`, ...); the trace's reading is stored.
+    pub trials_summary_corrected: std::collections::BTreeMap<&'static str, u64>,
     pub live_forwarded: u64,
     /// Trace frames, samples and lost ticks over all devices.
     pub trace_frames: u64,
@@ -71,6 +74,7 @@ pub async fn ingest(State(state): State<AppState>, _actor: Actor) -> ApiResult<J
         trials_duplicate: get(&state.trials.duplicates),
         trials_refused: get(&state.trials.refused),
         trials_refused_by: state.trials.refusals(),
+        trials_summary_corrected: state.trials.corrections(),
         live_forwarded: get(&state.live.forwarded),
     }))
 }

@@ -5,8 +5,6 @@
 //! Every rule is monotone — once met, later trials cannot un-meet it — so a module is mastered
 //! from the first trial (or judgment) that satisfies its rules onwards.
 
-pub mod technique;
-
 use protocol::{Behavior, ConditionId};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;

@@ -77,6 +77,19 @@ pub async fn get(
     Ok(row.map(Into::into))
 }
 
+/// The parameters of the set a trial names (`name@version`), when the server knows it.
+pub async fn params_of_label(
+    pool: &SqlitePool,
+    label: &str,
+) -> Result<Option<serde_json::Value>, sqlx::Error> {
+    let json: Option<String> =
+        sqlx::query_scalar("SELECT params_json FROM parameter_sets WHERE label = ?")
+            .bind(label)
+            .fetch_optional(pool)
+            .await?;
+    Ok(json.and_then(|j| serde_json::from_str(&j).ok()))
+}
+
 /// Creates the next version of `name` (1 when new).
 pub async fn create_version(
     conn: &mut SqliteConnection,

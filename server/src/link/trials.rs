@@ -16,6 +16,7 @@
 
 use super::counters::{IngestCounters, LogOnce};
 use crate::db;
+use crate::trial_summary::{self, SummaryError};
 use protocol::keys::{DeviceKey, leaf};
 use protocol::sealed::device_name;
 use protocol::{SCHEMA_VERSION, Sealed, TrialAck, TrialRecord};
@@ -34,6 +35,9 @@ pub struct TrialCounters {
     /// Refusals by reason: `not_sealed`, `bad_signature`, `not_enrolled`, `revoked`,
     /// `wrong_signer`, `conflicting_duplicate`, `undecodable`, `key_mismatch`, `invalid`...
     pub refused_by: Mutex<BTreeMap<&'static str, u64>>,
+    /// Stored trials whose sent summary disagreed with their trace, by field (the trace's
+    /// reading is what was stored).
+    pub corrected_by: Mutex<BTreeMap<&'static str, u64>>,
 }
 
 impl TrialCounters {
@@ -45,6 +49,20 @@ impl TrialCounters {
             .unwrap_or_else(|p| p.into_inner())
             .entry(reason)
             .or_default() += 1;
+    }
+
+    fn corrected(&self, fields: &[&'static str]) {
+        let mut by = self.corrected_by.lock().unwrap_or_else(|p| p.into_inner());
+        for f in fields {
+            *by.entry(f).or_default() += 1;
+        }
+    }
+
+    pub fn corrections(&self) -> BTreeMap<&'static str, u64> {
+        self.corrected_by
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
     }
 
     pub fn refusals(&self) -> BTreeMap<&'static str, u64> {
@@ -126,24 +144,26 @@ pub async fn run(
     Ok(())
 }
 
-/// [`handle`] with counters of its own.
+/// [`handle`] with counters of its own, returned beside the ack.
 #[cfg(feature = "testkit")]
 pub(crate) async fn offer_trial(
     db: &SqlitePool,
     trust: &Trust,
     key: &str,
     payload: &[u8],
-) -> TrialAck {
-    handle(
+) -> (TrialAck, TrialCounters) {
+    let trials = TrialCounters::default();
+    let ack = handle(
         key,
         Some(payload),
         trust,
         db,
         &IngestCounters::default(),
-        &TrialCounters::default(),
+        &trials,
         &LogOnce::default(),
     )
-    .await
+    .await;
+    (ack, trials)
 }
 
 /// Offers handled at once (see `run`): each may inflate a trace of up to
@@ -241,13 +261,41 @@ pub async fn handle(
             ),
         );
     }
-    // Technique feedback is recomputed from the trace itself (the `technique` crate).
+    // The summary stored is the server's reading of the trace (outcome and technique), under
+    // the rules of the trial's parameter set when the server knows it. A trace that cannot
+    // be read (corrupt, or a zstd bomb past `MAX_TRACE_BYTES`) or whose columns disagree is
+    // refused: nothing is stored that the server cannot believe or show.
     let mut record = record;
-    // A trace that cannot be read (corrupt, or a zstd bomb past `MAX_TRACE_BYTES`) is refused:
-    // nothing is stored that the server cannot believe or show.
-    match crate::curriculum::technique::recompute(&mut record) {
-        Ok(()) => {}
-        Err(crate::curriculum::technique::FeedbackError::Trace(e)) => {
+    let params = match db::parameter_sets::params_of_label(db, &record.parameter_set).await {
+        Ok(p) => p,
+        Err(e) => {
+            tracing::error!(trial = %record.trial_id, error = %e, "failed to read the trial's parameter set");
+            return TrialAck {
+                v: SCHEMA_VERSION,
+                trial_id: record.trial_id,
+                stored: false,
+                reason: Some("the server could not store the trial now; retry later".into()),
+                permanent: false,
+            };
+        }
+    };
+    let rules = trial_summary::rules_from_params(params.as_ref());
+    match trial_summary::recompute(&mut record, &rules) {
+        Ok(differ) if differ.is_empty() => {}
+        Ok(differ) => {
+            trials.corrected(&differ);
+            logged.warn(
+                "trial_summary_corrected",
+                &format!(
+                    "trial {} from {}/{}: its summary disagrees with its trace on {}; stored the trace's",
+                    record.trial_id,
+                    record.site,
+                    record.device,
+                    differ.join(", ")
+                ),
+            );
+        }
+        Err(SummaryError::Trace(e)) => {
             logged.warn(
                 "trial_trace_unreadable",
                 &format!("refused a trial whose trace cannot be read: {e}"),
@@ -258,10 +306,17 @@ pub async fn handle(
                 format!("the trace cannot be read: {e}"),
             );
         }
-        Err(e) => logged.warn(
-            "trial_technique",
-            &format!("kept the gateway's technique list: {e}"),
-        ),
+        Err(SummaryError::Shape(e)) => {
+            logged.warn(
+                "trial_trace_shape",
+                &format!("refused a trial whose trace columns disagree: {e}"),
+            );
+            return refuse(
+                record.trial_id,
+                "trace_inconsistent",
+                format!("the trace is inconsistent: {e}"),
+            );
+        }
     }
     let insert = match db::trials::TrialInsert::from_record(&record) {
         Ok(i) => i,

@@ -143,6 +143,16 @@ pub async fn enroll_key(db: &SqlitePool, site: &str, device: &str, signer: &iden
 /// Offers a trial record on `key` as a gateway would, with fresh counters; the server's ack.
 /// The device is enrolled with a new key first, and the record sealed with it.
 pub async fn offer_trial(db: &SqlitePool, key: &str, payload: &[u8]) -> TrialAck {
+    offer_trial_counted(db, key, payload).await.0
+}
+
+/// [`offer_trial`], with the fields where the record's summary disagreed with its trace (the
+/// `trials_summary_corrected` of `GET /ingest`).
+pub async fn offer_trial_counted(
+    db: &SqlitePool,
+    key: &str,
+    payload: &[u8],
+) -> (TrialAck, std::collections::BTreeMap<&'static str, u64>) {
     let (device, _) = protocol::keys::DeviceKey::parse(key).expect("a device trial key");
     let signer =
         identity::Signer::generate(protocol::sealed::device_name(&device.site, &device.device));
@@ -162,5 +172,6 @@ pub async fn offer_trial(db: &SqlitePool, key: &str, payload: &[u8]) -> TrialAck
         .await
         .expect("read the enrolments");
     let sealed = signer.seal(key, payload.to_vec());
-    crate::link::offer_trial(db, &trust, key, &protocol::encode(&sealed)).await
+    let (ack, trials) = crate::link::offer_trial(db, &trust, key, &protocol::encode(&sealed)).await;
+    (ack, trials.corrections())
 }

@@ -229,16 +229,16 @@ async fn bad_criterion_edits_are_400_naming_the_field_and_change_nothing() {
     assert_eq!(w.app.counts().await, before);
 }
 
-/// A recorded simulated trace (see `technique/tests/fixtures/record.sh`) as a gateway's trial
-/// record, with an empty technique list as an older gateway would send.
+/// A recorded simulated trace (`fixtures/*.trace.zst`, written by the gateway's
+/// `tests/outcome.rs`) as a gateway's trial record. Its summary claims sustained clonus and
+/// carries no technique list (as an older gateway's); the server reads both from the trace.
 fn record(name: &str, condition: ConditionId, trainer: TrainerKind) -> TrialRecord {
     let path = format!(
-        "{}/../technique/tests/fixtures/{name}.json.zst",
+        "{}/tests/api/fixtures/{name}.trace.zst",
         env!("CARGO_MANIFEST_DIR")
     );
-    let json = zstd::decode_all(std::fs::read(&path).unwrap().as_slice()).unwrap();
-    let trace: TraceColumns = serde_json::from_slice(&json).unwrap();
-    let cbor = protocol::encode(&trace);
+    let trace_zstd = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    let trace: TraceColumns = protocol::decode_trace(&trace_zstd).unwrap();
     TrialRecord {
         v: SCHEMA_VERSION,
         trial_id: Uuid::now_v7(),
@@ -259,7 +259,7 @@ fn record(name: &str, condition: ConditionId, trainer: TrainerKind) -> TrialReco
             clonus_state: Some(protocol::ClonusState::Sustained),
             ..Default::default()
         },
-        trace_zstd: zstd::encode_all(cbor.as_slice(), 3).unwrap(),
+        trace_zstd,
     }
 }
 
@@ -297,8 +297,12 @@ async fn ingest_recomputes_technique_from_the_trace_and_progress_of_the_trainee(
         ConditionId::Clonus,
         TrainerKind::Ankle,
     );
-    let ack = offer(&w.app, &slow).await;
+    let key = format!("nmt/v1/{}/{}/trial", slow.site, slow.device);
+    let (ack, corrected) =
+        server::testkit::offer_trial_counted(&w.app.db, &key, &protocol::encode(&slow)).await;
     assert!(ack.stored, "{ack:?}");
+    // Counted as corrected (`GET /ingest`'s `trials_summary_corrected`).
+    assert_eq!(corrected.get("clonus_state"), Some(&1), "{corrected:?}");
     let metrics: String = sqlx::query_scalar("SELECT metrics_json FROM trials WHERE id = ?")
         .bind(slow.trial_id.to_string())
         .fetch_one(&w.app.db)
@@ -312,8 +316,29 @@ async fn ingest_recomputes_technique_from_the_trace_and_progress_of_the_trainee(
         .find(|m| m["metric"] == "peak_dorsiflexion_velocity_dps")
         .expect("technique recomputed on ingest");
     assert_eq!(velocity["ok"], false);
+    // The record claimed sustained clonus; its trace has none, and that is what was stored.
+    let outcome: Option<String> = sqlx::query_scalar("SELECT outcome FROM trials WHERE id = ?")
+        .bind(slow.trial_id.to_string())
+        .fetch_one(&w.app.db)
+        .await
+        .unwrap();
+    assert_eq!(outcome.as_deref(), Some("no_clonus"));
+    assert_eq!(metrics["clonus_state"], "no_clonus", "{metrics}");
+    let p = row(&student, w.student, "clonus-sustained").await;
+    assert!(
+        p["detail"].as_str().unwrap().contains("seated: 0 of 3"),
+        "a false claim moves no progress: {p}"
+    );
 
-    // The stored trial moved the student's clonus progress: seated 1 of 3 sessions.
+    // A trace that does show sustained clonus moves the student's clonus progress: seated 1
+    // of 3 sessions.
+    let hold = record(
+        "clonus_fast-dorsiflex-hold",
+        ConditionId::Clonus,
+        TrainerKind::Ankle,
+    );
+    let ack = offer(&w.app, &hold).await;
+    assert!(ack.stored, "{ack:?}");
     let p = row(&student, w.student, "clonus-sustained").await;
     assert!(
         p["detail"].as_str().unwrap().contains("seated: 1 of 3"),
