@@ -141,7 +141,10 @@ async fn a_refused_record_at_the_head_of_a_spool_of_100_does_not_hold_up_the_oth
     assert!(reason.contains("trace cannot be read"), "{list}");
 
     let ingest = api.get_json("/api/v1/ingest").await?;
-    assert_eq!(ingest["trials_refused_by"]["trace_unreadable"], 1, "{ingest}");
+    assert_eq!(
+        ingest["trials_refused_by"]["trace_unreadable"], 1,
+        "{ingest}"
+    );
     assert_eq!(ingest["trials_stored"], 99, "{ingest}");
     Ok(())
 }

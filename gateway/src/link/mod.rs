@@ -73,6 +73,8 @@ pub struct RunArgs {
 
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let key = DeviceKey::new(&args.site, &args.device).context("invalid --site or --device")?;
+    // A full disk or a file-size limit must stop trials with a fault, not the process.
+    crate::rt::survive_file_size_limit();
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()

@@ -55,6 +55,7 @@ pub use command::{Refusal, RtCommand};
 pub use config::{RtConfig, UnknownWait, WaitStrategy};
 pub use engine::{DT_S, Engine, EngineConfig, EngineError, tick_once};
 pub use event::{EventSink, RtEvent, RtEventKind, TrialEnd};
+pub use os::survive_file_size_limit;
 pub use sample::Sample;
 pub use stats::{CpuCost, LoopReport, LoopStats};
 pub use thread::{RtHandle, spawn, spawn_with};

@@ -74,3 +74,13 @@ pub(super) fn request_short_slice() -> Option<String> {
         )
     })
 }
+
+/// Makes a file-size limit (`ulimit -f`) a write error instead of death by SIGXFSZ: the spool
+/// then reports it, the running trial stops with a fault event and the loop holding a limb
+/// keeps its torque control (process-wide; the gateway's `run` calls it first).
+pub fn survive_file_size_limit() {
+    // SAFETY: SIG_IGN for SIGXFSZ installs no handler code; it only changes the disposition.
+    unsafe {
+        libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+    }
+}
