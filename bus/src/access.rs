@@ -7,13 +7,18 @@
 //! commands and read `state`. Everything not allowed is denied, so a peer whose certificate
 //! names nobody we know can connect (TLS lets it: it holds a site certificate) but do nothing.
 //!
+//! A site's router (`router.site`) sits between devices and the server once sites are linked:
+//! it admits each device as the server does, and the server and the devices admit the router
+//! on their side for the whole site's key space, since the router is where the device's name
+//! is checked and the seals say who sent what.
+//!
 //! The policy is zenoh's `access_control` block (rules, subjects, policies); zenoh reads it
 //! when the session opens, so the server reopens its session when the enrolled devices change
 //! (`server/src/link/session.rs`). In the seconds between, revocation is enforced end to end,
 //! by the sealed messages.
 
 use protocol::keys::{PREFIX, leaf};
-use protocol::sealed::{device_name, server_name};
+use protocol::sealed::{device_name, router_name, server_name};
 use serde_json::{Value, json};
 
 /// Every kind of message a server and a device exchange (zenoh's ACL names, less `delete`).
@@ -31,109 +36,145 @@ const BETWEEN_SERVER_AND_DEVICE: &[&str] = &[
 /// Whose messages this session accepts, and on which keys.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum AccessPolicy {
-    /// A site server: each enrolled device of the served sites, by name.
+    /// A site server: each enrolled device of the served sites, by name, and the sites'
+    /// routers, which carry the devices' traffic once a router sits between.
     Server { devices: Vec<(String, String)> },
-    /// A gateway that listens: only its site's server may reach it.
+    /// A gateway: only its site's server, or the site's router on the server's way, may reach
+    /// it.
     Device { site: String, device: String },
+    /// A site's router: each enrolled device by name, as the server admits them, and the
+    /// site's server. The router checks what it can see, the device's certificate name; the
+    /// seals are checked end to end by the server and the devices.
+    Router {
+        site: String,
+        devices: Vec<(String, String)>,
+    },
+}
+
+/// The rules, subjects and policies of an `access_control` block being built.
+#[derive(Default)]
+struct Acl {
+    rules: Vec<Value>,
+    subjects: Vec<Value>,
+    policies: Vec<Value>,
+}
+
+impl Acl {
+    /// What one enrolled device may send, and what may be sent to it.
+    fn device(&mut self, site: &str, device: &str) {
+        let id = device_name(site, device);
+        let own = |l: &str| format!("{PREFIX}/{site}/{device}/{l}");
+        let mut ids = Vec::new();
+        let mut rule = |suffix: &str, flow: &str, messages: &[&str], keys: Vec<String>| {
+            let rid = format!("{id} {suffix}");
+            self.rules.push(json!({
+                "id": rid,
+                "permission": "allow",
+                "flows": [flow],
+                "messages": messages,
+                "key_exprs": keys,
+            }));
+            ids.push(rid);
+        };
+        rule(
+            "publishes",
+            "ingress",
+            &["put"],
+            vec![own(leaf::TRACE), own(leaf::EVENT)],
+        );
+        rule(
+            "declares",
+            "ingress",
+            &["declare_queryable"],
+            vec![own(leaf::STATE), own(leaf::CMD)],
+        );
+        rule(
+            "is alive",
+            "ingress",
+            &["liveliness_token"],
+            vec![own(leaf::ALIVE)],
+        );
+        // Offers on another device's `trial` key can only reach the server (only it may
+        // declare `trial`), which refuses them by their seal and counts them (`wrong_signer`):
+        // a trainer run under the wrong name is seen, not silent.
+        rule(
+            "offers trials",
+            "ingress",
+            &["query"],
+            vec![format!("{PREFIX}/{site}/*/{}", leaf::TRIAL)],
+        );
+        rule(
+            "answers",
+            "ingress",
+            &["reply"],
+            vec![own(leaf::STATE), own(leaf::CMD)],
+        );
+        // What the server sends a device: its declarations, queries and acks, all within the
+        // device's site. Other devices' traffic never reaches it, since it may not subscribe.
+        rule(
+            "hears its site",
+            "egress",
+            BETWEEN_SERVER_AND_DEVICE,
+            vec![format!("{PREFIX}/{site}/**")],
+        );
+        self.subjects
+            .push(json!({ "id": id, "cert_common_names": [id] }));
+        self.policies
+            .push(json!({ "id": id, "rules": ids, "subjects": [id] }));
+    }
+
+    /// `name` may exchange everything of `site`'s key space, both ways.
+    fn whole_site(&mut self, name: &str, site: &str, why: &str) {
+        let rid = format!("{name} {why}");
+        self.rules.push(json!({
+            "id": rid,
+            "permission": "allow",
+            "flows": ["ingress", "egress"],
+            "messages": BETWEEN_SERVER_AND_DEVICE,
+            "key_exprs": [format!("{PREFIX}/{site}/**")],
+        }));
+        self.subjects
+            .push(json!({ "id": name, "cert_common_names": [name] }));
+        self.policies
+            .push(json!({ "id": name, "rules": [rid], "subjects": [name] }));
+    }
 }
 
 impl AccessPolicy {
     /// zenoh's `access_control` object, as JSON text.
     pub fn to_json(&self) -> String {
-        let mut rules = Vec::new();
-        let mut subjects = Vec::new();
-        let mut policies = Vec::new();
+        let mut acl = Acl::default();
         match self {
             AccessPolicy::Server { devices } => {
                 for (site, device) in devices {
-                    let id = device_name(site, device);
-                    let own = |l: &str| format!("{PREFIX}/{site}/{device}/{l}");
-                    let site_all = format!("{PREFIX}/{site}/**");
-                    let mut ids = Vec::new();
-                    let mut rule =
-                        |suffix: &str, flow: &str, messages: &[&str], keys: Vec<String>| {
-                            let rid = format!("{id} {suffix}");
-                            rules.push(json!({
-                                "id": rid,
-                                "permission": "allow",
-                                "flows": [flow],
-                                "messages": messages,
-                                "key_exprs": keys,
-                            }));
-                            ids.push(rid);
-                        };
-                    rule(
-                        "publishes",
-                        "ingress",
-                        &["put"],
-                        vec![own(leaf::TRACE), own(leaf::EVENT)],
-                    );
-                    rule(
-                        "declares",
-                        "ingress",
-                        &["declare_queryable"],
-                        vec![own(leaf::STATE), own(leaf::CMD)],
-                    );
-                    rule(
-                        "is alive",
-                        "ingress",
-                        &["liveliness_token"],
-                        vec![own(leaf::ALIVE)],
-                    );
-                    // Offers on another device's `trial` key can only reach the server (only it
-                    // may declare `trial`), which refuses them by their seal and counts them
-                    // (`wrong_signer`): a trainer run under the wrong name is seen, not silent.
-                    rule(
-                        "offers trials",
-                        "ingress",
-                        &["query"],
-                        vec![format!("{PREFIX}/{site}/*/{}", leaf::TRIAL)],
-                    );
-                    rule(
-                        "answers",
-                        "ingress",
-                        &["reply"],
-                        vec![own(leaf::STATE), own(leaf::CMD)],
-                    );
-                    // What the server sends a device: its declarations, queries and acks, all
-                    // within the device's site. Other devices' traffic never reaches it, since
-                    // it may not subscribe.
-                    rule(
-                        "hears its site",
-                        "egress",
-                        BETWEEN_SERVER_AND_DEVICE,
-                        vec![site_all],
-                    );
-                    subjects.push(json!({ "id": id, "cert_common_names": [id] }));
-                    policies.push(json!({ "id": id, "rules": ids, "subjects": [id] }));
+                    acl.device(site, device);
+                }
+                let sites: std::collections::BTreeSet<&str> =
+                    devices.iter().map(|(s, _)| s.as_str()).collect();
+                for site in sites {
+                    acl.whole_site(&router_name(site), site, "carries its site");
                 }
             }
             AccessPolicy::Device { site, device } => {
-                let id = server_name(site);
-                // Routed messages only ever concern this device, but a listening gateway may
-                // be reached by the server alone.
+                // Routed messages only ever concern this device: the server's seal is what
+                // lets them act.
                 let _ = device;
-                rules.push(json!({
-                    "id": "server reaches the device",
-                    "permission": "allow",
-                    "flows": ["ingress", "egress"],
-                    "messages": BETWEEN_SERVER_AND_DEVICE,
-                    "key_exprs": [format!("{PREFIX}/{site}/**")],
-                }));
-                subjects.push(json!({ "id": id, "cert_common_names": [id] }));
-                policies.push(json!({
-                    "id": id,
-                    "rules": ["server reaches the device"],
-                    "subjects": [id],
-                }));
+                acl.whole_site(&server_name(site), site, "reaches the device");
+                acl.whole_site(&router_name(site), site, "carries the server's messages");
+            }
+            AccessPolicy::Router { site, devices } => {
+                for (s, device) in devices.iter().filter(|(s, _)| s == site) {
+                    acl.device(s, device);
+                }
+                acl.whole_site(&server_name(site), site, "serves the site");
             }
         }
         let acl: Value = json!({
             "enabled": true,
             "default_permission": "deny",
-            "rules": rules,
-            "subjects": subjects,
-            "policies": policies,
+            "rules": acl.rules,
+            "subjects": acl.subjects,
+            "policies": acl.policies,
         });
         acl.to_string()
     }
@@ -153,13 +194,47 @@ mod tests {
         };
         let v: Value = serde_json::from_str(&p.to_json()).unwrap();
         assert_eq!(v["default_permission"], "deny");
-        assert_eq!(v["subjects"].as_array().unwrap().len(), 2);
+        // The two devices, and the site's router.
+        assert_eq!(v["subjects"].as_array().unwrap().len(), 3);
+        assert_eq!(v["subjects"][2]["cert_common_names"][0], "router.demo");
         assert_eq!(v["subjects"][0]["cert_common_names"][0], "demo/arm-1");
         let puts = &v["rules"][0];
         assert_eq!(puts["key_exprs"][0], "nmt/v1/demo/arm-1/trace");
         // zenoh accepts it.
         let mut c = zenoh::Config::default();
         c.insert_json5("access_control", &p.to_json()).unwrap();
+    }
+
+    #[test]
+    fn a_router_policy_admits_its_sites_devices_and_server_only() {
+        let p = AccessPolicy::Router {
+            site: "demo".into(),
+            devices: vec![
+                ("demo".into(), "arm-1".into()),
+                ("other".into(), "arm-9".into()),
+            ],
+        };
+        let v: Value = serde_json::from_str(&p.to_json()).unwrap();
+        let names: Vec<&str> = v["subjects"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s["cert_common_names"][0].as_str().unwrap())
+            .collect();
+        assert_eq!(names, ["demo/arm-1", "server.demo"]);
+        let mut c = zenoh::Config::default();
+        c.insert_json5("access_control", &p.to_json()).unwrap();
+        // The server and the gateways admit the site's router.
+        let s = AccessPolicy::Server {
+            devices: vec![("demo".into(), "arm-1".into())],
+        };
+        assert!(s.to_json().contains("\"router.demo\""));
+        let d = AccessPolicy::Device {
+            site: "demo".into(),
+            device: "arm-1".into(),
+        };
+        assert!(d.to_json().contains("\"router.demo\""));
+        assert!(d.to_json().contains("\"server.demo\""));
     }
 
     #[test]

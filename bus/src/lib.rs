@@ -16,7 +16,7 @@
 pub mod access;
 
 use std::fmt;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// How the session takes part in the zenoh network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -196,6 +196,124 @@ impl BusSettings {
     }
 }
 
+/// A site router's json5 configuration file, for our `router` or the stock `zenohd -c`: the
+/// endpoints, mutual TLS on the site CA with the router's certificate, and `policy` (an
+/// [`access::AccessPolicy::Router`]). `header` is written as `//` comments above it.
+pub fn router_json5(
+    header: &str,
+    listen: &[String],
+    connect: &[String],
+    tls: &Tls,
+    policy: &access::AccessPolicy,
+) -> String {
+    let path = |p: &PathBuf| p.to_string_lossy().into_owned();
+    let acl: serde_json::Value =
+        serde_json::from_str(&policy.to_json()).expect("the policy is JSON");
+    let v = serde_json::json!({
+        "mode": "router",
+        "listen": { "endpoints": listen },
+        "connect": { "endpoints": connect },
+        // Explicit endpoints only: no multicast scouting on hospital networks.
+        "scouting": { "multicast": { "enabled": false } },
+        "transport": { "link": {
+            "rx": { "max_message_size": MAX_MESSAGE_BYTES },
+            "tls": {
+                "root_ca_certificate": path(&tls.ca),
+                "listen_certificate": path(&tls.cert),
+                "listen_private_key": path(&tls.key),
+                "connect_certificate": path(&tls.cert),
+                "connect_private_key": path(&tls.key),
+                "enable_mtls": true,
+                "verify_name_on_connect": true,
+                "close_link_on_expiration": true,
+            },
+        } },
+        "access_control": acl,
+    });
+    let mut out = String::new();
+    for line in header.lines() {
+        out.push_str("// ");
+        out.push_str(line);
+        out.push('\n');
+    }
+    out.push_str(&serde_json::to_string_pretty(&v).expect("JSON"));
+    out.push('\n');
+    out
+}
+
+/// A zenoh router's configuration from its json5 file (`server router config` writes one; the
+/// stock `zenohd -c` reads the same file), held to the rules every program's session follows:
+/// mode `router`, `tls/` endpoints only with the site CA and a certificate configured (mutual),
+/// `tcp/` only with `insecure_loopback` on 127.0.0.0/8, access control on and default-deny
+/// unless `insecure_loopback`, multicast scouting off, and the bus's message-size limit.
+pub fn router_config(path: &Path, insecure_loopback: bool) -> Result<zenoh::Config, BusError> {
+    let mut config = zenoh::Config::from_file(path).map_err(|e| BusError::ConfigFile {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })?;
+    let bad = |reason: String| BusError::ConfigFile {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let get = |key: &str| config.get_json(key).unwrap_or_default();
+    if get("mode") != "\"router\"" {
+        return Err(bad(format!("mode is {}, not \"router\"", get("mode"))));
+    }
+    let has = |key: &str| {
+        let v = get(key);
+        !v.is_empty() && v != "null"
+    };
+    let tls = has("transport/link/tls/root_ca_certificate")
+        && has("transport/link/tls/listen_certificate")
+        && has("transport/link/tls/listen_private_key")
+        && get("transport/link/tls/enable_mtls") == "true";
+    let checker = BusSettings {
+        mode: Mode::Router,
+        insecure_loopback,
+        // Only whether TLS is configured matters to the endpoint check.
+        tls: tls.then(|| Tls {
+            ca: PathBuf::new(),
+            cert: PathBuf::new(),
+            key: PathBuf::new(),
+        }),
+        ..Default::default()
+    };
+    let all: Vec<String> = endpoints(&config, "listen/endpoints")
+        .into_iter()
+        .chain(endpoints(&config, "connect/endpoints"))
+        .collect();
+    if all.is_empty() {
+        return Err(bad("no listen or connect endpoints".into()));
+    }
+    for e in &all {
+        checker.check_endpoint(e)?;
+    }
+    if !insecure_loopback {
+        if get("access_control/enabled") != "true" {
+            return Err(bad("access_control is not enabled".into()));
+        }
+        if get("access_control/default_permission") != "\"deny\"" {
+            return Err(bad(
+                "access_control's default_permission is not \"deny\"".into()
+            ));
+        }
+    }
+    set(&mut config, "scouting/multicast/enabled", json(&false))?;
+    set(
+        &mut config,
+        "transport/link/rx/max_message_size",
+        json(&MAX_MESSAGE_BYTES),
+    )?;
+    Ok(config)
+}
+
+/// Opens a router from [`router_config`].
+pub async fn open_router(path: &Path, insecure_loopback: bool) -> Result<zenoh::Session, BusError> {
+    zenoh::open(router_config(path, insecure_loopback)?)
+        .await
+        .map_err(|e| BusError::Open(e.to_string()))
+}
+
 /// `127.x.y.z:port` (an IPv4 loopback address; names are not resolved here).
 fn is_loopback(addr: &str) -> bool {
     let addr = addr.split(['?', '#']).next().unwrap_or(addr);
@@ -289,6 +407,72 @@ mod tests {
             get(&c, "transport/link/tls/connect_private_key"),
             "\"/c/key.pem\""
         );
+    }
+
+    #[test]
+    fn a_written_router_file_reads_back_and_a_loose_one_is_refused() {
+        let dir = tempfile_dir("router");
+        let tls = Tls {
+            ca: dir.join("ca.pem"),
+            cert: dir.join("cert.pem"),
+            key: dir.join("key.pem"),
+        };
+        let policy = access::AccessPolicy::Router {
+            site: "demo".into(),
+            devices: vec![("demo".into(), "arm-1".into())],
+        };
+        let f = dir.join("router.json5");
+        let text = router_json5(
+            "a site router\nregenerate after enrolment",
+            &["tls/127.0.0.1:7447".into()],
+            &[],
+            &tls,
+            &policy,
+        );
+        assert!(text.starts_with("// a site router\n// regenerate"));
+        std::fs::write(&f, &text).unwrap();
+        let c = router_config(&f, false).unwrap();
+        assert_eq!(get(&c, "mode"), "\"router\"");
+        assert_eq!(get(&c, "access_control/default_permission"), "\"deny\"");
+        // Without access control, or on plain TCP, or not a router: refused.
+        for loose in [
+            text.replace(
+                "\"enabled\": true,\n    \"policies\"",
+                "\"enabled\": false,\n    \"policies\"",
+            ),
+            text.replace(
+                "\"default_permission\": \"deny\"",
+                "\"default_permission\": \"allow\"",
+            ),
+        ] {
+            assert_ne!(loose, text);
+            std::fs::write(&f, &loose).unwrap();
+            assert!(matches!(
+                router_config(&f, false),
+                Err(BusError::ConfigFile { .. })
+            ));
+        }
+        std::fs::write(&f, text.replace("tls/127.0.0.1", "tcp/127.0.0.1")).unwrap();
+        assert!(matches!(
+            router_config(&f, false),
+            Err(BusError::PlainTcp(_))
+        ));
+        std::fs::write(
+            &f,
+            text.replace("\"mode\": \"router\"", "\"mode\": \"peer\""),
+        )
+        .unwrap();
+        assert!(matches!(
+            router_config(&f, false),
+            Err(BusError::ConfigFile { .. })
+        ));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    fn tempfile_dir(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("bus-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
     }
 
     #[test]

@@ -25,6 +25,7 @@ fn enrol(ca: &SiteCa, out: &Path, holder: Holder) -> Credentials {
             trainer: None,
         },
         Holder::Server { site, .. } => Role::Server { site: site.clone() },
+        Holder::Router { site, .. } => Role::Router { site: site.clone() },
     };
     let signer = Signer::generate(role.name());
     Credentials::write(out, &role, &issued, ca.cert_pem(), &signer, None).unwrap();

@@ -3,7 +3,7 @@
 
 use crate::{IdentityError, io};
 use protocol::keys::DeviceKey;
-use protocol::sealed::{device_name, server_name};
+use protocol::sealed::{device_name, router_name, server_name};
 use rcgen::{
     BasicConstraints, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa, KeyPair,
     KeyUsagePurpose, SanType,
@@ -18,6 +18,8 @@ pub enum Holder {
     Device { site: String, device: String },
     /// A site's server: common name `server.site`, and the names it is reached by.
     Server { site: String, hosts: Vec<String> },
+    /// A site's zenoh router: common name `router.site`, and the names it is reached by.
+    Router { site: String, hosts: Vec<String> },
 }
 
 impl Holder {
@@ -34,12 +36,15 @@ impl Holder {
         match self {
             Holder::Device { site, device } => device_name(site, device),
             Holder::Server { site, .. } => server_name(site),
+            Holder::Router { site, .. } => router_name(site),
         }
     }
 
     pub fn site(&self) -> &str {
         match self {
-            Holder::Device { site, .. } | Holder::Server { site, .. } => site,
+            Holder::Device { site, .. }
+            | Holder::Server { site, .. }
+            | Holder::Router { site, .. } => site,
         }
     }
 }
@@ -144,7 +149,7 @@ impl SiteCa {
         ];
         params.use_authority_key_identifier_extension = true;
         let mut sans = vec!["localhost".to_owned(), "127.0.0.1".to_owned()];
-        if let Holder::Server { hosts, .. } = holder {
+        if let Holder::Server { hosts, .. } | Holder::Router { hosts, .. } = holder {
             sans.extend(hosts.iter().cloned());
         }
         sans.dedup();

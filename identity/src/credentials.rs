@@ -15,7 +15,7 @@ use crate::{IdentityError, io};
 use ed25519_dalek::pkcs8::{DecodePrivateKey, EncodePrivateKey};
 use ed25519_dalek::{SigningKey, VerifyingKey};
 use protocol::keys::DeviceKey;
-use protocol::sealed::{device_name, server_name};
+use protocol::sealed::{device_name, router_name, server_name};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -33,6 +33,10 @@ pub enum Role {
     Server {
         site: String,
     },
+    /// A site's zenoh router: it joins links and signs nothing (its `signing.key` is unused).
+    Router {
+        site: String,
+    },
 }
 
 impl Role {
@@ -41,12 +45,13 @@ impl Role {
         match self {
             Role::Device { site, device, .. } => device_name(site, device),
             Role::Server { site } => server_name(site),
+            Role::Router { site } => router_name(site),
         }
     }
 
     pub fn site(&self) -> &str {
         match self {
-            Role::Device { site, .. } | Role::Server { site } => site,
+            Role::Device { site, .. } | Role::Server { site } | Role::Router { site } => site,
         }
     }
 }
@@ -117,7 +122,7 @@ impl Credentials {
             Role::Device { site, device, .. } => {
                 DeviceKey::new(site, device)?;
             }
-            Role::Server { site } => {
+            Role::Server { site } | Role::Router { site } => {
                 DeviceKey::new(site, "server")?;
             }
         }

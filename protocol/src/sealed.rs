@@ -67,6 +67,12 @@ pub fn server_name(site: &str) -> String {
     format!("server.{site}")
 }
 
+/// The certificate common name of a site's zenoh router, which carries the site's traffic
+/// but signs nothing: end to end, a router is trusted with no message.
+pub fn router_name(site: &str) -> String {
+    format!("router.{site}")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,4 +1,5 @@
-//! `server device enroll | revoke | list`: a site's devices, from the command line.
+//! `server device enroll | revoke | list` and `server router enroll | config`: a site's devices
+//! and routers, from the command line.
 
 use anyhow::{Context, bail};
 use clap::Subcommand;
@@ -10,6 +11,50 @@ pub enum ServerCommand {
     /// Enrol, revoke and list the devices that may speak on the site's bus.
     #[command(subcommand)]
     Device(DeviceCommand),
+    /// The site's zenoh router: its credentials, and its configuration with the access rules
+    /// of the enrolled devices.
+    #[command(subcommand)]
+    Router(RouterCommand),
+}
+
+#[derive(Debug, Clone, Subcommand)]
+pub enum RouterCommand {
+    /// Issue the site router's credentials (certificate `router.SITE`, its key, the site CA).
+    Enroll {
+        #[arg(long, env = "NMT_DATA_DIR", default_value = "./data")]
+        data_dir: PathBuf,
+        #[arg(long)]
+        site: String,
+        /// A name or address gateways and servers reach the router by (repeatable); loopback
+        /// is always in the certificate.
+        #[arg(long)]
+        host: Vec<String>,
+        /// Where to write the credentials (a directory).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Write the router's json5 (for `router --config` or `zenohd -c`): its endpoints, mutual
+    /// TLS with its credentials, and access rules naming every device enrolled now. Run it
+    /// again, and restart the router, after enrolling or revoking a device.
+    Config {
+        #[arg(long, env = "NMT_DATA_DIR", default_value = "./data")]
+        data_dir: PathBuf,
+        #[arg(long)]
+        site: String,
+        /// The directory `server router enroll` wrote.
+        #[arg(long)]
+        credentials: PathBuf,
+        /// Where the router listens for gateways and the server (repeatable), e.g.
+        /// `tls/0.0.0.0:7447`.
+        #[arg(long, required = true)]
+        listen: Vec<String>,
+        /// Where the router connects (repeatable): the site server's listener, or nothing when
+        /// the server connects to the router (`server --zenoh-connect`).
+        #[arg(long)]
+        connect: Vec<String>,
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 #[derive(Debug, Clone, Subcommand)]
@@ -49,7 +94,10 @@ pub enum DeviceCommand {
 }
 
 pub async fn run(command: ServerCommand) -> anyhow::Result<()> {
-    let ServerCommand::Device(command) = command;
+    let command = match command {
+        ServerCommand::Device(c) => c,
+        ServerCommand::Router(c) => return router(c).await,
+    };
     match command {
         DeviceCommand::Enroll {
             data_dir,
@@ -109,6 +157,85 @@ pub async fn run(command: ServerCommand) -> anyhow::Result<()> {
                     &r.signing_key_hex[..16.min(r.signing_key_hex.len())]
                 );
             }
+        }
+    }
+    Ok(())
+}
+
+async fn router(command: RouterCommand) -> anyhow::Result<()> {
+    match command {
+        RouterCommand::Enroll {
+            data_dir,
+            site,
+            host,
+            out,
+        } => {
+            crate::pki::enroll_router(&data_dir, &site, &host, &out)
+                .with_context(|| format!("failed to enrol site {site}'s router"))?;
+            println!(
+                "enrolled {}: credentials in {}",
+                protocol::sealed::router_name(&site),
+                out.display()
+            );
+        }
+        RouterCommand::Config {
+            data_dir,
+            site,
+            credentials,
+            listen,
+            connect,
+            out,
+        } => {
+            let creds = identity::Credentials::load(&credentials).with_context(|| {
+                format!("cannot use the credentials in {}", credentials.display())
+            })?;
+            if creds.role != (identity::Role::Router { site: site.clone() }) {
+                bail!(
+                    "{} holds {}'s credentials, not site {site}'s router's",
+                    credentials.display(),
+                    creds.role.name()
+                );
+            }
+            let db = crate::db::connect(&data_dir).await?;
+            let rows = crate::db::enrolments::list(&db).await?;
+            db.close().await;
+            let devices: Vec<(String, String)> = rows
+                .into_iter()
+                .filter(|r| r.revoked_at_ms.is_none() && r.site_code == site)
+                .map(|r| (r.site_code, r.device_code))
+                .collect();
+            let n = devices.len();
+            let text = bus::router_json5(
+                &format!(
+                    "Site {site}'s zenoh router, written by `server router config` at {}.\n\
+                     Admits {n} enrolled device(s) by certificate name, and server.{site}.\n\
+                     Run `server router config` again, and restart the router, after enrolling or\n\
+                     revoking a device (between, revocation still holds end to end: the server\n\
+                     refuses the revoked device's sealed records).\n\
+                     Run with `router --config FILE` or the stock `zenohd -c FILE`.",
+                    crate::clock::ms_to_rfc3339(crate::clock::now_ms())
+                ),
+                &listen,
+                &connect,
+                &bus::Tls {
+                    ca: creds.ca_path(),
+                    cert: creds.cert_path(),
+                    key: creds.key_path(),
+                },
+                &bus::access::AccessPolicy::Router {
+                    site: site.clone(),
+                    devices,
+                },
+            );
+            std::fs::write(&out, text)
+                .with_context(|| format!("failed to write {}", out.display()))?;
+            // What was written must be what a router accepts.
+            bus::router_config(&out, false)
+                .with_context(|| format!("{} does not make a router", out.display()))?;
+            println!(
+                "wrote {}: site {site}'s router, {n} enrolled device(s)",
+                out.display()
+            );
         }
     }
     Ok(())

@@ -40,6 +40,30 @@ pub(crate) fn ensure_server(
     Ok(Credentials::load(&own)?)
 }
 
+/// Issues the site router's credentials into `out` (from the site CA, made if new).
+pub(crate) fn enroll_router(
+    data_dir: &Path,
+    site: &str,
+    hosts: &[String],
+    out: &Path,
+) -> anyhow::Result<()> {
+    protocol::keys::DeviceKey::new(site, "router").context("invalid --site")?;
+    ensure_server(data_dir, site, &[])?;
+    let ca = SiteCa::open_or_create(&site_dir(data_dir, site), site)?;
+    let issued = ca.issue(&Holder::Router {
+        site: site.to_owned(),
+        hosts: hosts.to_vec(),
+    })?;
+    let role = Role::Router {
+        site: site.to_owned(),
+    };
+    // A router signs nothing; the key is there because every credentials directory has one.
+    let signer = Signer::generate(role.name());
+    Credentials::write(out, &role, &issued, ca.cert_pem(), &signer, None)
+        .with_context(|| format!("failed to write the credentials to {}", out.display()))?;
+    Ok(())
+}
+
 /// Issues `device`'s credentials into `out` and records its key as the current one.
 pub(crate) async fn enroll(
     db: &SqlitePool,

@@ -47,7 +47,7 @@ pub fn binary(name: &str) -> anyhow::Result<PathBuf> {
     let p = bin_dir().join(name);
     if !p.is_file() {
         bail!(
-            "{} not found: build it first (`cargo build -p server -p gateway`; `cargo xtask test` does)",
+            "{} not found: build it first (`cargo build -p server -p gateway -p router`; `cargo xtask test` does)",
             p.display()
         );
     }
@@ -351,6 +351,31 @@ pub struct StoppedServer {
 impl StoppedServer {
     pub async fn start_again(self, port: u16) -> anyhow::Result<Server> {
         Server::launch(port, self.zenoh_endpoint, self.data_dir, true).await
+    }
+}
+
+/// Our `router` on a json5 file (`server router config` writes one), once it listens.
+pub async fn start_router(config: &Path) -> anyhow::Result<Proc> {
+    let mut cmd = Command::new(binary("router")?);
+    cmd.arg("--config")
+        .arg(config)
+        .env("RUST_LOG", "info,zenoh=warn");
+    let mut router = Proc::spawn(&format!("router-{}", free_port()), &mut cmd)?;
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        if router.log_tail_all().contains("router listening") {
+            return Ok(router);
+        }
+        if let Some(st) = router.child.try_wait()? {
+            bail!("the router exited ({st}):\n{}", router.log_tail());
+        }
+        if Instant::now() > deadline {
+            bail!(
+                "the router did not listen within 30 s:\n{}",
+                router.log_tail()
+            );
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
     }
 }
 
