@@ -469,6 +469,15 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
     }
 
+    #[test]
+    fn the_deployment_examples_are_routers_the_bus_accepts() {
+        let deploy = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/zenoh");
+        for f in ["site-router.json5", "aggregator-router.json5"] {
+            let c = router_config(&deploy.join(f), false).unwrap_or_else(|e| panic!("{f}: {e}"));
+            assert_eq!(get(&c, "transport/link/tls/enable_mtls"), "true", "{f}");
+        }
+    }
+
     fn tempfile_dir(name: &str) -> PathBuf {
         let dir = std::env::temp_dir().join(format!("bus-{name}-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();

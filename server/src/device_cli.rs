@@ -227,11 +227,17 @@ async fn router(command: RouterCommand) -> anyhow::Result<()> {
                     devices,
                 },
             );
-            std::fs::write(&out, text)
+            // What is written must be what a router accepts: checked beside it, then moved in.
+            // (zenoh reads a configuration by its extension.)
+            let draft = out.with_extension("draft.json5");
+            std::fs::write(&draft, text)
+                .with_context(|| format!("failed to write {}", draft.display()))?;
+            if let Err(e) = bus::router_config(&draft, false) {
+                let _ = std::fs::remove_file(&draft);
+                return Err(e).context("these settings do not make a router");
+            }
+            std::fs::rename(&draft, &out)
                 .with_context(|| format!("failed to write {}", out.display()))?;
-            // What was written must be what a router accepts.
-            bus::router_config(&out, false)
-                .with_context(|| format!("{} does not make a router", out.display()))?;
             println!(
                 "wrote {}: site {site}'s router, {n} enrolled device(s)",
                 out.display()
