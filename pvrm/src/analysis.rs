@@ -121,8 +121,10 @@ pub struct TrialMetrics {
     /// H = (catch − pre-catch torque) / peak velocity, **[choice]** per rad/s (models.md §3).
     pub h_nm_per_rad_s: f64,
     /// Q from (4.5)–(4.6): `(release level of τ − kpost(θ − θpost) − bpost θ̇ − pre) / (H·θ̇)`,
-    /// θpost where the torque has begun to fall from the catch.
-    pub q: f64,
+    /// θpost where the torque has begun to fall from the catch. None when no release is seen
+    /// before the stretch ends (the torque never falls 10 % of the catch amplitude): a catch
+    /// that stalls the limb.
+    pub q: Option<f64>,
     /// Q = (release − pre-end torque) / (H·θ̇), the research's formula read literally.
     pub q_literal: f64,
     /// The longest run of each muscle's sEMG envelope above the voluntary threshold, s.
@@ -159,7 +161,9 @@ pub struct SubjectMean {
     pub n_trials: usize,
     pub catch_angle_deg: f64,
     pub h_nm_per_rad_s: f64,
-    pub q: f64,
+    /// Over the trials whose release was seen (none if no trial's was).
+    pub q: Option<f64>,
+    pub n_q_trials: usize,
     pub q_literal: f64,
 }
 
@@ -253,6 +257,7 @@ pub struct LevelSummary {
     pub n_trials: usize,
     pub catch_angle_deg: Stat,
     pub h_nm_per_rad_s: Stat,
+    /// Over the subjects with a Q.
     pub q: Stat,
     pub q_literal: Stat,
     pub research: Option<ResearchLevel>,
@@ -406,15 +411,18 @@ pub fn analyze_subject(s: &Subject, config: &AnalysisConfig, f: &Filters) -> Sub
             .filter_map(|t| t.metrics.as_ref())
             .collect();
         if let (false, Some(mas)) = (ok.is_empty(), s.info.mas(m)) {
-            let mean = |f: fn(&TrialMetrics) -> f64| ok.iter().map(|t| f(t)).sum::<f64>() / ok.len() as f64;
+            let mean = |xs: Vec<f64>| {
+                (!xs.is_empty()).then(|| xs.iter().sum::<f64>() / xs.len() as f64)
+            };
             means.push(SubjectMean {
                 muscle: m,
                 mas,
                 n_trials: ok.len(),
-                catch_angle_deg: mean(|t| t.catch_angle_deg),
-                h_nm_per_rad_s: mean(|t| t.h_nm_per_rad_s),
-                q: mean(|t| t.q),
-                q_literal: mean(|t| t.q_literal),
+                catch_angle_deg: mean(ok.iter().map(|t| t.catch_angle_deg).collect()).unwrap_or(f64::NAN),
+                h_nm_per_rad_s: mean(ok.iter().map(|t| t.h_nm_per_rad_s).collect()).unwrap_or(f64::NAN),
+                q: mean(ok.iter().filter_map(|t| t.q).collect()),
+                n_q_trials: ok.iter().filter(|t| t.q.is_some()).count(),
+                q_literal: mean(ok.iter().map(|t| t.q_literal).collect()).unwrap_or(f64::NAN),
             });
         }
     }
@@ -596,24 +604,25 @@ pub fn extract(
     let level = mas.map_or(0, |m| usize::from(m.clamp(1, 4) - 1));
     let k_post = x.post_catch_stiffness_nm_per_deg[level];
     let b_post = x.post_catch_damping_nm_per_dps;
-    // The release: where the torque has fallen 10 % of the catch amplitude from the catch;
+    // The release: where the torque has fallen 10 % of the catch amplitude from the catch
+    // (none: no release before the stretch ends);
     // its level is the median of τ − kpost(θ − θpost) − bpost θ̇ from 100 to 250 ms later
     // (**[choice]**: after the release edge and the filters have settled, before the stretch
     // ends), or its last value if the stretch ends sooner.
-    let drop_start = (ic..=end.max(ic))
-        .find(|&k| tau(k) < catch - 0.1 * amplitude)
-        .unwrap_or(end.max(ic));
-    let theta_post = stretch_angle(drop_start);
-    let r = |k: usize| tau(k) - k_post * (stretch_angle(k) - theta_post) - b_post * v(k);
-    let t_drop = ts.t_s[drop_start];
-    let (w0, w1) = (idx(t_drop + 0.10).min(end), idx(t_drop + 0.25).min(end));
-    let release_level = if w1 > w0 {
-        let mut rs: Vec<f64> = (w0..w1).map(r).collect();
-        let mid = rs.len() / 2;
-        *rs.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1
-    } else {
-        r(end.max(drop_start))
-    };
+    let drop_start = (ic..=end).find(|&k| tau(k) < catch - 0.1 * amplitude);
+    let release_level = drop_start.map(|d| {
+        let theta_post = stretch_angle(d);
+        let r = |k: usize| tau(k) - k_post * (stretch_angle(k) - theta_post) - b_post * v(k);
+        let t_drop = ts.t_s[d];
+        let (w0, w1) = (idx(t_drop + 0.10).min(end), idx(t_drop + 0.25).min(end));
+        if w1 > w0 {
+            let mut rs: Vec<f64> = (w0..w1).map(r).collect();
+            let mid = rs.len() / 2;
+            *rs.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1
+        } else {
+            r(end)
+        }
+    });
     let ratio = |r: f64| {
         if amplitude.abs() > 1e-9 {
             (r - pre) / amplitude
@@ -631,7 +640,7 @@ pub fn extract(
         release_torque_nm: release,
         catch_amplitude_nm: amplitude,
         h_nm_per_rad_s: h,
-        q: ratio(release_level),
+        q: release_level.map(ratio),
         q_literal: ratio(release),
         emg_above_threshold_s: [None, None],
     })
@@ -653,7 +662,7 @@ pub fn levels(subjects: &[SubjectReport]) -> Vec<LevelSummary> {
                 n_trials: units.iter().map(|u| u.n_trials).sum(),
                 catch_angle_deg: Stat::of(&col(|u| u.catch_angle_deg))?,
                 h_nm_per_rad_s: Stat::of(&col(|u| u.h_nm_per_rad_s))?,
-                q: Stat::of(&col(|u| u.q))?,
+                q: Stat::of(&units.iter().filter_map(|u| u.q).collect::<Vec<_>>())?,
                 q_literal: Stat::of(&col(|u| u.q_literal))?,
                 research: Some(RESEARCH[usize::from(mas - 1)]),
             })
@@ -704,7 +713,7 @@ pub fn trial_table(a: &Analysis) -> String {
                         format!("{:.0}", m.peak_velocity_dps),
                         format!("{:.1}", m.catch_angle_deg),
                         format!("{:.2}", m.h_nm_per_rad_s),
-                        format!("{:.3}", m.q),
+                        m.q.map_or("-".into(), |q| format!("{q:.3}")),
                     )
                 },
             );

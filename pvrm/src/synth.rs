@@ -126,8 +126,9 @@ impl Default for SynthConfig {
 pub struct TruthSubject {
     pub id: String,
     pub condition: crate::format::Condition,
-    /// MAS of both muscle groups (spasticity), or the UPDRS score (rigidity).
+    /// MAS of the spastic muscle group (the other is MAS 0), or the UPDRS score (rigidity).
     pub level: u8,
+    pub spastic_muscle: Option<Muscle>,
     /// In stretch coordinates, the biceps' scale (triceps: 195° − elbow angle).
     pub catch_angle_deg: f64,
     pub h_nm_per_rad_s: f64,
@@ -326,8 +327,8 @@ impl Spastic {
 
 #[derive(Debug, Clone, Copy)]
 enum Tone {
-    /// Biceps and triceps models, each in its own stretch coordinates.
-    Spastic(Spastic, Spastic),
+    /// The spastic muscle's model, in its own stretch coordinates; the other group is healthy.
+    Spastic(Muscle, Spastic),
     LeadPipe { level: usize },
     Cogwheel { level: usize },
     Healthy,
@@ -337,14 +338,18 @@ impl Tone {
     /// Muscle torque, positive toward flexion (resisting extension), and a catch onset.
     fn step(&mut self, t: f64, elbow_deg: f64, elbow_dps: f64) -> (f64, Option<(Muscle, f64, f64)>) {
         match self {
-            Tone::Spastic(b, tr) => {
-                let (tb, ob) = b.step(t, elbow_deg, elbow_dps);
-                let (tt, ot) = tr.step(t, MIRROR_SUM_DEG - elbow_deg, -elbow_dps);
-                let onset = ob
-                    .map(|(s, v)| (Muscle::Biceps, s, v))
-                    .or(ot.map(|(s, v)| (Muscle::Triceps, s, v)));
-                (tb - tt, onset)
-            }
+            // As the trainer renders it: the spastic group's model alone (4.3)–(4.7); the
+            // other group adds nothing.
+            Tone::Spastic(m, model) => match m {
+                Muscle::Biceps => {
+                    let (tau, o) = model.step(t, elbow_deg, elbow_dps);
+                    (tau, o.map(|(s, v)| (Muscle::Biceps, s, v)))
+                }
+                Muscle::Triceps => {
+                    let (tau, o) = model.step(t, MIRROR_SUM_DEG - elbow_deg, -elbow_dps);
+                    (-tau, o.map(|(s, v)| (Muscle::Triceps, s, v)))
+                }
+            },
             Tone::LeadPipe { level } | Tone::Cogwheel { level } => {
                 let tau_avg = if elbow_dps >= 0.0 {
                     LR_EXTENSION_NM[*level]
@@ -384,7 +389,7 @@ enum Plan {
 /// The clinician's hand: where it wants the elbow and how fast, decided online from what it
 /// feels. **[choice]** A fast stretch is flung: the reference keeps accelerating until the
 /// clinician feels the catch (40 ms after its onset: a human's fastest reaction to a felt
-/// force), then carries on at 70 % of the speed felt, never more than 20° ahead of the limb (the hand goes
+/// force), then carries on at 70 % of the speed felt, never more than 30° ahead of the limb (the hand goes
 /// with the arm), to the end of the range; holds 0.5 s; resets slowly (minimum jerk, 2.5 s,
 /// below vL); rests. This is the stretch the research's "catch at peak velocity" presumes.
 #[derive(Debug, Clone)]
@@ -500,10 +505,10 @@ impl Clinician {
                 self.velocity = v;
                 self.angle += v * dt;
                 if self.phase == 1 && self.cruise_dps.is_some() {
-                    // The hand goes with the arm: at most 20° ahead of it.
+                    // The hand goes with the arm: at most 30° ahead of it (≈ 31 Nm of push).
                     let ahead = (self.angle - limb_deg) * dir;
-                    if ahead > 20.0 {
-                        self.angle = limb_deg + dir * 20.0;
+                    if ahead > 30.0 {
+                        self.angle = limb_deg + dir * 30.0;
                     }
                 }
             }
@@ -826,8 +831,15 @@ pub fn subject(c: &SynthConfig, index: usize) -> (Vec<(String, Vec<u8>)>, TruthS
         gate_dps: 60.0,
         edge_s: c.edge_ms * 1e-3,
     };
+    // **[choice]** One spastic muscle group per subject, alternating biceps / triceps: the
+    // trainer renders one at a time (4.2B(4)), and a patient's two groups often differ (5.2).
+    let spastic_muscle = if index % 2 == 0 {
+        Muscle::Biceps
+    } else {
+        Muscle::Triceps
+    };
     let new_tone = || match condition {
-        C::Spasticity => Tone::Spastic(Spastic::new(sp), Spastic::new(sp)),
+        C::Spasticity => Tone::Spastic(spastic_muscle, Spastic::new(sp)),
         C::LeadPipe => Tone::LeadPipe {
             level: usize::from(level.clamp(1, 3) - 1),
         },
@@ -843,11 +855,20 @@ pub fn subject(c: &SynthConfig, index: usize) -> (Vec<(String, Vec<u8>)>, TruthS
         C::LeadPipe | C::Cogwheel => (None, Some(level)),
         C::Healthy => (Some(0), None),
     };
+    // The spastic group's MAS; the other group is MAS 0 (healthy).
+    let other = match condition {
+        C::Spasticity => Some(0),
+        _ => mas,
+    };
+    let (biceps_mas, triceps_mas) = match spastic_muscle {
+        Muscle::Biceps => (mas, other),
+        Muscle::Triceps => (other, mas),
+    };
     let info = crate::format::SubjectInfo {
         id: id.clone(),
         condition,
-        biceps_mas: mas,
-        triceps_mas: mas,
+        biceps_mas,
+        triceps_mas,
         updrs,
         body_mass_kg: (body_mass_kg * 10.0).round() / 10.0,
         upper_arm_length_m: 0.30,
@@ -988,6 +1009,7 @@ pub fn subject(c: &SynthConfig, index: usize) -> (Vec<(String, Vec<u8>)>, TruthS
         id,
         condition,
         level,
+        spastic_muscle: (condition == C::Spasticity).then_some(spastic_muscle),
         catch_angle_deg: catch_deg,
         h_nm_per_rad_s: h,
         q,
