@@ -173,7 +173,8 @@ pub struct SubjectReport {
     pub dir: String,
     pub condition: Condition,
     pub clinician: String,
-    /// V_MVC of the biceps and the triceps: the largest envelope over the MVIC trials.
+    /// V_MVC of the biceps and the triceps: the largest over their MVIC trials of the largest
+    /// 1 s mean of the rectified sEMG (**[choice]**).
     pub mvic_mv: [Option<f64>; 2],
     pub trials: Vec<TrialReport>,
     pub means: Vec<SubjectMean>,
@@ -340,8 +341,7 @@ pub fn analyze_subject(s: &Subject, config: &AnalysisConfig, f: &Filters) -> Sub
                 Muscle::Biceps => &t.emg.biceps_mv,
                 Muscle::Triceps => &t.emg.triceps_mv,
             };
-            if let Ok(env) = process::emg_envelope(ch, f) {
-                let peak = env.iter().cloned().fold(0.0, f64::max);
+            if let Ok(peak) = process::mvic_level(ch, f) {
                 let slot = &mut mvic_mv[muscle_index(m)];
                 *slot = Some(slot.map_or(peak, |v: f64| v.max(peak)));
             }

@@ -188,6 +188,17 @@ pub fn emg_envelope(x: &[f64], f: &Filters) -> Result<Vec<f64>, FilterError> {
     emg_chain(x, f).map(|r| filter::moving_mean(&r, f.envelope_samples))
 }
 
+/// **[choice]** V_MVC of one MVIC trial: the largest 1 s mean of the rectified sEMG (a
+/// sustained maximum; the 100 ms envelope's peak would sit on a noise excursion and put 70 %
+/// of it above what a held contraction's envelope keeps).
+pub fn mvic_level(x: &[f64], f: &Filters) -> Result<f64, FilterError> {
+    let r = emg_chain(x, f)?;
+    let w = (EMG_HZ.round() as usize) | 1;
+    Ok(filter::moving_mean(&r, w.min(r.len().max(1)) | 1)
+        .into_iter()
+        .fold(0.0, f64::max))
+}
+
 /// The chain up to the rectified signal, and then the envelope, with the default
 /// configuration's filters: what the SciPy reference checks.
 pub fn emg_envelope_chain(x: &[f64]) -> Result<(Vec<f64>, Vec<f64>), FilterError> {

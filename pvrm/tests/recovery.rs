@@ -121,6 +121,8 @@ fn dropped_trials_say_why() {
     let a = pvrm::analyze(&ds, &AnalysisConfig::default(), |_, _| ControlFlow::Continue(()))
         .unwrap();
     let s = &a.subjects[0];
+    println!("{}", pvrm::trial_table(&a));
+
     let rule = |trial: &str| match &s.trials.iter().find(|t| t.trial == trial).unwrap().decision {
         Decision::Included => None,
         Decision::Excluded { rule, reason } => {
