@@ -11,7 +11,9 @@
 /// Why a trial's streams could not be aligned.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum AlignError {
-    #[error("{file} has {found} sync edges, {reference} has {expected}: the trigger line was not recorded alike")]
+    #[error(
+        "{file} has {found} sync edges, {reference} has {expected}: the trigger line was not recorded alike"
+    )]
     EdgeCount {
         file: String,
         found: usize,
@@ -20,9 +22,13 @@ pub enum AlignError {
     },
     #[error("{file}: no sync edge (the trigger line never changed)")]
     NoEdges { file: String },
-    #[error("{file}: its clock runs {ppm:.0} ppm off the reference's (more than 1000 ppm is no clock drift)")]
+    #[error(
+        "{file}: its clock runs {ppm:.0} ppm off the reference's (more than 1000 ppm is no clock drift)"
+    )]
     Drift { file: String, ppm: f64 },
-    #[error("{file}: its sync edges lie {offset_ms:.1} ms from the F/T sensor's: the PVRM's streams must share one clock")]
+    #[error(
+        "{file}: its sync edges lie {offset_ms:.1} ms from the F/T sensor's: the PVRM's streams must share one clock"
+    )]
     RigClock { file: String, offset_ms: f64 },
     #[error("the streams do not overlap in time after alignment")]
     NoOverlap,
@@ -91,7 +97,12 @@ pub fn clock_map(
     }
     let n = edges.len() as f64;
     let offset_only = ClockMap {
-        offset_s: reference_edges.iter().zip(edges).map(|(r, e)| r - e).sum::<f64>() / n,
+        offset_s: reference_edges
+            .iter()
+            .zip(edges)
+            .map(|(r, e)| r - e)
+            .sum::<f64>()
+            / n,
         scale: 1.0,
     };
     let span = edges[edges.len() - 1] - edges[0];

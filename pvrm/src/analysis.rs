@@ -194,9 +194,8 @@ impl Stat {
         }
         let n = xs.len() as f64;
         let mean = xs.iter().sum::<f64>() / n;
-        let sd = (xs.len() > 1).then(|| {
-            (xs.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / (n - 1.0)).sqrt()
-        });
+        let sd = (xs.len() > 1)
+            .then(|| (xs.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / (n - 1.0)).sqrt());
         Some(Stat { mean, sd })
     }
 }
@@ -396,9 +395,7 @@ pub fn analyze_subject(s: &Subject, config: &AnalysisConfig, f: &Filters) -> Sub
                 format!("{} has no MAS level 1–4 in subject.toml", m.as_str()),
             ),
             (Some(_), Some(Err(e))) => excluded(Rule::Processing, e.to_string()),
-            (Some(m), Some(Ok(ts))) => {
-                decide(&ts, t, m, mas, &mvic_mv, x, f, &mut report.metrics)
-            }
+            (Some(m), Some(Ok(ts))) => decide(&ts, t, m, mas, &mvic_mv, x, f, &mut report.metrics),
             (Some(_), None) => excluded(Rule::Processing, "no series"),
         };
         trials.push(report);
@@ -411,15 +408,16 @@ pub fn analyze_subject(s: &Subject, config: &AnalysisConfig, f: &Filters) -> Sub
             .filter_map(|t| t.metrics.as_ref())
             .collect();
         if let (false, Some(mas)) = (ok.is_empty(), s.info.mas(m)) {
-            let mean = |xs: Vec<f64>| {
-                (!xs.is_empty()).then(|| xs.iter().sum::<f64>() / xs.len() as f64)
-            };
+            let mean =
+                |xs: Vec<f64>| (!xs.is_empty()).then(|| xs.iter().sum::<f64>() / xs.len() as f64);
             means.push(SubjectMean {
                 muscle: m,
                 mas,
                 n_trials: ok.len(),
-                catch_angle_deg: mean(ok.iter().map(|t| t.catch_angle_deg).collect()).unwrap_or(f64::NAN),
-                h_nm_per_rad_s: mean(ok.iter().map(|t| t.h_nm_per_rad_s).collect()).unwrap_or(f64::NAN),
+                catch_angle_deg: mean(ok.iter().map(|t| t.catch_angle_deg).collect())
+                    .unwrap_or(f64::NAN),
+                h_nm_per_rad_s: mean(ok.iter().map(|t| t.h_nm_per_rad_s).collect())
+                    .unwrap_or(f64::NAN),
                 q: mean(ok.iter().filter_map(|t| t.q).collect()),
                 n_q_trials: ok.iter().filter(|t| t.q.is_some()).count(),
                 q_literal: mean(ok.iter().map(|t| t.q_literal).collect()).unwrap_or(f64::NAN),
@@ -488,9 +486,12 @@ fn decide(
         Err(e) => return excluded(Rule::Processing, e.to_string()),
     };
     let mut voluntary = None;
-    for (i, (m, ch)) in [(Muscle::Biceps, &env.biceps_mv), (Muscle::Triceps, &env.triceps_mv)]
-        .into_iter()
-        .enumerate()
+    for (i, (m, ch)) in [
+        (Muscle::Biceps, &env.biceps_mv),
+        (Muscle::Triceps, &env.triceps_mv),
+    ]
+    .into_iter()
+    .enumerate()
     {
         let Some(v_mvc) = mvic_mv[i] else {
             *metrics_out = Some(metrics);
@@ -701,22 +702,20 @@ pub fn level_table(a: &Analysis) -> String {
 
 /// Every trial with its decision, as text.
 pub fn trial_table(a: &Analysis) -> String {
-    let mut out = String::from(
-        "subject  trial            MAS  peak°/s  catch°   H      Q      decision\n",
-    );
+    let mut out =
+        String::from("subject  trial            MAS  peak°/s  catch°   H      Q      decision\n");
     for s in &a.subjects {
         for t in &s.trials {
-            let (pk, ca, h, q) = t.metrics.map_or(
-                ("-".into(), "-".into(), "-".into(), "-".into()),
-                |m| {
-                    (
-                        format!("{:.0}", m.peak_velocity_dps),
-                        format!("{:.1}", m.catch_angle_deg),
-                        format!("{:.2}", m.h_nm_per_rad_s),
-                        m.q.map_or("-".into(), |q| format!("{q:.3}")),
-                    )
-                },
-            );
+            let (pk, ca, h, q) =
+                t.metrics
+                    .map_or(("-".into(), "-".into(), "-".into(), "-".into()), |m| {
+                        (
+                            format!("{:.0}", m.peak_velocity_dps),
+                            format!("{:.1}", m.catch_angle_deg),
+                            format!("{:.2}", m.h_nm_per_rad_s),
+                            m.q.map_or("-".into(), |q| format!("{q:.3}")),
+                        )
+                    });
             let d = match &t.decision {
                 Decision::Included => "included".to_string(),
                 Decision::Excluded { rule, reason } => format!("excluded ({rule:?}): {reason}"),

@@ -19,7 +19,9 @@ use std::ops::{Add, Div, Mul, Neg, Sub};
 /// Why a filter could not be designed or applied.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FilterError {
-    #[error("cut-off {cutoff_hz} Hz must lie strictly between 0 and the Nyquist frequency {nyquist_hz} Hz")]
+    #[error(
+        "cut-off {cutoff_hz} Hz must lie strictly between 0 and the Nyquist frequency {nyquist_hz} Hz"
+    )]
     Cutoff { cutoff_hz: f64, nyquist_hz: f64 },
     #[error("filter order must be even and between 2 and 12, got {0}")]
     Order(usize),
@@ -308,10 +310,16 @@ impl Sos {
         ext.extend((1..=padlen).map(|i| 2.0 * x[n - 1] - x[n - 1 - i]));
         let zi = self.zi();
         let x0 = ext[0];
-        self.run(&mut ext, zi.iter().map(|z| [z[0] * x0, z[1] * x0]).collect());
+        self.run(
+            &mut ext,
+            zi.iter().map(|z| [z[0] * x0, z[1] * x0]).collect(),
+        );
         ext.reverse();
         let y0 = ext[0];
-        self.run(&mut ext, zi.iter().map(|z| [z[0] * y0, z[1] * y0]).collect());
+        self.run(
+            &mut ext,
+            zi.iter().map(|z| [z[0] * y0, z[1] * y0]).collect(),
+        );
         ext.reverse();
         Ok(ext[padlen..padlen + n].to_vec())
     }
@@ -429,7 +437,10 @@ mod tests {
         assert_eq!(sos.padlen(), 15);
         assert_eq!(
             sos.filtfilt(&[0.0; 15]),
-            Err(FilterError::TooShort { len: 15, padlen: 15 })
+            Err(FilterError::TooShort {
+                len: 15,
+                padlen: 15
+            })
         );
     }
 

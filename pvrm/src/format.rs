@@ -68,7 +68,9 @@ pub enum InputErrorKind {
     Field { field: String, reason: String },
     #[error("is missing")]
     Missing,
-    #[error("`{0}` is not a trial name (mvic-biceps-N, mvic-triceps-N, slow-N, fast-biceps-N, fast-triceps-N)")]
+    #[error(
+        "`{0}` is not a trial name (mvic-biceps-N, mvic-triceps-N, slow-N, fast-biceps-N, fast-triceps-N)"
+    )]
     UnknownTrial(String),
     #[error("no subject.toml found: a subject is a directory holding one")]
     NoSubjects,
@@ -213,6 +215,14 @@ impl TrialKind {
 
 /// One IMU stream (`imu_upper.csv`, `imu_forearm.csv`): the module's inclination in the
 /// sagittal plane and its gyroscope rate about the elbow axis.
+///
+/// **[choice]** Angles are counter-clockwise from the horizontal, seen from the tested side:
+/// φu is the upper arm's *proximal* direction (elbow → shoulder), φf the forearm's distal one
+/// (elbow → wrist), so that θE = φf − φu is the included elbow angle (180° straight, the
+/// trainer's convention: 45° flexed … 150° extended) and gravity's torque on the forearm about
+/// the elbow is −m·g·LfCOM·cos φf, as (5.2) writes it. The inclination is the module's own
+/// (the MPU 6050's on-board fusion); fusing raw accelerometer and gyroscope data, and the
+/// Seel et al. joint-axis alignment the seed proposes (5.7), are not done here.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ImuStream {
     pub file: String,
@@ -222,7 +232,10 @@ pub struct ImuStream {
     pub sync: Vec<f64>,
 }
 
-/// The wrist F/T sensor (`ft.csv`).
+/// The wrist F/T sensor (`ft.csv`). **[choice]** Its y axis is parallel to the elbow axis and
+/// its z axis perpendicular to the forearm in the sagittal plane, both signed so that τy and
+/// Fz·Lf are positive toward extension (counter-clockwise, like φ): (5.1) τclinician = τy +
+/// Fz·Lf. The other four channels are recorded but not used.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FtStream {
     pub file: String,
@@ -294,6 +307,46 @@ const RATE_TOLERANCE: f64 = 0.02;
 /// The shortest stream the 4th-order zero-phase filters can run on (pad length 15) with room.
 const MIN_ROWS: usize = 32;
 
+/// Plain decimals (`-123.4567`, the rig's and `synth`'s form) without the general parser:
+/// at most 19 digits, a mantissa below 2^53 and at most 22 decimals, so `m / 10^k` is one
+/// correctly rounded division of two exact values and equals what `str::parse` returns
+/// (Clinger's fast path). Anything else (exponents, long mantissas) returns None and goes to
+/// `str::parse`.
+fn fast_f64(s: &str) -> Option<f64> {
+    const POW10: [f64; 23] = [
+        1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16,
+        1e17, 1e18, 1e19, 1e20, 1e21, 1e22,
+    ];
+    let b = s.as_bytes();
+    let (neg, start) = match b.first() {
+        Some(b'-') => (true, 1),
+        Some(b'+') => (false, 1),
+        _ => (false, 0),
+    };
+    let (mut m, mut digits, mut frac, mut dot) = (0u64, 0usize, 0usize, false);
+    for &c in &b[start..] {
+        match c {
+            b'0'..=b'9' => {
+                digits += 1;
+                if digits > 19 {
+                    return None;
+                }
+                m = m * 10 + u64::from(c - b'0');
+                if dot {
+                    frac += 1;
+                }
+            }
+            b'.' if !dot => dot = true,
+            _ => return None,
+        }
+    }
+    if digits == 0 || m > (1u64 << 53) || frac >= POW10.len() {
+        return None;
+    }
+    let v = m as f64 / POW10[frac];
+    Some(if neg { -v } else { v })
+}
+
 struct Table {
     columns: Vec<Vec<f64>>,
 }
@@ -306,12 +359,18 @@ fn parse_csv(
     limits: &Limits,
 ) -> Result<Table, InputError> {
     let text = std::str::from_utf8(bytes).map_err(|_| err(file, None, InputErrorKind::NotUtf8))?;
-    let mut lines = text.split('\n').enumerate();
+    // The header: the first line that is not blank.
+    let (mut pos, mut line_no) = (0usize, 1usize);
     let header = loop {
-        match lines.next() {
-            Some((_, l)) if l.trim().is_empty() => continue,
-            Some((i, l)) => break (i + 1, l.trim_end_matches('\r')),
-            None => return Err(err(file, None, InputErrorKind::Empty)),
+        if pos >= text.len() {
+            return Err(err(file, None, InputErrorKind::Empty));
+        }
+        let end = text[pos..].find('\n').map_or(text.len(), |e| pos + e);
+        let line = text[pos..end].trim_end_matches('\r');
+        pos = end + 1;
+        line_no += 1;
+        if !line.trim().is_empty() {
+            break (line_no - 1, line);
         }
     };
     let names: Vec<&str> = header.1.split(',').map(str::trim).collect();
@@ -327,14 +386,38 @@ fn parse_csv(
             })
         })
         .collect::<Result<_, _>>()?;
-    let mut columns: Vec<Vec<f64>> = vec![Vec::new(); wanted.len()];
-    let mut fields: Vec<&str> = Vec::with_capacity(names.len());
-    for (i, line) in lines {
-        let line = line.trim_end_matches('\r');
-        if line.is_empty() {
-            continue;
+    // Which wanted column (if any) each field feeds; rows are counted up front so the
+    // columns are allocated once.
+    let mut slot = vec![usize::MAX; names.len()];
+    for (c, &k) in index.iter().enumerate() {
+        slot[k] = c;
+    }
+    let rows = bytes
+        .iter()
+        .filter(|&&b| b == b'\n')
+        .count()
+        .min(limits.max_rows)
+        + 1;
+    let mut columns: Vec<Vec<f64>> = (0..wanted.len())
+        .map(|_| Vec::with_capacity(rows))
+        .collect();
+    // One pass over the bytes: a field ends at `,`, a row at `\n` (a `\r` before it is
+    // dropped); blank lines are skipped.
+    let n = bytes.len();
+    while pos < n {
+        match bytes[pos] {
+            b'\n' => {
+                pos += 1;
+                line_no += 1;
+                continue;
+            }
+            b'\r' if pos + 1 < n && bytes[pos + 1] == b'\n' => {
+                pos += 2;
+                line_no += 1;
+                continue;
+            }
+            _ => {}
         }
-        let line_no = i + 1;
         if columns[0].len() >= limits.max_rows {
             return Err(err(
                 file,
@@ -344,39 +427,55 @@ fn parse_csv(
                 },
             ));
         }
-        fields.clear();
-        fields.extend(line.split(','));
-        if fields.len() != names.len() {
+        let mut found = 0usize;
+        loop {
+            let start = pos;
+            while pos < n && bytes[pos] != b',' && bytes[pos] != b'\n' {
+                pos += 1;
+            }
+            let mut end = pos;
+            if end > start && bytes[end - 1] == b'\r' && (pos == n || bytes[pos] == b'\n') {
+                end -= 1;
+            }
+            if let Some(&c) = slot.get(found)
+                && c != usize::MAX
+            {
+                // Field boundaries are ASCII, so the slice is valid UTF-8.
+                let s = text[start..end].trim();
+                match fast_f64(s).map_or_else(|| s.parse::<f64>(), Ok) {
+                    Ok(v) if v.is_finite() => columns[c].push(v),
+                    _ => {
+                        return Err(err(
+                            file,
+                            Some(line_no),
+                            InputErrorKind::BadNumber {
+                                column: wanted[c].to_string(),
+                                text: s.chars().take(40).collect(),
+                            },
+                        ));
+                    }
+                }
+            }
+            found += 1;
+            if pos < n && bytes[pos] == b',' {
+                pos += 1;
+                continue;
+            }
+            break;
+        }
+        if found != names.len() {
             return Err(err(
                 file,
                 Some(line_no),
                 InputErrorKind::FieldCount {
-                    found: fields.len(),
+                    found,
                     expected: names.len(),
                 },
             ));
         }
-        for (c, &k) in index.iter().enumerate() {
-            let s = fields[k].trim();
-            match s.parse::<f64>() {
-                Ok(v) if v.is_finite() => columns[c].push(v),
-                _ => {
-                    return Err(err(
-                        file,
-                        Some(line_no),
-                        InputErrorKind::BadNumber {
-                            column: wanted[c].to_string(),
-                            text: s.chars().take(40).collect(),
-                        },
-                    ));
-                }
-            }
-        }
+        pos += 1;
+        line_no += 1;
     }
-    // Times: strictly increasing, uniform within GAP_FACTOR, at the rig's rate. The row
-    // numbers are recovered from the count of data rows (blank lines are rare; the error
-    // names the data row's line when there were none).
-    let _ = header;
     Ok(Table { columns })
 }
 
@@ -413,9 +512,7 @@ fn check_time(
     }
     let mut dts: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
     let mid = dts.len() / 2;
-    let median = *dts
-        .select_nth_unstable_by(mid, |a, b| a.total_cmp(b))
-        .1;
+    let median = *dts.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1;
     let found_hz = 1.0 / median;
     if ((found_hz - expected_hz) / expected_hz).abs() > RATE_TOLERANCE {
         return Err(err(
@@ -468,7 +565,12 @@ fn line_of_row(bytes: &[u8], row: usize) -> usize {
 }
 
 fn imu(file: &str, bytes: &[u8], limits: &Limits) -> Result<ImuStream, InputError> {
-    let t = parse_csv(file, bytes, &["t_s", "angle_deg", "gyro_dps", "sync"], limits)?;
+    let t = parse_csv(
+        file,
+        bytes,
+        &["t_s", "angle_deg", "gyro_dps", "sync"],
+        limits,
+    )?;
     let mut c = t.columns.into_iter();
     let (t_s, angle_deg, gyro_dps, sync) = (
         c.next().unwrap_or_default(),
@@ -540,12 +642,13 @@ fn line_at(text: &str, offset: usize) -> usize {
 
 /// The line on which `key =` is written, if it is.
 fn line_of_key(text: &str, key: &str) -> Option<usize> {
-    text.lines().position(|l| {
-        let l = l.trim_start();
-        l.strip_prefix(key)
-            .is_some_and(|rest| rest.trim_start().starts_with('='))
-    })
-    .map(|i| i + 1)
+    text.lines()
+        .position(|l| {
+            let l = l.trim_start();
+            l.strip_prefix(key)
+                .is_some_and(|rest| rest.trim_start().starts_with('='))
+        })
+        .map(|i| i + 1)
 }
 
 fn subject_info(file: &str, bytes: &[u8]) -> Result<SubjectInfo, InputError> {
@@ -782,8 +885,52 @@ mod tests {
             Some(TrialKind::Mvic(Muscle::Triceps))
         );
         assert_eq!(TrialKind::parse("slow-1"), Some(TrialKind::Slow));
-        for bad in ["fast-biceps", "fast-quads-1", "slow-x", "fast-biceps-1-2", "x-1"] {
+        for bad in [
+            "fast-biceps",
+            "fast-quads-1",
+            "slow-x",
+            "fast-biceps-1-2",
+            "x-1",
+        ] {
             assert_eq!(TrialKind::parse(bad), None, "{bad}");
+        }
+    }
+
+    #[test]
+    fn the_fast_number_path_agrees_with_str_parse() {
+        for s in [
+            "0",
+            "-0.0000",
+            "123.4567",
+            "-98.76543",
+            "0.000001",
+            "1.",
+            ".5",
+            "+3.25",
+            "9007199254740992",
+            "0.1",
+            "2.675",
+            "1234567.891011",
+        ] {
+            assert_eq!(
+                fast_f64(s).map(f64::to_bits),
+                s.parse::<f64>().ok().map(f64::to_bits),
+                "{s}"
+            );
+        }
+        // Outside the fast path: left to `str::parse`.
+        for s in [
+            "1e5",
+            "",
+            "-",
+            ".",
+            "1.2.3",
+            "nan",
+            "12345678901234567890",
+            "9007199254740993",
+            "-0.30000000000000004",
+        ] {
+            assert_eq!(fast_f64(s), None, "{s}");
         }
     }
 

@@ -30,8 +30,8 @@ pub use analysis::{
     analyze, level_table, levels, trial_table,
 };
 pub use filter::{
-    FilterError, Section, Sos, butter_bandpass, butter_lowpass, detrend_linear, gradient,
-    iirnotch, moving_mean,
+    FilterError, Section, Sos, butter_bandpass, butter_lowpass, detrend_linear, gradient, iirnotch,
+    moving_mean,
 };
 pub use format::{
     Condition, Dataset, EMG_HZ, FT_HZ, IMU_HZ, InputError, InputErrorKind, Limits, Muscle, Side,

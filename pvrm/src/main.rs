@@ -22,7 +22,11 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 #[derive(Parser)]
-#[command(name = "pvrm", version, about = "Clinical quantification of spasticity (seed ch. 5)")]
+#[command(
+    name = "pvrm",
+    version,
+    about = "Clinical quantification of spasticity (seed ch. 5)"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Cmd,
@@ -147,8 +151,11 @@ fn main() -> anyhow::Result<()> {
                 "config": cfg,
                 "subjects": truth,
             });
-            std::fs::write(out.join("truth.json"), serde_json::to_vec_pretty(&truth_json)?)
-                .context("failed to write truth.json")?;
+            std::fs::write(
+                out.join("truth.json"),
+                serde_json::to_vec_pretty(&truth_json)?,
+            )
+            .context("failed to write truth.json")?;
             Ok(())
         }
         Cmd::Analyze {
@@ -208,7 +215,8 @@ fn main() -> anyhow::Result<()> {
                 None => pvrm::ARM_DEFAULT.to_string(),
             };
             let set = pvrm::parameter_set(&input, &name, &base_text)?;
-            std::fs::write(&out, set).with_context(|| format!("failed to write {}", out.display()))?;
+            std::fs::write(&out, set)
+                .with_context(|| format!("failed to write {}", out.display()))?;
             eprintln!(
                 "wrote {}; check it with `gateway simulate --trainer arm --condition sp-biceps-2 --maneuver passive-stretch --params {}`",
                 out.display(),
@@ -237,7 +245,9 @@ fn read_dir_files(
         bail!("{} is not a directory", dir.display());
     }
     while let Some(d) = stack.pop() {
-        for entry in std::fs::read_dir(&d).with_context(|| format!("failed to list {}", d.display()))? {
+        for entry in
+            std::fs::read_dir(&d).with_context(|| format!("failed to list {}", d.display()))?
+        {
             let entry = entry?;
             let path = entry.path();
             let meta = entry.metadata()?;
@@ -250,14 +260,27 @@ fn read_dir_files(
                     .to_string_lossy()
                     .replace('\\', "/");
                 if meta.len() > limits.max_file_bytes {
-                    bail!("{rel}: {} bytes exceed the limit of {}", meta.len(), limits.max_file_bytes);
+                    bail!(
+                        "{rel}: {} bytes exceed the limit of {}",
+                        meta.len(),
+                        limits.max_file_bytes
+                    );
                 }
-                let bytes = std::fs::read(&path).with_context(|| format!("failed to read {rel}"))?;
+                let bytes =
+                    std::fs::read(&path).with_context(|| format!("failed to read {rel}"))?;
                 out.push((rel, bytes));
             }
         }
     }
     Ok(())
+}
+
+/// This thread's CPU time so far, s (Linux `schedstat`: time on the CPU, ns), so that the
+/// figure does not count the time the machine's other work kept it waiting.
+fn thread_cpu_s() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: f64 = s.split_whitespace().next()?.parse().ok()?;
+    Some(ns * 1e-9)
 }
 
 fn bench(per_group: usize, fast_per_muscle: usize, seed: u64) -> anyhow::Result<()> {
@@ -272,17 +295,22 @@ fn bench(per_group: usize, fast_per_muscle: usize, seed: u64) -> anyhow::Result<
     let config = AnalysisConfig::default();
     let limits = Limits::default();
     let (mut parse_s, mut analyze_s, mut bytes, mut trials) = (0.0, 0.0, 0u64, 0usize);
+    let mut cpu_s = 0.0;
     let mut reports = Vec::with_capacity(n);
     // One subject at a time: generating is not timed, and the cohort never sits in memory
     // at once (110 × 20 trials is ~1 GB of CSV).
     for i in 0..n {
         let (files, _) = synth::subject(&cfg, i);
         bytes += files.iter().map(|f| f.1.len() as u64).sum::<u64>();
+        let c0 = thread_cpu_s();
         let t0 = Instant::now();
         let ds = Dataset::from_files(files, &limits)?;
         let t1 = Instant::now();
         let a = pvrm::analyze(&ds, &config, |_, _| ControlFlow::Continue(()))?;
         let t2 = Instant::now();
+        if let (Some(c0), Some(c1)) = (c0, thread_cpu_s()) {
+            cpu_s += c1 - c0;
+        }
         parse_s += (t1 - t0).as_secs_f64();
         analyze_s += (t2 - t1).as_secs_f64();
         trials += a.subjects.iter().map(|s| s.trials.len()).sum::<usize>();
@@ -302,7 +330,7 @@ fn bench(per_group: usize, fast_per_muscle: usize, seed: u64) -> anyhow::Result<
     println!("process + extract: {analyze_s:.2} s");
     println!("aggregate ({} levels): {:.4} s", levels.len(), aggregate_s);
     println!(
-        "total: {:.2} s ({:.1} ms per subject)",
+        "total: {:.2} s wall ({:.1} ms per subject), {cpu_s:.2} s on the CPU (one thread)",
         parse_s + analyze_s + aggregate_s,
         1e3 * (parse_s + analyze_s) / n as f64
     );

@@ -30,6 +30,8 @@ pub enum ParamsError {
     Base(String),
     #[error("the analysis has no MAS level with data")]
     NoLevels,
+    #[error("`{0}` is not a SHA-256 in hex")]
+    Hash(String),
 }
 
 fn array(v: [f64; 4], decimals: usize) -> String {
@@ -74,11 +76,7 @@ fn base_array(base: &str, key: &str) -> Result<[f64; 4], ParamsError> {
 }
 
 /// The new set's text. `base` is a gateway arm behaviour set's text.
-pub fn parameter_set(
-    input: &LevelsInput,
-    name: &str,
-    base: &str,
-) -> Result<String, ParamsError> {
+pub fn parameter_set(input: &LevelsInput, name: &str, base: &str) -> Result<String, ParamsError> {
     if name.is_empty()
         || name.len() > 40
         || name.contains('@')
@@ -89,6 +87,9 @@ pub fn parameter_set(
     }
     if input.levels.is_empty() {
         return Err(ParamsError::NoLevels);
+    }
+    if !input.dataset_sha256.bytes().all(|b| b.is_ascii_hexdigit()) {
+        return Err(ParamsError::Hash(input.dataset_sha256.clone()));
     }
     let mut catch = base_array(base, "catch_angle_deg")?;
     let mut h = base_array(base, "h_nm_per_rad_s")?;
@@ -125,7 +126,7 @@ pub fn parameter_set(
             )),
         }
     }
-    let short = &input.dataset_sha256[..input.dataset_sha256.len().min(12)];
+    let short: String = input.dataset_sha256.chars().take(12).collect();
     let description = format!(
         "pvrm analysis of dataset {short}: catch angle, H, Q per MAS level (n = {}); rest from the base set",
         n_per_level.join("/")
@@ -165,15 +166,24 @@ pub fn parameter_set(
             }
             ("spasticity", Some("catch_angle_deg")) => {
                 seen[3] = true;
-                Some(format!("catch_angle_deg = {}   # pvrm: per-level mean (see above)", array(catch, 1)))
+                Some(format!(
+                    "catch_angle_deg = {}   # pvrm: per-level mean (see above)",
+                    array(catch, 1)
+                ))
             }
             ("spasticity", Some("h_nm_per_rad_s")) => {
                 seen[4] = true;
-                Some(format!("h_nm_per_rad_s = {}    # pvrm: per-level mean, per rad/s", array(h, 3)))
+                Some(format!(
+                    "h_nm_per_rad_s = {}    # pvrm: per-level mean, per rad/s",
+                    array(h, 3)
+                ))
             }
             ("spasticity", Some("q")) => {
                 seen[5] = true;
-                Some(format!("q = {}                 # pvrm: per-level mean", array(q, 3)))
+                Some(format!(
+                    "q = {}                 # pvrm: per-level mean",
+                    array(q, 3)
+                ))
             }
             _ => None,
         };
@@ -187,11 +197,84 @@ pub fn parameter_set(
         }
         out.push('\n');
     }
-    let keys = ["name", "version", "description", "spasticity.catch_angle_deg", "spasticity.h_nm_per_rad_s", "spasticity.q"];
+    let keys = [
+        "name",
+        "version",
+        "description",
+        "spasticity.catch_angle_deg",
+        "spasticity.h_nm_per_rad_s",
+        "spasticity.q",
+    ];
     if let Some(i) = seen.iter().position(|s| !s) {
         return Err(ParamsError::Base(keys[i].into()));
     }
     Ok(format!(
         "# Arm trainer behaviour set made from patient recordings by `pvrm params` (seed ch. 5).\n# Non-spasticity sections and the other spasticity values are the base set's.\n{out}"
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::analysis::{LevelSummary, Stat};
+
+    fn level(mas: u8, catch: f64) -> LevelSummary {
+        let st = |mean: f64, sd: f64| Stat { mean, sd: Some(sd) };
+        LevelSummary {
+            mas,
+            n_subjects: 7,
+            n_trials: 21,
+            catch_angle_deg: st(catch, 5.0),
+            h_nm_per_rad_s: st(2.0, 0.5),
+            q: st(0.6, 0.1),
+            q_literal: st(0.7, 0.1),
+            research: None,
+        }
+    }
+
+    fn input(levels: Vec<LevelSummary>) -> LevelsInput {
+        LevelsInput {
+            dataset_sha256: "ab".repeat(32),
+            levels,
+        }
+    }
+
+    #[test]
+    fn fills_the_levels_it_has_and_keeps_the_base_elsewhere() {
+        let text = parameter_set(&input(vec![level(2, 77.5)]), "pvrm-x", ARM_DEFAULT).unwrap();
+        let t: toml::Table = toml::from_str(&text).unwrap();
+        assert_eq!(t["name"].as_str(), Some("pvrm-x"));
+        let catch = t["spasticity"]["catch_angle_deg"].as_array().unwrap();
+        let c: Vec<f64> = catch.iter().map(|v| v.as_float().unwrap()).collect();
+        assert_eq!(c, vec![110.0, 77.5, 80.0, 80.0]);
+        assert!(text.contains("# MAS 2: n = 7/21; catch angle 77.5 ± 5.0 deg (jitter ±6 %)"));
+        assert!(text.contains("# MAS 1: no data in the analysis; the base set's values are kept."));
+        // The rest of the base is carried over verbatim.
+        assert!(text.contains("edge_ms = [120.0, 120.0, 120.0, 120.0]"));
+    }
+
+    #[test]
+    fn refuses_bad_names_hashes_and_bases() {
+        let i = input(vec![level(1, 100.0)]);
+        for bad in ["", "a@b", "x\"y", &"n".repeat(41)] {
+            assert_eq!(
+                parameter_set(&i, bad, ARM_DEFAULT),
+                Err(ParamsError::Name(bad.into()))
+            );
+        }
+        let mut j = i.clone();
+        j.dataset_sha256 = "ü".into();
+        assert!(matches!(
+            parameter_set(&j, "ok", ARM_DEFAULT),
+            Err(ParamsError::Hash(_))
+        ));
+        assert!(matches!(
+            parameter_set(&i, "ok", "name = \"x\"\n"),
+            Err(ParamsError::Base(_))
+        ));
+        assert_eq!(
+            parameter_set(&input(vec![]), "ok", ARM_DEFAULT),
+            Err(ParamsError::NoLevels)
+        );
+    }
 }

@@ -57,7 +57,8 @@ impl Default for ProcessConfig {
     }
 }
 
-/// Forearm + hand segment parameters from the anthropometric table (seed [107], Winter's
+/// **[choice]** Forearm + hand segment parameters from the anthropometric table (seed [107],
+/// read as Winter's
 /// *Biomechanics and Motor Control of Human Movement*, table 4.1, "forearm and hand",
 /// elbow axis → ulnar styloid): mass 0.022 of body mass, centre of mass 0.682 of the segment
 /// from the elbow, radius of gyration about the elbow 0.827 of the segment.
@@ -168,7 +169,11 @@ pub struct Filters {
 impl Filters {
     pub fn new(c: &ProcessConfig) -> Result<Self, FilterError> {
         Ok(Self {
-            kinematics: filter::butter_lowpass(c.butterworth_order, c.kinematics_cutoff_hz, IMU_HZ)?,
+            kinematics: filter::butter_lowpass(
+                c.butterworth_order,
+                c.kinematics_cutoff_hz,
+                IMU_HZ,
+            )?,
             force: filter::butter_lowpass(c.butterworth_order, c.force_cutoff_hz, FT_HZ)?,
             notch: filter::iirnotch(c.notch_hz, c.notch_q, EMG_HZ)?,
             band: filter::butter_bandpass(
@@ -240,7 +245,14 @@ pub fn emg_envelopes(
 pub fn emg_clock(rig: &RigStreams, emg: &EmgStream) -> Result<ClockMap, AlignError> {
     let reference = align::sync_edges(&rig.ft.t_s, &rig.ft.sync);
     let edges = align::sync_edges(&emg.t_s, &emg.sync);
-    align::clock_map(&emg.file, &edges, 1.0 / EMG_HZ, &rig.ft.file, &reference, 1.0 / FT_HZ)
+    align::clock_map(
+        &emg.file,
+        &edges,
+        1.0 / EMG_HZ,
+        &rig.ft.file,
+        &reference,
+        1.0 / FT_HZ,
+    )
 }
 
 /// Kinematics and torques of one stretch trial on the F/T time base (seed 5.5).
@@ -260,7 +272,14 @@ pub fn trial_series(
     }
     let map_of = |s: &ImuStream| {
         let edges = align::sync_edges(&s.t_s, &s.sync);
-        align::clock_map(&s.file, &edges, 1.0 / IMU_HZ, &ft.file, &reference, 1.0 / FT_HZ)
+        align::clock_map(
+            &s.file,
+            &edges,
+            1.0 / IMU_HZ,
+            &ft.file,
+            &reference,
+            1.0 / FT_HZ,
+        )
     };
     // **[choice]** The PVRM stamps its IMUs and its F/T sensor with one clock (one
     // microcontroller), so they share a time base as recorded; their sync edges only check
@@ -284,7 +303,12 @@ pub fn trial_series(
     let ku = imu_kinematics(&rig.imu_upper, &f.kinematics)?;
     let kf = imu_kinematics(&rig.imu_forearm, &f.kinematics)?;
     let tu: Vec<f64> = rig.imu_upper.t_s.iter().map(|t| map_u.apply(*t)).collect();
-    let tf: Vec<f64> = rig.imu_forearm.t_s.iter().map(|t| map_f.apply(*t)).collect();
+    let tf: Vec<f64> = rig
+        .imu_forearm
+        .t_s
+        .iter()
+        .map(|t| map_f.apply(*t))
+        .collect();
 
     // The common base: the F/T samples that every stream covers.
     let start = tu[0].max(tf[0]).max(ft.t_s[0]);

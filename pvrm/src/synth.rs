@@ -195,10 +195,25 @@ struct SpParams {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum SpState {
     Rest,
-    Pre { t0: f64, s0: f64, gated: bool },
-    Catch { t0: f64, dur: f64, pre: f64, amp: f64 },
-    Post { s0: f64, level: f64 },
-    Reset { t0: f64, from: f64 },
+    Pre {
+        t0: f64,
+        s0: f64,
+        gated: bool,
+    },
+    Catch {
+        t0: f64,
+        dur: f64,
+        pre: f64,
+        amp: f64,
+    },
+    Post {
+        s0: f64,
+        level: f64,
+    },
+    Reset {
+        t0: f64,
+        from: f64,
+    },
 }
 
 /// (4.3)–(4.7) with raised-cosine edges, as the gateway renders it.
@@ -329,14 +344,23 @@ impl Spastic {
 enum Tone {
     /// The spastic muscle's model, in its own stretch coordinates; the other group is healthy.
     Spastic(Muscle, Spastic),
-    LeadPipe { level: usize },
-    Cogwheel { level: usize },
+    LeadPipe {
+        level: usize,
+    },
+    Cogwheel {
+        level: usize,
+    },
     Healthy,
 }
 
 impl Tone {
     /// Muscle torque, positive toward flexion (resisting extension), and a catch onset.
-    fn step(&mut self, t: f64, elbow_deg: f64, elbow_dps: f64) -> (f64, Option<(Muscle, f64, f64)>) {
+    fn step(
+        &mut self,
+        t: f64,
+        elbow_deg: f64,
+        elbow_dps: f64,
+    ) -> (f64, Option<(Muscle, f64, f64)>) {
         match self {
             // As the trainer renders it: the spastic group's model alone (4.3)–(4.7); the
             // other group adds nothing.
@@ -691,13 +715,7 @@ struct TrialFiles {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn record(
-    run: &Run,
-    emg_plan: &EmgPlan,
-    lf_m: f64,
-    noise: &Noise,
-    rng: &mut StdRng,
-) -> TrialFiles {
+fn record(run: &Run, emg_plan: &EmgPlan, lf_m: f64, noise: &Noise, rng: &mut StdRng) -> TrialFiles {
     let duration = run.t[run.t.len() - 1];
     let mut u = |a: f64| (rng.r#gen::<f64>() * 2.0 - 1.0) * a;
     // The PVRM's one clock stamps its IMUs and its F/T sensor; the sEMG receiver has its own.
@@ -789,8 +807,8 @@ pub fn cohort(c: &SynthConfig) -> Cohort {
     Cohort { files, truth }
 }
 
-/// Subject `index` of the cohort (deterministic in the seed and the index alone, so a
-/// benchmark can generate one subject at a time).
+/// Subject `index` (below [`cohort_size`]) of the cohort, deterministic in the seed and the
+/// index alone, so a benchmark can generate one subject at a time.
 pub fn subject(c: &SynthConfig, index: usize) -> (Vec<(String, Vec<u8>)>, TruthSubject) {
     use crate::format::Condition as C;
     let (condition, level) = groups(c)[index / c.subjects_per_level.max(1)];
@@ -889,11 +907,7 @@ pub fn subject(c: &SynthConfig, index: usize) -> (Vec<(String, Vec<u8>)>, TruthS
     let header = "# A synthetic subject written by `pvrm synth`: not a patient.\n";
     files.push((
         format!("{dir}/subject.toml"),
-        format!(
-            "{header}{}",
-            toml::to_string(&info).unwrap_or_default()
-        )
-        .into_bytes(),
+        format!("{header}{}", toml::to_string(&info).unwrap_or_default()).into_bytes(),
     ));
     let mvic_sd = [
         normal(&mut rng, 0.8, 0.15).clamp(0.4, 1.4),
@@ -912,7 +926,10 @@ pub fn subject(c: &SynthConfig, index: usize) -> (Vec<(String, Vec<u8>)>, TruthS
                 drift: 0.0,
             };
             write_emg(&mut s, clock, 4.0, &plan, &noise, &mut rng);
-            files.push((format!("{dir}/mvic-{}-{k}/emg.csv", m.as_str()), s.into_bytes()));
+            files.push((
+                format!("{dir}/mvic-{}-{k}/emg.csv", m.as_str()),
+                s.into_bytes(),
+            ));
         }
     }
     let mut truth_trials = vec![];

@@ -79,7 +79,9 @@ fn a_stream_with_a_gap() {
         .map(|(_, l)| format!("{l}\n"))
         .collect();
     let e = refused(with(f, IMU, body), &Limits::default());
-    check(&e, IMU, Some(101), |k| matches!(k, InputErrorKind::Gap { .. }));
+    check(&e, IMU, Some(101), |k| {
+        matches!(k, InputErrorKind::Gap { .. })
+    });
 }
 
 #[test]
@@ -89,7 +91,9 @@ fn a_truncated_csv() {
     // Cut the file in the middle of its 500th line.
     let cut: usize = body.lines().take(499).map(|l| l.len() + 1).sum::<usize>() + 10;
     let e = refused(with(f, FT, body[..cut].to_string()), &Limits::default());
-    check(&e, FT, Some(500), |k| matches!(k, InputErrorKind::FieldCount { .. }));
+    check(&e, FT, Some(500), |k| {
+        matches!(k, InputErrorKind::FieldCount { .. })
+    });
 }
 
 #[test]
@@ -100,7 +104,9 @@ fn a_time_base_going_backwards() {
         format!("0.0,{rest}")
     });
     let e = refused(with(f, EMG, body), &Limits::default());
-    check(&e, EMG, Some(1000), |k| matches!(k, InputErrorKind::TimeBackwards { .. }));
+    check(&e, EMG, Some(1000), |k| {
+        matches!(k, InputErrorKind::TimeBackwards { .. })
+    });
 }
 
 #[test]
@@ -112,9 +118,12 @@ fn a_subject_file_with_a_missing_field() {
         .map(|l| format!("{l}\n"))
         .collect();
     let e = refused(with(f, SUBJECT, body), &Limits::default());
-    check(&e, SUBJECT, Some(1), |k| {
-        matches!(k, InputErrorKind::Toml(m) if m.contains("body_mass_kg"))
-    });
+    check(
+        &e,
+        SUBJECT,
+        Some(1),
+        |k| matches!(k, InputErrorKind::Toml(m) if m.contains("body_mass_kg")),
+    );
 }
 
 #[test]
@@ -124,7 +133,12 @@ fn a_subject_value_out_of_range_names_its_line() {
     let line = body.lines().position(|l| l.starts_with("lf_m")).unwrap() + 1;
     let body = edit_line(&body, line, |_| "lf_m = 7.0".into());
     let e = refused(with(f, SUBJECT, body), &Limits::default());
-    check(&e, SUBJECT, Some(line), |k| matches!(k, InputErrorKind::Field { field, .. } if field == "lf_m"));
+    check(
+        &e,
+        SUBJECT,
+        Some(line),
+        |k| matches!(k, InputErrorKind::Field { field, .. } if field == "lf_m"),
+    );
 }
 
 #[test]
@@ -136,7 +150,12 @@ fn a_number_that_is_not_one_and_a_missing_file() {
         parts.join(",")
     });
     let e = refused(with(f.clone(), FT, body), &Limits::default());
-    check(&e, FT, Some(7), |k| matches!(k, InputErrorKind::BadNumber { column, .. } if column == "fz_n"));
+    check(
+        &e,
+        FT,
+        Some(7),
+        |k| matches!(k, InputErrorKind::BadNumber { column, .. } if column == "fz_n"),
+    );
     let missing: Vec<_> = f.into_iter().filter(|x| x.0 != FT).collect();
     let e = refused(missing, &Limits::default());
     check(&e, FT, None, |k| matches!(k, InputErrorKind::Missing));
@@ -171,12 +190,18 @@ fn inputs_past_the_limits() {
         },
     );
     assert_eq!(e.line, Some(1002), "{e}");
-    assert!(matches!(e.kind, InputErrorKind::TooManyRows { limit: 1000 }), "{e}");
+    assert!(
+        matches!(e.kind, InputErrorKind::TooManyRows { limit: 1000 }),
+        "{e}"
+    );
 }
 
 #[test]
 fn not_a_dataset() {
-    let e = refused(vec![("README.md".to_string(), b"hello".to_vec())], &Limits::default());
+    let e = refused(
+        vec![("README.md".to_string(), b"hello".to_vec())],
+        &Limits::default(),
+    );
     assert!(matches!(e.kind, InputErrorKind::NoSubjects), "{e}");
     let mut f = files();
     f.push(("S001/fast-quads-1/emg.csv".into(), b"t_s\n".to_vec()));

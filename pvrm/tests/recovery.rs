@@ -59,7 +59,9 @@ fn recover(cohort: &synth::Cohort, process: ProcessConfig) -> Vec<Row> {
 
 fn print(title: &str, rows: &[Row]) {
     println!("{title}");
-    println!("MAS  n  | catch deg truth  got    diff | H Nm/(rad/s) truth  got   diff  | Q truth  got    diff   | Q literal");
+    println!(
+        "MAS  n  | catch deg truth  got    diff | H Nm/(rad/s) truth  got   diff  | Q truth  got    diff   | Q literal"
+    );
     for r in rows {
         println!(
             "{:>3} {:>3}  |   {:>6.1} {:>6.1} {:>+6.1}  |   {:>6.3} {:>6.3} {:>+6.1} % |  {:>5.3} {:>6.3} {:>+7.3} | {:>6.3}",
@@ -89,7 +91,10 @@ fn a_synthetic_cohort_is_recovered_per_level() {
     };
     let cohort = synth::cohort(&cfg);
     let rows = recover(&cohort, ProcessConfig::default());
-    print("default processing (kinematics at 15 Hz, Q from (4.5)-(4.6))", &rows);
+    print(
+        "default processing (kinematics at 15 Hz, Q from (4.5)-(4.6))",
+        &rows,
+    );
     // The seed's 4 Hz kinematics, for the note (not asserted: see pvrm/README.md).
     print(
         "the seed's 4 Hz kinematics (ProcessConfig::LITERAL), for comparison",
@@ -97,9 +102,21 @@ fn a_synthetic_cohort_is_recovered_per_level() {
     );
     assert_eq!(rows.len(), 4);
     for r in &rows {
-        assert_eq!(r.n, 10, "MAS {}: every subject's spastic group counts", r.mas);
-        assert!((r.got[0] - r.truth[0]).abs() <= 3.0, "MAS {} catch angle", r.mas);
-        assert!((r.got[1] / r.truth[1] - 1.0).abs() <= 0.10, "MAS {} H", r.mas);
+        assert_eq!(
+            r.n, 10,
+            "MAS {}: every subject's spastic group counts",
+            r.mas
+        );
+        assert!(
+            (r.got[0] - r.truth[0]).abs() <= 3.0,
+            "MAS {} catch angle",
+            r.mas
+        );
+        assert!(
+            (r.got[1] / r.truth[1] - 1.0).abs() <= 0.10,
+            "MAS {} H",
+            r.mas
+        );
         assert!((r.got[2] - r.truth[2]).abs() <= 0.05, "MAS {} Q", r.mas);
     }
 }
@@ -118,8 +135,10 @@ fn dropped_trials_say_why() {
     };
     let cohort = synth::cohort(&cfg);
     let ds = Dataset::from_files(cohort.files, &Limits::default()).unwrap();
-    let a = pvrm::analyze(&ds, &AnalysisConfig::default(), |_, _| ControlFlow::Continue(()))
-        .unwrap();
+    let a = pvrm::analyze(&ds, &AnalysisConfig::default(), |_, _| {
+        ControlFlow::Continue(())
+    })
+    .unwrap();
     let s = &a.subjects[0];
     println!("{}", pvrm::trial_table(&a));
 

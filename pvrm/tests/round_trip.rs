@@ -27,13 +27,18 @@ fn synth_analyze_params_gateway_renders_the_recovered_catch() {
     };
     let cohort = synth::cohort(&cfg);
     let ds = Dataset::from_files(cohort.files, &Limits::default()).unwrap();
-    let analysis =
-        pvrm::analyze(&ds, &AnalysisConfig::default(), |_, _| ControlFlow::Continue(())).unwrap();
+    let analysis = pvrm::analyze(&ds, &AnalysisConfig::default(), |_, _| {
+        ControlFlow::Continue(())
+    })
+    .unwrap();
     // Through the JSON `pvrm analyze --format json` writes and `pvrm params` reads.
     let json = serde_json::to_string(&analysis).unwrap();
     let input: pvrm::LevelsInput = serde_json::from_str(&json).unwrap();
     let text = pvrm::parameter_set(&input, "pvrm-synth-test", pvrm::ARM_DEFAULT).unwrap();
-    assert!(text.contains(&analysis.dataset_sha256), "provenance names the dataset");
+    assert!(
+        text.contains(&analysis.dataset_sha256),
+        "provenance names the dataset"
+    );
 
     // The gateway's own loader and range checks.
     let loaded = gateway::params::parse("pvrm-synth-test.toml", &text).unwrap();
@@ -44,7 +49,10 @@ fn synth_analyze_params_gateway_renders_the_recovered_catch() {
     let BehaviorParams::Arm(arm) = set.behavior else {
         panic!("an arm set");
     };
-    let base = match gateway::params::behavior_set("arm-default").unwrap().behavior {
+    let base = match gateway::params::behavior_set("arm-default")
+        .unwrap()
+        .behavior
+    {
         BehaviorParams::Arm(a) => a,
         BehaviorParams::Ankle(_) => unreachable!(),
     };
@@ -57,7 +65,10 @@ fn synth_analyze_params_gateway_renders_the_recovered_catch() {
     for l in &analysis.levels {
         let i = usize::from(l.mas - 1);
         let want = arm.spasticity.catch_angle_deg[i];
-        assert!((want - l.catch_angle_deg.mean).abs() < 0.05, "the set carries the mean");
+        assert!(
+            (want - l.catch_angle_deg.mean).abs() < 0.05,
+            "the set carries the mean"
+        );
         assert!((arm.spasticity.h_nm_per_rad_s[i] - l.h_nm_per_rad_s.mean).abs() < 5e-4);
         assert!((arm.spasticity.q[i] - l.q.mean).abs() < 5e-4);
 

@@ -24,7 +24,10 @@ fn check(name: &str, ours: &[f64], scipy: &[f64]) -> f64 {
         .map(|(a, b)| (a - b).abs())
         .fold(0.0, f64::max);
     let scale = scipy.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    assert!(worst <= TOL, "{name}: worst difference {worst:e} exceeds {TOL:e}");
+    assert!(
+        worst <= TOL,
+        "{name}: worst difference {worst:e} exceeds {TOL:e}"
+    );
     println!("{name}: worst |ours − SciPy| = {worst:.3e} (largest value {scale:.3})");
     worst
 }
@@ -85,12 +88,11 @@ fn emg_chain_matches_scipy_step_by_step() {
     check("detrend", &d, &floats(&e["detrended"]));
     let notch = pvrm::iirnotch(50.0, 30.0, fs).unwrap();
     let s = notch.sections[0];
-    for (i, (ours, theirs)) in s
-        .b
-        .iter()
-        .chain(&s.a)
-        .zip(floats(&e["notch_b"]).iter().chain(&floats(&e["notch_a"])))
-        .enumerate()
+    for (i, (ours, theirs)) in
+        s.b.iter()
+            .chain(&s.a)
+            .zip(floats(&e["notch_b"]).iter().chain(&floats(&e["notch_a"])))
+            .enumerate()
     {
         assert!((ours - theirs).abs() < 1e-15, "iirnotch coefficient {i}");
     }
