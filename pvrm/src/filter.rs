@@ -118,7 +118,7 @@ fn buttap(order: usize) -> Vec<C> {
 }
 
 fn check_order(order: usize) -> Result<(), FilterError> {
-    if order < 2 || order > 12 || order % 2 != 0 {
+    if !(2..=12).contains(&order) || !order.is_multiple_of(2) {
         return Err(FilterError::Order(order));
     }
     Ok(())
@@ -224,7 +224,7 @@ pub fn butter_bandpass(
 /// `scipy.signal.iirnotch(w0_hz, q, fs=fs_hz)` as one section.
 pub fn iirnotch(w0_hz: f64, q: f64, fs_hz: f64) -> Result<Sos, FilterError> {
     let nyquist_hz = fs_hz / 2.0;
-    if !(w0_hz > 0.0 && w0_hz < nyquist_hz) || !(q > 0.0 && q.is_finite()) {
+    if !(w0_hz > 0.0 && w0_hz < nyquist_hz && q > 0.0 && q.is_finite()) {
         return Err(FilterError::Cutoff {
             cutoff_hz: w0_hz,
             nyquist_hz,

@@ -548,7 +548,6 @@ struct Run {
     phi_u: Vec<f64>,
     omega_u: Vec<f64>,
     tau_clinician: Vec<f64>,
-    tau_muscle: Vec<f64>,
     onset: Option<(Muscle, f64, f64, f64)>,
 }
 
@@ -580,7 +579,6 @@ fn simulate(plan: &Plan, tone: Tone, seg: Segment, rng: &mut StdRng) -> Run {
         phi_u: Vec::new(),
         omega_u: Vec::new(),
         tau_clinician: Vec::new(),
-        tau_muscle: Vec::new(),
         onset: None,
     };
     for k in 0..cap {
@@ -607,7 +605,6 @@ fn simulate(plan: &Plan, tone: Tone, seg: Segment, rng: &mut StdRng) -> Run {
         run.phi_u.push(pu);
         run.omega_u.push(wu_dps);
         run.tau_clinician.push(tau_c);
-        run.tau_muscle.push(tau_m);
         // (5.2): I φ̈f = τclinician − m g LCOM cos φf − τmuscle (semi-implicit Euler).
         let alpha = (tau_c - gravity - tau_m) / seg.inertia_elbow_kgm2; // rad/s²
         omega += alpha.to_degrees() * dt;
@@ -659,7 +656,6 @@ fn sync_level(t: f64, duration_s: f64) -> u8 {
 
 /// sEMG envelope parameters of one trial (true time).
 struct EmgPlan {
-    mvic_sd_mv: [f64; 2],
     /// Reflex bursts: (muscle, start, length, SD mV).
     bursts: Vec<(usize, f64, f64, f64)>,
 }
@@ -686,7 +682,6 @@ fn write_emg(
     let dc = [normal(rng, 0.0, 0.3), normal(rng, 0.0, 0.3)];
     let slope = [normal(rng, 0.0, 0.02), normal(rng, 0.0, 0.02)];
     let mains_phase = rng.r#gen::<f64>() * 2.0 * PI;
-    let _ = plan.mvic_sd_mv;
     for (stamp, t) in clock.samples(crate::format::EMG_HZ, duration_s) {
         let mut v = [0.0; 2];
         for (ch, x) in v.iter_mut().enumerate() {
@@ -851,7 +846,7 @@ pub fn subject(c: &SynthConfig, index: usize) -> (Vec<(String, Vec<u8>)>, TruthS
     };
     // **[choice]** One spastic muscle group per subject, alternating biceps / triceps: the
     // trainer renders one at a time (4.2B(4)), and a patient's two groups often differ (5.2).
-    let spastic_muscle = if index % 2 == 0 {
+    let spastic_muscle = if index.is_multiple_of(2) {
         Muscle::Biceps
     } else {
         Muscle::Triceps
@@ -866,7 +861,7 @@ pub fn subject(c: &SynthConfig, index: usize) -> (Vec<(String, Vec<u8>)>, TruthS
         },
         C::Healthy => Tone::Healthy,
     };
-    let dir = format!("{id}");
+    let dir = id.clone();
     let mut files: Vec<(String, Vec<u8>)> = vec![];
     let (mas, updrs) = match condition {
         C::Spasticity => (Some(level), None),
@@ -893,7 +888,7 @@ pub fn subject(c: &SynthConfig, index: usize) -> (Vec<(String, Vec<u8>)>, TruthS
         forearm_length_m: (forearm_length_m * 1000.0).round() / 1000.0,
         lf_m: (lf_m * 1000.0).round() / 1000.0,
         clinician: format!("C{}", 1 + index % 3),
-        side: if index % 2 == 0 {
+        side: if index.is_multiple_of(2) {
             crate::format::Side::Right
         } else {
             crate::format::Side::Left
@@ -901,9 +896,7 @@ pub fn subject(c: &SynthConfig, index: usize) -> (Vec<(String, Vec<u8>)>, TruthS
         contracture: false,
     };
     // The analysis reads the rounded values, as it would read a tape measure's.
-    let (body_mass_kg, forearm_length_m, lf_m) =
-        (info.body_mass_kg, info.forearm_length_m, info.lf_m);
-    let _ = (body_mass_kg, forearm_length_m);
+    let lf_m = info.lf_m;
     let header = "# A synthetic subject written by `pvrm synth`: not a patient.\n";
     files.push((
         format!("{dir}/subject.toml"),
@@ -917,7 +910,6 @@ pub fn subject(c: &SynthConfig, index: usize) -> (Vec<(String, Vec<u8>)>, TruthS
     for (ch, m) in [Muscle::Biceps, Muscle::Triceps].into_iter().enumerate() {
         for k in 1..=3 {
             let plan = EmgPlan {
-                mvic_sd_mv: mvic_sd,
                 bursts: vec![(ch, 1.0, 2.0, mvic_sd[ch] * normal(&mut rng, 0.95, 0.05))],
             };
             let mut s = String::new();
@@ -963,10 +955,7 @@ pub fn subject(c: &SynthConfig, index: usize) -> (Vec<(String, Vec<u8>)>, TruthS
             peak_dps: 25.0,
         };
         let run = simulate(&plan, new_tone(), seg, &mut rng);
-        let emg_plan = EmgPlan {
-            mvic_sd_mv: mvic_sd,
-            bursts: vec![],
-        };
+        let emg_plan = EmgPlan { bursts: vec![] };
         write_trial("slow-1".into(), &run, emg_plan, &mut rng, false, &mut files);
     }
     let mut fast_index = 0usize;
@@ -1008,10 +997,7 @@ pub fn subject(c: &SynthConfig, index: usize) -> (Vec<(String, Vec<u8>)>, TruthS
             if voluntary {
                 bursts.push((ch, rest_s - 0.2, 1.1, 0.95 * mvic_sd[ch]));
             }
-            let emg_plan = EmgPlan {
-                mvic_sd_mv: mvic_sd,
-                bursts,
-            };
+            let emg_plan = EmgPlan { bursts };
             write_trial(
                 format!("fast-{}-{k}", m.as_str()),
                 &run,
