@@ -209,7 +209,7 @@ pub fn parameter_set(input: &LevelsInput, name: &str, base: &str) -> Result<Stri
         return Err(ParamsError::Base(keys[i].into()));
     }
     Ok(format!(
-        "# Arm trainer behaviour set made from patient recordings by `pvrm params` (seed ch. 5).\n# Non-spasticity sections and the other spasticity values are the base set's.\n{out}"
+        "# Arm trainer behaviour set made by `pvrm params` from PVRM-rig recordings (seed ch. 5).\n# Non-spasticity sections and the other spasticity values are the base set's.\n{out}"
     ))
 }
 
