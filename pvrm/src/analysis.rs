@@ -700,6 +700,26 @@ pub fn level_table(a: &Analysis) -> String {
     out
 }
 
+/// Every subject's muscle-group means, as text.
+pub fn subject_table(a: &Analysis) -> String {
+    let mut out = String::from("subject  muscle   MAS  trials  catch°   H      Q\n");
+    for s in &a.subjects {
+        for m in &s.means {
+            out.push_str(&format!(
+                "{:<8} {:<8} {:>3}  {:>6}  {:>6.1} {:>6.2} {:>6}\n",
+                s.subject,
+                m.muscle.as_str(),
+                m.mas,
+                m.n_trials,
+                m.catch_angle_deg,
+                m.h_nm_per_rad_s,
+                m.q.map_or("-".into(), |q| format!("{q:.3}"))
+            ));
+        }
+    }
+    out
+}
+
 /// Every trial with its decision, as text.
 pub fn trial_table(a: &Analysis) -> String {
     let mut out =

@@ -27,7 +27,7 @@ pub use align::{AlignError, ClockMap};
 pub use analysis::{
     Analysis, AnalysisConfig, AnalysisError, Cancelled, Decision, ExtractConfig, LevelSummary,
     RESEARCH, ResearchLevel, Rule, Stat, SubjectMean, SubjectReport, TrialMetrics, TrialReport,
-    analyze, level_table, levels, trial_table,
+    analyze, level_table, levels, subject_table, trial_table,
 };
 pub use filter::{
     FilterError, Section, Sos, butter_bandpass, butter_lowpass, detrend_linear, gradient, iirnotch,

@@ -182,9 +182,10 @@ fn main() -> anyhow::Result<()> {
             let text = match format {
                 Format::Json => serde_json::to_string_pretty(&a)?,
                 Format::Table => format!(
-                    "dataset sha256 {}\n\n{}\n{}",
+                    "dataset sha256 {}\n\n{}\n{}\n{}",
                     a.dataset_sha256,
                     pvrm::trial_table(&a),
+                    pvrm::subject_table(&a),
                     pvrm::level_table(&a)
                 ),
             };

@@ -33,7 +33,13 @@ fn progress_is_reported_and_a_break_stops_the_analysis() {
     for s in &a.subjects[1..] {
         for t in &s.trials {
             assert!(
-                matches!(t.decision, Decision::Excluded { rule: Rule::NotSpasticity | Rule::NoLevel, .. }),
+                matches!(
+                    t.decision,
+                    Decision::Excluded {
+                        rule: Rule::NotSpasticity | Rule::NoLevel,
+                        ..
+                    }
+                ),
                 "{} {}: {:?}",
                 s.subject,
                 t.trial,
@@ -52,4 +58,47 @@ fn progress_is_reported_and_a_break_stops_the_analysis() {
         stopped,
         Err(AnalysisError::Cancelled(Cancelled { done: 3, total: 8 }))
     );
+}
+
+/// Inclusion rule a: a subject with an elbow contracture is excluded, every trial saying so.
+#[test]
+fn a_contracture_excludes_the_subject() {
+    let cfg = SynthConfig {
+        subjects_per_level: 1,
+        mas_levels: vec![2],
+        fast_per_muscle: 1,
+        slow_cycles: 0,
+        ..SynthConfig::default()
+    };
+    let files: Vec<(String, Vec<u8>)> = synth::cohort(&cfg)
+        .files
+        .into_iter()
+        .map(|(p, b)| {
+            if p.ends_with("subject.toml") {
+                let t = String::from_utf8(b)
+                    .unwrap()
+                    .replace("contracture = false", "contracture = true");
+                (p, t.into_bytes())
+            } else {
+                (p, b)
+            }
+        })
+        .collect();
+    let ds = Dataset::from_files(files, &Limits::default()).unwrap();
+    assert!(ds.subjects[0].info.contracture);
+    let a = pvrm::analyze(&ds, &AnalysisConfig::default(), |_, _| {
+        ControlFlow::Continue(())
+    })
+    .unwrap();
+    assert!(a.levels.is_empty());
+    assert!(!a.subjects[0].trials.is_empty());
+    for t in &a.subjects[0].trials {
+        assert!(matches!(
+            t.decision,
+            Decision::Excluded {
+                rule: Rule::Contracture,
+                ..
+            }
+        ));
+    }
 }

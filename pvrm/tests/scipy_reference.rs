@@ -111,3 +111,21 @@ fn emg_chain_matches_scipy_step_by_step() {
     check("chain: rectified", &r2, &floats(&e["rectified"]));
     check("chain: envelope", &env2, &floats(&e["envelope"]));
 }
+
+/// The same Butterworth design as the gateway's causal `dsp::Butterworth4` (Tustin with
+/// pre-warping): run forward from rest, the two agree sample by sample.
+#[test]
+fn the_causal_design_is_the_gateways() {
+    let dt = 1e-3;
+    let sos = pvrm::butter_lowpass(4, 20.0, 1.0 / dt).unwrap();
+    let mut gw = dsp::Butterworth4::new(20.0, dt);
+    let x: Vec<f64> = (0..3000)
+        .map(|i| {
+            let t = i as f64 * dt;
+            (2.0 * std::f64::consts::PI * 7.0 * t).sin() + if t > 1.0 { 2.0 } else { 0.0 }
+        })
+        .collect();
+    let ours = sos.filter(&x);
+    let theirs: Vec<f64> = x.iter().map(|v| gw.step(*v)).collect();
+    check("causal Butterworth vs dsp::Butterworth4", &ours, &theirs);
+}
