@@ -28,7 +28,7 @@ fn check(name: &str, ours: &[f64], scipy: &[f64]) -> f64 {
         worst <= TOL,
         "{name}: worst difference {worst:e} exceeds {TOL:e}"
     );
-    println!("{name}: worst |ours − SciPy| = {worst:.3e} (largest value {scale:.3})");
+    println!("{name}: worst difference {worst:.3e} (largest value {scale:.3})");
     worst
 }
 
