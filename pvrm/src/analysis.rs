@@ -755,3 +755,120 @@ pub fn trial_table(a: &Analysis) -> String {
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::align::ClockMap;
+
+    /// A made-up biceps stretch on the 400 Hz base: speed rising to 200 °/s at 1 s, then
+    /// falling; muscle torque 1 Nm before the catch, 7 Nm for 0.3 s, then released to 4 Nm,
+    /// held until the limb stops and is moved back.
+    fn series() -> TrialSeries {
+        let dt = 1.0 / 400.0;
+        let n = 1200;
+        let t: Vec<f64> = (0..n).map(|k| k as f64 * dt).collect();
+        let v: Vec<f64> = t
+            .iter()
+            .map(|&t| {
+                if t < 1.0 {
+                    200.0 * t
+                } else if t < 2.0 {
+                    (200.0 - 300.0 * (t - 1.0)).max(0.0)
+                } else {
+                    -50.0
+                }
+            })
+            .collect();
+        let mut angle = vec![45.0];
+        for k in 1..n {
+            angle.push(angle[k - 1] + v[k - 1] * dt);
+        }
+        let tau: Vec<f64> = t
+            .iter()
+            .map(|&t| {
+                if t < 1.0 {
+                    1.0
+                } else if t < 1.3 {
+                    7.0
+                } else {
+                    4.0
+                }
+            })
+            .collect();
+        TrialSeries {
+            t_s: t,
+            elbow_angle_deg: angle,
+            elbow_velocity_dps: v,
+            forearm_angle_deg: vec![0.0; n],
+            forearm_accel_dps2: vec![0.0; n],
+            torque_clinician_nm: tau.clone(),
+            torque_muscle_nm: tau,
+            clock_maps: [ClockMap::IDENTITY; 3],
+        }
+    }
+
+    fn check(ts: &TrialSeries, muscle: Muscle, x: &ExtractConfig) -> TrialMetrics {
+        extract(ts, muscle, Some(1), x).unwrap()
+    }
+
+    #[test]
+    fn extraction_follows_the_definitions() {
+        let x = ExtractConfig {
+            post_catch_damping_nm_per_dps: 0.0,
+            ..ExtractConfig::default()
+        };
+        let ts = series();
+        let m = check(&ts, Muscle::Biceps, &x);
+        let k = 400; // t = 1 s, the peak speed
+        assert_eq!(m.peak_time_s, ts.t_s[k]);
+        assert_eq!(m.catch_angle_deg, ts.elbow_angle_deg[k]);
+        assert!((m.pre_catch_torque_nm - 1.0).abs() < 1e-12);
+        assert!((m.catch_torque_nm - 7.0).abs() < 1e-12);
+        assert!((m.h_nm_per_rad_s - 6.0 / 200f64.to_radians()).abs() < 0.01);
+        assert!((m.q.unwrap() - 0.5).abs() < 1e-9, "{m:?}");
+        assert!((m.q_literal - 0.5).abs() < 1e-9);
+        // With the post-catch damping, the tone it adds at speed is taken out of the release.
+        let m = check(&ts, Muscle::Biceps, &ExtractConfig::default());
+        assert!(m.q.unwrap() < 0.5);
+        assert!((m.q_literal - 0.5).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_triceps_stretch_is_mirrored() {
+        let mut ts = series();
+        for k in 0..ts.t_s.len() {
+            ts.elbow_angle_deg[k] = 195.0 - ts.elbow_angle_deg[k];
+            ts.elbow_velocity_dps[k] = -ts.elbow_velocity_dps[k];
+            ts.torque_muscle_nm[k] = -ts.torque_muscle_nm[k];
+        }
+        let x = ExtractConfig::default();
+        let (b, t) = (
+            check(&series(), Muscle::Biceps, &x),
+            check(&ts, Muscle::Triceps, &x),
+        );
+        assert!((b.catch_angle_deg - t.catch_angle_deg).abs() < 1e-9);
+        assert!((b.h_nm_per_rad_s - t.h_nm_per_rad_s).abs() < 1e-9);
+        assert_eq!(b.q, t.q);
+    }
+
+    #[test]
+    fn a_catch_without_release_has_no_q_and_stats_need_two_values() {
+        let mut ts = series();
+        for v in ts.torque_muscle_nm.iter_mut().skip(520) {
+            *v = 7.0; // never released
+        }
+        let m = check(&ts, Muscle::Biceps, &ExtractConfig::default());
+        assert_eq!(m.q, None);
+        assert_eq!(Stat::of(&[]), None);
+        assert_eq!(
+            Stat::of(&[2.0]),
+            Some(Stat {
+                mean: 2.0,
+                sd: None
+            })
+        );
+        let s = Stat::of(&[1.0, 2.0, 3.0]).unwrap();
+        assert_eq!((s.mean, s.sd), (2.0, Some(1.0)));
+    }
+}
