@@ -528,11 +528,14 @@ impl Clinician {
                 };
                 self.velocity = v;
                 self.angle += v * dt;
-                if self.phase == 1 && self.cruise_dps.is_some() {
-                    // The hand goes with the arm: at most 30° ahead of it (≈ 31 Nm of push).
+                if let (1, Some(cruise)) = (self.phase, self.cruise_dps) {
+                    // The hand goes with the arm: at most 30° ahead of it (≈ 31 Nm of push)
+                    // while the arm is held back, less as it comes up to the cruising speed, so
+                    // a released arm is not flung past it.
+                    let short = (1.0 - dir * limb_dps / cruise.max(1.0)).clamp(0.0, 1.0);
                     let ahead = (self.angle - limb_deg) * dir;
-                    if ahead > 30.0 {
-                        self.angle = limb_deg + dir * 30.0;
+                    if ahead > 30.0 * short {
+                        self.angle = limb_deg + dir * 30.0 * short;
                     }
                 }
             }

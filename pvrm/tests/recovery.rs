@@ -18,6 +18,7 @@ fn mean(xs: impl Iterator<Item = f64>) -> f64 {
 struct Row {
     mas: u8,
     n: usize,
+    n_q: usize,
     truth: [f64; 3],
     got: [f64; 3],
     q_literal: f64,
@@ -45,6 +46,7 @@ fn recover(cohort: &synth::Cohort, process: ProcessConfig) -> Vec<Row> {
             Row {
                 mas: l.mas,
                 n: l.n_subjects,
+                n_q: units.iter().filter(|u| u.1).count(),
                 truth: [
                     mean(units.iter().map(|u| u.0.catch_angle_deg)),
                     mean(units.iter().map(|u| u.0.h_nm_per_rad_s)),
