@@ -62,13 +62,14 @@ fn recover(cohort: &synth::Cohort, process: ProcessConfig) -> Vec<Row> {
 fn print(title: &str, rows: &[Row]) {
     println!("{title}");
     println!(
-        "MAS  n  | catch deg truth  got    diff | H Nm/(rad/s) truth  got   diff  | Q truth  got    diff   | Q literal"
+        "MAS  n  n(Q) | catch deg truth  got    diff | H Nm/(rad/s) truth  got   diff  | Q truth  got    diff   | Q literal"
     );
     for r in rows {
         println!(
-            "{:>3} {:>3}  |   {:>6.1} {:>6.1} {:>+6.1}  |   {:>6.3} {:>6.3} {:>+6.1} % |  {:>5.3} {:>6.3} {:>+7.3} | {:>6.3}",
+            "{:>3} {:>3} {:>4}  |   {:>6.1} {:>6.1} {:>+6.1}  |   {:>6.3} {:>6.3} {:>+6.1} % |  {:>5.3} {:>6.3} {:>+7.3} | {:>6.3}",
             r.mas,
             r.n,
+            r.n_q,
             r.truth[0],
             r.got[0],
             r.got[0] - r.truth[0],
