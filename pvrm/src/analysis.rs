@@ -22,8 +22,9 @@ pub struct ExtractConfig {
     /// (the catch plateau of (4.5) lasts D / θ̇, 0.2–0.6 s at the research's D).
     pub catch_window_s: f64,
     /// **[choice]** The stretch (and the hold at its end) lasts until the limb is 3° back from
-    /// its furthest angle (the gateway's `reversal_deg`); the release torque is looked for
-    /// between the catch torque and then.
+    /// its furthest angle since the end of the catch window (the gateway's `reversal_deg`; a
+    /// bounce while the catch rises is not the end, the model runs its catch whatever the
+    /// motion); the release torque is looked for between the catch torque and then.
     pub reversal_deg: f64,
     /// **[choice]** The trainer's post-catch tone (4.6), table 4.1's kpost per MAS level and
     /// the gateway's bpost: Q is solved from (4.5)–(4.6) as the Q for which the trainer,
@@ -580,8 +581,11 @@ pub fn extract(
     // The stretch and its hold last until the limb has been moved back `reversal_deg` from
     // its furthest angle (a catch that stalls the limb may bounce it back a little), less
     // 50 ms: the 15 Hz filters spread the reset's decay (4.7) that far back.
+    // A bounce while the catch is still rising (within the catch window) is not the end:
+    // the model runs its catch whatever the motion does.
     let mut furthest = f64::MIN;
-    let back = (ip..n)
+    let watch_from = idx(t_pk + x.catch_window_s).clamp(ip, n);
+    let back = (watch_from..n)
         .find(|&k| {
             furthest = furthest.max(stretch_angle(k));
             stretch_angle(k) < furthest - x.reversal_deg
