@@ -712,7 +712,6 @@ struct TrialFiles {
     emg: String,
 }
 
-#[allow(clippy::too_many_arguments)]
 fn record(run: &Run, emg_plan: &EmgPlan, lf_m: f64, noise: &Noise, rng: &mut StdRng) -> TrialFiles {
     let duration = run.t[run.t.len() - 1];
     let mut u = |a: f64| (rng.r#gen::<f64>() * 2.0 - 1.0) * a;
@@ -723,13 +722,10 @@ fn record(run: &Run, emg_plan: &EmgPlan, lf_m: f64, noise: &Noise, rng: &mut Std
     };
     let imu_u_clock = ft_clock;
     let imu_f_clock = ft_clock;
+    let emg_offset_s = u(noise.emg_clock_offset_s).abs();
     let emg_clock = Clock {
-        offset_s: u(noise.emg_clock_offset_s).abs(),
-        drift: 0.0,
-    };
-    let emg_clock = Clock {
+        offset_s: emg_offset_s,
         drift: normal(rng, 0.0, noise.emg_drift_ppm) * 1e-6,
-        ..emg_clock
     };
     let imu = |clock: Clock, phi: &[f64], omega: &[f64], rng: &mut StdRng| {
         let bias = normal(rng, 0.0, noise.gyro_bias_dps);
