@@ -3,6 +3,8 @@
 //! virtual trainee holding it. A hardware driver implements the same trait; the rt loop and
 //! the `simulate` command drive any `Trainer` through the same per-tick step.
 
+pub mod c620;
+
 use crate::params::HwParams;
 use crate::plant::trainee::Trainee;
 use crate::plant::{Hand, SeaPlant, Truth};
