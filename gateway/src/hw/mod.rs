@@ -4,6 +4,8 @@
 //! the `simulate` command drive any `Trainer` through the same per-tick step.
 
 pub mod c620;
+pub mod can;
+pub mod socket_can;
 
 use crate::params::HwParams;
 use crate::plant::trainee::Trainee;
