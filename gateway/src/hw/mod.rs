@@ -5,6 +5,8 @@
 
 pub mod c620;
 pub mod can;
+pub mod sensor_packet;
+pub mod serial;
 pub mod socket_can;
 
 use crate::params::HwParams;
