@@ -6,6 +6,7 @@
 //! (faults) or an explicit reset (e-stop). Each transition is reported once, so the caller
 //! can record it as an event. A pure struct: no I/O, no allocation.
 
+use crate::hw::HwFault;
 use crate::params::SafetyParams;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -23,6 +24,8 @@ pub enum FaultKind {
     RomExceeded,
     /// The loop woke up later than the overrun limit.
     Overrun,
+    /// The hardware driver detected a fault of its own (over-temperature, CAN bus-off, …).
+    Hardware(HwFault),
 }
 
 impl FaultKind {
@@ -34,6 +37,7 @@ impl FaultKind {
             FaultKind::EncoderJump => "encoder_jump",
             FaultKind::RomExceeded => "rom_exceeded",
             FaultKind::Overrun => "overrun",
+            FaultKind::Hardware(h) => h.as_str(),
         }
     }
 }
@@ -43,6 +47,8 @@ impl FaultKind {
 pub struct Observation {
     /// `None` when the read failed.
     pub sequence: Option<u64>,
+    /// What the hardware driver reported when the read failed with a fault of its own.
+    pub hw_fault: Option<HwFault>,
     pub all_finite: bool,
     /// Clinical joint angle.
     pub angle_deg: f64,
@@ -115,7 +121,7 @@ impl Safety {
 
     fn detect(&mut self, o: &Observation) -> Option<FaultKind> {
         let Some(seq) = o.sequence else {
-            return Some(FaultKind::SensorDropout);
+            return Some(o.hw_fault.map_or(FaultKind::SensorDropout, FaultKind::Hardware));
         };
         if !o.all_finite || !o.angle_deg.is_finite() {
             return Some(FaultKind::NonFinite);
@@ -223,6 +229,7 @@ mod tests {
     fn ok(seq: u64, angle: f64) -> Observation {
         Observation {
             sequence: Some(seq),
+            hw_fault: None,
             all_finite: true,
             angle_deg: angle,
             late_us: 10.0,
@@ -253,6 +260,14 @@ mod tests {
                 ..ok(0, 0.0)
             },
             FaultKind::SensorDropout,
+        );
+        check(
+            Observation {
+                sequence: None,
+                hw_fault: Some(HwFault::CanBusOff),
+                ..ok(0, 0.0)
+            },
+            FaultKind::Hardware(HwFault::CanBusOff),
         );
         check(
             Observation {

@@ -69,6 +69,49 @@ pub enum HwError {
     Dropout,
     #[error("the trainer's bus failed: {0}")]
     Bus(&'static str),
+    #[error("hardware fault: {}", .0.as_str())]
+    Fault(HwFault),
+}
+
+impl HwError {
+    /// The hardware fault this error reports, if it is one.
+    pub fn fault(&self) -> Option<HwFault> {
+        match self {
+            HwError::Fault(f) => Some(*f),
+            _ => None,
+        }
+    }
+}
+
+/// A fault a hardware driver detects itself (the safety supervisor records it as the cause).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HwFault {
+    /// The ESC reports a temperature at or above the file's limit.
+    OverTemperature,
+    /// The CAN controller went bus-off.
+    CanBusOff,
+    /// The CAN controller went error-passive.
+    CanErrorPassive,
+    /// No feedback from the ESC within the file's timeout, or the CAN transport is gone.
+    EscMissing,
+    /// Too many sensor packets refused (CRC or framing) within the file's window.
+    SerialCrcBurst,
+    /// The sensor board's serial device is gone.
+    SerialDisconnected,
+}
+
+impl HwFault {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            HwFault::OverTemperature => "over_temperature",
+            HwFault::CanBusOff => "can_bus_off",
+            HwFault::CanErrorPassive => "can_error_passive",
+            HwFault::EscMissing => "esc_missing",
+            HwFault::SerialCrcBurst => "serial_crc_burst",
+            HwFault::SerialDisconnected => "serial_disconnected",
+        }
+    }
 }
 
 /// Faults a test or a demo can inject into the simulated trainer.

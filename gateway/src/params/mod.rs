@@ -21,6 +21,7 @@ mod check;
 mod behavior;
 mod hardware;
 mod load;
+pub mod physical;
 
 pub use behavior::{
     AnkleParams, ArmParams, BehaviorParams, ClonusParams, CogwheelParams, DtrParams, ForearmParams,

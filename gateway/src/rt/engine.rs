@@ -285,6 +285,7 @@ impl Engine {
         let angle_deg = s.map_or(f64::NAN, |s| clinical(s.joint_angle_rad));
         let obs = Observation {
             sequence: s.map(|s| s.sequence),
+            hw_fault: reading.as_ref().err().and_then(HwError::fault),
             all_finite: s.is_some_and(|s| s.all_finite()),
             angle_deg,
             late_us,
