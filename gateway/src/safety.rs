@@ -121,7 +121,10 @@ impl Safety {
 
     fn detect(&mut self, o: &Observation) -> Option<FaultKind> {
         let Some(seq) = o.sequence else {
-            return Some(o.hw_fault.map_or(FaultKind::SensorDropout, FaultKind::Hardware));
+            return Some(
+                o.hw_fault
+                    .map_or(FaultKind::SensorDropout, FaultKind::Hardware),
+            );
         };
         if !o.all_finite || !o.angle_deg.is_finite() {
             return Some(FaultKind::NonFinite);

@@ -309,7 +309,11 @@ mod tests {
     fn check_command(id: u8, current_a: f64, want: &str) {
         let f = encode_command(esc(id), current_a);
         let (wid, wdata) = frame(want);
-        assert_eq!((f.can_id(), f.data.to_vec()), (wid, wdata), "{id} {current_a}");
+        assert_eq!(
+            (f.can_id(), f.data.to_vec()),
+            (wid, wdata),
+            "{id} {current_a}"
+        );
     }
 
     #[test]

@@ -327,7 +327,10 @@ mod tests {
             len: 8,
             data: [0, d1, 0, 0, 0, 0, 0, 0],
         };
-        assert_eq!(err(CAN_ERR_BUSOFF, 0).bus_problem(), Some(BusProblem::BusOff));
+        assert_eq!(
+            err(CAN_ERR_BUSOFF, 0).bus_problem(),
+            Some(BusProblem::BusOff)
+        );
         assert_eq!(
             err(CAN_ERR_CRTL, CAN_ERR_CRTL_TX_PASSIVE).bus_problem(),
             Some(BusProblem::ErrorPassive)
@@ -337,7 +340,10 @@ mod tests {
             Some(BusProblem::ErrorPassive)
         );
         // A controller warning (0x04 = TX warning) is not yet error-passive.
-        assert_eq!(err(CAN_ERR_CRTL, 0x04).bus_problem(), Some(BusProblem::Other));
+        assert_eq!(
+            err(CAN_ERR_CRTL, 0x04).bus_problem(),
+            Some(BusProblem::Other)
+        );
         assert_eq!(
             err(CAN_ERR_RESTARTED, 0).bus_problem(),
             Some(BusProblem::Restarted)

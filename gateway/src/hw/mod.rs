@@ -5,9 +5,11 @@
 
 pub mod c620;
 pub mod can;
+pub mod physical;
 pub mod sensor_packet;
 pub mod serial;
 pub mod socket_can;
+pub mod virtual_devices;
 
 use crate::params::HwParams;
 use crate::plant::trainee::Trainee;

@@ -154,6 +154,17 @@ impl SensorPacket {
         wire
     }
 
+    /// The packet with its CRC inverted (the virtual board's fault injection).
+    pub fn encode_with_bad_crc(&self) -> [u8; WIRE_LEN] {
+        let mut frame = [0u8; FRAME_LEN];
+        let payload = self.payload();
+        frame[..PAYLOAD_LEN].copy_from_slice(&payload);
+        frame[PAYLOAD_LEN..].copy_from_slice(&(!crc16(&payload)).to_le_bytes());
+        let mut wire = [0u8; WIRE_LEN];
+        let _ = cobs_encode(&frame, &mut wire[..WIRE_LEN - 1]);
+        wire
+    }
+
     fn from_payload(p: &[u8; PAYLOAD_LEN]) -> Self {
         let u16_at = |i: usize| u16::from_le_bytes([p[i], p[i + 1]]);
         let i16_at = |i: usize| i16::from_le_bytes([p[i], p[i + 1]]);
@@ -441,6 +452,9 @@ mod tests {
             let b: u8 = if rng.gen_bool(0.05) { 0 } else { rng.r#gen() };
             let _ = d.push(b);
         }
-        assert_eq!(d.counts.packets, 0, "random bytes pass the CRC only by a 2^-16 chance");
+        assert_eq!(
+            d.counts.packets, 0,
+            "random bytes pass the CRC only by a 2^-16 chance"
+        );
     }
 }

@@ -86,8 +86,8 @@ impl Calibration {
             / ABS_COUNTS_PER_TURN
     }
     pub fn joint_counts(&self, q_rad: f64) -> u16 {
-        let c = (self.joint_sign * q_rad * ABS_COUNTS_PER_TURN / TAU + self.joint_zero_counts)
-            .round();
+        let c =
+            (self.joint_sign * q_rad * ABS_COUNTS_PER_TURN / TAU + self.joint_zero_counts).round();
         c.rem_euclid(ABS_COUNTS_PER_TURN) as u16
     }
     pub fn spring_rad(&self, counts: i32) -> f64 {
@@ -277,9 +277,9 @@ impl PhysicalFile {
             },
             limits: Limits {
                 current_limit_a: 20.0,
-                esc_timeout_ms: 3,
+                esc_timeout_ms: 2,
                 max_temperature_c: 80.0,
-                crc_burst_failures: 5,
+                crc_burst_failures: 3,
                 crc_burst_window_ms: 100,
             },
             calibration: Calibration {
@@ -323,7 +323,9 @@ mod tests {
     fn check_err(edit: impl Fn(&mut String), want: &str) {
         let mut text = sample().to_toml();
         edit(&mut text);
-        let err = PhysicalFile::parse("trainer.toml", &text).unwrap_err().to_string();
+        let err = PhysicalFile::parse("trainer.toml", &text)
+            .unwrap_err()
+            .to_string();
         assert!(err.contains(want), "{err}");
     }
 

@@ -1,0 +1,379 @@
+//! `HwTrainer` on the virtual devices, in one process: the C620 frames over the in-process CAN
+//! bus, the sensor board's packets through a real pseudo-terminal and the serial reader
+//! thread, driven tick by tick through `rt::tick_once` in lockstep with the virtual plant.
+//!
+//! - Rendering: spasticity (arm, passive stretch) and clonus (ankle, fast dorsiflexion and
+//!   hold) track with the same RMSE as on `SimTrainer` within 10 %.
+//! - Faults: ESC feedback stops, ESC over-temperature, CAN bus-off and error-passive, a CRC
+//!   failure burst, the serial device removed → the motor command is zero within two ticks
+//!   of the first tick that could see it, the fault is an event, the loop keeps ticking (and
+//!   recovers where the fault goes away).
+
+use gateway::control::ControllerKind;
+use gateway::hw::can::{
+    self, CAN_ERR_BUSOFF, CAN_ERR_CRTL, CAN_ERR_CRTL_TX_PASSIVE, CAN_ERR_RESTARTED,
+};
+use gateway::hw::physical::HwTrainer;
+use gateway::hw::serial::SerialLink;
+use gateway::hw::virtual_devices::{Pty, VirtualDevices};
+use gateway::hw::{SimTrainer, Trainer};
+use gateway::params::physical::{CanSection, CanTransportKind, PhysicalFile, SerialSection};
+use gateway::plant::trainee::ManeuverScript;
+use gateway::rt::{Engine, EngineConfig, RtCommand, RtEvent, RtEventKind, Sample, tick_once};
+use gateway::sim::{self, SimSpec};
+use protocol::{ConditionId, Maneuver};
+use std::time::{Duration, Instant};
+
+struct Rig {
+    engine: Engine,
+    hw: HwTrainer,
+    virt: VirtualDevices,
+    events: Vec<RtEvent>,
+    samples: Vec<Sample>,
+    felt_nm: Vec<f64>,
+}
+
+fn spec(condition: ConditionId, maneuver: Maneuver) -> SimSpec {
+    SimSpec::new(condition, maneuver, ControllerKind::FbFfDobHg).unwrap()
+}
+
+fn rig(condition: ConditionId, maneuver: Maneuver) -> Rig {
+    let spec = spec(condition, maneuver);
+    let kind = condition.trainer();
+    let pty = Pty::open().expect("a pseudo-terminal");
+    let file = PhysicalFile::research_default(
+        kind,
+        CanSection {
+            // This rig hands the driver an in-process bus; the file's transport is not used.
+            transport: CanTransportKind::UnixDatagram,
+            interface: None,
+            socket: Some("/nonexistent".into()),
+            esc_id: 1,
+        },
+        SerialSection {
+            device: pty.path.clone(),
+            baud: 115_200,
+        },
+    );
+    let (bus, device) = can::in_process(64);
+    let sim = SimTrainer::new(
+        kind,
+        spec.hw,
+        maneuver.start_deg(),
+        spec.imperfect,
+        spec.seed,
+    );
+    let mut virt = VirtualDevices::new(sim, &file, Box::new(device), pty).unwrap();
+    virt.prime();
+    let serial = SerialLink::spawn(file.serial.device.clone(), file.serial.baud, 64).unwrap();
+    let mut hw =
+        HwTrainer::new(&file, spec.hw.plant.current_limit_a, Box::new(bus), serial).unwrap();
+    hw.start().expect("the virtual ESC and board answer");
+    // `start` commanded zero current once: let the virtual plant take that step.
+    virt.poll();
+    let mut engine = Engine::new(
+        EngineConfig {
+            trainer: kind,
+            hw: spec.hw,
+            controller: spec.controller,
+            seed: spec.seed,
+        },
+        condition,
+        &spec.params,
+    )
+    .unwrap();
+    let mut events = vec![];
+    let trial_id = engine.new_trial_id();
+    engine.command(
+        RtCommand::StartTrial {
+            trial_id,
+            maneuver: Some(maneuver),
+        },
+        &mut hw,
+        &mut events,
+    );
+    virt.begin_maneuver(maneuver);
+    Rig {
+        engine,
+        hw,
+        virt,
+        events,
+        samples: vec![],
+        felt_nm: vec![],
+    }
+}
+
+impl Rig {
+    /// One lockstep tick: wait until the reader has judged the board's last packet (or the
+    /// device is gone), tick, let the virtual devices answer the command.
+    fn tick(&mut self) -> Sample {
+        let (seen, _) = self.hw.serial_seen();
+        let until = Instant::now() + Duration::from_millis(500);
+        loop {
+            let (now, connected) = self.hw.serial_seen();
+            if now > seen || !connected || self.hw.pending_packets() > 0 {
+                break;
+            }
+            if Instant::now() > until {
+                break; // The board is silent: the tick goes ahead, as the real loop's would.
+            }
+            std::thread::yield_now();
+        }
+        let s = tick_once(&mut self.engine, &mut self.hw, 0.0, &mut self.events);
+        self.virt.poll();
+        self.felt_nm
+            .push(self.virt.truth().map_or(f64::NAN, |t| t.felt_torque_nm));
+        self.samples.push(s);
+        s
+    }
+
+    fn faults(&self) -> Vec<(u64, String)> {
+        self.events
+            .iter()
+            .filter_map(|e| match &e.kind {
+                RtEventKind::Fault(f) => Some((e.tick, f.as_str().to_string())),
+                _ => None,
+            })
+            .collect()
+    }
+}
+
+fn rmse(samples: &[Sample], torque: impl Fn(usize, &Sample) -> f64) -> f64 {
+    let sum: f64 = samples
+        .iter()
+        .enumerate()
+        .map(|(i, s)| (s.torque_desired_nm - torque(i, s)).powi(2))
+        .sum();
+    (sum / samples.len() as f64).sqrt()
+}
+
+/// (measured RMSE, felt RMSE) of a run: the passive-stretch window for spasticity, the whole
+/// trial for clonus.
+fn rmses(condition: ConditionId, samples: &[Sample], felt: Option<&[f64]>) -> (f64, f64) {
+    let mut with_felt: Vec<Sample> = samples.to_vec();
+    if let Some(f) = felt {
+        for (s, f) in with_felt.iter_mut().zip(f) {
+            s.torque_user_nm = *f;
+        }
+    }
+    match condition {
+        ConditionId::SpBiceps(_) => (
+            sim::tracking_rmse_measured_nm(condition, &with_felt),
+            sim::tracking_rmse_nm(condition, &with_felt),
+        ),
+        _ => (
+            rmse(&with_felt, |_, s| s.torque_estimated_nm),
+            rmse(&with_felt, |_, s| s.torque_user_nm),
+        ),
+    }
+}
+
+fn compare(condition: ConditionId, maneuver: Maneuver) {
+    let spec = spec(condition, maneuver);
+    let reference = sim::run(&spec).unwrap();
+    let (sim_measured, sim_felt) = rmses(condition, &reference.samples, None);
+
+    let mut r = rig(condition, maneuver);
+    let n = (maneuver.duration_s() * 1000.0).round() as usize;
+    for _ in 0..n {
+        r.tick();
+    }
+    assert!(
+        r.faults().is_empty(),
+        "no fault on a healthy run: {:?}",
+        r.faults()
+    );
+    let (hw_measured, hw_felt) = rmses(condition, &r.samples, Some(&r.felt_nm));
+    println!(
+        "{condition} {maneuver}: RMSE measured SimTrainer {sim_measured:.4} Nm, HwTrainer \
+         {hw_measured:.4} Nm ({:+.1} %); felt SimTrainer {sim_felt:.4} Nm, HwTrainer \
+         {hw_felt:.4} Nm ({:+.1} %)",
+        100.0 * (hw_measured / sim_measured - 1.0),
+        100.0 * (hw_felt / sim_felt - 1.0),
+    );
+    for (what, hw, sim) in [
+        ("measured", hw_measured, sim_measured),
+        ("felt", hw_felt, sim_felt),
+    ] {
+        assert!(
+            hw.is_finite() && (hw / sim - 1.0).abs() <= 0.10,
+            "{condition}: {what} RMSE {hw:.4} Nm on the hardware path vs {sim:.4} Nm simulated"
+        );
+    }
+    // The rendering is the condition's, not just a similar number.
+    let peak = |s: &[Sample]| {
+        s.iter()
+            .map(|s| s.torque_desired_nm.abs())
+            .fold(0.0, f64::max)
+    };
+    let (p_hw, p_sim) = (peak(&r.samples), peak(&reference.samples));
+    assert!(
+        (p_hw / p_sim - 1.0).abs() < 0.10,
+        "peak desired torque {p_hw} vs {p_sim}"
+    );
+    if condition == ConditionId::Clonus {
+        let beats = |ev: &[RtEvent]| {
+            ev.iter()
+                .filter(|e| matches!(e.kind, RtEventKind::ClonusBeat { .. }))
+                .count()
+        };
+        let (b_hw, b_sim) = (beats(&r.events), beats(&reference.events));
+        assert!(
+            b_sim > 0 && b_hw.abs_diff(b_sim) <= 1,
+            "clonus beats {b_hw} vs {b_sim}"
+        );
+    }
+}
+
+#[test]
+fn spasticity_renders_as_on_the_simulated_trainer() {
+    compare(ConditionId::SpBiceps(2), Maneuver::PassiveStretch);
+}
+
+#[test]
+fn clonus_renders_as_on_the_simulated_trainer() {
+    compare(ConditionId::Clonus, Maneuver::FastDorsiflexHold);
+}
+
+/// Runs healthy, injects a fault, and checks the ticks from the first tick whose input
+/// carries it (`lag` ticks later: a device's state shows in its next answer, a bus event at
+/// once) to the first zero command and to the fault event.
+fn fault_case(
+    name: &str,
+    lag: u64,
+    inject: impl Fn(&mut VirtualDevices),
+    clear: Option<&dyn Fn(&mut VirtualDevices)>,
+    want: &str,
+) {
+    let mut r = rig(ConditionId::SpBiceps(2), Maneuver::PassiveStretch);
+    let at = 600;
+    for _ in 0..at {
+        r.tick();
+    }
+    assert!(
+        r.faults().is_empty(),
+        "{name}: healthy before: {:?}",
+        r.faults()
+    );
+    let before = r.samples.last().unwrap().motor_command_a;
+    assert!(
+        before != 0.0,
+        "{name}: the motor is driven before the fault"
+    );
+    inject(&mut r.virt);
+    let first = r.samples.len() as u64 + lag;
+    for _ in 0..20 {
+        r.tick();
+    }
+    let zero_at = r.samples[first as usize..]
+        .iter()
+        .position(|s| s.motor_command_a == 0.0)
+        .expect("the command goes to zero");
+    let faults = r.faults();
+    let (fault_tick, kind) = faults.first().cloned().expect("a fault event");
+    println!(
+        "{name}: fault `{kind}` at tick +{}, command zero at tick +{zero_at}",
+        fault_tick - first
+    );
+    assert!(
+        zero_at <= 2,
+        "{name}: command zero {zero_at} ticks after the fault"
+    );
+    assert_eq!(kind, want, "{name}");
+    assert!(fault_tick - first <= 2);
+    assert!(
+        r.samples[first as usize + zero_at..]
+            .iter()
+            .all(|s| s.motor_command_a == 0.0),
+        "{name}: stays zero while the fault lasts"
+    );
+    // The loop lives on: it keeps ticking, and recovers once the fault is gone.
+    if let Some(clear) = clear {
+        clear(&mut r.virt);
+        for _ in 0..400 {
+            r.tick();
+        }
+        assert!(
+            r.events.iter().any(|e| e.kind == RtEventKind::FaultCleared),
+            "{name}: the fault clears"
+        );
+        assert!(
+            r.samples.last().unwrap().motor_command_a != 0.0,
+            "{name}: driven again"
+        );
+    } else {
+        for _ in 0..400 {
+            r.tick();
+        }
+        assert!(
+            r.samples
+                .iter()
+                .rev()
+                .take(400)
+                .all(|s| s.motor_command_a == 0.0)
+        );
+    }
+    assert_eq!(r.samples.len(), at + 420);
+}
+
+#[test]
+fn esc_feedback_stops() {
+    fault_case(
+        "ESC feedback stops",
+        1,
+        |v| v.faults.esc_silent = true,
+        Some(&|v| v.faults.esc_silent = false),
+        "esc_missing",
+    );
+}
+
+#[test]
+fn esc_over_temperature() {
+    fault_case(
+        "ESC over-temperature",
+        1,
+        |v| v.faults.temperature_c = Some(95),
+        Some(&|v| v.faults.temperature_c = None),
+        "over_temperature",
+    );
+}
+
+#[test]
+fn can_bus_off_and_error_passive() {
+    fault_case(
+        "CAN bus-off",
+        0,
+        |v| v.send_error_frame(CAN_ERR_BUSOFF, 0),
+        Some(&|v| v.send_error_frame(CAN_ERR_RESTARTED, 0)),
+        "can_bus_off",
+    );
+    fault_case(
+        "CAN error-passive",
+        0,
+        |v| v.send_error_frame(CAN_ERR_CRTL, CAN_ERR_CRTL_TX_PASSIVE),
+        Some(&|v| v.send_error_frame(CAN_ERR_RESTARTED, 0)),
+        "can_error_passive",
+    );
+}
+
+#[test]
+fn crc_failure_burst() {
+    fault_case(
+        "CRC-failure burst",
+        1,
+        |v| v.faults.corrupt_packets = 50,
+        Some(&|_| {}),
+        "serial_crc_burst",
+    );
+}
+
+#[test]
+fn serial_device_removed() {
+    fault_case(
+        "serial device removed",
+        0,
+        |v| v.unplug_board(),
+        None,
+        "serial_disconnected",
+    );
+}
