@@ -2,7 +2,7 @@
 //! link to the server.
 //!
 //! Run `cargo run -p gateway --release -- --help` for the subcommands (`run`, `simulate`,
-//! `ablation`, `bench`); `../shared/contract.md` documents them.
+//! `ablation`, `bench`, `virtual-trainer`); `../shared/contract.md` documents them.
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -35,6 +35,23 @@ enum Cmd {
     Ablation(AblationArgs),
     /// The real 1 kHz loop on this machine: compute time, wake-up lateness, deadline misses.
     Bench(BenchArgs),
+    /// A virtual C620 and sensor board around a simulated trainer, speaking the real wire
+    /// protocols; prints the hardware file for `gateway run --physical`.
+    VirtualTrainer(VirtualTrainerArgs),
+}
+
+#[derive(Args)]
+struct VirtualTrainerArgs {
+    #[arg(long)]
+    trainer: TrainerKind,
+    /// Where the sockets go (default: a new directory under the temporary directory).
+    #[arg(long)]
+    dir: Option<std::path::PathBuf>,
+    /// Also write the hardware file here.
+    #[arg(long)]
+    out: Option<std::path::PathBuf>,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -316,5 +333,8 @@ fn main() -> anyhow::Result<()> {
         Cmd::Simulate(a) => simulate(a),
         Cmd::Ablation(a) => ablation(a),
         Cmd::Bench(a) => bench(a),
+        Cmd::VirtualTrainer(a) => {
+            gateway::hw::edge::run_virtual_trainer(a.trainer, a.dir, a.out, a.seed)
+        }
     }
 }

@@ -285,7 +285,7 @@ pub fn plain_bus() -> bool {
 /// starts (a device enrolled later is admitted too, after the server reopens its session).
 pub const TEST_DEVICES: &[&str] = &[
     "arm-1", "arm-2", "ankle-1", "ankle-k", "ankle-t", "arm-k", "arm-lat", "arm-s", "arm-t",
-    "arm-w", "arm-p", "bad-1",
+    "arm-w", "arm-p", "bad-1", "arm-hw", "ankle-hw",
 ];
 
 /// Gateways of the ingest load bench, enrolled with the others.

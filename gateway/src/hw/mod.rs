@@ -5,6 +5,7 @@
 
 pub mod c620;
 pub mod can;
+pub mod edge;
 pub mod physical;
 pub mod sensor_packet;
 pub mod serial;

@@ -69,6 +69,10 @@ pub struct RunArgs {
     /// trainer computer; see `gateway bench`).
     #[arg(long, env = "NMT_RT_WAIT", default_value = "sleep")]
     pub wait: crate::rt::WaitStrategy,
+    /// Drive a physical trainer described by this hardware file (CAN interface, ESC id,
+    /// serial device, ratios, calibration; see deploy/README.md) instead of the simulated one.
+    #[arg(long, env = "NMT_PHYSICAL")]
+    pub physical: Option<std::path::PathBuf>,
 }
 
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
@@ -274,7 +278,24 @@ async fn run_async(args: RunArgs, key: DeviceKey) -> anyhow::Result<()> {
         }
     });
 
-    let rt = crate::rt::spawn(config).context("failed to start the 1 kHz loop")?;
+    let rt = match &args.physical {
+        Some(path) => {
+            let file = crate::params::physical::PhysicalFile::load(path)
+                .with_context(|| format!("cannot use the hardware file {}", path.display()))?;
+            anyhow::ensure!(
+                file.trainer == args.trainer,
+                "{} describes an {} trainer, not an {}",
+                path.display(),
+                file.trainer,
+                args.trainer
+            );
+            let trainer = crate::hw::edge::open_physical(&file, config.hw.plant.current_limit_a)?;
+            tracing::info!(file = %path.display(), "driving the physical trainer");
+            crate::rt::spawn_with(config, Box::new(trainer))
+                .context("failed to start the 1 kHz loop on the physical trainer")?
+        }
+        None => crate::rt::spawn(config).context("failed to start the 1 kHz loop")?,
+    };
     let wake = Arc::new(Notify::new());
     let stats = Arc::new(deliver::DeliveryStats::default());
     let delivery_task = tokio::spawn(deliver::run(
