@@ -166,6 +166,91 @@ fn the_autopilot_runs_trials_without_allocating() {
     }
 }
 
+/// The hardware path: `HwTrainer` on the in-process CAN bus and a real pty, the virtual
+/// devices answering between ticks (not counted: they are not the rt thread), through a
+/// whole trial and a CAN bus-off and restart on the way.
+#[test]
+fn a_whole_trial_on_the_hardware_path_ticks_without_allocating() {
+    use gateway::hw::can::{self, CAN_ERR_BUSOFF, CAN_ERR_RESTARTED};
+    use gateway::hw::physical::HwTrainer;
+    use gateway::hw::serial::SerialLink;
+    use gateway::hw::virtual_devices::{Pty, VirtualDevices};
+    use gateway::params::physical::{CanSection, CanTransportKind, PhysicalFile, SerialSection};
+    let (condition, maneuver) = (ConditionId::SpBiceps(3), Maneuver::PassiveStretch);
+    let kind = condition.trainer();
+    let hw = sim_hardware(kind).unwrap().hw;
+    let set = default_behavior(kind).unwrap();
+    let pty = Pty::open().unwrap();
+    let file = PhysicalFile::research_default(
+        kind,
+        CanSection {
+            transport: CanTransportKind::UnixDatagram,
+            interface: None,
+            socket: Some("/nonexistent".into()),
+            esc_id: 1,
+        },
+        SerialSection {
+            device: pty.path.clone(),
+            baud: 115_200,
+        },
+    );
+    let (bus, device) = can::in_process(64);
+    let sim = SimTrainer::new(kind, hw, maneuver.start_deg(), true, 7);
+    let mut virt = VirtualDevices::new(sim, &file, Box::new(device), pty).unwrap();
+    virt.prime();
+    let serial = SerialLink::spawn(file.serial.device.clone(), 115_200, 64).unwrap();
+    let mut trainer =
+        HwTrainer::new(&file, hw.plant.current_limit_a, Box::new(bus), serial).unwrap();
+    trainer.start().unwrap();
+    virt.poll();
+    let cfg = EngineConfig {
+        trainer: kind,
+        hw,
+        controller: ControllerKind::FbFfDobHg,
+        seed: 7,
+    };
+    let mut engine = Engine::new(cfg, condition, &set).unwrap();
+    let (tx, mut rx) = rtrb::RingBuffer::new(4096);
+    let mut sink = Ring { tx, dropped: 0 };
+    let ticks = (maneuver.duration_s() * 1000.0) as usize;
+    let mut samples: Vec<Sample> = Vec::with_capacity(ticks);
+    let trial_id = engine.new_trial_id();
+    let start = RtCommand::StartTrial {
+        trial_id,
+        maneuver: Some(maneuver),
+    };
+    COUNTING.with(|c| c.set(true));
+    engine.command(start, &mut trainer, &mut sink);
+    COUNTING.with(|c| c.set(false));
+    virt.begin_maneuver(maneuver);
+    for k in 0..ticks {
+        match k {
+            1000 => virt.send_error_frame(CAN_ERR_BUSOFF, 0),
+            1010 => virt.send_error_frame(CAN_ERR_RESTARTED, 0),
+            _ => {}
+        }
+        let until = std::time::Instant::now() + std::time::Duration::from_millis(500);
+        while trainer.pending_packets() == 0 && std::time::Instant::now() < until {
+            std::thread::yield_now();
+        }
+        COUNTING.with(|c| c.set(true));
+        let s = tick_once(&mut engine, &mut trainer, 0.0, &mut sink);
+        COUNTING.with(|c| c.set(false));
+        samples.push(s);
+        virt.poll();
+    }
+    COUNTING.with(|c| c.set(true));
+    engine.command(RtCommand::StopTrial, &mut trainer, &mut sink);
+    COUNTING.with(|c| c.set(false));
+    let mut faults = 0;
+    while let Ok(e) = rx.pop() {
+        faults += usize::from(matches!(e.kind, gateway::rt::RtEventKind::Fault(_)));
+    }
+    assert_eq!(faults, 1, "the bus-off was seen");
+    let n = ALLOCATIONS.with(|n| n.replace(0));
+    assert_eq!(n, 0, "{n} allocations while ticking on the hardware path");
+}
+
 #[test]
 fn the_counter_sees_an_allocation_on_its_own_thread() {
     COUNTING.with(|c| c.set(true));

@@ -62,6 +62,24 @@ impl SerialLink {
     }
 }
 
+impl SerialLink {
+    /// A link without a reader thread, "connected": the returned producer stands in for the
+    /// thread (benches and tests that feed packets directly).
+    pub fn detached(ring_capacity: usize) -> (Self, Producer<SensorPacket>) {
+        let (tx, packets) = RingBuffer::new(ring_capacity.max(4));
+        let status = Arc::new(SerialStatus::default());
+        status.connected.store(true, Ordering::Relaxed);
+        (
+            Self {
+                packets,
+                status,
+                thread: None,
+            },
+            tx,
+        )
+    }
+}
+
 impl Drop for SerialLink {
     fn drop(&mut self) {
         self.status.stop.store(true, Ordering::Relaxed);
