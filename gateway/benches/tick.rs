@@ -1,11 +1,19 @@
 //! Per-tick compute of each behaviour model, the controller, the plant, and the whole
-//! `tick_once` (read → safety → estimate → model → controller → limits → write).
+//! `tick_once` (read → safety → estimate → model → controller → limits → write), and the
+//! hardware path (`HwTrainer`: CAN decode + packet conversion + command encode + rings).
 //! Run: `CARGO_TARGET_DIR=/work/target-gw cargo bench -p gateway --bench tick`.
 
 use criterion::{Criterion, black_box, criterion_group, criterion_main};
 use gateway::behavior::{Model, ModelInput};
 use gateway::control::{ControllerKind, Estimate, SeaController};
-use gateway::hw::{SimTrainer, Trainer};
+use gateway::hw::c620;
+use gateway::hw::can::{self, DeviceBus};
+use gateway::hw::physical::HwTrainer;
+use gateway::hw::sensor_packet::{Decoder, SensorPacket};
+use gateway::hw::serial::SerialLink;
+use gateway::hw::virtual_devices::{Pty, VirtualDevices};
+use gateway::hw::{MotorCommand, SimTrainer, Trainer};
+use gateway::params::physical::{CanSection, CanTransportKind, PhysicalFile, SerialSection};
 use gateway::params::{default_behavior, sim_hardware};
 use gateway::plant::trainee::{ManeuverScript, autopilot_cycle};
 use gateway::plant::{Hand, SeaPlant};
@@ -166,11 +174,177 @@ fn tick_quantiles(_c: &mut Criterion) {
     }
 }
 
+fn quantiles(ns: &mut [u64]) -> String {
+    ns.sort_unstable();
+    let q = |p: f64| ns[((ns.len() - 1) as f64 * p) as usize] as f64 / 1e3;
+    format!(
+        "p50 {:.2} µs  p99 {:.2} µs  p99.9 {:.2} µs  max {:.1} µs",
+        q(0.5),
+        q(0.99),
+        q(0.999),
+        q(1.0)
+    )
+}
+
+fn hw_file(kind: TrainerKind, device: std::path::PathBuf) -> PhysicalFile {
+    PhysicalFile::research_default(
+        kind,
+        CanSection {
+            transport: CanTransportKind::UnixDatagram,
+            interface: None,
+            socket: Some("/nonexistent".into()),
+            esc_id: 1,
+        },
+        SerialSection {
+            device,
+            baud: 115_200,
+        },
+    )
+}
+
+/// The hardware path's own per-tick cost on the rt thread — draining one C620 feedback frame
+/// from the CAN bus (decode, unwrap), one sensor packet from the ring (counts → joint side),
+/// the fault checks, and encoding the current command — beside the whole tick on
+/// `SimTrainer` and on `HwTrainer` (the virtual devices answering between ticks, untimed).
+/// The reader thread's COBS/CRC decode of a packet is timed apart (it is not the rt thread's).
+fn hw_quantiles(_c: &mut Criterion) {
+    let kind = TrainerKind::Arm;
+    let hw = sim_hardware(kind).unwrap().hw;
+    // The path alone: a frame and a packet waiting, then read + write.
+    {
+        let file = hw_file(kind, "/unused".into());
+        let (bus, mut device) = can::in_process(64);
+        let (serial, mut packets) = SerialLink::detached(64);
+        let mut trainer =
+            HwTrainer::new(&file, hw.plant.current_limit_a, Box::new(bus), serial).unwrap();
+        let esc = c620::EscId::new(1).unwrap();
+        let feed =
+            |device: &mut can::InProcDevice, packets: &mut rtrb::Producer<SensorPacket>, k: u64| {
+                let fb = c620::Feedback {
+                    esc,
+                    rotor_angle_counts: ((k * 37) % 8192) as u16,
+                    speed_rpm: 500,
+                    torque_current_counts: 800,
+                    temperature_c: 35,
+                };
+                let (id, data) = c620::encode_feedback(&fb);
+                let _ = device.send_raw(&can::RawFrame::data_frame(id, &data));
+                let _ = packets.push(SensorPacket {
+                    sequence: k as u16,
+                    joint_counts: 2048 + (k % 100) as u16,
+                    spring_counts: (k % 50) as i32,
+                    ..Default::default()
+                });
+            };
+        feed(&mut device, &mut packets, 0);
+        trainer.start().unwrap();
+        let mut ns = Vec::with_capacity(100_000);
+        for k in 1..100_000u64 {
+            feed(&mut device, &mut packets, k);
+            let t0 = std::time::Instant::now();
+            let r = black_box(trainer.read());
+            let _ = black_box(trainer.write(MotorCommand { current_a: 1.5 }));
+            ns.push(t0.elapsed().as_nanos() as u64);
+            assert!(r.is_ok());
+            while device.recv_raw().ok().flatten().is_some() {}
+        }
+        println!(
+            "hw path (CAN decode + packet → Sensors + faults + command encode + rings, {} ticks): {}",
+            ns.len(),
+            quantiles(&mut ns)
+        );
+        let wire = SensorPacket::default().encode();
+        let mut d = Decoder::default();
+        let mut ns = Vec::with_capacity(100_000);
+        for _ in 0..100_000 {
+            let t0 = std::time::Instant::now();
+            for &b in &wire {
+                black_box(d.push(b));
+            }
+            ns.push(t0.elapsed().as_nanos() as u64);
+        }
+        println!(
+            "reader thread: COBS + CRC decode of one 38-byte packet: {}",
+            quantiles(&mut ns)
+        );
+    }
+    // Whole ticks, side by side.
+    for (condition, maneuver) in [
+        (ConditionId::SpBiceps(4), Maneuver::PassiveStretch),
+        (ConditionId::Clonus, Maneuver::FastDorsiflexHold),
+    ] {
+        let trainer = condition.trainer();
+        let hw = sim_hardware(trainer).unwrap().hw;
+        let ticks = (maneuver.duration_s() * 1000.0) as usize;
+        let runs = 5;
+        let (mut engine, mut sim) = engine_on(condition, maneuver);
+        let mut events: Vec<RtEvent> = Vec::with_capacity(1 << 16);
+        let mut ns_sim = Vec::with_capacity(runs * ticks);
+        for _ in 0..runs {
+            let id = engine.new_trial_id();
+            let start = RtCommand::StartTrial {
+                trial_id: id,
+                maneuver: Some(maneuver),
+            };
+            engine.command(start, &mut sim, &mut events);
+            for _ in 0..ticks {
+                let t0 = std::time::Instant::now();
+                black_box(tick_once(&mut engine, &mut sim, 0.0, &mut events));
+                ns_sim.push(t0.elapsed().as_nanos() as u64);
+            }
+            engine.command(RtCommand::StopTrial, &mut sim, &mut events);
+            events.clear();
+        }
+        let mut ns_hw = Vec::with_capacity(runs * ticks);
+        for _ in 0..runs {
+            let pty = Pty::open().unwrap();
+            let file = hw_file(trainer, pty.path.clone());
+            let (bus, device) = can::in_process(64);
+            let sim = SimTrainer::new(trainer, hw, maneuver.start_deg(), true, 1);
+            let mut virt = VirtualDevices::new(sim, &file, Box::new(device), pty).unwrap();
+            virt.prime();
+            let serial = SerialLink::spawn(file.serial.device.clone(), 115_200, 64).unwrap();
+            let mut hwt =
+                HwTrainer::new(&file, hw.plant.current_limit_a, Box::new(bus), serial).unwrap();
+            hwt.start().unwrap();
+            virt.poll();
+            let (mut engine, _) = engine_on(condition, maneuver);
+            let id = engine.new_trial_id();
+            let start = RtCommand::StartTrial {
+                trial_id: id,
+                maneuver: Some(maneuver),
+            };
+            engine.command(start, &mut hwt, &mut events);
+            virt.begin_maneuver(maneuver);
+            for _ in 0..ticks {
+                let until = std::time::Instant::now() + std::time::Duration::from_millis(500);
+                while hwt.pending_packets() == 0 && std::time::Instant::now() < until {
+                    std::thread::yield_now();
+                }
+                let t0 = std::time::Instant::now();
+                black_box(tick_once(&mut engine, &mut hwt, 0.0, &mut events));
+                ns_hw.push(t0.elapsed().as_nanos() as u64);
+                virt.poll();
+            }
+            events.clear();
+        }
+        println!(
+            "tick_once/{condition} on SimTrainer (plant step included): {}",
+            quantiles(&mut ns_sim)
+        );
+        println!(
+            "tick_once/{condition} on HwTrainer (hw path included, plant stepped by the virtual devices, untimed): {}",
+            quantiles(&mut ns_hw)
+        );
+    }
+}
+
 criterion_group!(
     benches,
     models,
     controller_and_plant,
     whole_tick,
-    tick_quantiles
+    tick_quantiles,
+    hw_quantiles
 );
 criterion_main!(benches);
