@@ -2,7 +2,7 @@
 //! link to the server.
 //!
 //! Run `cargo run -p gateway --release -- --help` for the subcommands (`run`, `simulate`,
-//! `ablation`, `bench`, `virtual-trainer`); `../shared/contract.md` documents them.
+//! `ablation`, `bench`, `calibrate`, `virtual-trainer`); `../shared/contract.md` documents them.
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -35,9 +35,31 @@ enum Cmd {
     Ablation(AblationArgs),
     /// The real 1 kHz loop on this machine: compute time, wake-up lateness, deadline misses.
     Bench(BenchArgs),
+    /// Zero the encoders, FSRs and load cell of a physical trainer at rest (and check the
+    /// spring constant against a known load); writes the offsets into its hardware file.
+    Calibrate(CalibrateArgs),
     /// A virtual C620 and sensor board around a simulated trainer, speaking the real wire
     /// protocols; prints the hardware file for `gateway run --physical`.
     VirtualTrainer(VirtualTrainerArgs),
+}
+
+#[derive(Args)]
+struct CalibrateArgs {
+    /// The trainer's hardware file (read, then rewritten with the new offsets).
+    #[arg(long)]
+    physical: std::path::PathBuf,
+    /// How long each measurement averages, seconds.
+    #[arg(long, default_value_t = 1.0)]
+    seconds: f64,
+    /// Check the spring constant: a known torque applied at the joint, motor side locked.
+    #[arg(long)]
+    known_load_nm: Option<f64>,
+    /// Seconds given to apply the known load.
+    #[arg(long, default_value_t = 5.0)]
+    load_wait_seconds: f64,
+    /// Largest deviation of the measured spring constant from the hardware set's, percent.
+    #[arg(long, default_value_t = 10.0)]
+    tolerance_pct: f64,
 }
 
 #[derive(Args)]
@@ -333,6 +355,13 @@ fn main() -> anyhow::Result<()> {
         Cmd::Simulate(a) => simulate(a),
         Cmd::Ablation(a) => ablation(a),
         Cmd::Bench(a) => bench(a),
+        Cmd::Calibrate(a) => gateway::hw::edge::calibrate(&gateway::hw::edge::CalibrateSpec {
+            path: a.physical,
+            seconds: a.seconds,
+            known_load_nm: a.known_load_nm,
+            load_wait_s: a.load_wait_seconds,
+            tolerance_pct: a.tolerance_pct,
+        }),
         Cmd::VirtualTrainer(a) => {
             gateway::hw::edge::run_virtual_trainer(a.trainer, a.dir, a.out, a.seed)
         }

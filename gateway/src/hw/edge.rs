@@ -1,8 +1,11 @@
 //! The edges of the hardware side, where files, devices and sockets are opened (anyhow with
-//! context): [`open_physical`] builds the [`HwTrainer`] a hardware file describes, and
-//! [`run_virtual_trainer`] is `gateway virtual-trainer`.
+//! context): [`open_physical`] builds the [`HwTrainer`] a hardware file describes,
+//! [`calibrate`] is `gateway calibrate` and [`run_virtual_trainer`] is
+//! `gateway virtual-trainer`.
 
 use super::SimTrainer;
+use super::c620::{self, EscId, EscState};
+use super::calibrate::{CountAverages, spring_check};
 use super::can::{CanBus, UnixDgramBus, UnixDgramDevice};
 use super::physical::HwTrainer;
 use super::serial::SerialLink;
@@ -17,14 +20,36 @@ use protocol::{Maneuver, TrainerKind};
 use std::io::Write;
 use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// Ring room for sensor packets between the reader thread and the loop (~40 ms at 1.5 kHz).
 const PACKET_RING: usize = 64;
 
 /// Opens the CAN transport and the serial link a hardware file names.
 pub fn open_physical(file: &PhysicalFile, current_limit_a: f64) -> anyhow::Result<HwTrainer> {
-    let bus: Box<dyn CanBus> = match file.can.transport {
+    let bus = open_bus(file)?;
+    let serial = open_serial(file)?;
+    HwTrainer::new(file, current_limit_a, bus, serial).context("invalid ESC id")
+}
+
+fn open_serial(file: &PhysicalFile) -> anyhow::Result<SerialLink> {
+    let serial = SerialLink::spawn(file.serial.device.clone(), file.serial.baud, PACKET_RING)
+        .context("cannot start the serial reader thread")?;
+    if !serial
+        .status
+        .connected
+        .load(std::sync::atomic::Ordering::Relaxed)
+    {
+        anyhow::bail!(
+            "cannot open the sensor board at {} (plugged in? in the dialout group?)",
+            file.serial.device.display()
+        );
+    }
+    Ok(serial)
+}
+
+fn open_bus(file: &PhysicalFile) -> anyhow::Result<Box<dyn CanBus>> {
+    Ok(match file.can.transport {
         CanTransportKind::Socketcan => {
             let iface = file.can.interface.as_deref().unwrap_or("can0");
             Box::new(SocketCanBus::open(iface).with_context(|| {
@@ -47,20 +72,132 @@ pub fn open_physical(file: &PhysicalFile, current_limit_a: f64) -> anyhow::Resul
                 )
             })?)
         }
-    };
-    let serial = SerialLink::spawn(file.serial.device.clone(), file.serial.baud, PACKET_RING)
-        .context("cannot start the serial reader thread")?;
-    if !serial
-        .status
-        .connected
-        .load(std::sync::atomic::Ordering::Relaxed)
-    {
-        anyhow::bail!(
-            "cannot open the sensor board at {} (plugged in? in the dialout group?)",
-            file.serial.device.display()
+    })
+}
+
+/// What `gateway calibrate` is asked to do.
+#[derive(Debug, Clone)]
+pub struct CalibrateSpec {
+    pub path: PathBuf,
+    /// How long each measurement averages.
+    pub seconds: f64,
+    /// A known torque for the spring-constant check (none: offsets only).
+    pub known_load_nm: Option<f64>,
+    /// Time given to apply the load.
+    pub load_wait_s: f64,
+    pub tolerance_pct: f64,
+}
+
+/// Averages the sensor board's counts for `seconds` while commanding zero current.
+fn measure(
+    bus: &mut dyn CanBus,
+    serial: &mut SerialLink,
+    esc: &mut EscState,
+    seconds: f64,
+) -> CountAverages {
+    let mut avg = CountAverages::default();
+    let until = Instant::now() + Duration::from_secs_f64(seconds.max(0.0));
+    while Instant::now() < until {
+        let _ = bus.send(&c620::encode_command(esc.esc, 0.0));
+        while let Ok(Some(f)) = bus.recv() {
+            if let Some(id) = f.standard_id() {
+                let _ = esc.accept(id, f.payload());
+            }
+        }
+        while let Ok(p) = serial.packets.pop() {
+            avg.add(&p);
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    avg
+}
+
+/// `gateway calibrate --physical FILE`: the zero offsets of the encoders, the FSRs and the
+/// load cell at rest, optionally the spring constant against a known load; writes the
+/// offsets into the file (the previous file kept as `FILE.bak`).
+pub fn calibrate(spec: &CalibrateSpec) -> anyhow::Result<()> {
+    let path = &spec.path;
+    let mut file = PhysicalFile::load(path)
+        .with_context(|| format!("cannot use the hardware file {}", path.display()))?;
+    let hw = crate::params::sim_hardware(file.trainer)?.hw;
+    let mut bus = open_bus(&file)?;
+    let mut serial = open_serial(&file)?;
+    let mut esc = EscState::new(EscId::new(file.can.esc_id)?);
+    println!(
+        "calibrating {} ({} trainer): rest at {:.1} deg, spring relaxed, foot neutral and untouched, tendon unloaded",
+        path.display(),
+        file.trainer,
+        file.calibration.rest_angle_deg
+    );
+    let rest = measure(bus.as_mut(), &mut serial, &mut esc, spec.seconds);
+    anyhow::ensure!(
+        rest.count() > 0,
+        "no sensor packet from {} in {:.1} s",
+        file.serial.device.display(),
+        spec.seconds
+    );
+    if esc.last().is_none() {
+        println!(
+            "warning: no feedback from ESC {} (the motor side is not checked)",
+            file.can.esc_id
         );
     }
-    HwTrainer::new(file, current_limit_a, bus, serial).context("invalid ESC id")
+    let p = hw.plant;
+    let q_rest =
+        ((file.calibration.rest_angle_deg - p.angle_offset_deg) / p.angle_sign).to_radians();
+    let cal = rest
+        .zero_offsets(&file.calibration, q_rest)
+        .context("no readings at rest")?;
+    println!(
+        "  {} packets: joint zero {:.1} counts, spring zero {:.1}, inversion zero {:.1}, load cell zero {:.1}, FSR zeros {:?}",
+        rest.count(),
+        cal.joint_zero_counts,
+        cal.spring_zero_counts,
+        cal.inversion_zero_counts,
+        cal.load_cell_zero_counts,
+        cal.fsr_zero_counts.map(|z| z.round())
+    );
+    let mut spring_failed = None;
+    if let Some(load_nm) = spec.known_load_nm {
+        println!(
+            "  lock the motor side and apply {load_nm} Nm at the joint; measuring in {:.0} s",
+            spec.load_wait_s
+        );
+        let _ = measure(bus.as_mut(), &mut serial, &mut esc, spec.load_wait_s);
+        let loaded = measure(bus.as_mut(), &mut serial, &mut esc, spec.seconds);
+        match spring_check(&cal, &loaded, load_nm, p.spring_stiffness_nm_per_rad) {
+            Some(c) => {
+                println!(
+                    "  spring: {:.5} rad under {load_nm} Nm → {:.1} Nm/rad, the hardware set says {:.1} ({:+.1} %)",
+                    c.deflection_rad, c.measured_nm_per_rad, c.expected_nm_per_rad, c.deviation_pct
+                );
+                if c.deviation_pct.abs() > spec.tolerance_pct {
+                    spring_failed = Some(c.deviation_pct);
+                }
+            }
+            None => spring_failed = Some(f64::NAN),
+        }
+    }
+    file.calibration = cal;
+    file.check(&path.display().to_string())?;
+    let backup = path.with_extension("toml.bak");
+    std::fs::copy(path, &backup)
+        .with_context(|| format!("cannot keep the previous file as {}", backup.display()))?;
+    let text = format!(
+        "# Calibrated by `gateway calibrate` ({} packets at rest); the previous file is {}.\n{}",
+        rest.count(),
+        backup.display(),
+        file.to_toml()
+    );
+    std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
+    println!("  wrote the offsets to {}", path.display());
+    if let Some(dev) = spring_failed {
+        anyhow::bail!(
+            "the spring-constant check failed ({dev:+.1} %, tolerance {} %): check the spring, the lever and the load",
+            spec.tolerance_pct
+        );
+    }
+    Ok(())
 }
 
 /// The gateway's own end of a unix-datagram bus: beside the peer's, named by process.

@@ -4,6 +4,7 @@
 //! the `simulate` command drive any `Trainer` through the same per-tick step.
 
 pub mod c620;
+pub mod calibrate;
 pub mod can;
 pub mod edge;
 pub mod physical;
