@@ -102,7 +102,7 @@ pub fn spring_check(
     Some(SpringCheck {
         deflection_rad,
         measured_nm_per_rad: measured,
-        expected_nm_per_rad: expected_nm_per_rad,
+        expected_nm_per_rad,
         deviation_pct: 100.0 * (measured / expected_nm_per_rad - 1.0),
     })
 }
