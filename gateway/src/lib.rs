@@ -1,7 +1,8 @@
 //! The gateway: everything that runs on one trainer.
 //!
 //! Pure cores (`behavior`, `control`, `plant`, `safety`) are plain structs with a `step` and no
-//! I/O; `hw` is the trainer boundary (the simulated trainer is its first implementation);
+//! I/O; `hw` is the trainer boundary (the simulated trainer, and the research's hardware: the
+//! C620 over CAN and the sensor board over serial, with their virtual stand-ins);
 //! `rt` owns timing and the per-tick step; `sim` runs that same step faster than real time;
 //! `record` turns a finished trial into the wire's terms (trace, summary, technique) for both
 //! `sim` and `link`; `params` holds every number as named, versioned data; `link` is the only

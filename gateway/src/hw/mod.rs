@@ -1,7 +1,12 @@
 //! The hardware boundary: the [`Trainer`] trait (lifecycle `start` → `read`/`write` each tick →
-//! `stop`) and its first implementation, [`SimTrainer`]: the simulated SEA plant with the
-//! virtual trainee holding it. A hardware driver implements the same trait; the rt loop and
-//! the `simulate` command drive any `Trainer` through the same per-tick step.
+//! `stop`) and its implementations: [`SimTrainer`], the simulated SEA plant with the virtual
+//! trainee holding it, and `physical::HwTrainer`, the research's trainer (the C620 over a
+//! [`can::CanBus`], the sensor board over [`serial::SerialLink`]). The rt loop and the
+//! `simulate` command drive any `Trainer` through the same per-tick step.
+//!
+//! Pure codecs (`c620`, `sensor_packet`, `calibrate`) do no I/O; `can`, `socket_can` and
+//! `serial` are the transports; `edge` opens what a hardware file names; `virtual_devices`
+//! speak the real wire protocols from a simulated trainer, for tests and a bench.
 
 pub mod c620;
 pub mod calibrate;
