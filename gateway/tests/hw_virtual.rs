@@ -11,7 +11,8 @@
 
 use gateway::control::ControllerKind;
 use gateway::hw::can::{
-    self, CAN_ERR_BUSOFF, CAN_ERR_CRTL, CAN_ERR_CRTL_TX_PASSIVE, CAN_ERR_RESTARTED,
+    self, CAN_ERR_BUSOFF, CAN_ERR_CRTL, CAN_ERR_CRTL_ACTIVE, CAN_ERR_CRTL_TX_PASSIVE,
+    CAN_ERR_RESTARTED,
 };
 use gateway::hw::physical::HwTrainer;
 use gateway::hw::serial::SerialLink;
@@ -351,7 +352,7 @@ fn can_bus_off_and_error_passive() {
         "CAN error-passive",
         0,
         |v| v.send_error_frame(CAN_ERR_CRTL, CAN_ERR_CRTL_TX_PASSIVE),
-        Some(&|v| v.send_error_frame(CAN_ERR_RESTARTED, 0)),
+        Some(&|v| v.send_error_frame(CAN_ERR_CRTL, CAN_ERR_CRTL_ACTIVE)),
         "can_error_passive",
     );
 }

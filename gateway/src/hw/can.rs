@@ -34,6 +34,8 @@ pub const CAN_ERR_RESTARTED: u32 = 0x0000_0100;
 /// `data[1]` of a controller-problem error frame.
 pub const CAN_ERR_CRTL_RX_PASSIVE: u8 = 0x10;
 pub const CAN_ERR_CRTL_TX_PASSIVE: u8 = 0x20;
+/// The controller is back to error-active (kernels since 4.x report it).
+pub const CAN_ERR_CRTL_ACTIVE: u8 = 0x40;
 
 /// One classic CAN frame as the kernel has it: the id word with its flags, length, data.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -50,6 +52,8 @@ pub enum BusProblem {
     ErrorPassive,
     /// The controller was restarted after a bus-off.
     Restarted,
+    /// The controller's error counters fell back: error-active again.
+    BackToActive,
     /// Any other error class (arbitration lost, protocol violation, no ack, …).
     Other,
 }
@@ -97,6 +101,8 @@ impl RawFrame {
             && self.data[1] & (CAN_ERR_CRTL_RX_PASSIVE | CAN_ERR_CRTL_TX_PASSIVE) != 0
         {
             BusProblem::ErrorPassive
+        } else if class & CAN_ERR_CRTL != 0 && self.data[1] & CAN_ERR_CRTL_ACTIVE != 0 {
+            BusProblem::BackToActive
         } else if class & CAN_ERR_RESTARTED != 0 {
             BusProblem::Restarted
         } else {
@@ -343,6 +349,10 @@ mod tests {
         assert_eq!(
             err(CAN_ERR_CRTL, 0x04).bus_problem(),
             Some(BusProblem::Other)
+        );
+        assert_eq!(
+            err(CAN_ERR_CRTL, CAN_ERR_CRTL_ACTIVE).bus_problem(),
+            Some(BusProblem::BackToActive)
         );
         assert_eq!(
             err(CAN_ERR_RESTARTED, 0).bus_problem(),

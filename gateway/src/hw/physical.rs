@@ -161,6 +161,7 @@ impl HwTrainer {
                                 self.bus_off = false;
                                 self.error_passive = false;
                             }
+                            BusProblem::BackToActive => self.error_passive = false,
                             BusProblem::Other => {}
                         }
                         continue;
