@@ -378,3 +378,150 @@ fn serial_device_removed() {
         "serial_disconnected",
     );
 }
+
+/// The real rt thread (`rt::spawn_with`) on `HwTrainer`, the virtual devices free-running on
+/// their own thread and clock as the real ones do (not in lockstep): a trial runs, an ESC
+/// over-temperature then zeroes the command on the tick of its fault event, the loop keeps
+/// ticking, and the fault clears when the ESC cools down.
+#[test]
+fn the_real_loop_on_the_hardware_path() {
+    use gateway::hw::can::DeviceBus as _;
+    use gateway::rt::{RtConfig, WaitStrategy};
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
+
+    let (condition, maneuver) = (ConditionId::SpBiceps(2), Maneuver::PassiveStretch);
+    let kind = condition.trainer();
+    let dir = tempfile::tempdir().unwrap();
+    let trainee_path = dir.path().join("trainee.sock");
+    let trainee = std::os::unix::net::UnixDatagram::bind(&trainee_path).unwrap();
+    trainee.set_nonblocking(true).unwrap();
+    let pty = Pty::open().unwrap();
+    let mut file = PhysicalFile::research_default(
+        kind,
+        CanSection {
+            transport: CanTransportKind::UnixDatagram,
+            interface: None,
+            socket: Some("/nonexistent".into()),
+            esc_id: 1,
+        },
+        SerialSection {
+            device: pty.path.clone(),
+            baud: 115_200,
+        },
+    );
+    file.virtual_trainee = Some(gateway::params::physical::VirtualSection {
+        trainee_socket: trainee_path,
+    });
+    let mut cfg = RtConfig::simulated(kind, condition).unwrap();
+    cfg.realtime = false;
+    cfg.wait = WaitStrategy::Sleep;
+    let (bus, device) = can::in_process(256);
+    let sim = SimTrainer::new(kind, cfg.hw, 45.0, true, 1);
+    let mut virt = VirtualDevices::new(sim, &file, Box::new(device), pty).unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let temperature = Arc::new(AtomicU8::new(0));
+    let (st, tc) = (stop.clone(), temperature.clone());
+    let devices = std::thread::spawn(move || {
+        let mut buf = [0u8; 64];
+        while !st.load(Ordering::Relaxed) {
+            let t = tc.load(Ordering::Relaxed);
+            virt.faults.temperature_c = (t > 0).then_some(t);
+            if let Ok(n) = trainee.recv(&mut buf)
+                && let Ok(m) = std::str::from_utf8(&buf[..n]).unwrap().parse::<Maneuver>()
+            {
+                virt.begin_maneuver(m);
+            }
+            virt.serve(Instant::now());
+            let due = virt.next_step().unwrap_or_else(Instant::now);
+            std::thread::sleep(due.saturating_duration_since(Instant::now()));
+        }
+        let _ = virt.steps;
+    });
+    let serial = SerialLink::spawn(file.serial.device.clone(), 115_200, 64).unwrap();
+    let hw = HwTrainer::new(&file, cfg.hw.plant.current_limit_a, Box::new(bus), serial).unwrap();
+    let mut rt = gateway::rt::spawn_with(cfg, Box::new(hw)).unwrap();
+    let (mut samples, mut events): (Vec<Sample>, Vec<RtEvent>) = (vec![], vec![]);
+    fn pump_into(
+        rt: &mut gateway::rt::RtHandle,
+        samples: &mut Vec<Sample>,
+        events: &mut Vec<RtEvent>,
+        ms: u64,
+    ) {
+        let until = Instant::now() + Duration::from_millis(ms);
+        while Instant::now() < until {
+            while let Ok(s) = rt.samples.pop() {
+                samples.push(s);
+            }
+            while let Ok(e) = rt.events.pop() {
+                events.push(e);
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+    rt.send(RtCommand::StartTrial {
+        trial_id: uuid::Uuid::now_v7(),
+        maneuver: Some(maneuver),
+    })
+    .unwrap();
+    pump_into(&mut rt, &mut samples, &mut events, 1200);
+    // On this shared machine the device thread itself is sometimes descheduled for a few
+    // milliseconds (a `stale` fault, as a board that stops would be); an over-temperature
+    // during that fault is not a new event, so the injection is tried up to five times,
+    // each time into a loop that has been healthy for 100 ticks.
+    for _ in 0..5 {
+        // Inject only into a healthy loop: the last 100 ticks unfaulted.
+        for _ in 0..100 {
+            let healthy = samples.len() > 100
+                && samples[samples.len() - 100..]
+                    .iter()
+                    .all(|s| s.phase != protocol::Phase::Fault);
+            if healthy {
+                break;
+            }
+            pump_into(&mut rt, &mut samples, &mut events, 20);
+        }
+        temperature.store(95, Ordering::Relaxed);
+        pump_into(&mut rt, &mut samples, &mut events, 300);
+        temperature.store(0, Ordering::Relaxed);
+        pump_into(&mut rt, &mut samples, &mut events, 600);
+        let seen = events
+            .iter()
+            .any(|e| matches!(&e.kind, RtEventKind::Fault(f) if f.as_str() == "over_temperature"));
+        if seen {
+            break;
+        }
+    }
+    let report = rt.stop().unwrap();
+    stop.store(true, Ordering::Relaxed);
+    devices.join().unwrap();
+    let _ = can::in_process(1).1.recv_raw();
+
+    let faults: Vec<&RtEvent> = events
+        .iter()
+        .filter(|e| matches!(e.kind, RtEventKind::Fault(_)))
+        .collect();
+    println!(
+        "real loop: {} ticks, {} deadline misses, faults {:?}",
+        report.stats.ticks,
+        report.stats.deadline_misses,
+        faults.iter().map(|e| (e.tick, &e.kind)).collect::<Vec<_>>()
+    );
+    let over = faults
+        .iter()
+        .find(|e| matches!(&e.kind, RtEventKind::Fault(f) if f.as_str() == "over_temperature"))
+        .expect("an over-temperature fault event");
+    let at = samples.iter().position(|s| s.tick == over.tick).unwrap();
+    assert_eq!(samples[at].motor_command_a, 0.0, "zero on the fault's tick");
+    assert!(
+        samples[at.saturating_sub(5)..at]
+            .iter()
+            .any(|s| s.motor_command_a != 0.0),
+        "driven before the fault"
+    );
+    assert!(events.iter().any(|e| e.kind == RtEventKind::FaultCleared));
+    assert!(
+        samples.last().unwrap().tick > over.tick + 500,
+        "the loop lives on"
+    );
+}

@@ -271,7 +271,7 @@ pub fn run_virtual_trainer(
     tracing::info!(dir = %dir.display(), "virtual trainer ready");
     let mut buf = [0u8; 64];
     loop {
-        let steps = virt.poll();
+        virt.serve(Instant::now());
         while let Ok(n) = trainee.recv(&mut buf) {
             let word = std::str::from_utf8(&buf[..n]).unwrap_or("");
             match word.parse::<Maneuver>() {
@@ -282,8 +282,8 @@ pub fn run_virtual_trainer(
                 Err(_) => tracing::warn!("unknown maneuver {word:?} on the trainee socket"),
             }
         }
-        if steps == 0 {
-            std::thread::sleep(Duration::from_micros(100));
-        }
+        // Sleep to the next step (commands wait in the socket meanwhile).
+        let due = virt.next_step().unwrap_or_else(Instant::now);
+        std::thread::sleep(due.saturating_duration_since(Instant::now()));
     }
 }

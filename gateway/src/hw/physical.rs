@@ -186,7 +186,9 @@ impl HwTrainer {
         }
     }
 
-    /// Takes every packet in the ring, keeps the newest; true if there was one.
+    /// Takes every packet in the ring, keeps the newest (the least latency); true if there
+    /// was one. After a late tick the catch-up ticks that follow it back to back find none:
+    /// three of them in a row (the loop ≥ 3 ms behind) are `stale`, on purpose.
     fn drain_serial(&mut self) -> bool {
         let mut fresh = false;
         while let Ok(p) = self.serial.packets.pop() {

@@ -4,11 +4,15 @@
 //! from the same [`SimTrainer`] (plant + virtual trainee), for tests and for a bench without
 //! hardware (`gateway virtual-trainer`).
 //!
-//! The virtual C620 is driven by the commands: each command frame for its ESC applies the
-//! current, advances the plant one millisecond and answers with a feedback frame, and the
-//! board writes one packet of the same instant. A real C620 and Teensy stream on their own
-//! clocks (1 kHz and 1.5 kHz); stepping on the command keeps the plant in lockstep with the
-//! gateway's loop, so a run is comparable tick for tick with `SimTrainer`'s.
+//! Two ways to drive them:
+//! - [`VirtualDevices::poll`], lockstep: each command frame for its ESC applies the current,
+//!   advances the plant one millisecond and answers with a feedback frame and one packet of
+//!   the same instant, so a run is comparable tick for tick with `SimTrainer`'s (the
+//!   single-process tests step the loop and the devices alternately);
+//! - [`VirtualDevices::serve`], free-running as the real devices are: the plant advances on
+//!   its own 1 kHz clock with the last commanded current held, and each step publishes a
+//!   feedback frame and a packet (the real C620 streams at 1 kHz, the Teensy at 1.5 kHz) —
+//!   what `gateway virtual-trainer` does, where the loop is another process and may be late.
 
 use super::c620::{self, EscId, Feedback};
 use super::can::{CAN_ERR_FLAG, DeviceBus, RawFrame};
@@ -20,7 +24,7 @@ use protocol::Maneuver;
 use serialport::{SerialPort, TTYPort};
 use std::io::Write;
 use std::path::PathBuf;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// Faults the virtual devices can be told to show.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -71,6 +75,8 @@ pub struct VirtualDevices {
     /// Packets the pty could not take (nobody reading).
     pub dropped_packets: u64,
     pub steps: u64,
+    held_current_a: f64,
+    next_step: Option<Instant>,
 }
 
 impl VirtualDevices {
@@ -93,6 +99,8 @@ impl VirtualDevices {
             faults: VirtualFaults::default(),
             dropped_packets: 0,
             steps: 0,
+            held_current_a: 0.0,
+            next_step: None,
         })
     }
 
@@ -106,21 +114,57 @@ impl VirtualDevices {
     pub fn poll(&mut self) -> usize {
         let mut steps = 0;
         while let Ok(Some(f)) = self.can.recv_raw() {
-            let Some(id) = f.standard_id() else { continue };
-            let Some((group, counts)) = c620::decode_command(id, f.payload()) else {
+            let Some(current_a) = self.command_current_a(&f) else {
                 continue;
             };
-            if group != self.esc.group() {
-                continue;
-            }
-            let current_a =
-                self.ratios.motor_sign * c620::counts_to_current_a(counts[self.esc.slot()]);
             let _ = self.sim.write(super::MotorCommand { current_a });
             self.steps += 1;
             steps += 1;
             self.publish();
         }
         steps
+    }
+
+    /// The current a command frame gives this ESC, if it is one for its group.
+    fn command_current_a(&self, f: &RawFrame) -> Option<f64> {
+        let id = f.standard_id()?;
+        let (group, counts) = c620::decode_command(id, f.payload())?;
+        (group == self.esc.group())
+            .then(|| self.ratios.motor_sign * c620::counts_to_current_a(counts[self.esc.slot()]))
+    }
+
+    /// Free-running: takes the commands waiting (the last one holds), then advances the plant
+    /// one tick per millisecond of `now` since the last step, publishing after each (at most
+    /// five at once; further behind, it resynchronises). Returns the steps taken.
+    pub fn serve(&mut self, now: Instant) -> usize {
+        while let Ok(Some(f)) = self.can.recv_raw() {
+            if let Some(a) = self.command_current_a(&f) {
+                self.held_current_a = a;
+            }
+        }
+        let period = Duration::from_millis(1);
+        let next = self.next_step.get_or_insert(now);
+        let mut steps = 0;
+        while *next <= now && steps < 5 {
+            *next += period;
+            steps += 1;
+        }
+        if now > *next + 10 * period {
+            *next = now + period;
+        }
+        for _ in 0..steps {
+            let _ = self.sim.write(super::MotorCommand {
+                current_a: self.held_current_a,
+            });
+            self.steps += 1;
+            self.publish();
+        }
+        steps
+    }
+
+    /// When the next free-running step is due.
+    pub fn next_step(&self) -> Option<Instant> {
+        self.next_step
     }
 
     fn publish(&mut self) {
