@@ -8,6 +8,7 @@
 //!   failure burst, the serial device removed → the motor command is zero within two ticks
 //!   of the first tick that could see it, the fault is an event, the loop keeps ticking (and
 //!   recovers where the fault goes away).
+//! - The real rt thread on the same path, the devices free-running on their own thread.
 
 use gateway::control::ControllerKind;
 use gateway::hw::can::{
@@ -385,7 +386,6 @@ fn serial_device_removed() {
 /// ticking, and the fault clears when the ESC cools down.
 #[test]
 fn the_real_loop_on_the_hardware_path() {
-    use gateway::hw::can::DeviceBus as _;
     use gateway::rt::{RtConfig, WaitStrategy};
     use std::sync::Arc;
     use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
@@ -436,7 +436,6 @@ fn the_real_loop_on_the_hardware_path() {
             let due = virt.next_step().unwrap_or_else(Instant::now);
             std::thread::sleep(due.saturating_duration_since(Instant::now()));
         }
-        let _ = virt.steps;
     });
     let serial = SerialLink::spawn(file.serial.device.clone(), 115_200, 64).unwrap();
     let hw = HwTrainer::new(&file, cfg.hw.plant.current_limit_a, Box::new(bus), serial).unwrap();
@@ -495,7 +494,6 @@ fn the_real_loop_on_the_hardware_path() {
     let report = rt.stop().unwrap();
     stop.store(true, Ordering::Relaxed);
     devices.join().unwrap();
-    let _ = can::in_process(1).1.recv_raw();
 
     let faults: Vec<&RtEvent> = events
         .iter()
