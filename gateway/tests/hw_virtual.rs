@@ -33,23 +33,40 @@ struct Rig {
     events: Vec<RtEvent>,
     samples: Vec<Sample>,
     felt_nm: Vec<f64>,
+    /// Holds the CAN socket's directory.
+    _dir: tempfile::TempDir,
 }
 
 fn spec(condition: ConditionId, maneuver: Maneuver) -> SimSpec {
     SimSpec::new(condition, maneuver, ControllerKind::FbFfDobHg).unwrap()
 }
 
+/// Which CAN transport a rig runs on.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Transport {
+    /// The in-process bus handed to the driver.
+    InProcess,
+    /// What `gateway virtual-trainer` offers: the unix-datagram transport, the driver opened
+    /// from the hardware file by the edge `gateway run --physical` uses.
+    UnixDatagram,
+}
+
 fn rig(condition: ConditionId, maneuver: Maneuver) -> Rig {
+    rig_on(condition, maneuver, Transport::InProcess)
+}
+
+fn rig_on(condition: ConditionId, maneuver: Maneuver, transport: Transport) -> Rig {
     let spec = spec(condition, maneuver);
     let kind = condition.trainer();
     let pty = Pty::open().expect("a pseudo-terminal");
+    let dir = tempfile::tempdir().unwrap();
+    let socket = dir.path().join("c620.sock");
     let file = PhysicalFile::research_default(
         kind,
         CanSection {
-            // This rig hands the driver an in-process bus; the file's transport is not used.
             transport: CanTransportKind::UnixDatagram,
             interface: None,
-            socket: Some("/nonexistent".into()),
+            socket: Some(socket.clone()),
             esc_id: 1,
         },
         SerialSection {
@@ -57,7 +74,7 @@ fn rig(condition: ConditionId, maneuver: Maneuver) -> Rig {
             baud: 115_200,
         },
     );
-    let (bus, device) = can::in_process(64);
+    file.check("rig").unwrap();
     let sim = SimTrainer::new(
         kind,
         spec.hw,
@@ -65,13 +82,37 @@ fn rig(condition: ConditionId, maneuver: Maneuver) -> Rig {
         spec.imperfect,
         spec.seed,
     );
-    let mut virt = VirtualDevices::new(sim, &file, Box::new(device), pty).unwrap();
-    virt.prime();
-    let serial = SerialLink::spawn(file.serial.device.clone(), file.serial.baud, 64).unwrap();
-    let mut hw =
-        HwTrainer::new(&file, spec.hw.plant.current_limit_a, Box::new(bus), serial).unwrap();
-    hw.start().expect("the virtual ESC and board answer");
-    // `start` commanded zero current once: let the virtual plant take that step.
+    let limit_a = spec.hw.plant.current_limit_a;
+    let (mut virt, hw) = match transport {
+        Transport::InProcess => {
+            let (bus, device) = can::in_process(64);
+            let mut virt = VirtualDevices::new(sim, &file, Box::new(device), pty).unwrap();
+            virt.prime();
+            let serial =
+                SerialLink::spawn(file.serial.device.clone(), file.serial.baud, 64).unwrap();
+            let hw = HwTrainer::new(&file, limit_a, Box::new(bus), serial).unwrap();
+            (virt, hw)
+        }
+        Transport::UnixDatagram => {
+            let device = can::UnixDgramDevice::bind(&socket).unwrap();
+            let virt = VirtualDevices::new(sim, &file, Box::new(device), pty).unwrap();
+            let hw = gateway::hw::edge::open_physical(&file, limit_a).unwrap();
+            (virt, hw)
+        }
+    };
+    // `start` waits for the ESC and the board, commanding zero current: answer it.
+    let starting = std::thread::spawn(move || {
+        let mut hw = hw;
+        hw.start().map(|()| hw)
+    });
+    while !starting.is_finished() {
+        virt.poll();
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    let mut hw = starting
+        .join()
+        .unwrap()
+        .expect("the virtual ESC and board answer");
     virt.poll();
     let mut engine = Engine::new(
         EngineConfig {
@@ -102,6 +143,7 @@ fn rig(condition: ConditionId, maneuver: Maneuver) -> Rig {
         events,
         samples: vec![],
         felt_nm: vec![],
+        _dir: dir,
     }
 }
 
@@ -171,11 +213,15 @@ fn rmses(condition: ConditionId, samples: &[Sample], felt: Option<&[f64]>) -> (f
 }
 
 fn compare(condition: ConditionId, maneuver: Maneuver) {
+    compare_on(condition, maneuver, Transport::InProcess);
+}
+
+fn compare_on(condition: ConditionId, maneuver: Maneuver, transport: Transport) {
     let spec = spec(condition, maneuver);
     let reference = sim::run(&spec).unwrap();
     let (sim_measured, sim_felt) = rmses(condition, &reference.samples, None);
 
-    let mut r = rig(condition, maneuver);
+    let mut r = rig_on(condition, maneuver, transport);
     let n = (maneuver.duration_s() * 1000.0).round() as usize;
     for _ in 0..n {
         r.tick();
@@ -187,7 +233,7 @@ fn compare(condition: ConditionId, maneuver: Maneuver) {
     );
     let (hw_measured, hw_felt) = rmses(condition, &r.samples, Some(&r.felt_nm));
     println!(
-        "{condition} {maneuver}: RMSE measured SimTrainer {sim_measured:.4} Nm, HwTrainer \
+        "{transport:?}: {condition} {maneuver}: RMSE measured SimTrainer {sim_measured:.4} Nm, HwTrainer \
          {hw_measured:.4} Nm ({:+.1} %); felt SimTrainer {sim_felt:.4} Nm, HwTrainer \
          {hw_felt:.4} Nm ({:+.1} %)",
         100.0 * (hw_measured / sim_measured - 1.0),
@@ -235,6 +281,22 @@ fn spasticity_renders_as_on_the_simulated_trainer() {
 #[test]
 fn clonus_renders_as_on_the_simulated_trainer() {
     compare(ConditionId::Clonus, Maneuver::FastDorsiflexHold);
+}
+
+/// The same over the transport and the edge `gateway run --physical` uses with
+/// `gateway virtual-trainer` (unix-datagram CAN, the driver opened from the hardware file).
+#[test]
+fn both_conditions_render_alike_over_the_virtual_trainers_transport() {
+    compare_on(
+        ConditionId::SpBiceps(2),
+        Maneuver::PassiveStretch,
+        Transport::UnixDatagram,
+    );
+    compare_on(
+        ConditionId::Clonus,
+        Maneuver::FastDorsiflexHold,
+        Transport::UnixDatagram,
+    );
 }
 
 /// Runs healthy, injects a fault, and checks the ticks from the first tick whose input
