@@ -2,7 +2,10 @@
 //! C620 on a unix-datagram CAN transport, a virtual sensor board on a real pseudo-terminal,
 //! around one simulated plant each) and two gateways driving them through the hardware file
 //! each printed — the path a real trainer takes apart from the CAN transport — deliver their
-//! trials to the server, complete, as the simulated gateways do.
+//! trials to the server, complete, as the simulated gateways do; the ankle's clonus trials
+//! track with `gateway simulate`'s RMSE within 10 %. (Spasticity's RMSE is compared on the
+//! same transport in `gateway/tests/hw_virtual.rs`: a scripted gateway runs its trainer's
+//! default condition, healthy on the arm.)
 
 use e2e::{ApiClient, Proc, Server, artifacts_dir, binary, eventually, start_gateway};
 use std::path::PathBuf;
@@ -31,6 +34,32 @@ fn start_virtual_trainer(trainer: &str) -> anyhow::Result<(Proc, PathBuf)> {
         std::thread::sleep(Duration::from_millis(50));
     }
     Ok((p, file))
+}
+
+/// `gateway simulate`'s torque-tracking RMSE against the measured interaction torque over the
+/// whole trial (what a trial's `rmse_nm` is where the trainer has no ground truth).
+fn simulated_measured_rmse_nm(
+    trainer: &str,
+    condition: &str,
+    maneuver: &str,
+) -> anyhow::Result<f64> {
+    let out = Command::new(binary("gateway")?)
+        .args(["simulate", "--trainer", trainer, "--condition", condition])
+        .args(["--maneuver", maneuver, "--format", "json"])
+        .output()?;
+    anyhow::ensure!(out.status.success(), "gateway simulate failed");
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout)?;
+    let samples = doc["samples"].as_array().cloned().unwrap_or_default();
+    anyhow::ensure!(!samples.is_empty(), "no samples from gateway simulate");
+    let sum: f64 = samples
+        .iter()
+        .map(|s| {
+            let e = s["torque_desired_nm"].as_f64().unwrap_or(f64::NAN)
+                - s["torque_estimated_nm"].as_f64().unwrap_or(f64::NAN);
+            e * e
+        })
+        .sum();
+    Ok((sum / samples.len() as f64).sqrt())
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -86,6 +115,33 @@ async fn physical_gateways_on_virtual_trainers_store_their_trials() -> anyhow::R
             t["id"]
         );
         assert_eq!(t["tick_gaps"].as_u64(), Some(0), "trial {}", t["id"]);
+    }
+    // The clonus condition renders with SimTrainer's RMSE: the trial's own `rmse_nm` (on
+    // hardware, against the trainer's measured interaction torque) beside `gateway simulate`'s
+    // RMSE of the same measurement, for the maneuvers that trigger clonus (their trials span
+    // exactly the simulated run).
+    for maneuver in ["fast-dorsiflex-hold", "fast-dorsiflex-release"] {
+        let t = trials
+            .iter()
+            .find(|t| t["device"] == "ankle-hw" && t["maneuver"] == maneuver)
+            .unwrap_or_else(|| panic!("an ankle trial of {maneuver}"));
+        let hw_rmse = t["metrics"]["rmse_nm"].as_f64().expect("rmse_nm");
+        let sim_rmse = simulated_measured_rmse_nm("ankle", "clonus", maneuver)?;
+        println!(
+            "clonus {maneuver}: RMSE gateway run --physical {hw_rmse:.4} Nm, SimTrainer {sim_rmse:.4} Nm"
+        );
+        assert!(
+            (hw_rmse / sim_rmse - 1.0).abs() <= 0.10,
+            "{maneuver}: {hw_rmse} Nm on the physical path vs {sim_rmse} Nm simulated"
+        );
+        assert_eq!(
+            t["metrics"]["clonus_state"],
+            if maneuver == "fast-dorsiflex-hold" {
+                "sustained"
+            } else {
+                "unsustained"
+            }
+        );
     }
     for (gw, vt) in [(&arm, &arm_vt), (&ankle, &ankle_vt)] {
         let log = gw.log_tail_all();

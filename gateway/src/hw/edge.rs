@@ -268,6 +268,11 @@ pub fn run_virtual_trainer(
     };
     let sim = SimTrainer::new(trainer, hw, start_deg, true, seed);
     let mut virt = VirtualDevices::new(sim, &file, Box::new(device), pty)?;
+    // The devices keep a 1 kHz pace as the real ones do on their own MCUs: without the rt
+    // loop's standing a busy machine leaves gaps of milliseconds (stale faults).
+    for w in crate::rt::elevate_current_thread() {
+        tracing::warn!("virtual trainer: {w}");
+    }
     tracing::info!(dir = %dir.display(), "virtual trainer ready");
     let mut buf = [0u8; 64];
     loop {

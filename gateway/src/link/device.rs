@@ -358,6 +358,13 @@ impl Pump {
     }
 
     async fn on_event(&mut self, e: RtEvent) {
+        match &e.kind {
+            RtEventKind::Fault(f) => {
+                tracing::warn!(tick = e.tick, fault = f.as_str(), "fault: torque off");
+            }
+            RtEventKind::FaultCleared => tracing::info!(tick = e.tick, "fault cleared"),
+            _ => {}
+        }
         if let Some(kind) = e.kind.protocol_kind() {
             let ev = Event {
                 v: SCHEMA_VERSION,

@@ -61,6 +61,17 @@ pub use thread::{RtHandle, spawn, spawn_with};
 
 use crate::params::ParamError;
 
+/// Gives the calling thread the rt loop's standing (timer slack, SCHED_FIFO and mlockall when
+/// permitted; else a short fair-scheduler slice): for a thread that must keep a 1 kHz pace
+/// beside the loop, as the virtual trainer's devices do. Returns the warnings.
+pub(crate) fn elevate_current_thread() -> Vec<String> {
+    let (fifo, mut warnings) = os::elevate();
+    if !fifo {
+        warnings.extend(os::request_short_slice());
+    }
+    warnings
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum RtError {
     #[error(transparent)]
