@@ -74,6 +74,11 @@ struct VirtualTrainerArgs {
     out: Option<std::path::PathBuf>,
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Step the plant once per command frame and answer at once, in lockstep with the loop
+    /// (to compare a run with the simulated trainer's tick for tick), instead of running on
+    /// the devices' own 1 kHz clock as the hardware does.
+    #[arg(long)]
+    lockstep: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -363,7 +368,7 @@ fn main() -> anyhow::Result<()> {
             tolerance_pct: a.tolerance_pct,
         }),
         Cmd::VirtualTrainer(a) => {
-            gateway::hw::edge::run_virtual_trainer(a.trainer, a.dir, a.out, a.seed)
+            gateway::hw::edge::run_virtual_trainer(a.trainer, a.dir, a.out, a.seed, a.lockstep)
         }
     }
 }

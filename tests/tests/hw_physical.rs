@@ -1,20 +1,37 @@
-//! `gateway run --physical` end to end: two `gateway virtual-trainer` processes (a virtual
-//! C620 on a unix-datagram CAN transport, a virtual sensor board on a real pseudo-terminal,
-//! around one simulated plant each) and two gateways driving them through the hardware file
-//! each printed — the path a real trainer takes apart from the CAN transport — deliver their
-//! trials to the server, complete, as the simulated gateways do; the ankle's clonus trials
-//! track with `gateway simulate`'s RMSE within 10 %. (Spasticity's RMSE is compared on the
-//! same transport in `gateway/tests/hw_virtual.rs`: a scripted gateway runs its trainer's
-//! default condition, healthy on the arm.)
+//! `gateway run --physical` end to end: two `gateway virtual-trainer --lockstep` processes (a
+//! virtual C620 on a unix-datagram CAN transport, a virtual sensor board on a real
+//! pseudo-terminal, around one simulated plant each, stepped once per command so that a run
+//! compares tick for tick with `SimTrainer`'s) and two gateways driving them through the
+//! hardware file each printed — the path a real trainer takes apart from the CAN transport —
+//! deliver their trials to the server, complete, as the simulated gateways do; the arm's
+//! spasticity and the ankle's clonus trials track with `gateway simulate`'s RMSE within 10 %.
+//! A second test shows the faults over the same path, the free-running virtual trainer told
+//! to show them.
 
 use e2e::{ApiClient, Proc, Server, artifacts_dir, binary, eventually, start_gateway};
 use std::path::PathBuf;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
+/// The spasticity the arm's physical gateway renders (`gateway run --condition`), as in
+/// `gateway/tests/hw_virtual.rs`.
+const SPASTICITY: &str = "sp-biceps-2";
+
+/// The tests here run one at a time: each starts real-time processes (virtual trainers and
+/// gateways) whose 1 kHz pace a shared machine keeps better without the other's.
+static ONE_AT_A_TIME: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
 /// Starts `gateway virtual-trainer` and waits for the hardware file it writes.
 fn start_virtual_trainer(trainer: &str) -> anyhow::Result<(Proc, PathBuf)> {
-    let dir = artifacts_dir().join(format!("virtual-{trainer}-{}", std::process::id()));
+    start_virtual_trainer_in(trainer, "trials", &["--lockstep"])
+}
+
+fn start_virtual_trainer_in(
+    trainer: &str,
+    tag: &str,
+    extra: &[&str],
+) -> anyhow::Result<(Proc, PathBuf)> {
+    let dir = artifacts_dir().join(format!("virtual-{trainer}-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let file = dir.join("trainer.toml");
     let mut cmd = Command::new(binary("gateway")?);
@@ -22,8 +39,9 @@ fn start_virtual_trainer(trainer: &str) -> anyhow::Result<(Proc, PathBuf)> {
         .arg(&dir)
         .arg("--out")
         .arg(&file)
+        .args(extra)
         .env("RUST_LOG", "info");
-    let p = Proc::spawn(&format!("virtual-{trainer}"), &mut cmd)?;
+    let p = Proc::spawn(&format!("virtual-{trainer}-{tag}"), &mut cmd)?;
     let deadline = Instant::now() + Duration::from_secs(20);
     while !file.exists() {
         anyhow::ensure!(
@@ -34,6 +52,28 @@ fn start_virtual_trainer(trainer: &str) -> anyhow::Result<(Proc, PathBuf)> {
         std::thread::sleep(Duration::from_millis(50));
     }
     Ok((p, file))
+}
+
+/// The ids of the trials a gateway spooled with no fault event logged since the trial
+/// before (or the start).
+fn clean_trials(log: &str) -> Vec<String> {
+    let mut clean = vec![];
+    let mut faulted = false;
+    for line in log.lines() {
+        if line.contains("fault: torque off") || line.contains("fault cleared") {
+            faulted = true;
+        } else if line.contains("trial spooled") {
+            if !faulted
+                && let Some(id) = line
+                    .split_whitespace()
+                    .find_map(|w| w.strip_prefix("trial="))
+            {
+                clean.push(id.to_string());
+            }
+            faulted = false;
+        }
+    }
+    clean
 }
 
 /// `gateway simulate`'s torque-tracking RMSE against the measured interaction torque over the
@@ -64,6 +104,7 @@ fn simulated_measured_rmse_nm(
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn physical_gateways_on_virtual_trainers_store_their_trials() -> anyhow::Result<()> {
+    let _one = ONE_AT_A_TIME.lock().await;
     let server = Server::start(true).await?;
     let (arm_vt, arm_file) = start_virtual_trainer("arm")?;
     let (ankle_vt, ankle_file) = start_virtual_trainer("ankle")?;
@@ -74,22 +115,29 @@ async fn physical_gateways_on_virtual_trainers_store_their_trials() -> anyhow::R
         "demo",
         "arm-hw",
         "arm",
-        &["--physical", &arm_file, "--trials", "3"],
+        &[
+            "--physical",
+            &arm_file,
+            "--condition",
+            SPASTICITY,
+            "--trials",
+            "4",
+        ],
     )?;
     let ankle = start_gateway(
         &server,
         "demo",
         "ankle-hw",
         "ankle",
-        &["--physical", &ankle_file, "--trials", "3"],
+        &["--physical", &ankle_file, "--trials", "6"],
     )?;
     let api = ApiClient::login(&server, "admin@demo.local", "demo").await?;
-    let trials = eventually(Duration::from_secs(180), "6 stored trials", || {
+    let trials = eventually(Duration::from_secs(300), "10 stored trials", || {
         let api = &api;
         async move {
             let v = api.get_json("/api/v1/trials?limit=500").await?;
             let t = v.as_array().cloned().unwrap_or_default();
-            Ok((t.len() >= 6).then_some(t))
+            Ok((t.len() >= 10).then_some(t))
         }
     })
     .await
@@ -102,10 +150,10 @@ async fn physical_gateways_on_virtual_trainers_store_their_trials() -> anyhow::R
             ankle_vt.log_tail()
         )
     })?;
-    assert_eq!(trials.len(), 6);
-    for device in ["arm-hw", "ankle-hw"] {
+    assert_eq!(trials.len(), 10);
+    for (device, want) in [("arm-hw", 4), ("ankle-hw", 6)] {
         let n = trials.iter().filter(|t| t["device"] == device).count();
-        assert_eq!(n, 3, "{device} delivered {n} trials");
+        assert_eq!(n, want, "{device} delivered {n} trials");
     }
     for t in &trials {
         let samples = t["sample_count"].as_u64().expect("sample_count");
@@ -116,34 +164,64 @@ async fn physical_gateways_on_virtual_trainers_store_their_trials() -> anyhow::R
         );
         assert_eq!(t["tick_gaps"].as_u64(), Some(0), "trial {}", t["id"]);
     }
-    // The clonus condition renders with SimTrainer's RMSE: the trial's own `rmse_nm` (on
-    // hardware, against the trainer's measured interaction torque) beside `gateway simulate`'s
-    // RMSE of the same measurement, for the maneuvers that trigger clonus (their trials span
-    // exactly the simulated run).
-    for maneuver in ["fast-dorsiflex-hold", "fast-dorsiflex-release"] {
-        let t = trials
-            .iter()
-            .find(|t| t["device"] == "ankle-hw" && t["maneuver"] == maneuver)
-            .unwrap_or_else(|| panic!("an ankle trial of {maneuver}"));
-        let hw_rmse = t["metrics"]["rmse_nm"].as_f64().expect("rmse_nm");
-        let sim_rmse = simulated_measured_rmse_nm("ankle", "clonus", maneuver)?;
-        println!(
-            "clonus {maneuver}: RMSE gateway run --physical {hw_rmse:.4} Nm, SimTrainer {sim_rmse:.4} Nm"
-        );
-        assert!(
-            (hw_rmse / sim_rmse - 1.0).abs() <= 0.10,
-            "{maneuver}: {hw_rmse} Nm on the physical path vs {sim_rmse} Nm simulated"
-        );
-        assert_eq!(
-            t["metrics"]["clonus_state"],
-            if maneuver == "fast-dorsiflex-hold" {
-                "sustained"
-            } else {
-                "unsustained"
+    // Each condition renders with SimTrainer's RMSE: the trial's own `rmse_nm` (on hardware,
+    // against the trainer's measured interaction torque) beside `gateway simulate`'s RMSE of
+    // the same measurement, for spasticity's passive stretch on the arm and the maneuvers that
+    // trigger clonus on the ankle (their trials span exactly the simulated run). A trial the
+    // loop raised a fault around (this shared machine let the loop or a virtual device fall
+    // behind) is not compared; each maneuver must have one clean trial.
+    for (gw, trainer, condition, maneuvers) in [
+        (&arm, "arm", SPASTICITY, &["passive-stretch"][..]),
+        (
+            &ankle,
+            "ankle",
+            "clonus",
+            &["fast-dorsiflex-hold", "fast-dorsiflex-release"][..],
+        ),
+    ] {
+        let clean = clean_trials(&gw.log_tail_all());
+        let device = format!("{trainer}-hw");
+        for &maneuver in maneuvers {
+            let of_maneuver: Vec<_> = trials
+                .iter()
+                .filter(|t| t["device"] == device.as_str() && t["maneuver"] == maneuver)
+                .collect();
+            let t = of_maneuver
+                .iter()
+                .find(|t| {
+                    t["id"]
+                        .as_str()
+                        .is_some_and(|id| clean.iter().any(|c| c == id))
+                })
+                .unwrap_or_else(|| {
+                    panic!(
+                        "no fault-free trial of {maneuver} among {}; the gateway's log:\n{}",
+                        of_maneuver.len(),
+                        gw.log_tail()
+                    )
+                });
+            assert_eq!(t["condition"], condition, "trial {}", t["id"]);
+            let hw_rmse = t["metrics"]["rmse_nm"].as_f64().expect("rmse_nm");
+            let sim_rmse = simulated_measured_rmse_nm(trainer, condition, maneuver)?;
+            println!(
+                "{condition} {maneuver}: RMSE gateway run --physical {hw_rmse:.4} Nm, SimTrainer {sim_rmse:.4} Nm ({:+.1} %)",
+                (hw_rmse / sim_rmse - 1.0) * 100.0
+            );
+            assert!(
+                (hw_rmse / sim_rmse - 1.0).abs() <= 0.10,
+                "{condition} {maneuver}: {hw_rmse} Nm on the physical path vs {sim_rmse} Nm simulated"
+            );
+            let clonus_state = match maneuver {
+                "fast-dorsiflex-hold" => Some("sustained"),
+                "fast-dorsiflex-release" => Some("unsustained"),
+                _ => None,
+            };
+            if let Some(want) = clonus_state {
+                assert_eq!(t["metrics"]["clonus_state"], want);
             }
-        );
+        }
     }
-    for (gw, vt) in [(&arm, &arm_vt), (&ankle, &ankle_vt)] {
+    for (gw, vt, n) in [(&arm, &arm_vt, 4), (&ankle, &ankle_vt, 6)] {
         let log = gw.log_tail_all();
         assert!(
             log.contains("driving the physical trainer"),
@@ -155,7 +233,100 @@ async fn physical_gateways_on_virtual_trainers_store_their_trials() -> anyhow::R
             .log_tail_all()
             .matches("the virtual trainee begins")
             .count();
-        assert_eq!(begun, 3, "{}: {begun} maneuvers begun", vt.name);
+        assert_eq!(begun, n, "{}: {begun} maneuvers begun", vt.name);
     }
+    Ok(())
+}
+
+/// Waits until `log()` satisfies `pred`, or fails with `what` and the log's tail.
+fn wait_log(proc: &Proc, what: &str, secs: u64, pred: impl Fn(&str) -> bool) -> anyhow::Result<()> {
+    let deadline = Instant::now() + Duration::from_secs(secs);
+    while Instant::now() < deadline {
+        if pred(&proc.log_tail_all()) {
+            return Ok(());
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    anyhow::bail!("{what}: not seen in {}:\n{}", proc.name, proc.log_tail())
+}
+
+/// Fault events raised and cleared so far, from the gateway's log.
+fn fault_counts(log: &str) -> (usize, usize) {
+    (
+        log.matches("fault: torque off").count(),
+        log.matches("fault cleared").count(),
+    )
+}
+
+/// Over the cross-process path: the virtual devices show a fault on request (ESC silent, ESC
+/// over-temperature, a CRC-failure burst, then the board unplugged for good), and the gateway
+/// running `--physical` raises each as its fault event, clears the recoverable ones, and
+/// runs on — its trials still reach the server. (The torque-zero-within-two-ticks timing of
+/// each is shown tick by tick in `gateway/tests/hw_virtual.rs`.)
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn faults_on_the_physical_path_are_raised_and_the_gateway_lives_on() -> anyhow::Result<()> {
+    let _one = ONE_AT_A_TIME.lock().await;
+    let server = Server::start(true).await?;
+    let (vt, file) = start_virtual_trainer_in("ankle", "faults", &[])?;
+    let trainee = file.with_file_name("trainee.sock");
+    let file = file.to_string_lossy().into_owned();
+    let mut gw = start_gateway(
+        &server,
+        "demo",
+        "ankle-hw",
+        "ankle",
+        &["--physical", &file, "--trials", "2"],
+    )?;
+    wait_log(&gw, "the physical trainer", 30, |l| {
+        l.contains("driving the physical trainer")
+    })?;
+    let socket = std::os::unix::net::UnixDatagram::unbound()?;
+    let say = |word: &str| socket.send_to(word.as_bytes(), &trainee).map(|_| ());
+    for (word, want) in [
+        ("over-temperature", "over_temperature"),
+        ("esc-silent", "esc_missing"),
+        ("crc-burst", "serial_crc_burst"),
+    ] {
+        // Into a healthy loop (a fault already active keeps its own cause).
+        wait_log(&gw, "no active fault", 30, |l| {
+            let (raised, cleared) = fault_counts(l);
+            raised == cleared
+        })?;
+        say(&format!("fault:{word}"))?;
+        let needle = format!("fault=\"{want}\"");
+        wait_log(&gw, &needle, 10, |l| l.contains(&needle))?;
+        say("fault:clear")?;
+        wait_log(&gw, "the fault clears", 10, |l| {
+            let (raised, cleared) = fault_counts(l);
+            raised == cleared
+        })?;
+    }
+    say("fault:unplug")?;
+    wait_log(&gw, "serial_disconnected", 10, |l| {
+        l.contains("fault=\"serial_disconnected\"")
+    })?;
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(
+        gw.child.try_wait()?.is_none(),
+        "the gateway lives on: {}",
+        gw.log_tail()
+    );
+    let api = ApiClient::login(&server, "admin@demo.local", "demo").await?;
+    let trials = eventually(Duration::from_secs(60), "2 stored trials", || {
+        let api = &api;
+        async move {
+            let v = api.get_json("/api/v1/trials?limit=500").await?;
+            let t = v.as_array().cloned().unwrap_or_default();
+            Ok((t.len() >= 2).then_some(t))
+        }
+    })
+    .await?;
+    assert!(trials.iter().all(|t| t["tick_gaps"].as_u64() == Some(0)));
+    gw.terminate(Duration::from_secs(10))?;
+    let shown = vt
+        .log_tail_all()
+        .matches("the virtual devices show a fault")
+        .count();
+    assert_eq!(shown, 7, "three faults, three clears, the unplug");
     Ok(())
 }

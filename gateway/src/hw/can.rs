@@ -282,6 +282,17 @@ impl UnixDgramDevice {
         socket.set_nonblocking(true)?;
         Ok(Self { socket, peer: None })
     }
+
+    /// A device whose `recv_raw` waits up to `timeout` for a frame (a lockstep device that
+    /// sleeps until the gateway's next command instead of polling). A send waits no longer
+    /// either: a gateway that stopped reading costs the device a frame, not a stall.
+    pub fn bind_waiting(path: &Path, timeout: std::time::Duration) -> std::io::Result<Self> {
+        let _ = std::fs::remove_file(path);
+        let socket = UnixDatagram::bind(path)?;
+        socket.set_read_timeout(Some(timeout))?;
+        socket.set_write_timeout(Some(timeout))?;
+        Ok(Self { socket, peer: None })
+    }
 }
 
 impl DeviceBus for UnixDgramDevice {
@@ -314,7 +325,9 @@ impl DeviceBus for UnixDgramDevice {
                         return Ok(Some(f));
                     }
                 }
-                Err(e) if e.kind() == ErrorKind::WouldBlock => return Ok(None),
+                Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
+                    return Ok(None);
+                }
                 Err(e) => return Err(io_error(&e)),
             }
         }

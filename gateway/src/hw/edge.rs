@@ -210,12 +210,15 @@ fn own_socket_path(peer: &Path) -> PathBuf {
 /// `gateway virtual-trainer`: a virtual C620 on a unix-datagram CAN transport and a virtual
 /// sensor board on a pseudo-terminal, around one simulated trainer; prints (and writes to
 /// `out`) the hardware file that connects `gateway run --physical` to them, then serves
-/// until killed.
+/// until killed. Its trainee socket takes maneuver names, and `fault:WORD` (see [`inject`]).
+/// `lockstep`: the plant steps once per command frame, answered at once (a run comparable tick
+/// for tick with `SimTrainer`'s); else free-running on its own 1 kHz clock, as the hardware.
 pub fn run_virtual_trainer(
     trainer: TrainerKind,
     dir: Option<PathBuf>,
     out: Option<PathBuf>,
     seed: u64,
+    lockstep: bool,
 ) -> anyhow::Result<()> {
     let dir = dir.unwrap_or_else(|| {
         std::env::temp_dir().join(format!("nmt-virtual-{trainer}-{}", std::process::id()))
@@ -223,8 +226,13 @@ pub fn run_virtual_trainer(
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let can_path = dir.join("c620.sock");
     let trainee_path = dir.join("trainee.sock");
-    let device = UnixDgramDevice::bind(&can_path)
-        .with_context(|| format!("cannot bind {}", can_path.display()))?;
+    // Lockstep: sleep in the socket until the gateway's next command (a frame per tick).
+    let device = if lockstep {
+        UnixDgramDevice::bind_waiting(&can_path, Duration::from_millis(1))
+    } else {
+        UnixDgramDevice::bind(&can_path)
+    }
+    .with_context(|| format!("cannot bind {}", can_path.display()))?;
     let _ = std::fs::remove_file(&trainee_path);
     let trainee = UnixDatagram::bind(&trainee_path)
         .with_context(|| format!("cannot bind {}", trainee_path.display()))?;
@@ -268,17 +276,31 @@ pub fn run_virtual_trainer(
     };
     let sim = SimTrainer::new(trainer, hw, start_deg, true, seed);
     let mut virt = VirtualDevices::new(sim, &file, Box::new(device), pty)?;
-    // The devices keep a 1 kHz pace as the real ones do on their own MCUs: without the rt
-    // loop's standing a busy machine leaves gaps of milliseconds (stale faults).
-    for w in crate::rt::elevate_current_thread() {
-        tracing::warn!("virtual trainer: {w}");
+    // Free-running, the devices keep a 1 kHz pace as the real ones do on their own MCUs:
+    // without the rt loop's standing a busy machine leaves gaps of milliseconds (stale
+    // faults). In lockstep the gateway's loop sets the pace.
+    if !lockstep {
+        for w in crate::rt::elevate_current_thread() {
+            tracing::warn!("virtual trainer: {w}");
+        }
     }
     tracing::info!(dir = %dir.display(), "virtual trainer ready");
     let mut buf = [0u8; 64];
     loop {
-        virt.serve(Instant::now());
+        // Lockstep: one command (waited for up to 1 ms in the socket), then the trainee
+        // socket; a loop over every waiting command would never get back to it at 1 kHz.
+        if lockstep {
+            virt.poll_one();
+        } else {
+            virt.serve(Instant::now());
+        }
         while let Ok(n) = trainee.recv(&mut buf) {
-            let word = std::str::from_utf8(&buf[..n]).unwrap_or("");
+            // Trimmed: a datagram typed at a shell (`socat`) ends in a newline.
+            let word = std::str::from_utf8(&buf[..n]).unwrap_or("").trim();
+            if let Some(fault) = word.strip_prefix("fault:") {
+                inject(&mut virt, fault);
+                continue;
+            }
             match word.parse::<Maneuver>() {
                 Ok(m) => {
                     tracing::info!(maneuver = %m, "the virtual trainee begins");
@@ -287,8 +309,33 @@ pub fn run_virtual_trainer(
                 Err(_) => tracing::warn!("unknown maneuver {word:?} on the trainee socket"),
             }
         }
-        // Sleep to the next step (commands wait in the socket meanwhile).
-        let due = virt.next_step().unwrap_or_else(Instant::now);
-        std::thread::sleep(due.saturating_duration_since(Instant::now()));
+        if !lockstep {
+            // Sleep to the next step (commands wait in the socket meanwhile).
+            let due = virt.next_step().unwrap_or_else(Instant::now);
+            std::thread::sleep(due.saturating_duration_since(Instant::now()));
+        }
     }
+}
+
+/// A fault the virtual devices show on request (a datagram `fault:WORD` on the trainee
+/// socket; for benches and the end-to-end fault test): `esc-silent`, `over-temperature`,
+/// `crc-burst` (the next 200 packets), `bus-off`, `unplug` (the board's pty goes away for
+/// good), `clear` (all but `unplug`).
+fn inject(virt: &mut VirtualDevices, fault: &str) {
+    match fault {
+        "esc-silent" => virt.faults.esc_silent = true,
+        "over-temperature" => virt.faults.temperature_c = Some(95),
+        "crc-burst" => virt.faults.corrupt_packets = 200,
+        "bus-off" => virt.send_error_frame(super::can::CAN_ERR_BUSOFF, 0),
+        "unplug" => virt.unplug_board(),
+        "clear" => {
+            virt.faults = Default::default();
+            virt.send_error_frame(super::can::CAN_ERR_RESTARTED, 0);
+        }
+        other => {
+            tracing::warn!("unknown fault {other:?} on the trainee socket");
+            return;
+        }
+    }
+    tracing::info!(fault, "the virtual devices show a fault");
 }

@@ -113,16 +113,26 @@ impl VirtualDevices {
     /// current, advances the plant one tick and publishes. Returns how many steps it took.
     pub fn poll(&mut self) -> usize {
         let mut steps = 0;
-        while let Ok(Some(f)) = self.can.recv_raw() {
-            let Some(current_a) = self.command_current_a(&f) else {
-                continue;
-            };
-            let _ = self.sim.write(super::MotorCommand { current_a });
-            self.steps += 1;
+        while self.poll_one() {
             steps += 1;
-            self.publish();
         }
         steps
+    }
+
+    /// Lockstep, one command at a time: takes frames until a command for this ESC's group,
+    /// applies it, advances the plant one tick and publishes; false when the bus ran dry
+    /// first. (On a bus whose receive waits, the caller gets control back after each
+    /// command, to look at its other inputs between ticks.)
+    pub fn poll_one(&mut self) -> bool {
+        while let Ok(Some(f)) = self.can.recv_raw() {
+            if let Some(current_a) = self.command_current_a(&f) {
+                let _ = self.sim.write(super::MotorCommand { current_a });
+                self.steps += 1;
+                self.publish();
+                return true;
+            }
+        }
+        false
     }
 
     /// The current a command frame gives this ESC, if it is one for its group.

@@ -56,6 +56,11 @@ pub struct RunArgs {
     /// The local trial spool (SQLite file).
     #[arg(long, env = "NMT_SPOOL")]
     pub spool: Option<std::path::PathBuf>,
+    /// The condition the trainer renders from the start (default: clonus on the ankle, healthy
+    /// on the arm); the server's select-condition command changes it. `--trials` and
+    /// `--autopilot` run this condition's maneuvers.
+    #[arg(long, env = "NMT_CONDITION")]
+    pub condition: Option<ConditionId>,
     /// Let the virtual trainee run maneuvers one trial after another.
     #[arg(long)]
     pub autopilot: bool,
@@ -86,9 +91,16 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
 }
 
 async fn run_async(args: RunArgs, key: DeviceKey) -> anyhow::Result<()> {
-    let default_condition = match args.trainer {
-        TrainerKind::Ankle => ConditionId::Clonus,
-        TrainerKind::Arm => ConditionId::Healthy,
+    let default_condition = match (args.condition, args.trainer) {
+        (Some(c), t) if c.trainer() != t => {
+            anyhow::bail!(
+                "--condition {c} is for the {} trainer, not the {t}",
+                c.trainer()
+            )
+        }
+        (Some(c), _) => c,
+        (None, TrainerKind::Ankle) => ConditionId::Clonus,
+        (None, TrainerKind::Arm) => ConditionId::Healthy,
     };
     let mut config = crate::rt::RtConfig::simulated(args.trainer, default_condition)
         .context("failed to load the built-in parameter sets")?
