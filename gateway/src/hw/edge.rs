@@ -276,13 +276,12 @@ pub fn run_virtual_trainer(
     };
     let sim = SimTrainer::new(trainer, hw, start_deg, true, seed);
     let mut virt = VirtualDevices::new(sim, &file, Box::new(device), pty)?;
-    // Free-running, the devices keep a 1 kHz pace as the real ones do on their own MCUs:
-    // without the rt loop's standing a busy machine leaves gaps of milliseconds (stale
-    // faults). In lockstep the gateway's loop sets the pace.
-    if !lockstep {
-        for w in crate::rt::elevate_current_thread() {
-            tracing::warn!("virtual trainer: {w}");
-        }
+    // The devices keep a 1 kHz pace as the real ones do on their own MCUs, and in lockstep
+    // must answer each command before the loop's next tick: without the rt loop's standing a
+    // busy machine leaves gaps of milliseconds (stale faults, and in lockstep an ESC missing
+    // every few ticks, so that the fault never clears).
+    for w in crate::rt::elevate_current_thread() {
+        tracing::warn!("virtual trainer: {w}");
     }
     tracing::info!(dir = %dir.display(), "virtual trainer ready");
     let mut buf = [0u8; 64];
