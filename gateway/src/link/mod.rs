@@ -56,6 +56,11 @@ pub struct RunArgs {
     /// The local trial spool (SQLite file).
     #[arg(long, env = "NMT_SPOOL")]
     pub spool: Option<std::path::PathBuf>,
+    /// The condition the trainer renders from the start (default: clonus on the ankle, healthy
+    /// on the arm); the server's select-condition command changes it. `--trials` and
+    /// `--autopilot` run this condition's maneuvers.
+    #[arg(long, env = "NMT_CONDITION")]
+    pub condition: Option<ConditionId>,
     /// Let the virtual trainee run maneuvers one trial after another.
     #[arg(long)]
     pub autopilot: bool,
@@ -69,6 +74,10 @@ pub struct RunArgs {
     /// trainer computer; see `gateway bench`).
     #[arg(long, env = "NMT_RT_WAIT", default_value = "sleep")]
     pub wait: crate::rt::WaitStrategy,
+    /// Drive a physical trainer described by this hardware file (CAN interface, ESC id,
+    /// serial device, ratios, calibration; see deploy/README.md) instead of the simulated one.
+    #[arg(long, env = "NMT_PHYSICAL")]
+    pub physical: Option<std::path::PathBuf>,
 }
 
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
@@ -84,9 +93,16 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
 }
 
 async fn run_async(args: RunArgs, key: DeviceKey) -> anyhow::Result<()> {
-    let default_condition = match args.trainer {
-        TrainerKind::Ankle => ConditionId::Clonus,
-        TrainerKind::Arm => ConditionId::Healthy,
+    let default_condition = match (args.condition, args.trainer) {
+        (Some(c), t) if c.trainer() != t => {
+            anyhow::bail!(
+                "--condition {c} is for the {} trainer, not the {t}",
+                c.trainer()
+            )
+        }
+        (Some(c), _) => c,
+        (None, TrainerKind::Ankle) => ConditionId::Clonus,
+        (None, TrainerKind::Arm) => ConditionId::Healthy,
     };
     let mut config = crate::rt::RtConfig::simulated(args.trainer, default_condition)
         .context("failed to load the built-in parameter sets")?
@@ -276,7 +292,24 @@ async fn run_async(args: RunArgs, key: DeviceKey) -> anyhow::Result<()> {
         }
     });
 
-    let rt = crate::rt::spawn(config).context("failed to start the 1 kHz loop")?;
+    let rt = match &args.physical {
+        Some(path) => {
+            let file = crate::params::physical::PhysicalFile::load(path)
+                .with_context(|| format!("cannot use the hardware file {}", path.display()))?;
+            anyhow::ensure!(
+                file.trainer == args.trainer,
+                "{} describes an {} trainer, not an {}",
+                path.display(),
+                file.trainer,
+                args.trainer
+            );
+            let trainer = crate::hw::edge::open_physical(&file, config.hw.plant.current_limit_a)?;
+            tracing::info!(file = %path.display(), "driving the physical trainer");
+            crate::rt::spawn_with(config, Box::new(trainer))
+                .context("failed to start the 1 kHz loop on the physical trainer")?
+        }
+        None => crate::rt::spawn(config).context("failed to start the 1 kHz loop")?,
+    };
     let wake = Arc::new(Notify::new());
     let stats = Arc::new(deliver::DeliveryStats::default());
     let delivery_task = tokio::spawn(deliver::run(
