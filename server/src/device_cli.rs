@@ -1,5 +1,5 @@
 //! `server device enroll | revoke | list` and `server router enroll | config`: a site's devices
-//! and routers, from the command line.
+//! and routers, from the command line; `server backup | restore`: copies of the database.
 
 use anyhow::{Context, bail};
 use clap::Subcommand;
@@ -15,6 +15,60 @@ pub enum ServerCommand {
     /// of the enrolled devices.
     #[command(subcommand)]
     Router(RouterCommand),
+    /// An online, consistent copy of the database, safe while the server runs (`VACUUM
+    /// INTO`); checked with `PRAGMA integrity_check` before it is renamed into place.
+    Backup {
+        #[arg(long, env = "NMT_DATA_DIR", default_value = "./data")]
+        data_dir: PathBuf,
+        /// The copy to write (a new file).
+        #[arg(long, visible_alias = "out")]
+        to: PathBuf,
+    },
+    /// The audit log: `verify` recomputes its hash chain.
+    #[command(subcommand)]
+    Audit(AuditCommand),
+    /// Accounts from the command line: `create` makes the first administrator.
+    #[command(subcommand)]
+    Admin(AdminCommand),
+    /// Put a backup back as the database, with the server stopped. The database it replaces is
+    /// kept under `DATA_DIR/backups/`.
+    Restore {
+        #[arg(long, env = "NMT_DATA_DIR", default_value = "./data")]
+        data_dir: PathBuf,
+        /// A file `server backup` wrote.
+        file: PathBuf,
+    },
+}
+
+#[derive(Debug, Clone, Subcommand)]
+pub enum AuditCommand {
+    /// Recompute the audit log's hash chain; fails (exit 1) at the first row that does not fit.
+    Verify {
+        #[arg(long, env = "NMT_DATA_DIR", default_value = "./data")]
+        data_dir: PathBuf,
+    },
+}
+
+#[derive(Debug, Clone, Subcommand)]
+pub enum AdminCommand {
+    /// Create an administrator. The password is read from stdin (one line) when stdin is not
+    /// a terminal, else prompted for, without echo, twice.
+    Create {
+        #[arg(long, env = "NMT_DATA_DIR", default_value = "./data")]
+        data_dir: PathBuf,
+        #[arg(long)]
+        email: String,
+        #[arg(long, default_value = "Administrator")]
+        name: String,
+        /// The administrator's site (created if new).
+        #[arg(long, default_value = "main")]
+        site: String,
+        /// Argon2id memory cost in KiB, as the server's `--argon2-memory-kib`.
+        #[arg(long, env = "NMT_ARGON2_MEMORY_KIB", default_value_t = 19 * 1024)]
+        argon2_memory_kib: u32,
+        #[arg(long, env = "NMT_ARGON2_ITERATIONS", default_value_t = 2)]
+        argon2_iterations: u32,
+    },
 }
 
 #[derive(Debug, Clone, Subcommand)]
@@ -97,6 +151,71 @@ pub async fn run(command: ServerCommand) -> anyhow::Result<()> {
     let command = match command {
         ServerCommand::Device(c) => c,
         ServerCommand::Router(c) => return router(c).await,
+        ServerCommand::Audit(AuditCommand::Verify { data_dir }) => {
+            let db = crate::db::connect(&data_dir).await?;
+            let v = crate::db::audit::verify(&db).await?;
+            db.close().await;
+            if let Some((id, why)) = v.broken {
+                bail!(
+                    "the audit log is not intact at row {id}: {why} ({} rows verified before it)",
+                    v.chained
+                );
+            }
+            println!(
+                "audit log intact: {} chained rows verified ({} rows from before the chain)",
+                v.chained, v.before_chain
+            );
+            return Ok(());
+        }
+        ServerCommand::Admin(AdminCommand::Create {
+            data_dir,
+            email,
+            name,
+            site,
+            argon2_memory_kib,
+            argon2_iterations,
+        }) => {
+            let params = crate::auth::password::HashParams {
+                memory_kib: argon2_memory_kib,
+                iterations: argon2_iterations,
+            };
+            let password = read_new_password()?;
+            let db = crate::db::connect(&data_dir).await?;
+            let made =
+                crate::seed::create_admin(&db, params, &email, &name, &site, &password).await;
+            db.close().await;
+            let user = made?;
+            println!(
+                "created administrator {} (id {}) at site {site}",
+                user.email, user.id
+            );
+            return Ok(());
+        }
+        ServerCommand::Backup { data_dir, to } => {
+            let r = crate::db::backup::backup(&data_dir, &to).await?;
+            println!(
+                "backup {}: {} bytes, schema {}, {} trials, {} users; integrity ok",
+                r.path.display(),
+                r.bytes,
+                r.schema_version,
+                r.trials,
+                r.users
+            );
+            return Ok(());
+        }
+        ServerCommand::Restore { data_dir, file } => {
+            let r = crate::db::backup::restore(&data_dir, &file).await?;
+            println!(
+                "restored {} from {}: schema {}, {} trials, {} users (migrations to this server's \
+                 schema run at its next start)",
+                r.path.display(),
+                file.display(),
+                r.schema_version,
+                r.trials,
+                r.users
+            );
+            return Ok(());
+        }
     };
     match command {
         DeviceCommand::Enroll {
@@ -245,4 +364,41 @@ async fn router(command: RouterCommand) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// A new password: one line of stdin when it is not a terminal, else prompted for twice with
+/// the terminal's echo off.
+fn read_new_password() -> anyhow::Result<crate::domain::NewPassword> {
+    use std::io::{BufRead as _, IsTerminal as _, Write as _};
+    let stdin = std::io::stdin();
+    let read_line = || -> anyhow::Result<String> {
+        let mut line = String::new();
+        stdin.lock().read_line(&mut line)?;
+        Ok(line.trim_end_matches(['\r', '\n']).to_owned())
+    };
+    let raw = if stdin.is_terminal() {
+        let echo = |on: bool| {
+            let _ = std::process::Command::new("stty")
+                .arg(if on { "echo" } else { "-echo" })
+                .stdin(std::process::Stdio::inherit())
+                .status();
+        };
+        let ask = |prompt: &str| -> anyhow::Result<String> {
+            eprint!("{prompt}");
+            std::io::stderr().flush()?;
+            echo(false);
+            let line = read_line();
+            echo(true);
+            eprintln!();
+            line
+        };
+        let first = ask("password for the new administrator: ")?;
+        if ask("again: ")? != first {
+            bail!("the two passwords differ");
+        }
+        first
+    } else {
+        read_line()?
+    };
+    crate::domain::NewPassword::parse(&raw).map_err(|e| anyhow::anyhow!("password: {}", e.0))
 }

@@ -30,7 +30,9 @@ mod telemetry;
 pub mod testkit;
 mod trial_summary;
 
-pub use device_cli::{DeviceCommand, ServerCommand, run as run_command};
+pub use device_cli::{
+    AdminCommand, AuditCommand, DeviceCommand, ServerCommand, run as run_command,
+};
 pub use settings::Settings;
 pub use startup::Application;
 pub use telemetry::init as init_telemetry;

@@ -79,3 +79,37 @@ pub async fn seed_demo(pool: &SqlitePool, params: HashParams) -> anyhow::Result<
     );
     Ok(())
 }
+
+/// `server admin create`: an administrator at `site` (created if new), with `password`.
+pub async fn create_admin(
+    pool: &SqlitePool,
+    params: HashParams,
+    email: &str,
+    name: &str,
+    site: &str,
+    password: &crate::domain::NewPassword,
+) -> anyhow::Result<db::users::User> {
+    let email = Email::parse(email).map_err(|e| anyhow::anyhow!("e-mail: {}", e.0))?;
+    crate::domain::SiteCode::parse(site).map_err(|e| anyhow::anyhow!("site: {}", e.0))?;
+    let hash = password::hash(password.expose().to_owned(), params).await?;
+    let mut tx = db::begin_write(pool).await?;
+    if db::users::id_by_email(&mut tx, &email).await?.is_some() {
+        anyhow::bail!("a user {email} exists already");
+    }
+    let site_id = db::sites::ensure(&mut tx, site, None).await?;
+    let user = db::users::create(
+        &mut tx,
+        &email,
+        name,
+        Role::Admin,
+        site_id,
+        Some(&hash),
+        &Default::default(),
+        None,
+        None,
+    )
+    .await
+    .context("failed to create the administrator")?;
+    tx.commit().await?;
+    Ok(user)
+}

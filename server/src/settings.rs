@@ -65,13 +65,23 @@ pub struct Settings {
     #[arg(long, env = "NMT_NO_ZENOH")]
     pub no_zenoh: bool,
 
-    /// Seed the demo site and its four users (password `demo`). Idempotent.
+    /// Seed the demo site and its four users (password `demo`). Idempotent. Refused unless the
+    /// server listens only on loopback (HTTP and zenoh), or `--i-know-this-is-a-demo` is given.
     #[arg(long, env = "NMT_SEED_DEMO")]
     pub seed_demo: bool,
+
+    /// Allow `--seed-demo` on a server reachable from other machines (a demo on a network,
+    /// with the well-known password `demo`).
+    #[arg(long, env = "NMT_I_KNOW_THIS_IS_A_DEMO")]
+    pub i_know_this_is_a_demo: bool,
 
     /// Lifetime of a login session, in hours.
     #[arg(long, env = "NMT_SESSION_TTL_HOURS", default_value_t = 12)]
     pub session_ttl_hours: u32,
+
+    /// A login session unused for this many minutes ends (0: only the absolute lifetime).
+    #[arg(long, env = "NMT_SESSION_IDLE_MINUTES", default_value_t = 30)]
+    pub session_idle_minutes: u32,
 
     /// Mark the session cookie `Secure` (set this when serving over HTTPS).
     #[arg(long, env = "NMT_SECURE_COOKIES")]
@@ -103,6 +113,23 @@ pub struct Settings {
 }
 
 impl Settings {
+    /// Whether every listener is on loopback: the HTTP host, and the zenoh endpoint unless
+    /// zenoh is off.
+    pub fn listens_only_on_loopback(&self) -> bool {
+        let zenoh_loopback = || {
+            let addr = self
+                .zenoh_listen
+                .split_once('/')
+                .map_or(self.zenoh_listen.as_str(), |(_, a)| a);
+            let host = addr
+                .rsplit_once(':')
+                .map_or(addr, |(h, _)| h)
+                .trim_matches(['[', ']']);
+            host == "localhost" || host.parse::<IpAddr>().is_ok_and(|ip| ip.is_loopback())
+        };
+        self.host.is_loopback() && (self.no_zenoh || zenoh_loopback())
+    }
+
     /// Defaults as if no flag was given (no environment either): the base for tests.
     pub fn defaults() -> Self {
         Settings::parse_from_defaults()
@@ -138,7 +165,9 @@ impl Settings {
             zenoh_connect: Vec::new(),
             no_zenoh: false,
             seed_demo: false,
+            i_know_this_is_a_demo: false,
             session_ttl_hours: 12,
+            session_idle_minutes: 30,
             secure_cookies: false,
             login_max_failures: 5,
             login_window_secs: 300,
@@ -165,5 +194,18 @@ mod tests {
         let p = Settings::try_parse_from(["server", "--port", "9000", "--seed-demo"]).unwrap();
         assert_eq!(p.port, 9000);
         assert!(p.seed_demo);
+    }
+
+    #[test]
+    fn loopback_only_means_every_listener() {
+        let parse = |args: &[&str]| Settings::try_parse_from([&["server"][..], args].concat()).unwrap();
+        assert!(parse(&[]).listens_only_on_loopback());
+        assert!(parse(&["--zenoh-listen", "tls/[::1]:7447"]).listens_only_on_loopback());
+        assert!(!parse(&["--host", "0.0.0.0"]).listens_only_on_loopback());
+        assert!(!parse(&["--zenoh-listen", "tls/0.0.0.0:7447"]).listens_only_on_loopback());
+        assert!(!parse(&["--zenoh-listen", "tls/10.1.2.3:7447"]).listens_only_on_loopback());
+        assert!(
+            parse(&["--zenoh-listen", "tls/0.0.0.0:7447", "--no-zenoh"]).listens_only_on_loopback()
+        );
     }
 }

@@ -22,6 +22,8 @@ pub struct Application {
     state: AppState,
     zenoh: Option<link::SessionCell>,
     stop: Arc<Notify>,
+    /// Held while the server runs: `server restore` refuses to replace its database.
+    _data_dir_lock: crate::db::backup::DataDirLock,
 }
 
 /// `--site` as given, else the sites the database knows; at least one.
@@ -52,6 +54,22 @@ impl Application {
         settings: Settings,
         link: Option<Arc<dyn DeviceLink>>,
     ) -> anyhow::Result<Self> {
+        if settings.seed_demo
+            && !settings.i_know_this_is_a_demo
+            && !settings.listens_only_on_loopback()
+        {
+            anyhow::bail!(
+                "--seed-demo creates users with the password `demo`: it is refused on a server \
+                 other machines can reach. Listen on loopback only, or add --i-know-this-is-a-demo"
+            );
+        }
+        std::fs::create_dir_all(&settings.data_dir).with_context(|| {
+            format!(
+                "failed to create the data directory {}",
+                settings.data_dir.display()
+            )
+        })?;
+        let data_dir_lock = crate::db::backup::hold_data_dir(&settings.data_dir)?;
         let db = crate::db::connect(&settings.data_dir).await?;
         let hash_params = HashParams {
             memory_kib: settings.argon2_memory_kib,
@@ -117,6 +135,7 @@ impl Application {
             db,
             auth: Arc::new(AuthConfig {
                 session_ttl: Duration::from_secs(u64::from(settings.session_ttl_hours) * 3600),
+                session_idle: Duration::from_secs(u64::from(settings.session_idle_minutes) * 60),
                 secure_cookies: settings.secure_cookies,
                 hash_params,
             }),
@@ -146,6 +165,7 @@ impl Application {
             state,
             zenoh: zenoh.map(|(session, _)| session),
             stop: Arc::new(Notify::new()),
+            _data_dir_lock: data_dir_lock,
         })
     }
 

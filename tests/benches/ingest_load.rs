@@ -7,12 +7,19 @@
 //! cargo build --release -p server -p gateway
 //! NMT_BIN_DIR=$PWD/target/release cargo bench -p e2e --bench ingest_load
 //! ```
+//! Beside the streams, `NMT_BENCH_OFFERERS` test offerers (default 2, at most 4) offer sealed
+//! trial records back to back, as many as the server takes (it handles 2 offers at once): the
+//! ack latency and rate show what the durable (fsynced) trial commit costs under this load.
+//!
 //! `NMT_BENCH_GATEWAYS` and `NMT_BENCH_SECONDS` change the size. The gateways run with their
 //! plain sleeping wait (`NMT_RT_WAIT=sleep`): fifty busy-waiting loops cannot share 2 cores.
 //! Everything talks over loopback.
 
 use e2e::live::Login;
+use e2e::offer::{Acked, spawn_offerer};
 use e2e::{Server, start_gateway};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 fn env_u64(name: &str, default: u64) -> u64 {
@@ -104,6 +111,16 @@ async fn main() -> anyhow::Result<()> {
         .filter_map(|g| proc_usage(g.child.id()).ok())
         .map(|u| u.0)
         .sum();
+    let offerers = env_u64("NMT_BENCH_OFFERERS", 2).min(4) as usize;
+    let acked = Acked::default();
+    let stop = Arc::new(AtomicBool::new(false));
+    let mut offer_tasks = vec![];
+    for device in ["ankle-d", "ankle-t", "ankle-k", "ankle-1"]
+        .into_iter()
+        .take(offerers)
+    {
+        offer_tasks.push(spawn_offerer(&server, device, acked.clone(), stop.clone())?);
+    }
     let t0 = Instant::now();
     println!("measuring for {seconds} s ...");
     let mut rss_max = 0;
@@ -112,6 +129,7 @@ async fn main() -> anyhow::Result<()> {
         rss_max = rss_max.max(proc_usage(pid)?.1);
     }
     let elapsed = t0.elapsed().as_secs_f64();
+    stop.store(true, Ordering::Relaxed);
     let end = totals(&admin).await?;
     let (cpu1, rss, hwm) = proc_usage(pid)?;
     let gw_cpu1: u64 = gateways
@@ -137,6 +155,30 @@ async fn main() -> anyhow::Result<()> {
         hwm as f64 / 1024.0
     );
     println!("the {n} gateways together: CPU {gw_pct:.1} % of one core");
+    for t in offer_tasks {
+        t.await??;
+    }
+    let mut lat: Vec<f64> = acked
+        .latencies()
+        .iter()
+        .map(|d| d.as_secs_f64() * 1e3)
+        .collect();
+    lat.sort_by(f64::total_cmp);
+    let q = |p: f64| {
+        lat.get(((lat.len() as f64 * p) as usize).min(lat.len().saturating_sub(1)))
+            .copied()
+            .unwrap_or(f64::NAN)
+    };
+    println!(
+        "trial offers ({offerers} offerers back to back): {} acked as stored ({:.1}/s), ack latency \
+         p50 {:.1} ms, p90 {:.1} ms, p99 {:.1} ms, max {:.1} ms",
+        lat.len(),
+        lat.len() as f64 / elapsed,
+        q(0.5),
+        q(0.9),
+        q(0.99),
+        lat.last().copied().unwrap_or(f64::NAN)
+    );
     for mut g in gateways {
         let _ = g.terminate(Duration::from_secs(10));
     }

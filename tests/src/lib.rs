@@ -5,6 +5,7 @@
 //! executable's `target/<profile>/`; the web bundle in `NMT_WEB_DIST` or `web/dist`.
 
 pub mod live;
+pub mod offer;
 
 use anyhow::{Context, bail};
 use std::path::{Path, PathBuf};
@@ -689,7 +690,16 @@ fn chromium_binary() -> String {
 /// A raw zenoh session as the enrolled test device `device` (its credentials from the server's
 /// data dir, mutual TLS): for tests that send what a real gateway never would.
 pub async fn device_session(server: &Server, device: &str) -> anyhow::Result<zenoh::Session> {
-    let creds = credentials_dir(&server.data_dir, device);
+    device_session_to(&server.zenoh_endpoint, &server.data_dir, device).await
+}
+
+/// [`device_session`] to a zenoh endpoint, with the credentials from a server's data dir.
+pub async fn device_session_to(
+    zenoh_endpoint: &str,
+    data_dir: &Path,
+    device: &str,
+) -> anyhow::Result<zenoh::Session> {
+    let creds = credentials_dir(data_dir, device);
     let mut c = zenoh::Config::default();
     let mut set = |k: &str, v: String| {
         c.insert_json5(k, &v)
@@ -697,10 +707,7 @@ pub async fn device_session(server: &Server, device: &str) -> anyhow::Result<zen
     };
     set("mode", "\"peer\"".into())?;
     set("scouting/multicast/enabled", "false".into())?;
-    set(
-        "connect/endpoints",
-        format!("[\"{}\"]", server.zenoh_endpoint),
-    )?;
+    set("connect/endpoints", format!("[\"{zenoh_endpoint}\"]"))?;
     // zenoh presents a client certificate only with mTLS on.
     set("transport/link/tls/enable_mtls", "true".into())?;
     for (k, f) in [

@@ -5,6 +5,7 @@
 pub mod analytics;
 pub mod audit;
 pub mod auth_sessions;
+pub mod backup;
 pub mod cohorts;
 pub mod curriculum;
 pub mod devices;
@@ -33,7 +34,8 @@ use std::time::Duration;
 /// The database file inside the data directory.
 pub const DB_FILE: &str = "nmt.sqlite";
 
-/// Opens (creating if needed) the database in `data_dir` and applies the migrations.
+/// Opens (creating if needed) the database in `data_dir` and applies the migrations, after
+/// copying it to `data_dir/backups/` when it has some to apply.
 pub async fn connect(data_dir: &Path) -> anyhow::Result<SqlitePool> {
     std::fs::create_dir_all(data_dir)
         .with_context(|| format!("failed to create the data directory {}", data_dir.display()))?;
@@ -49,7 +51,9 @@ pub async fn connect(data_dir: &Path) -> anyhow::Result<SqlitePool> {
         .connect_with(options)
         .await
         .with_context(|| format!("failed to open the database in {}", data_dir.display()))?;
-    sqlx::migrate!("../migrations")
+    let migrator = sqlx::migrate!("../migrations");
+    backup::copy_before_migrating(&pool, data_dir, &migrator).await?;
+    migrator
         .run(&pool)
         .await
         .context("failed to apply the database migrations")?;
@@ -89,6 +93,27 @@ pub fn decode_json_rows<T: DeserializeOwned>(json: &str) -> Result<Vec<T>, sqlx:
 /// concurrent writers wait on the busy timeout instead of failing on a lock upgrade.
 pub async fn begin_write(pool: &SqlitePool) -> Result<Transaction<'static, Sqlite>, sqlx::Error> {
     pool.begin_with("BEGIN IMMEDIATE").await
+}
+
+/// Puts `conn` in `synchronous=FULL`: each commit on it then fsyncs the WAL before it returns
+/// (and so makes every earlier commit in the WAL durable too). For writes that are acknowledged
+/// to someone who then forgets their copy; [`synchronous_normal`] puts it back. A connection
+/// that goes back to the pool still in FULL (the future dropped midway) is merely slower.
+pub async fn synchronous_full(conn: &mut sqlx::SqliteConnection) -> Result<(), sqlx::Error> {
+    sqlx::query("PRAGMA synchronous = FULL")
+        .execute(conn)
+        .await
+        .map(drop)
+}
+
+/// Puts `conn` back to the database's `synchronous=NORMAL` after [`synchronous_full`].
+pub async fn synchronous_normal(conn: &mut sqlx::SqliteConnection) {
+    if let Err(e) = sqlx::query("PRAGMA synchronous = NORMAL")
+        .execute(conn)
+        .await
+    {
+        tracing::warn!(error = %e, "a connection stays at synchronous=FULL");
+    }
 }
 
 /// Whether an error is a UNIQUE or PRIMARY KEY violation (a duplicate).

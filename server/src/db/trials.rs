@@ -130,13 +130,28 @@ pub enum InsertOutcome {
     Conflict,
 }
 
-/// Stores a trial exactly once.
+/// Stores a trial exactly once, durably: the commit is on disk (WAL fsynced) before this
+/// returns, because the caller acks the trial and the gateway then deletes its copy. The rest
+/// of the database runs under `synchronous=NORMAL` (a power cut may lose its last
+/// transactions, never corrupt it); see [`super::synchronous_full`].
 pub async fn insert_idempotent(
     pool: &SqlitePool,
     t: &TrialInsert,
 ) -> Result<InsertOutcome, sqlx::Error> {
+    let mut conn = pool.acquire().await?;
+    super::synchronous_full(&mut conn).await?;
+    let result = insert_on(&mut conn, t).await;
+    super::synchronous_normal(&mut conn).await;
+    result
+}
+
+async fn insert_on(
+    conn: &mut sqlx::SqliteConnection,
+    t: &TrialInsert,
+) -> Result<InsertOutcome, sqlx::Error> {
+    use sqlx::Connection as _;
     let id = t.id.to_string();
-    let mut tx = super::begin_write(pool).await?;
+    let mut tx = conn.begin_with("BEGIN IMMEDIATE").await?;
     let exists: Option<i64> = sqlx::query_scalar("SELECT 1 FROM trials WHERE id = ?")
         .bind(&id)
         .fetch_optional(&mut *tx)
