@@ -110,10 +110,66 @@ impl fmt::Debug for Password {
 #[schema(value_type = String, format = Password)]
 pub struct NewPassword(Password);
 
+/// The shortest password one may choose.
+pub const MIN_PASSWORD_CHARS: usize = 12;
+
+/// Passwords of at least [`MIN_PASSWORD_CHARS`] that are still among the first guessed
+/// (breach lists' most common), refused whatever their case.
+const COMMON_PASSWORDS: &[&str] = &[
+    "123456789012",
+    "1234567890123",
+    "12345678901234",
+    "123456123456",
+    "111111111111",
+    "000000000000",
+    "123123123123",
+    "qwertyuiopas",
+    "qwertyuiop123",
+    "qwerty123456",
+    "1q2w3e4r5t6y",
+    "1qaz2wsx3edc",
+    "abcdefghijkl",
+    "abc123abc123",
+    "password1234",
+    "password12345",
+    "password123!",
+    "passwordpassword",
+    "iloveyou1234",
+    "letmein12345",
+    "welcome12345",
+    "welcome123456",
+    "administrator",
+    "adminadmin123",
+    "changeme1234",
+    "trustno1trustno1",
+    "monkey123456",
+    "football1234",
+    "baseball1234",
+    "sunshine1234",
+    "princess1234",
+    "dragon123456",
+    "superman1234",
+    "starwars1234",
+    "whatever1234",
+    "hospital1234",
+    "hospital12345",
+    "neurology123",
+    "doctor123456",
+    "nurse1234567",
+    "correcthorsebatterystaple",
+];
+
 impl NewPassword {
     pub fn parse(raw: &str) -> Result<Self, DomainError> {
-        if raw.chars().count() < 8 {
-            return Err(err("choose a password of at least 8 characters"));
+        if raw.chars().count() < MIN_PASSWORD_CHARS {
+            return Err(err("choose a password of at least 12 characters"));
+        }
+        let folded = raw.to_lowercase();
+        let one_char = raw.chars().all(|c| Some(c) == raw.chars().next());
+        if one_char || COMMON_PASSWORDS.contains(&folded.as_str()) {
+            return Err(err(
+                "this password is among the most commonly guessed: choose another",
+            ));
         }
         Ok(NewPassword(Password::parse(raw)?))
     }
@@ -275,6 +331,22 @@ impl Page {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn new_passwords_follow_the_policy() {
+        for refused in [
+            "short",
+            "elevenchars",
+            "Password1234",
+            "aaaaaaaaaaaaaa",
+            "123456789012",
+        ] {
+            assert!(NewPassword::parse(refused).is_err(), "{refused}");
+        }
+        for accepted in ["long enough now", "tendon reflex grade 3"] {
+            assert!(NewPassword::parse(accepted).is_ok(), "{accepted}");
+        }
+    }
 
     fn check<T: std::fmt::Debug>(r: Result<T, DomainError>, ok: bool) {
         assert_eq!(r.is_ok(), ok, "{r:?}");

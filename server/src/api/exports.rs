@@ -58,8 +58,10 @@ fn entity_of(file: &str, study: bool) -> ApiResult<Entity> {
 
 /// Streams an entity's CSV; with a study secret, the first column (a user id) is replaced by
 /// the keyed pseudonym.
+#[allow(clippy::too_many_arguments)]
 async fn csv_response(
     pool: SqlitePool,
+    actor_id: i64,
     method: Method,
     count_only: bool,
     e: ExportQuery,
@@ -74,6 +76,16 @@ async fn csv_response(
     if method == Method::HEAD {
         return Ok((h, Body::empty()).into_response());
     }
+    // Who took which data, and how much of it.
+    db::audit::event(
+        &pool,
+        Some(actor_id),
+        "export",
+        "export",
+        &filename,
+        Some(&serde_json::json!({"rows": rows, "study_export": e.study_export})),
+    )
+    .await?;
     let body = spawn_body(move |mut sink: Sink| async move {
         let columns = e.entity.columns();
         csv_record(sink.buf(), columns.iter().map(|c| Some(*c)));
@@ -132,7 +144,16 @@ pub async fn entity_csv(
         filter,
         study_export: false,
     };
-    csv_response(state.db.clone(), method, count_only, e, None, file).await
+    csv_response(
+        state.db.clone(),
+        actor.user_id,
+        method,
+        count_only,
+        e,
+        None,
+        file,
+    )
+    .await
 }
 
 #[utoipa::path(get, path = "/api/v1/exports/studies/{id}/{file}", tag = "exports",
@@ -171,6 +192,7 @@ pub async fn study_csv(
     let filename = format!("study-{study_id}-{file}");
     csv_response(
         state.db.clone(),
+        actor.user_id,
         method,
         count_only,
         e,

@@ -1,4 +1,6 @@
-//! Argon2id password hashing. Hashing is slow on purpose, so it runs on the blocking pool.
+//! Argon2id password hashing. Hashing is slow on purpose, so it runs on the blocking pool,
+//! and at most [`CONCURRENT_HASHES`] at once: each takes `memory_kib` of memory (19 MiB), and a
+//! burst of logins must not take the machine's memory or every blocking thread.
 
 use anyhow::Context;
 use argon2::password_hash::{PasswordHash, PasswordHasher, PasswordVerifier, SaltString};
@@ -19,8 +21,17 @@ impl HashParams {
     }
 }
 
+/// How many hashes (or verifications) run at once; the others wait their turn.
+pub const CONCURRENT_HASHES: usize = 2;
+
+static HASHING: tokio::sync::Semaphore = tokio::sync::Semaphore::const_new(CONCURRENT_HASHES);
+
 /// Hashes a password into a PHC string (`$argon2id$v=19$m=…`).
 pub async fn hash(password: String, params: HashParams) -> anyhow::Result<String> {
+    let _turn = HASHING
+        .acquire()
+        .await
+        .context("the hashing gate is closed")?;
     tokio::task::spawn_blocking(move || {
         let salt = SaltString::generate(&mut rand::rngs::OsRng);
         params
@@ -40,6 +51,10 @@ pub async fn verify(
     stored: Option<String>,
     params: HashParams,
 ) -> anyhow::Result<bool> {
+    let _turn = HASHING
+        .acquire()
+        .await
+        .context("the hashing gate is closed")?;
     tokio::task::spawn_blocking(move || {
         let hasher = params.hasher()?;
         match stored {

@@ -278,18 +278,18 @@ async fn invited_users_set_their_password_and_log_in() {
     let r = anon
         .post(
             "/api/v1/auth/accept-invite",
-            &serde_json::json!({"token": token, "password": "long enough"}),
+            &serde_json::json!({"token": token, "password": "long enough now"}),
         )
         .await;
     assert_eq!(r.status(), 200);
     let r = anon
         .post(
             "/api/v1/auth/accept-invite",
-            &serde_json::json!({"token": token, "password": "long enough"}),
+            &serde_json::json!({"token": token, "password": "long enough now"}),
         )
         .await;
     assert_eq!(r.status(), 404, "an invitation works once");
-    app.login("new@demo.local", "long enough").await;
+    app.login("new@demo.local", "long enough now").await;
 }
 
 #[tokio::test]
