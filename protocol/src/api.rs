@@ -107,6 +107,41 @@ pub struct Me {
     pub csrf_token: String,
 }
 
+/// `POST /api/v1/auth/password`: a new password, with the current one. Every other session of
+/// the user ends.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct ChangePassword {
+    pub current_password: String,
+    /// At least 12 characters, not one of the most common passwords.
+    pub new_password: String,
+}
+
+/// `PATCH /api/v1/users/{id}/account` (administrators): disable or re-enable a user, change
+/// their role. Disabling ends all of the user's sessions; a role change ends them too (each
+/// session carries its role).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct AccountChange {
+    #[serde(default)]
+    pub disabled: Option<bool>,
+    #[serde(default)]
+    pub role: Option<Role>,
+}
+
+/// The answer of `PATCH /api/v1/users/{id}/account` and `DELETE /api/v1/users/{id}/sessions`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct AccountState {
+    pub user_id: i64,
+    pub role: Role,
+    pub disabled: bool,
+    /// Sessions ended by this request.
+    pub sessions_revoked: u64,
+}
+
 /// `POST /api/v1/sessions`: a practice session, or a blind / classification test.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]

@@ -28,8 +28,23 @@ pub struct AppState {
 #[derive(Debug, Clone)]
 pub struct AuthConfig {
     pub session_ttl: Duration,
+    /// A session unused this long ends (zero: never), beside its absolute `session_ttl`.
+    pub session_idle: Duration,
     pub secure_cookies: bool,
     pub hash_params: HashParams,
+}
+
+impl AuthConfig {
+    /// [`AuthConfig::session_idle`] in milliseconds, as the session lookup takes it.
+    pub fn idle_ms(&self) -> i64 {
+        i64::try_from(self.session_idle.as_millis()).unwrap_or(i64::MAX)
+    }
+}
+
+impl FromRef<AppState> for Arc<AuthConfig> {
+    fn from_ref(s: &AppState) -> Self {
+        s.auth.clone()
+    }
 }
 
 impl FromRef<AppState> for SqlitePool {

@@ -66,7 +66,8 @@ pub async fn login(
     if let Some(ip) = ip {
         keys.push(format!("ip:{ip}"));
     }
-    state.limiter.check(&keys).map_err(ApiError::rate_limited)?;
+    // Counted now, before the slow verification: concurrent guesses each take a place.
+    let attempt = state.limiter.begin(&keys).map_err(ApiError::rate_limited)?;
 
     let found = db::users::credentials(&state.db, &email).await?;
     let (user_id, stored) = match found {
@@ -75,10 +76,24 @@ pub async fn login(
     };
     let ok = password::verify(password.expose().to_owned(), stored, state.auth.hash_params).await?;
     let Some(user_id) = user_id.filter(|_| ok) else {
-        state.limiter.record_failure(&keys);
+        // No actor: whoever tried is unknown. The account tried, if any, is in the details.
+        db::audit::event(
+            &state.db,
+            None,
+            "login_failed",
+            "login",
+            email.as_str(),
+            Some(&serde_json::json!({
+                "user_id": user_id,
+                "client": ip.map(|ip| ip.to_string()),
+            })),
+        )
+        .await?;
         return Err(ApiError::bad_credentials());
     };
-    state.limiter.record_success(&email_key);
+    state
+        .limiter
+        .succeeded(&keys, attempt, Some(email_key.as_str()));
 
     let session_token = token::random_token();
     let csrf = token::random_token();
@@ -93,11 +108,22 @@ pub async fn login(
         now.saturating_add(ttl_ms),
     )
     .await?;
-    let actor = db::auth_sessions::lookup(&state.db, &token::digest(&session_token))
-        .await?
-        .ok_or_else(|| {
-            ApiError::internal(anyhow::anyhow!("a session just created was not found"))
-        })?;
+    db::audit::event(
+        &state.db,
+        Some(user_id),
+        "login",
+        "user",
+        &user_id.to_string(),
+        Some(&serde_json::json!({"client": ip.map(|ip| ip.to_string())})),
+    )
+    .await?;
+    let actor = db::auth_sessions::lookup(
+        &state.db,
+        &token::digest(&session_token),
+        state.auth.idle_ms(),
+    )
+    .await?
+    .ok_or_else(|| ApiError::internal(anyhow::anyhow!("a session just created was not found")))?;
 
     let cookie = session_cookie(
         &session_token,
@@ -125,6 +151,15 @@ fn session_cookie(value: &str, max_age_secs: u64, secure: bool) -> HeaderValue {
 pub async fn logout(State(state): State<AppState>, actor: Actor) -> ApiResult<Response> {
     db::auth_sessions::delete(&state.db, &actor.session_digest).await?;
     state.sessions.evict(&actor.session_digest);
+    db::audit::event(
+        &state.db,
+        Some(actor.user_id),
+        "logout",
+        "user",
+        &actor.user_id.to_string(),
+        db::audit::NONE,
+    )
+    .await?;
     let mut headers = HeaderMap::new();
     headers.insert(
         header::SET_COOKIE,
@@ -149,9 +184,10 @@ pub struct AcceptInvitation {
 
 #[utoipa::path(post, path = "/api/v1/auth/accept-invite", tag = "auth", request_body = AcceptInvitation,
     responses((status = 200, body = db::users::User), (status = 404, body = super::error::ErrorBody),
-              (status = 422, body = super::error::ErrorBody)))]
+              (status = 422, body = super::error::ErrorBody), (status = 429, body = super::error::ErrorBody)))]
 pub async fn accept_invite(
     State(state): State<AppState>,
+    ClientAddr(ip): ClientAddr,
     ApiJson(req): ApiJson<AcceptInvitation>,
 ) -> ApiResult<Json<db::users::User>> {
     if req.token.len() != 64 {
@@ -160,13 +196,55 @@ pub async fn accept_invite(
             "an invitation token has 64 characters",
         ));
     }
+    let not_found =
+        || ApiError::not_found("invitation (it may have expired or been used)").with_field("token");
+    // Guessing tokens is limited like guessing passwords, per client address; and the token is
+    // looked up before the (deliberately slow) hash, so a wrong one costs almost nothing.
+    let keys = vec![format!(
+        "invite-ip:{}",
+        ip.map_or("?".into(), |ip| ip.to_string())
+    )];
+    let attempt = state.limiter.begin(&keys).map_err(ApiError::rate_limited)?;
+    let digest = token::digest(&req.token);
+    if !db::users::invitation_open(&state.db, &digest, now_ms()).await? {
+        return Err(not_found());
+    }
+    state.limiter.succeeded(&keys, attempt, None);
     let hash = password::hash(req.password.expose().to_owned(), state.auth.hash_params).await?;
     let mut tx = db::begin_write(&state.db).await?;
-    let user = db::users::accept_invitation(&mut tx, &token::digest(&req.token), &hash, now_ms())
+    let user = db::users::accept_invitation(&mut tx, &digest, &hash, now_ms())
         .await?
-        .ok_or_else(|| {
-            ApiError::not_found("invitation (it may have expired or been used)").with_field("token")
-        })?;
+        .ok_or_else(not_found)?;
     tx.commit().await?;
     Ok(Json(user))
+}
+
+#[utoipa::path(post, path = "/api/v1/auth/password", tag = "auth", request_body = protocol::api::ChangePassword,
+    description = "Change one's password; needs the current one. Every other session of the user ends.",
+    responses((status = 204, description = "Changed"), (status = 401, body = super::error::ErrorBody),
+              (status = 422, body = super::error::ErrorBody), (status = 429, body = super::error::ErrorBody)))]
+pub async fn change_password(
+    State(state): State<AppState>,
+    actor: Actor,
+    ApiJson(req): ApiJson<protocol::api::ChangePassword>,
+) -> ApiResult<StatusCode> {
+    let new = NewPassword::parse(&req.new_password)
+        .map_err(|e| ApiError::invalid("new_password", e.0))?;
+    let current = Password::parse(&req.current_password)
+        .map_err(|e| ApiError::invalid("current_password", e.0))?;
+    // Guessing the current password from a stolen session is limited like a login.
+    let keys = vec![format!("email:{}", actor.email.to_lowercase())];
+    let attempt = state.limiter.begin(&keys).map_err(ApiError::rate_limited)?;
+    let stored = db::users::password_hash(&state.db, actor.user_id).await?;
+    if !password::verify(current.expose().to_owned(), stored, state.auth.hash_params).await? {
+        return Err(ApiError::bad_credentials().with_field("current_password"));
+    }
+    state.limiter.succeeded(&keys, attempt, None);
+    let hash = password::hash(new.expose().to_owned(), state.auth.hash_params).await?;
+    let mut tx = db::begin_write(&state.db).await?;
+    db::users::set_password(&mut tx, actor.user_id, actor.user_id, &hash).await?;
+    db::auth_sessions::revoke_user(&mut tx, actor.user_id, Some(&actor.session_digest)).await?;
+    tx.commit().await?;
+    state.sessions.evict_user(actor.user_id);
+    Ok(StatusCode::NO_CONTENT)
 }

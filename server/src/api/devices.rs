@@ -130,7 +130,23 @@ async fn send_command(
     }
     let key = protocol::keys::DeviceKey::new(&row.site, &row.code)
         .map_err(|e| ApiError::internal(anyhow::anyhow!(e)))?;
-    let reply = state.link.send(&key, cmd).await.map_err(|e| match e {
+    let sent = serde_json::to_value(&cmd).unwrap_or_default();
+    let reply = state.link.send(&key, cmd).await;
+    // Every command sent, with what the device answered.
+    db::audit::event(
+        &state.db,
+        Some(actor.user_id),
+        "device_command",
+        "device",
+        &format!("{}/{}", row.site, row.code),
+        Some(&serde_json::json!({
+            "cmd": sent,
+            "ok": reply.as_ref().ok().map(|r| r.ok),
+            "error": reply.as_ref().err().map(|e| e.to_string()),
+        })),
+    )
+    .await?;
+    let reply = reply.map_err(|e| match e {
         crate::link::LinkError::Refused { .. } | crate::link::LinkError::BadReply { .. } => {
             ApiError::new(
                 axum::http::StatusCode::BAD_GATEWAY,

@@ -22,6 +22,7 @@ const CSRF_EXEMPT: &[&str] = &["/api/v1/auth/login", "/api/v1/auth/accept-invite
 pub async fn resolve_actor(
     State(db): State<SqlitePool>,
     State(sessions): State<Arc<SessionCache>>,
+    State(auth): State<Arc<crate::state::AuthConfig>>,
     mut req: Request,
     next: Next,
 ) -> Response {
@@ -31,7 +32,7 @@ pub async fn resolve_actor(
     let digest = token::digest(&cookie_token);
     let actor = match sessions.get(&digest) {
         Some(a) => Some(a),
-        None => match crate::db::auth_sessions::lookup(&db, &digest).await {
+        None => match crate::db::auth_sessions::lookup(&db, &digest, auth.idle_ms()).await {
             Ok(a) => {
                 if let Some(a) = &a {
                     sessions.put(&digest, a);

@@ -218,3 +218,83 @@ pub async fn update_me(
     state.sessions.evict_user(actor.user_id);
     Ok(Json(user))
 }
+
+#[utoipa::path(patch, path = "/api/v1/users/{id}/account", tag = "users", params(("id" = i64, Path)),
+    request_body = protocol::api::AccountChange,
+    description = "Administrators: disable or re-enable a user, change their role. Either ends all of the user's sessions.",
+    responses((status = 200, body = protocol::api::AccountState), (status = 403, body = super::error::ErrorBody),
+              (status = 404, body = super::error::ErrorBody), (status = 422, body = super::error::ErrorBody)))]
+pub async fn change_account(
+    State(state): State<AppState>,
+    actor: Actor,
+    ApiPath(id): ApiPath<i64>,
+    ApiJson(change): ApiJson<protocol::api::AccountChange>,
+) -> ApiResult<Json<protocol::api::AccountState>> {
+    authorize(&actor, Action::ManageAccount)?;
+    if id == actor.user_id && (change.disabled == Some(true) || change.role.is_some()) {
+        // The last administrator must not lock everyone out by a slip.
+        return Err(ApiError::conflict(
+            "id",
+            "an administrator cannot disable themselves or change their own role",
+        ));
+    }
+    let mut tx = db::begin_write(&state.db).await?;
+    let (role, disabled) = db::users::change_account(
+        &mut tx,
+        actor.user_id,
+        id,
+        change.disabled,
+        change.role,
+        crate::clock::now_ms(),
+    )
+    .await?
+    .ok_or_else(|| ApiError::not_found("user"))?;
+    let revoked = if change.disabled == Some(true) || change.role.is_some() {
+        db::auth_sessions::revoke_user(&mut tx, id, None).await?
+    } else {
+        0
+    };
+    tx.commit().await?;
+    state.sessions.evict_user(id);
+    Ok(Json(protocol::api::AccountState {
+        user_id: id,
+        role: Role::parse(&role).map_err(|e| ApiError::internal(anyhow::anyhow!(e.0)))?,
+        disabled,
+        sessions_revoked: revoked,
+    }))
+}
+
+#[utoipa::path(delete, path = "/api/v1/users/{id}/sessions", tag = "users", params(("id" = i64, Path)),
+    description = "Ends every session of the user (administrators; or the user, for their own).",
+    responses((status = 200, body = protocol::api::AccountState), (status = 403, body = super::error::ErrorBody),
+              (status = 404, body = super::error::ErrorBody)))]
+pub async fn revoke_sessions(
+    State(state): State<AppState>,
+    actor: Actor,
+    ApiPath(id): ApiPath<i64>,
+) -> ApiResult<Json<protocol::api::AccountState>> {
+    authorize(&actor, Action::RevokeSessions { user_id: id })?;
+    let mut tx = db::begin_write(&state.db).await?;
+    let (role, disabled) = db::users::account(&mut tx, id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("user"))?;
+    let revoked = db::auth_sessions::revoke_user(&mut tx, id, None).await?;
+    db::audit::record(
+        &mut tx,
+        Some(actor.user_id),
+        "revoke_sessions",
+        "user",
+        &id.to_string(),
+        db::audit::NONE,
+        Some(&serde_json::json!({"sessions": revoked})),
+    )
+    .await?;
+    tx.commit().await?;
+    state.sessions.evict_user(id);
+    Ok(Json(protocol::api::AccountState {
+        user_id: id,
+        role: Role::parse(&role).map_err(|e| ApiError::internal(anyhow::anyhow!(e.0)))?,
+        disabled,
+        sessions_revoked: revoked,
+    }))
+}

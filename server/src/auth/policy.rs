@@ -33,6 +33,12 @@ pub enum Action {
     },
     CreateParameterSet,
     CreateInstrument,
+    /// Disable, re-enable or change the role of a user.
+    ManageAccount,
+    /// End every session of `user_id`.
+    RevokeSessions {
+        user_id: i64,
+    },
     /// Run a session (practice or test) for `trainee_id`; `in_my_cohort` is whether the
     /// trainee is a member of a cohort the actor instructs.
     RunSession {
@@ -100,6 +106,9 @@ pub fn authorize(actor: &Actor, action: Action) -> Result<(), Forbidden> {
             Student | Researcher => false,
         },
         Action::CreateParameterSet | Action::CreateInstrument => matches!(role, Admin | Instructor),
+        Action::ManageAccount => role == Admin,
+        // Administrators; and ending one's own sessions is anyone's right.
+        Action::RevokeSessions { user_id } => role == Admin || user_id == actor.user_id,
         Action::RunSession {
             trainee_id,
             trainee_site_id,

@@ -54,7 +54,10 @@ pub async fn credentials(
     pool: &SqlitePool,
     email: &Email,
 ) -> Result<Option<(i64, Option<String>)>, sqlx::Error> {
-    sqlx::query_as("SELECT id, password_hash FROM users WHERE email = ?")
+    // A disabled user has no credentials: their login fails like a wrong password.
+    sqlx::query_as(
+        "SELECT id, CASE WHEN disabled_at_ms IS NULL THEN password_hash END FROM users WHERE email = ?",
+    )
         .bind(email.as_str())
         .fetch_optional(pool)
         .await
@@ -184,6 +187,110 @@ pub async fn update_profile(
 }
 
 /// Accepts an invitation: sets the password of the user holding this unexpired token.
+/// The stored password hash of a user (None: invited, not yet accepted).
+pub async fn password_hash(pool: &SqlitePool, id: i64) -> Result<Option<String>, sqlx::Error> {
+    sqlx::query_scalar("SELECT password_hash FROM users WHERE id = ?")
+        .bind(id)
+        .fetch_optional(pool)
+        .await
+        .map(Option::flatten)
+}
+
+/// Sets a user's password (the hash), audited without the hash.
+pub async fn set_password(
+    conn: &mut SqliteConnection,
+    actor_id: i64,
+    id: i64,
+    password_hash: &str,
+) -> Result<(), sqlx::Error> {
+    sqlx::query("UPDATE users SET password_hash = ? WHERE id = ?")
+        .bind(password_hash)
+        .bind(id)
+        .execute(&mut *conn)
+        .await?;
+    super::audit::record(
+        conn,
+        Some(actor_id),
+        "password_change",
+        "user",
+        &id.to_string(),
+        super::audit::NONE,
+        super::audit::NONE,
+    )
+    .await
+}
+
+/// A user's role and whether they are disabled; None when there is no such user.
+pub async fn account(
+    conn: &mut SqliteConnection,
+    id: i64,
+) -> Result<Option<(String, bool)>, sqlx::Error> {
+    sqlx::query_as("SELECT role, disabled_at_ms IS NOT NULL FROM users WHERE id = ?")
+        .bind(id)
+        .fetch_optional(conn)
+        .await
+}
+
+/// Disables or re-enables a user and/or changes their role, audited with before and after.
+pub async fn change_account(
+    conn: &mut SqliteConnection,
+    actor_id: i64,
+    id: i64,
+    disabled: Option<bool>,
+    role: Option<Role>,
+    now_ms: i64,
+) -> Result<Option<(String, bool)>, sqlx::Error> {
+    let Some(before) = account(&mut *conn, id).await? else {
+        return Ok(None);
+    };
+    if let Some(d) = disabled {
+        sqlx::query(
+            "UPDATE users SET disabled_at_ms = CASE WHEN ? THEN COALESCE(disabled_at_ms, ?) END WHERE id = ?",
+        )
+        .bind(d)
+        .bind(now_ms)
+        .bind(id)
+        .execute(&mut *conn)
+        .await?;
+    }
+    if let Some(r) = role {
+        sqlx::query("UPDATE users SET role = ? WHERE id = ?")
+            .bind(r.as_str())
+            .bind(id)
+            .execute(&mut *conn)
+            .await?;
+    }
+    let after = account(&mut *conn, id).await?;
+    let view = |a: &(String, bool)| serde_json::json!({"role": a.0, "disabled": a.1});
+    super::audit::record(
+        conn,
+        Some(actor_id),
+        "account_change",
+        "user",
+        &id.to_string(),
+        Some(&view(&before)),
+        after.as_ref().map(view).as_ref(),
+    )
+    .await?;
+    Ok(after)
+}
+
+/// Whether an unused, unexpired invitation has this token digest (read before any hashing).
+pub async fn invitation_open(
+    pool: &SqlitePool,
+    token_digest: &str,
+    now_ms: i64,
+) -> Result<bool, sqlx::Error> {
+    sqlx::query_scalar(
+        "SELECT EXISTS (SELECT 1 FROM users WHERE invite_token_hash = ? AND invite_expires_at_ms > ? \
+         AND password_hash IS NULL)",
+    )
+    .bind(token_digest)
+    .bind(now_ms)
+    .fetch_one(pool)
+    .await
+}
+
 pub async fn accept_invitation(
     conn: &mut SqliteConnection,
     token_digest: &str,

@@ -28,6 +28,9 @@ pub use crate::link::IngestCounters;
 pub mod db {
     pub use crate::db::fixtures;
     pub use crate::db::{Scope, begin_write};
+    pub mod audit {
+        pub use crate::db::audit::{Verified, verify};
+    }
 
     pub mod cohorts {
         pub use crate::db::cohorts::{add_member, create};

@@ -11,6 +11,7 @@ mod fixture;
 mod health;
 mod helpers;
 mod ingest;
+mod ops;
 mod testrun;
 mod trials;
 mod web;
