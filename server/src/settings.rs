@@ -198,7 +198,8 @@ mod tests {
 
     #[test]
     fn loopback_only_means_every_listener() {
-        let parse = |args: &[&str]| Settings::try_parse_from([&["server"][..], args].concat()).unwrap();
+        let parse =
+            |args: &[&str]| Settings::try_parse_from([&["server"][..], args].concat()).unwrap();
         assert!(parse(&[]).listens_only_on_loopback());
         assert!(parse(&["--zenoh-listen", "tls/[::1]:7447"]).listens_only_on_loopback());
         assert!(!parse(&["--host", "0.0.0.0"]).listens_only_on_loopback());
