@@ -47,6 +47,7 @@ pub fn router(state: AppState, web_dir: &Path, max_body_bytes: usize) -> Router 
         .route("/users/{id}", get(users::get))
         .route("/users/{id}/account", patch(users::change_account))
         .route("/users/{id}/sessions", delete(users::revoke_sessions))
+        .route("/users/{id}/password-reset", post(users::reset_password))
         .route("/cohorts", get(cohorts::list).post(cohorts::create))
         .route("/cohorts/{id}", get(cohorts::get))
         .route("/cohorts/{id}/members", post(cohorts::add_member))

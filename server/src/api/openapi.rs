@@ -19,7 +19,7 @@ use utoipa::OpenApi;
         super::devices::list, super::devices::command, super::devices::command_by_id,
         super::sites::list, super::sites::get, super::sites::create,
         super::users::list, super::users::get, super::users::invite, super::users::update_me,
-        super::users::change_account, super::users::revoke_sessions,
+        super::users::change_account, super::users::revoke_sessions, super::users::reset_password,
         super::cohorts::list, super::cohorts::get, super::cohorts::create, super::cohorts::add_member, super::cohorts::remove_member,
         super::parameter_sets::list, super::parameter_sets::get, super::parameter_sets::create,
         super::sessions::list, super::sessions::get, super::sessions::create, super::sessions::next, super::sessions::judge, super::sessions::end,

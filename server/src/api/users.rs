@@ -298,3 +298,41 @@ pub async fn revoke_sessions(
         sessions_revoked: revoked,
     }))
 }
+
+#[utoipa::path(post, path = "/api/v1/users/{id}/password-reset", tag = "users", params(("id" = i64, Path)),
+    description = "Administrators: the user's password stops working and all their sessions end; the one-time token answered (valid a week) sets a new one at `POST /api/v1/auth/accept-invite`.",
+    responses((status = 200, body = Invitation), (status = 403, body = super::error::ErrorBody),
+              (status = 404, body = super::error::ErrorBody), (status = 409, body = super::error::ErrorBody)))]
+pub async fn reset_password(
+    State(state): State<AppState>,
+    actor: Actor,
+    ApiPath(id): ApiPath<i64>,
+) -> ApiResult<Json<Invitation>> {
+    authorize(&actor, Action::ManageAccount)?;
+    if id == actor.user_id {
+        return Err(ApiError::conflict(
+            "id",
+            "change your own password with POST /api/v1/auth/password",
+        ));
+    }
+    let reset_token = token::random_token();
+    let expires = crate::clock::now_ms() + INVITE_TTL_MS;
+    let mut tx = db::begin_write(&state.db).await?;
+    let user = db::users::start_reset(
+        &mut tx,
+        actor.user_id,
+        id,
+        &token::digest(&reset_token),
+        expires,
+    )
+    .await?
+    .ok_or_else(|| ApiError::not_found("user"))?;
+    db::auth_sessions::revoke_user(&mut tx, id, None).await?;
+    tx.commit().await?;
+    state.sessions.evict_user(id);
+    Ok(Json(Invitation {
+        user,
+        invite_token: reset_token,
+        expires_at: crate::clock::ms_to_rfc3339(expires),
+    }))
+}

@@ -275,6 +275,40 @@ pub async fn change_account(
     Ok(after)
 }
 
+/// An administrator's reset: the password is cleared (it stops working) and a one-time token
+/// set, as for an invitation (`accept_invitation` then sets the new password).
+pub async fn start_reset(
+    conn: &mut SqliteConnection,
+    actor_id: i64,
+    id: i64,
+    token_digest: &str,
+    expires_at_ms: i64,
+) -> Result<Option<User>, sqlx::Error> {
+    let done = sqlx::query(
+        "UPDATE users SET password_hash = NULL, invite_token_hash = ?, invite_expires_at_ms = ? WHERE id = ?",
+    )
+    .bind(token_digest)
+    .bind(expires_at_ms)
+    .bind(id)
+    .execute(&mut *conn)
+    .await?
+    .rows_affected();
+    if done == 0 {
+        return Ok(None);
+    }
+    super::audit::record(
+        conn,
+        Some(actor_id),
+        "password_reset",
+        "user",
+        &id.to_string(),
+        super::audit::NONE,
+        super::audit::NONE,
+    )
+    .await?;
+    get_unscoped(conn, id).await
+}
+
 /// Whether an unused, unexpired invitation has this token digest (read before any hashing).
 pub async fn invitation_open(
     pool: &SqlitePool,

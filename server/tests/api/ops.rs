@@ -384,3 +384,42 @@ async fn an_idle_session_ends() {
     tokio::time::sleep(std::time::Duration::from_millis(2100)).await; // the session cache's TTL
     assert_eq!(student.get("/api/v1/auth/me").await.status(), 401);
 }
+
+#[tokio::test]
+async fn an_admin_reset_ends_the_old_password_and_its_token_sets_a_new_one_once() {
+    let app = spawn_app().await;
+    let student = app.login_demo(STUDENT).await;
+    let admin = app.login_demo(ADMIN).await;
+    let r = admin
+        .post(
+            &format!("/api/v1/users/{}/password-reset", student.id()),
+            &json!({}),
+        )
+        .await;
+    assert_eq!(r.status(), 200);
+    let reset: Value = r.json().await.unwrap();
+    let token = reset["invite_token"].as_str().unwrap();
+    assert_eq!(student.get("/api/v1/auth/me").await.status(), 401);
+    let login = json!({"email": STUDENT, "password": "demo"});
+    let r = app.anonymous().post("/api/v1/auth/login", &login).await;
+    assert_eq!(r.status(), 401, "the old password no longer works");
+    let accept = json!({"token": token, "password": "a fresh long password"});
+    let r = app
+        .anonymous()
+        .post("/api/v1/auth/accept-invite", &accept)
+        .await;
+    assert_eq!(r.status(), 200);
+    let r = app
+        .anonymous()
+        .post("/api/v1/auth/accept-invite", &accept)
+        .await;
+    assert_eq!(r.status(), 404, "the token works once");
+    let again = app.login(STUDENT, "a fresh long password").await;
+    let r = again
+        .post(
+            &format!("/api/v1/users/{}/password-reset", admin.id()),
+            &json!({}),
+        )
+        .await;
+    assert_eq!(r.status(), 403, "only administrators reset passwords");
+}
