@@ -165,7 +165,7 @@ impl NewPassword {
             return Err(err("choose a password of at least 12 characters"));
         }
         let folded = raw.to_lowercase();
-        let one_char = raw.chars().all(|c| Some(c) == raw.chars().next());
+        let one_char = raw.chars().all(|c| raw.starts_with(c));
         if one_char || COMMON_PASSWORDS.contains(&folded.as_str()) {
             return Err(err(
                 "this password is among the most commonly guessed: choose another",

@@ -69,7 +69,7 @@ impl Application {
                 settings.data_dir.display()
             )
         })?;
-        let data_dir_lock = crate::db::backup::hold_data_dir(&settings.data_dir)?;
+        let data_dir_lock = crate::db::backup::hold_data_dir(&settings.data_dir).await?;
         let db = crate::db::connect(&settings.data_dir).await?;
         let hash_params = HashParams {
             memory_kib: settings.argon2_memory_kib,

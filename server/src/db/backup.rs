@@ -9,7 +9,7 @@
 //! into place, so a destination that exists is a whole, checked copy.
 
 use super::DB_FILE;
-use anyhow::{Context, bail, ensure};
+use anyhow::{Context, ensure};
 use sqlx::SqlitePool;
 use sqlx::sqlite::{SqliteConnectOptions, SqlitePoolOptions};
 use std::path::{Path, PathBuf};
@@ -33,31 +33,40 @@ pub struct CopyReport {
 }
 
 /// An exclusive lock on the data directory, held for as long as the server runs; `restore`
-/// refuses to replace a database under a running server. The operating system drops it when
-/// the process ends, however it ends.
+/// refuses to replace a database under a running server. It is SQLite's own lock on a small
+/// file beside the database (`nmt.lock`, `locking_mode=EXCLUSIVE`, kept from the first write
+/// until the connection closes), so the operating system drops it when the process ends,
+/// however it ends.
 pub struct DataDirLock {
-    _file: std::fs::File,
+    _conn: sqlx::SqliteConnection,
 }
 
 /// Takes the data directory's lock, or fails at once if another process holds it.
-pub fn hold_data_dir(data_dir: &Path) -> anyhow::Result<DataDirLock> {
+pub async fn hold_data_dir(data_dir: &Path) -> anyhow::Result<DataDirLock> {
+    use sqlx::{ConnectOptions as _, Connection as _};
     let path = data_dir.join(LOCK_FILE);
-    let file = std::fs::OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open(&path)
-        .with_context(|| format!("failed to open {}", path.display()))?;
-    match file.try_lock() {
-        Ok(()) => Ok(DataDirLock { _file: file }),
-        Err(std::fs::TryLockError::WouldBlock) => bail!(
-            "another server is running on {} (it holds {})",
-            data_dir.display(),
-            path.display()
-        ),
-        Err(std::fs::TryLockError::Error(e)) => {
-            Err(e).with_context(|| format!("failed to lock {}", path.display()))
-        }
+    let held = async {
+        let mut conn = SqliteConnectOptions::new()
+            .filename(&path)
+            .create_if_missing(true)
+            .journal_mode(sqlx::sqlite::SqliteJournalMode::Delete)
+            .locking_mode(sqlx::sqlite::SqliteLockingMode::Exclusive)
+            .busy_timeout(Duration::ZERO)
+            .connect()
+            .await?;
+        conn.begin_with("BEGIN EXCLUSIVE").await?.commit().await?;
+        Ok::<_, sqlx::Error>(conn)
+    }
+    .await;
+    match held {
+        Ok(conn) => Ok(DataDirLock { _conn: conn }),
+        Err(e) => Err(e).with_context(|| {
+            format!(
+                "another server is running on {} (it holds {})",
+                data_dir.display(),
+                path.display()
+            )
+        }),
     }
 }
 
@@ -92,7 +101,9 @@ pub async fn backup(data_dir: &Path, to: &Path) -> anyhow::Result<CopyReport> {
 pub async fn restore(data_dir: &Path, from: &Path) -> anyhow::Result<CopyReport> {
     std::fs::create_dir_all(data_dir)
         .with_context(|| format!("failed to create {}", data_dir.display()))?;
-    let _lock = hold_data_dir(data_dir).context("stop the server before restoring")?;
+    let _lock = hold_data_dir(data_dir)
+        .await
+        .context("stop the server before restoring")?;
     let report = check_copy(from).await?;
     let newest_known = sqlx::migrate!("../migrations")
         .iter()
@@ -395,7 +406,7 @@ mod tests {
         backup(&dir, &file).await.unwrap();
         pool.close().await;
         {
-            let _running = hold_data_dir(&dir).unwrap();
+            let _running = hold_data_dir(&dir).await.unwrap();
             let e = restore(&dir, &file).await.unwrap_err();
             assert!(format!("{e:#}").contains("stop the server"), "{e:#}");
         }
