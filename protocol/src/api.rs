@@ -598,3 +598,195 @@ mod tests {
         assert_eq!(serde_json::from_value::<SessionView>(json).unwrap(), v);
     }
 }
+
+// ---- pvrm datasets (issue 20) ----
+
+/// `POST` a zip of a recording dataset (raw `application/zip` body, `?file_name=`) to a
+/// study; `GET` lists the study's datasets.
+pub fn study_datasets_path(study_id: i64) -> String {
+    format!("/api/v1/studies/{study_id}/datasets")
+}
+
+/// `GET` one dataset: its state and, once done, its result tables.
+pub fn dataset_path(id: i64) -> String {
+    format!("/api/v1/datasets/{id}")
+}
+
+/// `GET` the plotting series of the dataset's trial `n` (its index in the trial table).
+pub fn dataset_series_path(id: i64, n: usize) -> String {
+    format!("/api/v1/datasets/{id}/trials/{n}/series")
+}
+
+/// `POST` a [`CreateDatasetParameterSet`]: the next version of the named set, made from the
+/// dataset's per-level result.
+pub fn dataset_parameter_set_path(id: i64) -> String {
+    format!("/api/v1/datasets/{id}/parameter-set")
+}
+
+/// Where a dataset's analysis is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum DatasetStatus {
+    Queued,
+    Running,
+    Done,
+    Failed,
+}
+
+impl DatasetStatus {
+    pub const ALL: [DatasetStatus; 4] = [
+        DatasetStatus::Queued,
+        DatasetStatus::Running,
+        DatasetStatus::Done,
+        DatasetStatus::Failed,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            DatasetStatus::Queued => "queued",
+            DatasetStatus::Running => "running",
+            DatasetStatus::Done => "done",
+            DatasetStatus::Failed => "failed",
+        }
+    }
+
+    /// The status of its word (the table's CHECK holds it to these).
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|v| v.as_str() == s)
+    }
+
+    /// Whether the analysis has ended (done or failed).
+    pub fn is_final(self) -> bool {
+        matches!(self, DatasetStatus::Done | DatasetStatus::Failed)
+    }
+}
+
+/// A dataset as listed: who sent what, and how far its analysis is.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct DatasetSummary {
+    pub id: i64,
+    pub study_id: i64,
+    pub uploaded_by: i64,
+    pub file_name: String,
+    /// The library's SHA-256 over the dataset's files, hex.
+    pub dataset_sha256: String,
+    /// The zip's size.
+    pub size_bytes: i64,
+    pub status: DatasetStatus,
+    /// Subjects analysed so far, of `progress_total`.
+    pub progress_done: i64,
+    pub progress_total: i64,
+    /// Why the analysis failed (time limit, configuration), when it did.
+    pub error: Option<String>,
+    pub created_at_ms: i64,
+    pub finished_at_ms: Option<i64>,
+}
+
+/// A dataset and, once its analysis is done, the result tables.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct DatasetView {
+    pub dataset: DatasetSummary,
+    pub result: Option<DatasetResult>,
+}
+
+/// The analysis's tables: every stretch trial with its decision, per subject, per MAS level
+/// with the research's values beside.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct DatasetResult {
+    pub trials: Vec<DatasetTrialRow>,
+    pub subjects: Vec<DatasetSubjectRow>,
+    pub levels: Vec<DatasetLevelRow>,
+}
+
+/// One stretch trial (MVIC trials are not listed). Numbers a trial did not yield are null.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct DatasetTrialRow {
+    /// Its index here, the `n` of its series' path.
+    pub n: usize,
+    pub subject: String,
+    pub trial: String,
+    /// `biceps` or `triceps` (the stretched muscle); null for a slow trial.
+    pub muscle: Option<String>,
+    pub mas: Option<u8>,
+    pub included: bool,
+    /// The library's rule that dropped the trial (`little_catch`, `voluntary_contraction`, …).
+    pub rule: Option<String>,
+    pub reason: Option<String>,
+    pub peak_velocity_dps: Option<f64>,
+    pub catch_angle_deg: Option<f64>,
+    pub h_nm_per_rad_s: Option<f64>,
+    pub q: Option<f64>,
+    /// Whether a plotting series is stored for it.
+    pub has_series: bool,
+}
+
+/// One subject's muscle group: means over its included trials.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct DatasetSubjectRow {
+    pub subject: String,
+    pub muscle: String,
+    pub mas: u8,
+    pub n_trials: usize,
+    pub catch_angle_deg: Option<f64>,
+    pub h_nm_per_rad_s: Option<f64>,
+    pub q: Option<f64>,
+}
+
+/// One MAS level: mean ± SD over the subject × muscle means, and the research's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct DatasetLevelRow {
+    pub mas: u8,
+    pub n_subjects: usize,
+    pub n_trials: usize,
+    pub catch_angle_deg: MeanSd,
+    pub h_nm_per_rad_s: MeanSd,
+    pub q: MeanSd,
+    /// The research's pooled values (§4.2B(5)) at this level, when it has them.
+    pub research_catch_angle_deg: Option<MeanSd>,
+    pub research_h: Option<MeanSd>,
+    pub research_q: Option<MeanSd>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct MeanSd {
+    pub mean: Option<f64>,
+    pub sd: Option<f64>,
+}
+
+/// A stretch trial's series for a plot, on one time axis (100 Hz), from the library.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct DatasetTrialSeries {
+    pub n: usize,
+    pub subject: String,
+    pub trial: String,
+    pub t_s: Vec<f64>,
+    /// θE: 180° is a straight arm.
+    pub elbow_angle_deg: Vec<f64>,
+    pub elbow_velocity_dps: Vec<f64>,
+    /// (5.3) the muscle's torque, positive toward flexion.
+    pub torque_muscle_nm: Vec<f64>,
+    /// The stretched muscle's sEMG envelope at the same times, when the trial has one.
+    pub emg_envelope_mv: Option<Vec<f64>>,
+    /// The catch (peak stretch speed, where the catch angle is read), s on `t_s`.
+    pub catch_time_s: Option<f64>,
+    /// Where the torque has fallen 10 % of the catch amplitude, s on `t_s`.
+    pub release_time_s: Option<f64>,
+}
+
+/// `POST /api/v1/datasets/{id}/parameter-set`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct CreateDatasetParameterSet {
+    /// The set's name (1–40 characters, no `@`); a new version when it exists.
+    pub name: String,
+}

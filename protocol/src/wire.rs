@@ -95,7 +95,16 @@ pub struct DeviceState {
 pub enum Command {
     SelectCondition {
         condition: ConditionId,
+        /// `name` or `name@version`; null: the trainer's default set.
         parameter_set: Option<String>,
+        /// The named set's own text in the gateway's parameter-file format, when the set was
+        /// made on the server (from a recording dataset, issue 20) and so is not built into
+        /// the gateway. The server fills it from its store (a client's value is replaced);
+        /// the gateway validates it with its own range checks and acts only when its
+        /// `name@version` is the one asked for. Absent (older peers): the gateway's built-in
+        /// set of that name, as before.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        parameter_set_toml: Option<String>,
     },
     StartTrial {
         /// Chosen by the caller so that retries are idempotent; the gateway makes one if absent.
@@ -262,6 +271,7 @@ mod tests {
             command: Command::SelectCondition {
                 condition: ConditionId::SpBiceps(2),
                 parameter_set: Some("arm-default@1".into()),
+                parameter_set_toml: None,
             },
         };
         let back: CommandEnvelope = decode(&encode(&c)).unwrap();
@@ -269,6 +279,48 @@ mod tests {
         let json = serde_json::to_value(&c).unwrap();
         assert_eq!(json["cmd"], "select_condition");
         assert_eq!(json["condition"], "sp-biceps-2");
+        assert!(json.get("parameter_set_toml").is_none(), "absent, as older peers send it");
+    }
+
+    /// A set's text rides along without breaking either side of an older peer: the old form
+    /// decodes to `None`, and the new form, read as the old, loses only the text.
+    #[test]
+    fn select_condition_with_a_set_text_is_backwards_compatible() {
+        let old = serde_json::json!({"v": 1, "cmd": "select_condition", "condition": "sp-biceps-2", "parameter_set": "pvrm-x@1"});
+        let back: CommandEnvelope = serde_json::from_value(old).unwrap();
+        assert!(matches!(
+            back.command,
+            Command::SelectCondition { parameter_set_toml: None, .. }
+        ));
+        #[derive(Deserialize)]
+        #[serde(tag = "cmd", rename_all = "snake_case")]
+        enum OldCommand {
+            SelectCondition {
+                condition: ConditionId,
+                parameter_set: Option<String>,
+            },
+        }
+        let new = CommandEnvelope {
+            v: SCHEMA_VERSION,
+            command: Command::SelectCondition {
+                condition: ConditionId::SpBiceps(2),
+                parameter_set: Some("pvrm-x@1".into()),
+                parameter_set_toml: Some("name = \"pvrm-x\"\n".into()),
+            },
+        };
+        #[derive(Deserialize)]
+        struct OldEnvelope {
+            #[allow(dead_code)]
+            v: u32,
+            #[serde(flatten)]
+            command: OldCommand,
+        }
+        let OldCommand::SelectCondition {
+            condition,
+            parameter_set,
+        } = decode::<OldEnvelope>(&encode(&new)).unwrap().command;
+        assert_eq!(condition, ConditionId::SpBiceps(2));
+        assert_eq!(parameter_set.as_deref(), Some("pvrm-x@1"));
     }
 
     #[test]

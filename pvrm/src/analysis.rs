@@ -130,6 +130,9 @@ pub struct TrialMetrics {
     pub q_literal: f64,
     /// The longest run of each muscle's sEMG envelope above the voluntary threshold, s.
     pub emg_above_threshold_s: [Option<f64>; 2],
+    /// Where the torque has fallen 10 % of the catch amplitude from the catch (the
+    /// release's edge), s; None when no release is seen.
+    pub release_time_s: Option<f64>,
 }
 
 /// A stretch trial's series for plots (every 4th F/T sample: 100 Hz).
@@ -140,6 +143,9 @@ pub struct SeriesOut {
     pub elbow_velocity_dps: Vec<f64>,
     pub torque_clinician_nm: Vec<f64>,
     pub torque_muscle_nm: Vec<f64>,
+    /// Each muscle's sEMG envelope (biceps, triceps) on `t_s`, linearly interpolated from
+    /// its own clock; empty when the envelope could not be made.
+    pub emg_envelope_mv: [Vec<f64>; 2],
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -373,7 +379,7 @@ pub fn analyze_subject(s: &Subject, config: &AnalysisConfig, f: &Filters) -> Sub
         if config.keep_series
             && let Some(Ok(ts)) = &series
         {
-            report.series = Some(decimate(ts));
+            report.series = Some(decimate(ts, &t.emg, f));
         }
         report.decision = match (muscle, series) {
             _ if s.info.contracture => excluded(
@@ -436,10 +442,19 @@ pub fn analyze_subject(s: &Subject, config: &AnalysisConfig, f: &Filters) -> Sub
     }
 }
 
-fn decimate(ts: &TrialSeries) -> SeriesOut {
-    let pick = |v: &[f64]| v.iter().step_by(4).copied().collect();
+fn decimate(ts: &TrialSeries, emg: &crate::format::EmgStream, f: &Filters) -> SeriesOut {
+    let pick = |v: &[f64]| v.iter().step_by(4).copied().collect::<Vec<f64>>();
+    let t_s = pick(&ts.t_s);
+    let emg_envelope_mv = match process::emg_envelopes(emg, ts.clock_maps[2], f) {
+        Ok(env) => [
+            crate::align::interpolate(&env.t_s, &env.biceps_mv, &t_s),
+            crate::align::interpolate(&env.t_s, &env.triceps_mv, &t_s),
+        ],
+        Err(_) => [vec![], vec![]],
+    };
     SeriesOut {
-        t_s: pick(&ts.t_s),
+        emg_envelope_mv,
+        t_s,
         elbow_angle_deg: pick(&ts.elbow_angle_deg),
         elbow_velocity_dps: pick(&ts.elbow_velocity_dps),
         torque_clinician_nm: pick(&ts.torque_clinician_nm),
@@ -648,6 +663,7 @@ pub fn extract(
         q: release_level.map(ratio),
         q_literal: ratio(release),
         emg_above_threshold_s: [None, None],
+        release_time_s: drop_start.map(|d| ts.t_s[d]),
     })
 }
 

@@ -37,5 +37,5 @@ pub use format::{
     Condition, Dataset, EMG_HZ, FT_HZ, IMU_HZ, InputError, InputErrorKind, Limits, Muscle, Side,
     Subject, SubjectInfo, TrialKind,
 };
-pub use params::{ARM_DEFAULT, LevelsInput, ParamsError, parameter_set};
+pub use params::{ARM_DEFAULT, LevelsInput, ParamsError, parameter_set, parameter_set_version};
 pub use process::{ProcessConfig, Segment, emg_envelope_chain};

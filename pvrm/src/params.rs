@@ -75,8 +75,19 @@ fn base_array(base: &str, key: &str) -> Result<[f64; 4], ParamsError> {
     Ok(out)
 }
 
-/// The new set's text. `base` is a gateway arm behaviour set's text.
+/// The new set's text, version 1. `base` is a gateway arm behaviour set's text.
 pub fn parameter_set(input: &LevelsInput, name: &str, base: &str) -> Result<String, ParamsError> {
+    parameter_set_version(input, name, 1, base)
+}
+
+/// [`parameter_set`] as `version` of `name` (the server numbers a name's versions; a trial
+/// then records `name@version`).
+pub fn parameter_set_version(
+    input: &LevelsInput,
+    name: &str,
+    version: u32,
+    base: &str,
+) -> Result<String, ParamsError> {
     if name.is_empty()
         || name.len() > 40
         || name.contains('@')
@@ -156,7 +167,7 @@ pub fn parameter_set(input: &LevelsInput, name: &str, base: &str) -> Result<Stri
             }
             ("", Some("version")) => {
                 seen[1] = true;
-                Some("version = 1".into())
+                Some(format!("version = {version}"))
             }
             ("", Some("description")) => {
                 seen[2] = true;

@@ -15,6 +15,7 @@ mod assessment;
 mod auth;
 mod clock;
 mod curriculum;
+mod datasets;
 mod db;
 mod device_cli;
 mod domain;

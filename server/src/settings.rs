@@ -100,6 +100,15 @@ pub struct Settings {
     /// Time a device gets to answer a command or a state query, in milliseconds.
     #[arg(long, env = "NMT_DEVICE_TIMEOUT_MS", default_value_t = 3000)]
     pub device_timeout_ms: u64,
+
+    /// Largest total a dataset upload's zip may expand to, in MiB (the zip itself is at most
+    /// 256 MiB; each file at most 256 MiB; the ratio at most 100:1).
+    #[arg(long, env = "NMT_DATASET_MAX_EXPANDED_MIB", default_value_t = 2048)]
+    pub dataset_max_expanded_mib: u64,
+
+    /// How long one dataset's analysis may run, in seconds, before it is stopped and failed.
+    #[arg(long, env = "NMT_DATASET_TIME_LIMIT_SECS", default_value_t = 600)]
+    pub dataset_time_limit_secs: u64,
 }
 
 impl Settings {
@@ -146,6 +155,8 @@ impl Settings {
             argon2_iterations: 2,
             max_body_bytes: 1024 * 1024,
             device_timeout_ms: 3000,
+            dataset_max_expanded_mib: 2048,
+            dataset_time_limit_secs: 600,
         }
     }
 }

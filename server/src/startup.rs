@@ -53,6 +53,12 @@ impl Application {
         link: Option<Arc<dyn DeviceLink>>,
     ) -> anyhow::Result<Self> {
         let db = crate::db::connect(&settings.data_dir).await?;
+        let abandoned = crate::db::datasets::fail_unfinished(&db)
+            .await
+            .context("failed to close the datasets the last run left unanalysed")?;
+        if abandoned > 0 {
+            tracing::warn!(abandoned, "datasets left unanalysed by the last run marked failed");
+        }
         let hash_params = HashParams {
             memory_kib: settings.argon2_memory_kib,
             iterations: settings.argon2_iterations,
@@ -128,6 +134,13 @@ impl Application {
             presence,
             link,
             live,
+            datasets: crate::datasets::DatasetLimits {
+                zip: crate::datasets::zip_guard::ZipLimits {
+                    max_total_bytes: settings.dataset_max_expanded_mib.saturating_mul(1 << 20),
+                    ..Default::default()
+                },
+                time_limit: Duration::from_secs(settings.dataset_time_limit_secs),
+            },
             trials,
         };
         let router = crate::api::router(state.clone(), &settings.web_dir, settings.max_body_bytes);

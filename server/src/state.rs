@@ -22,6 +22,8 @@ pub struct AppState {
     pub live: LiveHub,
     /// Trials stored from zenoh, duplicates acknowledged, offers refused.
     pub trials: Arc<TrialCounters>,
+    /// Bounds on a dataset upload and its analysis.
+    pub datasets: crate::datasets::DatasetLimits,
 }
 
 /// How sessions and passwords are made.

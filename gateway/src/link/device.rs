@@ -178,6 +178,7 @@ impl Pump {
             Command::SelectCondition {
                 condition,
                 parameter_set,
+                parameter_set_toml,
             } => {
                 if condition.trainer() != self.trainer {
                     return nack(
@@ -189,21 +190,14 @@ impl Pump {
                         ),
                     );
                 }
-                let set = match parameter_set {
-                    Some(name) => params::behavior_set(name),
-                    None => params::default_behavior(self.trainer),
-                };
-                let set = match set {
-                    Ok(s) if s.trainer() == self.trainer => s,
-                    Ok(s) => {
-                        return nack(
-                            req.reply,
-                            format!(
-                                "parameter set `{}` is for the {} trainer",
-                                s.id().as_str(),
-                                s.trainer()
-                            ),
-                        );
+                let set = match params::selected_set(
+                    self.trainer,
+                    parameter_set.as_deref(),
+                    parameter_set_toml.as_deref(),
+                ) {
+                    Ok(s) => s,
+                    Err(e @ params::ParamError::WrongTrainer { .. }) => {
+                        return nack(req.reply, e.to_string());
                     }
                     Err(e) => return nack(req.reply, format!("parameter_set: {e}")),
                 };

@@ -160,6 +160,53 @@ pub fn default_behavior(trainer: TrainerKind) -> Result<ParamSet, ParamError> {
     })
 }
 
+/// The behaviour set a `SelectCondition` asks the `trainer` for: `text` (the set's own file,
+/// sent by the server for a set made there, issue 20) parsed and range-checked like any file
+/// and refused unless it is a behaviour set named `id`; else the built-in set `id`; else the
+/// trainer's default. A set for another trainer is refused either way.
+pub fn selected_set(
+    trainer: TrainerKind,
+    id: Option<&str>,
+    text: Option<&str>,
+) -> Result<ParamSet, ParamError> {
+    let set = match (text, id) {
+        (Some(text), _) => {
+            let file = id.unwrap_or("parameter_set_toml");
+            let set = match parse(file, text)? {
+                Loaded::Behavior(p) => p,
+                Loaded::Hardware(_) => {
+                    return Err(ParamError::Invalid {
+                        file: file.to_string(),
+                        key: "kind".into(),
+                        reason: "must be `behavior` for a selected set".into(),
+                    });
+                }
+            };
+            if let Some(id) = id
+                && set.name != id
+                && set.id().as_str() != id
+            {
+                return Err(ParamError::Invalid {
+                    file: file.to_string(),
+                    key: "name".into(),
+                    reason: format!("is `{}`, not the `{id}` asked for", set.id().as_str()),
+                });
+            }
+            set
+        }
+        (None, Some(id)) => behavior_set(id)?,
+        (None, None) => default_behavior(trainer)?,
+    };
+    if set.trainer() != trainer {
+        return Err(ParamError::WrongTrainer {
+            set: set.id().as_str().to_owned(),
+            found: set.trainer(),
+            wanted: trainer,
+        });
+    }
+    Ok(set)
+}
+
 /// The built-in simulated hardware of a trainer.
 pub fn sim_hardware(trainer: TrainerKind) -> Result<HwSet, ParamError> {
     let want = match trainer {
@@ -243,5 +290,38 @@ mod tests {
             ),
             "control.motor_accel_filter_hz",
         );
+    }
+
+    #[test]
+    fn a_sent_set_is_checked_like_a_file_and_must_be_the_one_asked_for() {
+        let arm = include_str!("../../params/arm-default.toml");
+        let pvrm = arm
+            .replace("name = \"arm-default\"", "name = \"pvrm-x\"")
+            .replace("version = 2", "version = 3");
+        let set = selected_set(TrainerKind::Arm, Some("pvrm-x@3"), Some(&pvrm)).unwrap();
+        assert_eq!(set.id().as_str(), "pvrm-x@3");
+        assert_eq!(
+            selected_set(TrainerKind::Arm, Some("pvrm-x"), Some(&pvrm))
+                .unwrap()
+                .id()
+                .as_str(),
+            "pvrm-x@3"
+        );
+        let wrong = selected_set(TrainerKind::Arm, Some("pvrm-y@1"), Some(&pvrm)).unwrap_err();
+        assert!(matches!(&wrong, ParamError::Invalid { key, .. } if key == "name"), "{wrong}");
+        let ankle = selected_set(TrainerKind::Ankle, Some("pvrm-x@3"), Some(&pvrm)).unwrap_err();
+        assert!(matches!(ankle, ParamError::WrongTrainer { .. }), "{ankle}");
+        // The gateway's own range checks apply to a sent set.
+        let bad = pvrm.replace("[spasticity]", "[spasticity]\nbogus_key = 1");
+        assert!(selected_set(TrainerKind::Arm, Some("pvrm-x@3"), Some(&bad)).is_err());
+        // Without text: the built-in sets, as before.
+        assert_eq!(
+            selected_set(TrainerKind::Arm, None, None).unwrap().id().as_str(),
+            "arm-default@2"
+        );
+        assert!(matches!(
+            selected_set(TrainerKind::Arm, Some("pvrm-x@3"), None),
+            Err(ParamError::Unknown(_))
+        ));
     }
 }

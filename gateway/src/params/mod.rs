@@ -27,7 +27,9 @@ pub use behavior::{
     LeadPipeParams, ParamSet, SpasticityParams,
 };
 pub use hardware::{ControlParams, HwParams, HwSet, PlantParams, SafetyParams, TraineeParams};
-pub use load::{Loaded, behavior_set, builtin, default_behavior, load_file, parse, sim_hardware};
+pub use load::{
+    Loaded, behavior_set, builtin, default_behavior, load_file, parse, selected_set, sim_hardware,
+};
 
 use protocol::TrainerKind;
 use std::fmt;

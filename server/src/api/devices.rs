@@ -128,6 +128,7 @@ async fn send_command(
             "a test runs on this device; only stop and e-stop are accepted",
         ));
     }
+    let cmd = with_set_text(state, cmd).await?;
     let key = protocol::keys::DeviceKey::new(&row.site, &row.code)
         .map_err(|e| ApiError::internal(anyhow::anyhow!(e)))?;
     let reply = state.link.send(&key, cmd).await.map_err(|e| match e {
@@ -144,4 +145,37 @@ async fn send_command(
         ok: reply.ok,
         trial_id: reply.trial_id.map(|t| t.to_string()),
     }))
+}
+
+/// A `SelectCondition` naming a set the server made (from a dataset) carries that set's text
+/// to the gateway, which has no built-in file for it, and names it by its full label; any
+/// text a client put there is replaced, so a device only ever loads a set the server stores.
+async fn with_set_text(
+    state: &AppState,
+    cmd: protocol::Command,
+) -> ApiResult<protocol::Command> {
+    let protocol::Command::SelectCondition {
+        condition,
+        parameter_set,
+        ..
+    } = cmd
+    else {
+        return Ok(cmd);
+    };
+    let stored = match parameter_set.as_deref() {
+        Some(id) => db::parameter_sets::gateway_text(&state.db, id).await?,
+        None => None,
+    };
+    Ok(match stored {
+        Some((label, text)) => protocol::Command::SelectCondition {
+            condition,
+            parameter_set: Some(label),
+            parameter_set_toml: Some(text),
+        },
+        None => protocol::Command::SelectCondition {
+            condition,
+            parameter_set,
+            parameter_set_toml: None,
+        },
+    })
 }

@@ -5,6 +5,7 @@ pub mod audit;
 pub mod auth;
 pub mod cohorts;
 pub mod curriculum;
+pub mod datasets;
 pub mod devices;
 pub mod error;
 pub mod exports;
@@ -100,6 +101,19 @@ pub fn router(state: AppState, web_dir: &Path, max_body_bytes: usize) -> Router 
         .route("/studies/{id}/researchers", post(studies::add_researcher))
         .route("/studies/{id}/participants", post(studies::enrol))
         .route("/studies/{id}/participants/me", delete(studies::withdraw))
+        // A dataset upload is the one body allowed past the general limit.
+        .route(
+            "/studies/{id}/datasets",
+            get(datasets::list)
+                .post(datasets::upload)
+                .layer(DefaultBodyLimit::max(crate::datasets::MAX_UPLOAD_BYTES)),
+        )
+        .route("/datasets/{id}", get(datasets::get))
+        .route("/datasets/{id}/trials/{n}/series", get(datasets::series))
+        .route(
+            "/datasets/{id}/parameter-set",
+            post(datasets::create_parameter_set),
+        )
         .route("/audit", get(audit::list))
         .route("/analytics/classification", get(analytics::classification))
         .route("/analytics/reflex", get(analytics::reflex))

@@ -27,6 +27,7 @@ use utoipa::OpenApi;
         super::curriculum::modules, super::curriculum::progress, super::curriculum::cohort_progress, super::curriculum::set_criterion,
         super::studies::list, super::studies::get, super::studies::create, super::studies::add_site, super::studies::add_researcher,
         super::studies::enrol, super::studies::withdraw,
+        super::datasets::upload, super::datasets::list, super::datasets::get, super::datasets::series, super::datasets::create_parameter_set,
         super::audit::list,
         super::analytics::classification, super::analytics::reflex, super::analytics::clonus,
         super::analytics::likert, super::analytics::ttest, super::analytics::learning_curves,

@@ -383,6 +383,7 @@ pub async fn next(
     send(Command::SelectCondition {
         condition,
         parameter_set: None,
+        parameter_set_toml: None,
     })
     .await
     .map_err(link_err)?;

@@ -60,6 +60,12 @@ pub enum Action {
         site_in_study: bool,
     },
     ReadAudit,
+    /// Upload a recording dataset to a study, read its analysis, or make a parameter set
+    /// from it; `is_researcher` says whether the actor belongs to the study. Only the study's
+    /// researchers see its recordings, even de-identified.
+    UseDataset {
+        is_researcher: bool,
+    },
     /// Download a study's de-identified export; `is_researcher` says whether the actor
     /// belongs to the study.
     ExportStudy {
@@ -120,7 +126,9 @@ pub fn authorize(actor: &Actor, action: Action) -> Result<(), Forbidden> {
         // Trainees are the ones a test hides the condition from; staff watch.
         Action::WatchLiveDuringTest => role != Student,
         Action::CreateStudy => matches!(role, Admin | Researcher),
-        Action::ManageStudy { is_researcher } | Action::ExportStudy { is_researcher } => {
+        Action::ManageStudy { is_researcher }
+        | Action::ExportStudy { is_researcher }
+        | Action::UseDataset { is_researcher } => {
             role == Admin || (role == Researcher && is_researcher)
         }
         Action::EnrolParticipant {

@@ -7,6 +7,7 @@ pub mod audit;
 pub mod auth_sessions;
 pub mod cohorts;
 pub mod curriculum;
+pub mod datasets;
 pub mod devices;
 pub mod enrolments;
 pub mod export;

@@ -99,27 +99,67 @@ pub async fn create_version(
     description: Option<&str>,
     actor_id: i64,
 ) -> Result<ParameterSet, sqlx::Error> {
-    let version: i64 = sqlx::query_scalar(
-        "SELECT COALESCE(MAX(version), 0) + 1 FROM parameter_sets WHERE name = ?",
+    let version = next_version(conn, name).await?;
+    insert(
+        conn,
+        NewSet {
+            name,
+            version,
+            trainer,
+            params,
+            description,
+            gateway_toml: None,
+            source_dataset_id: None,
+        },
+        actor_id,
     )
-    .bind(name)
-    .fetch_one(&mut *conn)
-    .await?;
+    .await
+}
+
+/// The version a new set named `name` gets (1 when new); call inside the write transaction
+/// that inserts it.
+pub async fn next_version(conn: &mut SqliteConnection, name: &str) -> Result<i64, sqlx::Error> {
+    sqlx::query_scalar("SELECT COALESCE(MAX(version), 0) + 1 FROM parameter_sets WHERE name = ?")
+        .bind(name)
+        .fetch_one(&mut *conn)
+        .await
+}
+
+/// A set to store.
+pub struct NewSet<'a> {
+    pub name: &'a str,
+    pub version: i64,
+    pub trainer: &'a str,
+    pub params: &'a serde_json::Value,
+    pub description: Option<&'a str>,
+    /// Its text in the gateway's parameter-file format, sent with the command that selects it.
+    pub gateway_toml: Option<&'a str>,
+    pub source_dataset_id: Option<i64>,
+}
+
+/// Stores `set` (its version from [`next_version`]) and audits it.
+pub async fn insert(
+    conn: &mut SqliteConnection,
+    set: NewSet<'_>,
+    actor_id: i64,
+) -> Result<ParameterSet, sqlx::Error> {
     let id: i64 = sqlx::query_scalar(
-        "INSERT INTO parameter_sets (name, version, label, trainer, params_json, description, created_by, created_at_ms) \
-         VALUES (?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
+        "INSERT INTO parameter_sets (name, version, label, trainer, params_json, description, gateway_toml, source_dataset_id, created_by, created_at_ms) \
+         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
     )
-    .bind(name)
-    .bind(version)
-    .bind(format!("{name}@{version}"))
-    .bind(trainer)
-    .bind(params.to_string())
-    .bind(description)
+    .bind(set.name)
+    .bind(set.version)
+    .bind(format!("{}@{}", set.name, set.version))
+    .bind(set.trainer)
+    .bind(set.params.to_string())
+    .bind(set.description)
+    .bind(set.gateway_toml)
+    .bind(set.source_dataset_id)
     .bind(actor_id)
     .bind(crate::clock::now_ms())
     .fetch_one(&mut *conn)
     .await?;
-    let set = get(conn, id).await?.ok_or(sqlx::Error::RowNotFound)?;
+    let stored = get(conn, id).await?.ok_or(sqlx::Error::RowNotFound)?;
     super::audit::record(
         conn,
         Some(actor_id),
@@ -127,8 +167,23 @@ pub async fn create_version(
         "parameter_set",
         &id.to_string(),
         super::audit::NONE,
-        Some(&set),
+        Some(&stored),
     )
     .await?;
-    Ok(set)
+    Ok(stored)
+}
+
+/// The label and gateway text of the set `id` names (`name@version`, or `name`: its newest
+/// version), when the server stores a text for it; `None` for the gateways' built-in sets.
+pub async fn gateway_text(
+    pool: &SqlitePool,
+    id: &str,
+) -> Result<Option<(String, String)>, sqlx::Error> {
+    sqlx::query_as(
+        "SELECT label, gateway_toml FROM parameter_sets \
+         WHERE gateway_toml IS NOT NULL AND (label = ?1 OR name = ?1) ORDER BY version DESC LIMIT 1",
+    )
+    .bind(id)
+    .fetch_optional(pool)
+    .await
 }

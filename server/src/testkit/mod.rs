@@ -24,6 +24,11 @@ use std::sync::Arc;
 
 pub use crate::link::IngestCounters;
 
+/// Dataset upload bounds (issue 20).
+pub mod datasets {
+    pub use crate::datasets::{DatasetLimits, MAX_UPLOAD_BYTES, zip_guard};
+}
+
 /// What tests reach of `crate::db`.
 pub mod db {
     pub use crate::db::fixtures;

@@ -5,6 +5,7 @@ mod auth;
 mod authz;
 mod bad_input;
 mod curriculum;
+mod datasets;
 mod devices;
 mod errors;
 mod fixture;

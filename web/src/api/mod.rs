@@ -7,6 +7,7 @@
 pub(crate) use protocol::api::encode_component;
 
 pub mod download;
+pub mod upload;
 
 use gloo_net::http::{Method, RequestBuilder};
 use serde::Serialize;

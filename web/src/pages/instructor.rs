@@ -118,6 +118,8 @@ fn DevicePanel(device: DeviceInfo) -> impl IntoView {
                 Command::SelectCondition {
                     condition: c,
                     parameter_set: (!set.is_empty()).then_some(set),
+                    // The server attaches a stored set's text itself.
+                    parameter_set_toml: None,
                 },
                 Command::SetJitter { jitter_pct },
             ],

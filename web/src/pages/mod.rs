@@ -2,6 +2,7 @@
 
 pub mod blind;
 pub mod cohort;
+pub mod datasets;
 pub mod devices;
 pub mod history;
 pub mod home;

@@ -1,6 +1,7 @@
 //! `/research`: the researcher's study picker and the study's exports. Each file the server
 //! offers for a study (`STUDY_EXPORT_FILES`, and the study's xAPI statements) downloads with
 //! progress — "n of N rows" against the server's count — and ends as a link that saves it.
+//! Below, the study's recording datasets (`datasets.rs`).
 
 use crate::api;
 use crate::api::ApiError;
@@ -51,6 +52,20 @@ pub fn Research() -> impl IntoView {
                         <p class="muted" id="exports-hint">"Choose a study to list its exports."</p>
                     }.into_any(),
                     Some(id) => view! { <StudyExports study_id=id/> }.into_any(),
+                }}
+            </div>
+            <div class="card" id="datasets" data-study=move || study_id.get().map(|id| id.to_string())>
+                <h2>"Datasets"</h2>
+                <p class="muted">
+                    "Recordings of clinicians stretching patients' elbows on the PVRM rig (seed ch. 5), "
+                    "analysed into catch angle, H and Q per MAS level; the result becomes a parameter set "
+                    "an instructor can select on an arm trainer."
+                </p>
+                {move || match study_id.get() {
+                    None => view! {
+                        <p class="muted" id="datasets-hint">"Choose a study to list its datasets."</p>
+                    }.into_any(),
+                    Some(id) => view! { <super::datasets::StudyDatasets study_id=id/> }.into_any(),
                 }}
             </div>
         </section>
