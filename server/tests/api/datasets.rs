@@ -103,11 +103,15 @@ async fn hostile_zips_are_refused_naming_the_entry_and_nothing_is_stored() {
         let body = zipped(&[(evil.to_owned(), b"x".to_vec())]);
         check_refused(&app, &r, study, body, unprocessable, Some(evil)).await;
     }
-    // A zip bomb: 64 MiB of zeros deflates to ~64 KiB, past the 100:1 ratio.
-    let bomb = zipped(&[("S001/bomb.csv".to_owned(), vec![0u8; 64 << 20])]);
+    // A zip bomb: 8 MiB of zeros deflates to ~8 KiB, far past the 100:1 ratio.
+    let bomb = zipped(&[("S001/bomb.csv".to_owned(), vec![0u8; 8 << 20])]);
     assert!(bomb.len() < 1 << 20);
     let msg = check_refused(&app, &r, study, bomb, unprocessable, Some("S001/bomb.csv")).await;
     assert!(msg.contains("ratio"), "{msg}");
+    // More entries than any dataset has.
+    let many: Vec<(String, Vec<u8>)> = (0..20_001).map(|i| (format!("S{i}/x"), vec![])).collect();
+    let msg = check_refused(&app, &r, study, zip_of(&many, zip::CompressionMethod::Stored), unprocessable, Some("body")).await;
+    assert!(msg.contains("entries"), "{msg}");
     // The wrong content type.
     let res = r
         .post_raw(&upload_path(study, "x.zip"), "text/csv", b"a,b".to_vec())
