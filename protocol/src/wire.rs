@@ -279,7 +279,10 @@ mod tests {
         let json = serde_json::to_value(&c).unwrap();
         assert_eq!(json["cmd"], "select_condition");
         assert_eq!(json["condition"], "sp-biceps-2");
-        assert!(json.get("parameter_set_toml").is_none(), "absent, as older peers send it");
+        assert!(
+            json.get("parameter_set_toml").is_none(),
+            "absent, as older peers send it"
+        );
     }
 
     /// A set's text rides along without breaking either side of an older peer: the old form
@@ -290,7 +293,10 @@ mod tests {
         let back: CommandEnvelope = serde_json::from_value(old).unwrap();
         assert!(matches!(
             back.command,
-            Command::SelectCondition { parameter_set_toml: None, .. }
+            Command::SelectCondition {
+                parameter_set_toml: None,
+                ..
+            }
         ));
         #[derive(Deserialize)]
         #[serde(tag = "cmd", rename_all = "snake_case")]

@@ -57,7 +57,10 @@ impl Application {
             .await
             .context("failed to close the datasets the last run left unanalysed")?;
         if abandoned > 0 {
-            tracing::warn!(abandoned, "datasets left unanalysed by the last run marked failed");
+            tracing::warn!(
+                abandoned,
+                "datasets left unanalysed by the last run marked failed"
+            );
         }
         let hash_params = HashParams {
             memory_kib: settings.argon2_memory_kib,

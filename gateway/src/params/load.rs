@@ -308,7 +308,10 @@ mod tests {
             "pvrm-x@3"
         );
         let wrong = selected_set(TrainerKind::Arm, Some("pvrm-y@1"), Some(&pvrm)).unwrap_err();
-        assert!(matches!(&wrong, ParamError::Invalid { key, .. } if key == "name"), "{wrong}");
+        assert!(
+            matches!(&wrong, ParamError::Invalid { key, .. } if key == "name"),
+            "{wrong}"
+        );
         let ankle = selected_set(TrainerKind::Ankle, Some("pvrm-x@3"), Some(&pvrm)).unwrap_err();
         assert!(matches!(ankle, ParamError::WrongTrainer { .. }), "{ankle}");
         // The gateway's own range checks apply to a sent set.
@@ -316,7 +319,10 @@ mod tests {
         assert!(selected_set(TrainerKind::Arm, Some("pvrm-x@3"), Some(&bad)).is_err());
         // Without text: the built-in sets, as before.
         assert_eq!(
-            selected_set(TrainerKind::Arm, None, None).unwrap().id().as_str(),
+            selected_set(TrainerKind::Arm, None, None)
+                .unwrap()
+                .id()
+                .as_str(),
             "arm-default@2"
         );
         assert!(matches!(

@@ -92,15 +92,21 @@ pub async fn upload(
         pvrm::Dataset::from_files(files, &datasets::pvrm_limits(&limits)).map_err(Refusal::Input)
     })
     .await
-    .map_err(|e| ApiError::internal(anyhow::Error::new(e).context("the upload's parser panicked")))?;
+    .map_err(|e| {
+        ApiError::internal(anyhow::Error::new(e).context("the upload's parser panicked"))
+    })?;
     let dataset = match parsed {
         Ok(d) => d,
         Err(Refusal::Zip(e)) => {
             let field = e.entry().map_or_else(|| "body".to_owned(), str::to_owned);
             return Err(refused(
                 file_name,
-                ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_dataset", e.to_string())
-                    .with_field(field),
+                ApiError::new(
+                    StatusCode::UNPROCESSABLE_ENTITY,
+                    "invalid_dataset",
+                    e.to_string(),
+                )
+                .with_field(field),
             ));
         }
         Err(Refusal::Input(e)) => {
@@ -111,8 +117,12 @@ pub async fn upload(
             };
             return Err(refused(
                 file_name,
-                ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_dataset", e.to_string())
-                    .with_field(field),
+                ApiError::new(
+                    StatusCode::UNPROCESSABLE_ENTITY,
+                    "invalid_dataset",
+                    e.to_string(),
+                )
+                .with_field(field),
             ));
         }
     };
@@ -232,9 +242,8 @@ pub async fn create_parameter_set(
                 anyhow::Error::new(other).context("failed to make a parameter set"),
             ),
         })?;
-    let params = set_params(&text).map_err(|e| {
-        ApiError::internal(e.context("the made parameter set does not read back"))
-    })?;
+    let params = set_params(&text)
+        .map_err(|e| ApiError::internal(e.context("the made parameter set does not read back")))?;
     let description = params
         .get("description")
         .and_then(|d| d.as_str())

@@ -54,9 +54,19 @@ async fn run_inner(
     .await?;
     match outcome {
         Ok(tables) => {
-            db::datasets::finish(pool, id, &tables.result, &tables.series, &tables.levels_json)
-                .await?;
-            tracing::info!(dataset = id, seconds = started.elapsed().as_secs_f64(), "dataset analysed");
+            db::datasets::finish(
+                pool,
+                id,
+                &tables.result,
+                &tables.series,
+                &tables.levels_json,
+            )
+            .await?;
+            tracing::info!(
+                dataset = id,
+                seconds = started.elapsed().as_secs_f64(),
+                "dataset analysed"
+            );
         }
         Err(pvrm::AnalysisError::Cancelled(c)) => {
             let why = format!(

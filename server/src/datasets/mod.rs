@@ -73,7 +73,9 @@ pub fn tables(a: &pvrm::Analysis) -> Tables {
             let n = trials.len();
             let (rule, reason) = match &t.decision {
                 pvrm::Decision::Included => (None, None),
-                pvrm::Decision::Excluded { rule, reason } => (Some(word(rule)), Some(reason.clone())),
+                pvrm::Decision::Excluded { rule, reason } => {
+                    (Some(word(rule)), Some(reason.clone()))
+                }
             };
             let m = t.metrics.as_ref();
             if let Some(ts) = &t.series {

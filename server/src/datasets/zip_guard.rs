@@ -192,7 +192,11 @@ mod tests {
     fn plain_files_are_read_and_hostile_ones_refused_by_name() {
         let ok = ZipLimits::default();
         check(&[("a/b.csv", b"x"), ("a/c.toml", b"y")], ok, Ok(2));
-        check(&[("a/../../etc/passwd", b"x")], ok, Err("a/../../etc/passwd"));
+        check(
+            &[("a/../../etc/passwd", b"x")],
+            ok,
+            Err("a/../../etc/passwd"),
+        );
         check(&[("/etc/passwd", b"x")], ok, Err("/etc/passwd"));
         check(&[("C:/x", b"x")], ok, Err("C:/x"));
         let zeros = vec![0u8; 4 << 20];
@@ -206,7 +210,11 @@ mod tests {
             max_total_bytes: 15,
             ..ok
         };
-        check(&[("a", b"0123456789"), ("b", b"0123456789")], total, Err("b"));
+        check(
+            &[("a", b"0123456789"), ("b", b"0123456789")],
+            total,
+            Err("b"),
+        );
     }
 
     #[test]

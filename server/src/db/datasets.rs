@@ -189,17 +189,17 @@ pub async fn finish(
 ) -> Result<(), sqlx::Error> {
     let mut tx = super::begin_write(pool).await?;
     for s in series {
-        let json = serde_json::to_string(s)
-            .map_err(|e| sqlx::Error::Encode(Box::new(e)))?;
-        sqlx::query("INSERT INTO pvrm_dataset_series (dataset_id, n, series_json) VALUES (?, ?, ?)")
-            .bind(id)
-            .bind(s.n as i64)
-            .bind(json)
-            .execute(&mut *tx)
-            .await?;
+        let json = serde_json::to_string(s).map_err(|e| sqlx::Error::Encode(Box::new(e)))?;
+        sqlx::query(
+            "INSERT INTO pvrm_dataset_series (dataset_id, n, series_json) VALUES (?, ?, ?)",
+        )
+        .bind(id)
+        .bind(s.n as i64)
+        .bind(json)
+        .execute(&mut *tx)
+        .await?;
     }
-    let result =
-        serde_json::to_string(result).map_err(|e| sqlx::Error::Encode(Box::new(e)))?;
+    let result = serde_json::to_string(result).map_err(|e| sqlx::Error::Encode(Box::new(e)))?;
     sqlx::query(
         "UPDATE pvrm_datasets SET status = 'done', result_json = ?, levels_json = ?, finished_at_ms = ? WHERE id = ?",
     )

@@ -48,15 +48,19 @@ async fn study(app: &TestApp) -> i64 {
         .await
         .unwrap();
     let mut tx = server::testkit::db::begin_write(&app.db).await.unwrap();
-    let id = server::testkit::db::studies::create(&mut tx, "pvrm-1", "PVRM", site, researcher, true)
-        .await
-        .unwrap();
+    let id =
+        server::testkit::db::studies::create(&mut tx, "pvrm-1", "PVRM", site, researcher, true)
+            .await
+            .unwrap();
     tx.commit().await.unwrap();
     id
 }
 
 fn upload_path(study: i64, name: &str) -> String {
-    format!("{}?file_name={name}", protocol::api::study_datasets_path(study))
+    format!(
+        "{}?file_name={name}",
+        protocol::api::study_datasets_path(study)
+    )
 }
 
 async fn dataset_rows(app: &TestApp) -> i64 {
@@ -93,13 +97,34 @@ async fn hostile_zips_are_refused_naming_the_entry_and_nothing_is_stored() {
     let unprocessable = StatusCode::UNPROCESSABLE_ENTITY;
 
     // Not a zip at all.
-    let msg = check_refused(&app, &r, study, b"subject,trial\n1,2\n".to_vec(), unprocessable, Some("body")).await;
+    let msg = check_refused(
+        &app,
+        &r,
+        study,
+        b"subject,trial\n1,2\n".to_vec(),
+        unprocessable,
+        Some("body"),
+    )
+    .await;
     assert!(msg.contains("not a zip"), "{msg}");
     // A zip cut short (its central directory lost).
     let whole = zipped(&dataset_files());
-    check_refused(&app, &r, study, whole[..whole.len() / 2].to_vec(), unprocessable, Some("body")).await;
+    check_refused(
+        &app,
+        &r,
+        study,
+        whole[..whole.len() / 2].to_vec(),
+        unprocessable,
+        Some("body"),
+    )
+    .await;
     // Path traversal, absolute paths and drive letters.
-    for evil in ["S001/../../etc/passwd", "/etc/passwd", "C:/windows/x.csv", "a\\..\\..\\b"] {
+    for evil in [
+        "S001/../../etc/passwd",
+        "/etc/passwd",
+        "C:/windows/x.csv",
+        "a\\..\\..\\b",
+    ] {
         let body = zipped(&[(evil.to_owned(), b"x".to_vec())]);
         check_refused(&app, &r, study, body, unprocessable, Some(evil)).await;
     }
@@ -110,14 +135,25 @@ async fn hostile_zips_are_refused_naming_the_entry_and_nothing_is_stored() {
     assert!(msg.contains("ratio"), "{msg}");
     // More entries than any dataset has.
     let many: Vec<(String, Vec<u8>)> = (0..20_001).map(|i| (format!("S{i}/x"), vec![])).collect();
-    let msg = check_refused(&app, &r, study, zip_of(&many, zip::CompressionMethod::Stored), unprocessable, Some("body")).await;
+    let msg = check_refused(
+        &app,
+        &r,
+        study,
+        zip_of(&many, zip::CompressionMethod::Stored),
+        unprocessable,
+        Some("body"),
+    )
+    .await;
     assert!(msg.contains("entries"), "{msg}");
     // The wrong content type.
     let res = r
         .post_raw(&upload_path(study, "x.zip"), "text/csv", b"a,b".to_vec())
         .await;
     assert_eq!(
-        error_of(res, StatusCode::UNSUPPORTED_MEDIA_TYPE).await.1.as_deref(),
+        error_of(res, StatusCode::UNSUPPORTED_MEDIA_TYPE)
+            .await
+            .1
+            .as_deref(),
         Some("Content-Type")
     );
     assert_eq!(dataset_rows(&app).await, 0);
@@ -132,13 +168,26 @@ async fn an_upload_expanding_past_the_limit_is_refused() {
     let files = dataset_files();
     assert!(files.iter().map(|f| f.1.len()).sum::<usize>() > 1 << 20);
     let res = r
-        .post_raw(&upload_path(study, "big.zip"), "application/zip", zipped(&files))
+        .post_raw(
+            &upload_path(study, "big.zip"),
+            "application/zip",
+            zipped(&files),
+        )
         .await;
     assert_eq!(res.status(), StatusCode::UNPROCESSABLE_ENTITY);
     let v: Value = res.json().await.unwrap();
     let field = v["error"]["field"].as_str().unwrap();
-    assert!(files.iter().any(|f| f.0 == field), "the entry that overflowed: {v}");
-    assert!(v["error"]["message"].as_str().unwrap().contains("past the limit"), "{v}");
+    assert!(
+        files.iter().any(|f| f.0 == field),
+        "the entry that overflowed: {v}"
+    );
+    assert!(
+        v["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("past the limit"),
+        "{v}"
+    );
     assert_eq!(dataset_rows(&app).await, 0);
 }
 
@@ -204,8 +253,15 @@ async fn broken_recordings_are_refused_naming_the_file_and_line() {
         ),
     ];
     for (body, field) in cases {
-        let msg =
-            check_refused(&app, &r, study, body, StatusCode::UNPROCESSABLE_ENTITY, Some(&field)).await;
+        let msg = check_refused(
+            &app,
+            &r,
+            study,
+            body,
+            StatusCode::UNPROCESSABLE_ENTITY,
+            Some(&field),
+        )
+        .await;
         assert!(msg.starts_with(field.split(':').next().unwrap()), "{msg}");
     }
 }
@@ -218,7 +274,11 @@ async fn only_the_studys_researchers_use_its_datasets() {
     for who in [STUDENT, INSTRUCTOR] {
         let c = app.login_demo(who).await;
         let res = c
-            .post_raw(&upload_path(study, "d.zip"), "application/zip", body.clone())
+            .post_raw(
+                &upload_path(study, "d.zip"),
+                "application/zip",
+                body.clone(),
+            )
             .await;
         assert!(
             matches!(res.status(), StatusCode::FORBIDDEN | StatusCode::NOT_FOUND),
@@ -258,13 +318,20 @@ async fn an_upload_is_analysed_with_progress_and_becomes_a_selectable_parameter_
 
     // Arrange / Act: upload, poll.
     let res = r
-        .post_raw(&upload_path(study, "cohort.zip"), "application/zip", zipped(&dataset_files()))
+        .post_raw(
+            &upload_path(study, "cohort.zip"),
+            "application/zip",
+            zipped(&dataset_files()),
+        )
         .await;
     assert_eq!(res.status(), StatusCode::ACCEPTED);
     let summary: Value = res.json().await.unwrap();
     let id = summary["id"].as_i64().unwrap();
     assert_eq!(summary["progress_total"], 1);
-    assert!(matches!(summary["status"].as_str(), Some("queued" | "running")));
+    assert!(matches!(
+        summary["status"].as_str(),
+        Some("queued" | "running")
+    ));
     let (view, seen) = wait_done(&r, id).await;
 
     // Assert: the result is stored, the per-level table has the research's values beside.
@@ -294,25 +361,48 @@ async fn an_upload_is_analysed_with_progress_and_becomes_a_selectable_parameter_
         .unwrap();
     let len = series["t_s"].as_array().unwrap().len();
     assert!(len > 100);
-    for key in ["elbow_angle_deg", "elbow_velocity_dps", "torque_muscle_nm", "emg_envelope_mv"] {
+    for key in [
+        "elbow_angle_deg",
+        "elbow_velocity_dps",
+        "torque_muscle_nm",
+        "emg_envelope_mv",
+    ] {
         assert_eq!(series[key].as_array().map(Vec::len), Some(len), "{key}");
     }
     assert!(series["catch_time_s"].as_f64().is_some());
     let missing = r.get(&protocol::api::dataset_series_path(id, 9999)).await;
-    assert_eq!(error_of(missing, StatusCode::NOT_FOUND).await.1.as_deref(), Some("n"));
+    assert_eq!(
+        error_of(missing, StatusCode::NOT_FOUND).await.1.as_deref(),
+        Some("n")
+    );
 
     // A bad name is refused by field; a good one makes version 1, then 2.
     let set_path = protocol::api::dataset_parameter_set_path(id);
-    let (status, bad) = r.post_json(&set_path, &json!({"name": "Bad Name@"})).await.unwrap();
-    assert_eq!((status, bad["error"]["field"].as_str()), (422, Some("name")), "{bad}");
-    let (status, set) = r.post_json(&set_path, &json!({"name": "pvrm-mas2"})).await.unwrap();
+    let (status, bad) = r
+        .post_json(&set_path, &json!({"name": "Bad Name@"}))
+        .await
+        .unwrap();
+    assert_eq!(
+        (status, bad["error"]["field"].as_str()),
+        (422, Some("name")),
+        "{bad}"
+    );
+    let (status, set) = r
+        .post_json(&set_path, &json!({"name": "pvrm-mas2"}))
+        .await
+        .unwrap();
     assert_eq!(status, 201, "{set}");
     assert_eq!(set["label"], "pvrm-mas2@1");
     assert_eq!(set["trainer"], "arm");
-    let catch = set["params"]["spasticity"]["catch_angle_deg"][1].as_f64().unwrap();
+    let catch = set["params"]["spasticity"]["catch_angle_deg"][1]
+        .as_f64()
+        .unwrap();
     let recovered = mas2["catch_angle_deg"]["mean"].as_f64().unwrap();
     assert!((catch - recovered).abs() < 0.06, "{catch} vs {recovered}");
-    let (_, again) = r.post_json(&set_path, &json!({"name": "pvrm-mas2"})).await.unwrap();
+    let (_, again) = r
+        .post_json(&set_path, &json!({"name": "pvrm-mas2"}))
+        .await
+        .unwrap();
     assert_eq!(again["label"], "pvrm-mas2@2");
 
     // Selectable like any other set: listed for instructors, and a SelectCondition naming it
@@ -322,7 +412,10 @@ async fn an_upload_is_analysed_with_progress_and_becomes_a_selectable_parameter_
         .await
         .unwrap();
     let i = app.login_demo(INSTRUCTOR).await;
-    let sets = i.get_json("/api/v1/parameter-sets?name=pvrm-mas2").await.unwrap();
+    let sets = i
+        .get_json("/api/v1/parameter-sets?name=pvrm-mas2")
+        .await
+        .unwrap();
     assert_eq!(sets.as_array().map(Vec::len), Some(2));
     let (status, ack) = i
         .post_json(
@@ -334,17 +427,31 @@ async fn an_upload_is_analysed_with_progress_and_becomes_a_selectable_parameter_
         .unwrap();
     assert_eq!(status, 200, "{ack}");
     let sent = app.link.sent();
-    let Some((_, Command::SelectCondition { condition, parameter_set, parameter_set_toml })) = sent.last() else {
+    let Some((
+        _,
+        Command::SelectCondition {
+            condition,
+            parameter_set,
+            parameter_set_toml,
+        },
+    )) = sent.last()
+    else {
         panic!("no select_condition sent: {sent:?}");
     };
     assert_eq!(*condition, ConditionId::SpBiceps(2));
     assert_eq!(parameter_set.as_deref(), Some("pvrm-mas2@1"));
-    let text = parameter_set_toml.as_deref().expect("the set's text rides along");
+    let text = parameter_set_toml
+        .as_deref()
+        .expect("the set's text rides along");
     assert!(!text.contains("forged"), "the client's text is replaced");
     let loaded =
         gateway::params::selected_set(TrainerKind::Arm, parameter_set.as_deref(), Some(text))
             .unwrap();
-    assert_eq!(loaded.id().as_str(), "pvrm-mas2@1", "trials carry name@version");
+    assert_eq!(
+        loaded.id().as_str(),
+        "pvrm-mas2@1",
+        "trials carry name@version"
+    );
     // A name alone selects the newest version.
     i.post_json(
         "/api/v1/devices/arm-1/commands",

@@ -15,7 +15,10 @@ pub struct Sent {
 }
 
 fn js_error(e: wasm_bindgen::JsValue) -> ApiError {
-    ApiError::network(e.as_string().unwrap_or_else(|| "the browser refused the request".into()))
+    ApiError::network(
+        e.as_string()
+            .unwrap_or_else(|| "the browser refused the request".into()),
+    )
 }
 
 /// POSTs `body` to `path` as `content_type`, calling `on_progress` as it is sent; the JSON

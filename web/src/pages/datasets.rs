@@ -107,10 +107,11 @@ fn Upload(study_id: i64, on_uploaded: impl Fn(DatasetSummary) + Copy + 'static) 
         );
         spawn_local(async move {
             let blob: &web_sys::Blob = file.unchecked_ref();
-            let result = upload::post_file::<DatasetSummary>(&path, "application/zip", blob, move |s| {
-                sent.try_set(Some(s));
-            })
-            .await;
+            let result =
+                upload::post_file::<DatasetSummary>(&path, "application/zip", blob, move |s| {
+                    sent.try_set(Some(s));
+                })
+                .await;
             busy.try_set(false);
             match result {
                 Ok(d) => on_uploaded(d),
@@ -226,7 +227,10 @@ fn DatasetResultView(id: i64, result: DatasetResult) -> impl IntoView {
     let plotted = RwSignal::new(None::<usize>);
     let levels = result.levels.clone();
     let trials = result.trials.clone();
-    let first = trials.iter().find(|t| t.included && t.has_series).map(|t| t.n);
+    let first = trials
+        .iter()
+        .find(|t| t.included && t.has_series)
+        .map(|t| t.n);
     plotted.set(first);
     view! {
         <h4>"Per MAS level (mean ± SD over subjects), beside the research's (§4.2B)"</h4>
@@ -391,7 +395,8 @@ const GAP: f64 = 22.0;
 
 #[component]
 fn TrialPlot(id: i64, n: usize) -> impl IntoView {
-    let series = LocalResource::new(move || api::get::<DatasetTrialSeries>(dataset_series_path(id, n)));
+    let series =
+        LocalResource::new(move || api::get::<DatasetTrialSeries>(dataset_series_path(id, n)));
     view! {
         <Suspense fallback=|| view! { <p class="loading" aria-busy="true">"Loading the trial…"</p> }>
             <ErrorBoundary fallback=errors_fallback>
@@ -418,7 +423,10 @@ fn SeriesSvg(s: DatasetTrialSeries) -> impl IntoView {
         ("release", "plot-release", s.release_time_s),
     ]
     .into_iter()
-    .filter_map(|(name, class, at)| at.and_then(|a| x_of(&s.t_s, a, PLOT_W)).map(|x| (name, class, x)))
+    .filter_map(|(name, class, at)| {
+        at.and_then(|a| x_of(&s.t_s, a, PLOT_W))
+            .map(|x| (name, class, x))
+    })
     .collect();
     view! {
         <figure id="dataset-trial-plot" data-n=s.n.to_string()>
@@ -457,7 +465,10 @@ mod tests {
     #[test]
     fn mean_and_sd_read_as_the_note_writes_them() {
         let m = |mean, sd| MeanSd { mean, sd };
-        assert_eq!(mean_sd_text(Some(&m(Some(77.46), Some(5.0))), 1), "77.5 ± 5.0");
+        assert_eq!(
+            mean_sd_text(Some(&m(Some(77.46), Some(5.0))), 1),
+            "77.5 ± 5.0"
+        );
         assert_eq!(mean_sd_text(Some(&m(Some(2.0), None)), 2), "2.00");
         assert_eq!(mean_sd_text(Some(&m(None, None)), 2), "–");
         assert_eq!(mean_sd_text(None, 2), "–");
@@ -466,10 +477,16 @@ mod tests {
     #[test]
     fn lines_and_marks_share_the_time_axis() {
         let t = [0.0, 1.0, 2.0];
-        assert_eq!(polyline(&t, &[0.0, 5.0, 10.0], 100.0, 10.0), "0.0,10.0 50.0,5.0 100.0,0.0");
+        assert_eq!(
+            polyline(&t, &[0.0, 5.0, 10.0], 100.0, 10.0),
+            "0.0,10.0 50.0,5.0 100.0,0.0"
+        );
         assert_eq!(x_of(&t, 1.5, 100.0), Some(75.0));
         assert_eq!(x_of(&t, 3.0, 100.0), None);
         // A flat line stays drawable.
-        assert_eq!(polyline(&t, &[1.0, 1.0, 1.0], 100.0, 10.0), "0.0,10.0 50.0,10.0 100.0,10.0");
+        assert_eq!(
+            polyline(&t, &[1.0, 1.0, 1.0], 100.0, 10.0),
+            "0.0,10.0 50.0,10.0 100.0,10.0"
+        );
     }
 }
