@@ -163,6 +163,37 @@ where
     }
 }
 
+/// A raw `application/zip` body (a dataset upload), read whole under the route's body limit.
+pub struct ZipBody(pub Bytes);
+
+impl<S> FromRequest<S> for ZipBody
+where
+    S: Send + Sync,
+{
+    type Rejection = ApiError;
+
+    async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
+        let is_zip = req
+            .headers()
+            .get(header::CONTENT_TYPE)
+            .and_then(|v| v.to_str().ok())
+            .and_then(|v| v.split(';').next())
+            .is_some_and(|mime| mime.trim().eq_ignore_ascii_case("application/zip"));
+        if !is_zip {
+            return Err(ApiError::new(
+                StatusCode::UNSUPPORTED_MEDIA_TYPE,
+                "unsupported_media_type",
+                "send the dataset as the raw body with `Content-Type: application/zip`",
+            )
+            .with_field("Content-Type"));
+        }
+        Bytes::from_request(req, state)
+            .await
+            .map(ZipBody)
+            .map_err(body_rejection)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -221,36 +252,5 @@ mod tests {
         );
         check(r#"{"name":"a""#, 400, None);
         check(r#"[]"#, 422, Some("body"));
-    }
-}
-
-/// A raw `application/zip` body (a dataset upload), read whole under the route's body limit.
-pub struct ZipBody(pub Bytes);
-
-impl<S> FromRequest<S> for ZipBody
-where
-    S: Send + Sync,
-{
-    type Rejection = ApiError;
-
-    async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
-        let is_zip = req
-            .headers()
-            .get(header::CONTENT_TYPE)
-            .and_then(|v| v.to_str().ok())
-            .and_then(|v| v.split(';').next())
-            .is_some_and(|mime| mime.trim().eq_ignore_ascii_case("application/zip"));
-        if !is_zip {
-            return Err(ApiError::new(
-                StatusCode::UNSUPPORTED_MEDIA_TYPE,
-                "unsupported_media_type",
-                "send the dataset as the raw body with `Content-Type: application/zip`",
-            )
-            .with_field("Content-Type"));
-        }
-        Bytes::from_request(req, state)
-            .await
-            .map(ZipBody)
-            .map_err(body_rejection)
     }
 }
