@@ -8,6 +8,7 @@ pub mod auth_sessions;
 pub mod backup;
 pub mod cohorts;
 pub mod curriculum;
+pub mod datasets;
 pub mod devices;
 pub mod enrolments;
 pub mod export;
