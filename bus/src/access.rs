@@ -49,6 +49,11 @@ pub enum AccessPolicy {
         site: String,
         devices: Vec<(String, String)>,
     },
+    /// The coordinating centre of multi-site studies: each registered site's server, and the
+    /// site's router that carries it, may offer records on that site's own
+    /// `nmt/fed/v1/{site}/record` and hear central's answers there, and nothing else. The device
+    /// key space is not admitted at all.
+    Central { sites: Vec<String> },
 }
 
 /// The rules, subjects and policies of an `access_control` block being built.
@@ -140,6 +145,33 @@ impl Acl {
     }
 }
 
+impl Acl {
+    /// `name` may offer records on `site`'s federation key and hear the answers.
+    fn federated_site(&mut self, name: &str, site: &str) {
+        let key = format!("{}/{site}/{}", protocol::fed::PREFIX, protocol::fed::RECORD);
+        let offers = format!("{name} offers records");
+        let hears = format!("{name} hears central");
+        self.rules.push(json!({
+            "id": offers,
+            "permission": "allow",
+            "flows": ["ingress"],
+            "messages": ["query"],
+            "key_exprs": [key],
+        }));
+        self.rules.push(json!({
+            "id": hears,
+            "permission": "allow",
+            "flows": ["egress"],
+            "messages": ["declare_queryable", "reply"],
+            "key_exprs": [key],
+        }));
+        self.subjects
+            .push(json!({ "id": name, "cert_common_names": [name] }));
+        self.policies
+            .push(json!({ "id": name, "rules": [offers, hears], "subjects": [name] }));
+    }
+}
+
 impl AccessPolicy {
     /// zenoh's `access_control` object, as JSON text.
     pub fn to_json(&self) -> String {
@@ -167,6 +199,12 @@ impl AccessPolicy {
                     acl.device(s, device);
                 }
                 acl.whole_site(&server_name(site), site, "serves the site");
+            }
+            AccessPolicy::Central { sites } => {
+                for site in sites {
+                    acl.federated_site(&server_name(site), site);
+                    acl.federated_site(&router_name(site), site);
+                }
             }
         }
         let acl: Value = json!({
@@ -235,6 +273,39 @@ mod tests {
         };
         assert!(d.to_json().contains("\"router.demo\""));
         assert!(d.to_json().contains("\"server.demo\""));
+    }
+
+    #[test]
+    fn central_admits_each_site_on_its_own_federation_key_only() {
+        let p = AccessPolicy::Central {
+            sites: vec!["site-a".into(), "site-b".into()],
+        };
+        let v: Value = serde_json::from_str(&p.to_json()).unwrap();
+        assert_eq!(v["default_permission"], "deny");
+        let names: Vec<&str> = v["subjects"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s["cert_common_names"][0].as_str().unwrap())
+            .collect();
+        assert_eq!(
+            names,
+            [
+                "server.site-a",
+                "router.site-a",
+                "server.site-b",
+                "router.site-b"
+            ]
+        );
+        for rule in v["rules"].as_array().unwrap() {
+            let keys = rule["key_exprs"].as_array().unwrap();
+            assert_eq!(keys.len(), 1);
+            let key = keys[0].as_str().unwrap();
+            assert!(key.starts_with("nmt/fed/v1/site-"), "{key}");
+            assert!(!key.contains('*'), "{key}");
+        }
+        let mut c = zenoh::Config::default();
+        c.insert_json5("access_control", &p.to_json()).unwrap();
     }
 
     #[test]

@@ -26,6 +26,7 @@ fn enrol(ca: &SiteCa, out: &Path, holder: Holder) -> Credentials {
         },
         Holder::Server { site, .. } => Role::Server { site: site.clone() },
         Holder::Router { site, .. } => Role::Router { site: site.clone() },
+        Holder::Central { hub, .. } => Role::Central { hub: hub.clone() },
     };
     let signer = Signer::generate(role.name());
     Credentials::write(out, &role, &issued, ca.cert_pem(), &signer, None).unwrap();

@@ -3,7 +3,7 @@
 
 use crate::{IdentityError, io};
 use protocol::keys::DeviceKey;
-use protocol::sealed::{device_name, router_name, server_name};
+use protocol::sealed::{central_name, device_name, router_name, server_name};
 use rcgen::{
     BasicConstraints, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa, KeyPair,
     KeyUsagePurpose, SanType,
@@ -20,6 +20,9 @@ pub enum Holder {
     Server { site: String, hosts: Vec<String> },
     /// A site's zenoh router: common name `router.site`, and the names it is reached by.
     Router { site: String, hosts: Vec<String> },
+    /// The coordinating centre of a federation of sites: common name `central.hub`, issued
+    /// by the federation's own authority (a `SiteCa` whose site is the hub's id).
+    Central { hub: String, hosts: Vec<String> },
 }
 
 impl Holder {
@@ -37,6 +40,7 @@ impl Holder {
             Holder::Device { site, device } => device_name(site, device),
             Holder::Server { site, .. } => server_name(site),
             Holder::Router { site, .. } => router_name(site),
+            Holder::Central { hub, .. } => central_name(hub),
         }
     }
 
@@ -44,7 +48,8 @@ impl Holder {
         match self {
             Holder::Device { site, .. }
             | Holder::Server { site, .. }
-            | Holder::Router { site, .. } => site,
+            | Holder::Router { site, .. }
+            | Holder::Central { hub: site, .. } => site,
         }
     }
 }
@@ -149,7 +154,10 @@ impl SiteCa {
         ];
         params.use_authority_key_identifier_extension = true;
         let mut sans = vec!["localhost".to_owned(), "127.0.0.1".to_owned()];
-        if let Holder::Server { hosts, .. } | Holder::Router { hosts, .. } = holder {
+        if let Holder::Server { hosts, .. }
+        | Holder::Router { hosts, .. }
+        | Holder::Central { hosts, .. } = holder
+        {
             sans.extend(hosts.iter().cloned());
         }
         sans.dedup();

@@ -15,7 +15,7 @@ use crate::{IdentityError, io};
 use ed25519_dalek::pkcs8::{DecodePrivateKey, EncodePrivateKey};
 use ed25519_dalek::{SigningKey, VerifyingKey};
 use protocol::keys::DeviceKey;
-use protocol::sealed::{device_name, router_name, server_name};
+use protocol::sealed::{central_name, device_name, router_name, server_name};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -37,6 +37,10 @@ pub enum Role {
     Router {
         site: String,
     },
+    /// The coordinating centre of the federation `hub`: it seals its acks to the sites.
+    Central {
+        hub: String,
+    },
 }
 
 impl Role {
@@ -46,12 +50,16 @@ impl Role {
             Role::Device { site, device, .. } => device_name(site, device),
             Role::Server { site } => server_name(site),
             Role::Router { site } => router_name(site),
+            Role::Central { hub } => central_name(hub),
         }
     }
 
     pub fn site(&self) -> &str {
         match self {
-            Role::Device { site, .. } | Role::Server { site } | Role::Router { site } => site,
+            Role::Device { site, .. }
+            | Role::Server { site }
+            | Role::Router { site }
+            | Role::Central { hub: site } => site,
         }
     }
 }
@@ -122,7 +130,7 @@ impl Credentials {
             Role::Device { site, device, .. } => {
                 DeviceKey::new(site, device)?;
             }
-            Role::Server { site } | Role::Router { site } => {
+            Role::Server { site } | Role::Router { site } | Role::Central { hub: site } => {
                 DeviceKey::new(site, "server")?;
             }
         }

@@ -6,6 +6,7 @@
 
 pub mod api;
 pub mod condition;
+pub mod fed;
 pub mod keys;
 pub mod sealed;
 mod trace_codec;

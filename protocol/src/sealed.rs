@@ -73,6 +73,12 @@ pub fn router_name(site: &str) -> String {
     format!("router.{site}")
 }
 
+/// The certificate common name, and signer name, of the coordinating centre of the federation
+/// `hub` (`central` receives the sites' study records and seals its acks under this name).
+pub fn central_name(hub: &str) -> String {
+    format!("central.{hub}")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,7 +1,8 @@
 //! `cargo xtask test`: every check and test the project has, in the order that fails fastest.
 //! Installs what the tests need when it is missing (the wasm target; Debian's `chromium` and
-//! `chromium-driver` for the browser tests; the PyPI tools of `tests/python/requirements.txt`
-//! in `target/pyenv`) and says so.
+//! `chromium-driver` for the browser tests; Debian's `postgresql` for the central store's
+//! tests, which start servers of their own through `pgtest`; the PyPI tools of
+//! `tests/python/requirements.txt` in `target/pyenv`) and says so.
 
 use crate::run::{cargo, free_bytes, have, run_cmd};
 use crate::{say, target_dir, web, workspace_root};
@@ -24,6 +25,7 @@ pub fn run(args: &TestArgs) -> anyhow::Result<()> {
     check_disk(&root);
     web::ensure_wasm_target()?;
     ensure_browser()?;
+    ensure_postgres()?;
     let python = crate::python::ensure_tools(&root)?;
 
     say("step 2/6: formatting (cargo fmt --check)");
@@ -159,6 +161,51 @@ fn ensure_browser() -> anyhow::Result<()> {
     .context("apt-get install chromium chromium-driver failed")?;
     if !(have("chromium") && have("chromedriver")) {
         bail!("chromium or chromedriver still missing after apt-get install");
+    }
+    Ok(())
+}
+
+/// Whether Debian's PostgreSQL server binaries are there (where `pgtest` looks for them).
+fn have_postgres() -> bool {
+    std::fs::read_dir("/usr/lib/postgresql")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .any(|v| v.path().join("bin/initdb").is_file())
+        || have("initdb")
+        || std::env::var_os("NMT_PG_BIN").is_some()
+}
+
+/// PostgreSQL from Debian's package, installed with apt-get when missing: the central store's
+/// tests `initdb` servers of their own (as an unprivileged user when run as root).
+fn ensure_postgres() -> anyhow::Result<()> {
+    if have_postgres() {
+        return Ok(());
+    }
+    if unsafe_geteuid() != 0 {
+        bail!(
+            "the central store's tests need PostgreSQL; install it with \
+             `sudo apt-get install postgresql` and run again"
+        );
+    }
+    say(
+        "PostgreSQL missing; installing Debian's postgresql (the tests start servers of their own)",
+    );
+    run_cmd(Command::new("apt-get").args(["update", "-q"])).context("apt-get update failed")?;
+    run_cmd(
+        Command::new("apt-get")
+            .env("DEBIAN_FRONTEND", "noninteractive")
+            .args([
+                "install",
+                "-y",
+                "-q",
+                "--no-install-recommends",
+                "postgresql",
+            ]),
+    )
+    .context("apt-get install postgresql failed")?;
+    if !have_postgres() {
+        bail!("PostgreSQL's initdb is still missing after apt-get install postgresql");
     }
     Ok(())
 }

@@ -1,0 +1,193 @@
+//! `central`: the coordinating centre of multi-site studies. It receives the studies'
+//! de-identified records from the site servers over zenoh and keeps them in PostgreSQL.
+//!
+//! ```text
+//! central site add --database-url URL --site S --name NAME --server-key HEX
+//! central study add --database-url URL --id UUID --code C --title T --sites a,b [--on-withdrawal delete|exclude]
+//! central serve --database-url URL --credentials DIR [--zenoh-listen tls/HOST:PORT] [--zenoh-connect …]
+//! ```
+//! Every flag is also an `NMT_CENTRAL_…` environment variable.
+
+use anyhow::Context;
+use central::link::{LinkSettings, bus_settings};
+use central::{Counters, OnWithdrawal, SiteKeys, Trust, ingest, store};
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::sync::Arc;
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "central",
+    about = "The coordinating centre of multi-site studies"
+)]
+struct Cli {
+    /// PostgreSQL, e.g. `postgres://user:password@127.0.0.1:5432/central`.
+    #[arg(long, env = "NMT_CENTRAL_DATABASE_URL", global = true)]
+    database_url: Option<String>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Receive the sites' records until stopped.
+    Serve {
+        /// Central's credentials directory (certificate from the federation's authority).
+        #[arg(long, env = "NMT_CENTRAL_CREDENTIALS")]
+        credentials: PathBuf,
+        #[arg(
+            long = "zenoh-connect",
+            env = "NMT_CENTRAL_ZENOH_CONNECT",
+            value_delimiter = ','
+        )]
+        connect: Vec<String>,
+        #[arg(
+            long = "zenoh-listen",
+            env = "NMT_CENTRAL_ZENOH_LISTEN",
+            value_delimiter = ','
+        )]
+        listen: Vec<String>,
+        /// The CA certificates to trust, one PEM bundle (default: the credentials' CA).
+        #[arg(long, env = "NMT_CENTRAL_TRUST_BUNDLE")]
+        trust_bundle: Option<PathBuf>,
+        /// Allow plain `tcp/` endpoints on 127.0.0.0/8.
+        #[arg(long, env = "NMT_CENTRAL_INSECURE_LOOPBACK")]
+        insecure_loopback: bool,
+    },
+    /// Sites.
+    Site {
+        #[command(subcommand)]
+        command: SiteCommand,
+    },
+    /// Studies.
+    Study {
+        #[command(subcommand)]
+        command: StudyCommand,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum SiteCommand {
+    /// Registers a site with its server's public signing key (or replaces the key).
+    Add {
+        #[arg(long)]
+        site: String,
+        #[arg(long)]
+        name: String,
+        /// The site server's Ed25519 public key, hex (64 digits).
+        #[arg(long)]
+        server_key: String,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum StudyCommand {
+    /// Registers a study under its global id, with the sites that take part.
+    Add {
+        #[arg(long)]
+        id: uuid::Uuid,
+        #[arg(long)]
+        code: String,
+        #[arg(long)]
+        title: String,
+        #[arg(long, value_delimiter = ',')]
+        sites: Vec<String>,
+        /// What a participant's withdrawal does to their records here.
+        #[arg(long, default_value = "delete", value_parser = ["delete", "exclude"])]
+        on_withdrawal: String,
+    },
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "info,zenoh=warn".into()),
+        )
+        .init();
+    let cli = Cli::parse();
+    let url = cli
+        .database_url
+        .context("--database-url (or NMT_CENTRAL_DATABASE_URL) is required")?;
+    let pool = store::connect(&url).await?;
+    let operator = format!("operator:{}", whoami());
+    match cli.command {
+        Command::Site {
+            command:
+                SiteCommand::Add {
+                    site,
+                    name,
+                    server_key,
+                },
+        } => {
+            protocol::fed::record_key(&site).context("invalid --site")?;
+            identity::public_key_from_hex(&server_key)
+                .context("--server-key is not an Ed25519 public key in hex")?;
+            store::add_site(&pool, &site, &name, &server_key.to_lowercase(), &operator).await?;
+            println!("site {site} registered");
+        }
+        Command::Study {
+            command:
+                StudyCommand::Add {
+                    id,
+                    code,
+                    title,
+                    sites,
+                    on_withdrawal,
+                },
+        } => {
+            let w = if on_withdrawal == "exclude" {
+                OnWithdrawal::Exclude
+            } else {
+                OnWithdrawal::Delete
+            };
+            let sites: Vec<&str> = sites.iter().map(String::as_str).collect();
+            store::add_study(&pool, id, &code, &title, w, &sites, &operator).await?;
+            println!("study {code} ({id}) registered");
+        }
+        Command::Serve {
+            credentials,
+            connect,
+            listen,
+            trust_bundle,
+            insecure_loopback,
+        } => {
+            let creds = identity::Credentials::load(&credentials)
+                .context("failed to read central's credentials")?;
+            let keys = SiteKeys::default();
+            let sites = keys.refresh(&pool).await?;
+            let link = LinkSettings {
+                connect,
+                listen,
+                insecure_loopback,
+                trust_bundle,
+            };
+            let session = bus_settings(&link, &creds, &sites).open().await?;
+            let trust = Trust {
+                sites: keys,
+                signer: creds.signer().clone(),
+            };
+            let counters = Arc::new(Counters::default());
+            tracing::info!(sites = sites.len(), "central is receiving study records");
+            tokio::select! {
+                r = ingest::run(session, sites, trust, pool, counters) => r?,
+                _ = shutdown() => tracing::info!("stopping"),
+            }
+        }
+    }
+    Ok(())
+}
+
+async fn shutdown() {
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        .expect("can listen for SIGTERM");
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => {}
+        _ = term.recv() => {}
+    }
+}
+
+fn whoami() -> String {
+    std::env::var("USER").unwrap_or_else(|_| "unknown".into())
+}
