@@ -54,16 +54,23 @@ impl Counters {
 /// The registered sites' server keys, by signer name (`server.{site}`).
 #[derive(Clone, Default)]
 pub struct SiteKeys {
-    inner: Arc<RwLock<(HashMap<String, VerifyingKey>, HashSet<String>)>>,
+    inner: Arc<RwLock<Keys>>,
+}
+
+#[derive(Default)]
+struct Keys {
+    current: HashMap<String, VerifyingKey>,
+    /// Signer names of revoked sites, for a clearer refusal.
+    revoked: HashSet<String>,
 }
 
 impl Keyring for SiteKeys {
     fn key_of(&self, signer: &str) -> Result<VerifyingKey, SealError> {
         let keys = self.inner.read().unwrap_or_else(|p| p.into_inner());
-        if let Some(k) = keys.0.get(signer) {
+        if let Some(k) = keys.current.get(signer) {
             return Ok(*k);
         }
-        if keys.1.contains(signer) {
+        if keys.revoked.contains(signer) {
             return Err(SealError::Revoked(signer.to_owned()));
         }
         Err(SealError::UnknownSigner(signer.to_owned()))
@@ -92,8 +99,22 @@ impl SiteKeys {
                 }
             }
         }
-        *self.inner.write().unwrap_or_else(|p| p.into_inner()) = (current, revoked);
+        *self.inner.write().unwrap_or_else(|p| p.into_inner()) = Keys { current, revoked };
         Ok(active)
+    }
+
+    /// Reads the sites again every two seconds until the process ends.
+    pub fn spawn_refresh(&self, pool: PgPool) {
+        let me = self.clone();
+        tokio::spawn(async move {
+            let mut every = tokio::time::interval(std::time::Duration::from_secs(2));
+            loop {
+                every.tick().await;
+                if let Err(e) = me.refresh(&pool).await {
+                    tracing::warn!(error = %e, "cannot read the registered sites");
+                }
+            }
+        });
     }
 }
 

@@ -5,6 +5,7 @@
 //! central site add --database-url URL --site S --name NAME --server-key HEX
 //! central study add --database-url URL --id UUID --code C --title T --sites a,b [--on-withdrawal delete|exclude]
 //! central serve --database-url URL --credentials DIR [--zenoh-listen tls/HOST:PORT] [--zenoh-connect …]
+//! central credentials --pki DIR --hub HUB --out DIR [--hosts name,…]
 //! ```
 //! Every flag is also an `NMT_CENTRAL_…` environment variable.
 
@@ -54,6 +55,21 @@ enum Command {
         #[arg(long, env = "NMT_CENTRAL_INSECURE_LOOPBACK")]
         insecure_loopback: bool,
     },
+    /// Issues central's credentials from the federation's authority (made in `--pki`, key
+    /// 0600, on first use): the certificate `central.HUB` and the key central seals acks with.
+    Credentials {
+        /// The federation authority's directory (keep it off the network).
+        #[arg(long)]
+        pki: PathBuf,
+        /// The federation's id (1–64 of `a-z 0-9 - _`).
+        #[arg(long)]
+        hub: String,
+        #[arg(long)]
+        out: PathBuf,
+        /// Names and addresses the sites' routers reach central by.
+        #[arg(long, value_delimiter = ',')]
+        hosts: Vec<String>,
+    },
     /// Sites.
     Site {
         #[command(subcommand)]
@@ -77,6 +93,11 @@ enum SiteCommand {
         /// The site server's Ed25519 public key, hex (64 digits).
         #[arg(long)]
         server_key: String,
+    },
+    /// Revokes a site: its records are refused from then on (`add` again to restore it).
+    Revoke {
+        #[arg(long)]
+        site: String,
     },
 }
 
@@ -107,12 +128,22 @@ async fn main() -> anyhow::Result<()> {
         )
         .init();
     let cli = Cli::parse();
+    if let Command::Credentials {
+        pki,
+        hub,
+        out,
+        hosts,
+    } = &cli.command
+    {
+        return issue_credentials(pki, hub, out, hosts);
+    }
     let url = cli
         .database_url
         .context("--database-url (or NMT_CENTRAL_DATABASE_URL) is required")?;
     let pool = store::connect(&url).await?;
     let operator = format!("operator:{}", whoami());
     match cli.command {
+        Command::Credentials { .. } => unreachable!("handled above"),
         Command::Site {
             command:
                 SiteCommand::Add {
@@ -126,6 +157,14 @@ async fn main() -> anyhow::Result<()> {
                 .context("--server-key is not an Ed25519 public key in hex")?;
             store::add_site(&pool, &site, &name, &server_key.to_lowercase(), &operator).await?;
             println!("site {site} registered");
+        }
+        Command::Site {
+            command: SiteCommand::Revoke { site },
+        } => {
+            if !store::revoke_site(&pool, &site, &operator).await? {
+                anyhow::bail!("no site {site} is registered");
+            }
+            println!("site {site} revoked");
         }
         Command::Study {
             command:
@@ -157,6 +196,9 @@ async fn main() -> anyhow::Result<()> {
                 .context("failed to read central's credentials")?;
             let keys = SiteKeys::default();
             let sites = keys.refresh(&pool).await?;
+            // A rotated or revoked site key takes effect on seals at once; a new site needs a
+            // restart for its queryable and access rule (see central/README.md).
+            keys.spawn_refresh(pool.clone());
             let link = LinkSettings {
                 connect,
                 listen,
@@ -176,6 +218,35 @@ async fn main() -> anyhow::Result<()> {
             }
         }
     }
+    Ok(())
+}
+
+fn issue_credentials(
+    pki: &std::path::Path,
+    hub: &str,
+    out: &std::path::Path,
+    hosts: &[String],
+) -> anyhow::Result<()> {
+    use identity::{Credentials, Holder, Role, Signer, SiteCa};
+    protocol::fed::record_key(hub).context("invalid --hub")?;
+    let ca =
+        SiteCa::open_or_create(pki, hub).context("failed to open the federation's authority")?;
+    let issued = ca.issue(&Holder::Central {
+        hub: hub.to_owned(),
+        hosts: hosts.to_vec(),
+    })?;
+    let role = Role::Central {
+        hub: hub.to_owned(),
+    };
+    let signer = Signer::generate(role.name());
+    Credentials::write(out, &role, &issued, ca.cert_pem(), &signer, None)
+        .with_context(|| format!("failed to write the credentials to {}", out.display()))?;
+    println!(
+        "central's credentials ({}) written to {}; its public signing key: {}",
+        role.name(),
+        out.display(),
+        identity::public_key_hex(&signer.verifying_key())
+    );
     Ok(())
 }
 

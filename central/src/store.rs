@@ -84,6 +84,32 @@ pub async fn add_site(
     tx.commit().await
 }
 
+/// Revokes a site: its server's seals are refused from the next key refresh on; audited.
+/// Returns false when no such site is registered.
+pub async fn revoke_site(pool: &PgPool, code: &str, actor: &str) -> Result<bool, sqlx::Error> {
+    let mut tx = pool.begin().await?;
+    let found =
+        sqlx::query("UPDATE sites SET revoked_at = COALESCE(revoked_at, now()) WHERE code = $1")
+            .bind(code)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected()
+            == 1;
+    if found {
+        audit(
+            &mut tx,
+            actor,
+            "revoke",
+            "site",
+            code,
+            serde_json::json!({}),
+        )
+        .await?;
+    }
+    tx.commit().await?;
+    Ok(found)
+}
+
 pub async fn sites(pool: &PgPool) -> Result<Vec<SiteRow>, sqlx::Error> {
     let rows = sqlx::query(
         "SELECT code, server_key_hex, revoked_at IS NOT NULL AS revoked FROM sites ORDER BY code",

@@ -92,7 +92,7 @@ fn trial_record(f: &Fixture, site: &str) -> FedRecord {
         site: site.into(),
         study: f.study,
         participant: PSEUDONYM.into(),
-        body: FedBody::Trial(FedTrial {
+        body: FedBody::Trial(Box::new(FedTrial {
             trial_id: Uuid::now_v7(),
             device: "ankle-1".into(),
             trainer: TrainerKind::Ankle,
@@ -111,7 +111,7 @@ fn trial_record(f: &Fixture, site: &str) -> FedRecord {
             tick_gaps: 0,
             summary: TrialSummary::default(),
             trace_zstd: trace(),
-        }),
+        })),
     }
 }
 
@@ -244,6 +244,31 @@ async fn a_site_cannot_sign_for_another() {
     assert_eq!(by.get("not_enrolled"), Some(&1), "{by:?}");
     assert_eq!(count(&f.pool, "fed_records").await, 0);
     assert_eq!(count(&f.pool, "participants").await, 0);
+}
+
+#[tokio::test]
+async fn a_revoked_site_is_refused_and_a_new_key_restores_it() {
+    let f = fixture(OnWithdrawal::Delete).await;
+    assert!(store::revoke_site(&f.pool, "site-a", "test").await.unwrap());
+    assert!(!store::revoke_site(&f.pool, "site-x", "test").await.unwrap());
+    f.trust.sites.refresh(&f.pool).await.unwrap();
+    let ack = offer(&f, &f.site_a, &key("site-a"), &trial_record(&f, "site-a")).await;
+    assert!(!ack.stored && ack.permanent, "{ack:?}");
+    assert_eq!(f.counters.refusals()["revoked"], 1);
+    // The site rotates its server's key and is registered again.
+    let rotated = Signer::generate("server.site-a".into());
+    let hex = identity::public_key_hex(&rotated.verifying_key());
+    store::add_site(&f.pool, "site-a", "site-a", &hex, "test")
+        .await
+        .unwrap();
+    f.trust.sites.refresh(&f.pool).await.unwrap();
+    let old = offer(&f, &f.site_a, &key("site-a"), &trial_record(&f, "site-a")).await;
+    assert!(!old.stored, "the old key is refused: {old:?}");
+    assert!(
+        offer(&f, &rotated, &key("site-a"), &trial_record(&f, "site-a"))
+            .await
+            .stored
+    );
 }
 
 #[tokio::test]

@@ -72,7 +72,8 @@ pub struct FedRecord {
 #[serde(rename_all = "snake_case")]
 pub enum FedBody {
     Participant(FedParticipant),
-    Trial(FedTrial),
+    /// Boxed: a trial is several times the size of any other record.
+    Trial(Box<FedTrial>),
     Judgment(FedJudgment),
     Response(FedResponse),
     Session(FedSession),
@@ -399,7 +400,7 @@ mod tests {
 
     #[test]
     fn records_round_trip_with_their_kind_as_the_key() {
-        let r = record(FedBody::Trial(trial()));
+        let r = record(FedBody::Trial(Box::new(trial())));
         let bytes = encode(&r);
         assert_eq!(decode::<FedRecord>(&bytes).unwrap(), r);
         let v: ciborium::Value = ciborium::from_reader(&bytes[..]).unwrap();
@@ -420,19 +421,22 @@ mod tests {
 
     #[test]
     fn check_refuses_what_the_types_let_through() {
-        assert_eq!(record(FedBody::Trial(trial())).check(), Ok(()));
-        let mut r = record(FedBody::Trial(trial()));
+        assert_eq!(record(FedBody::Trial(Box::new(trial()))).check(), Ok(()));
+        let mut r = record(FedBody::Trial(Box::new(trial())));
         r.participant = "alice@example.org".into();
         assert_eq!(r.check().unwrap_err().field, "participant");
         let mut t = trial();
         t.condition = ConditionId::Healthy;
         assert_eq!(
-            record(FedBody::Trial(t)).check().unwrap_err().field,
+            record(FedBody::Trial(Box::new(t)))
+                .check()
+                .unwrap_err()
+                .field,
             "condition"
         );
         let mut t = trial();
         t.ended_at_unix_ms = Some(0);
-        assert!(record(FedBody::Trial(t)).check().is_err());
+        assert!(record(FedBody::Trial(Box::new(t))).check().is_err());
         let resp = |score: i16, item: &str| FedResponse {
             submission_id: "sub-1".into(),
             instrument: "realism".into(),
