@@ -6,6 +6,10 @@
 
 pub mod live;
 
+/// A throwaway PostgreSQL server (`pgtest::PgServer::start()`), for the tests that run
+/// `central`; the same harness central's own tests use.
+pub use pgtest;
+
 use anyhow::{Context, bail};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
