@@ -19,6 +19,7 @@ pub mod behavior;
 pub mod control;
 pub mod hw;
 pub mod link;
+mod os;
 pub mod params;
 pub mod plant;
 pub mod record;

@@ -17,8 +17,9 @@ pub const ROTOR_COUNTS_PER_TURN: i64 = 8192;
 pub const CURRENT_FULL_SCALE_COUNTS: f64 = 16384.0;
 /// Current at full scale.
 pub const CURRENT_FULL_SCALE_A: f64 = 20.0;
-/// The M3508's planetary gearbox, rotor turns per output turn.
-pub const M3508_GEAR_RATIO: f64 = 3591.0 / 187.0;
+/// The M3508's planetary gearbox, rotor turns per output turn (a hardware-file default, so it
+/// is defined beside the file's other defaults).
+pub use crate::params::physical::M3508_GEAR_RATIO;
 
 /// An ESC's identifier, 1‥8 (its LED blinks this many times).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]

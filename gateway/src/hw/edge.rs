@@ -280,7 +280,7 @@ pub fn run_virtual_trainer(
     // must answer each command before the loop's next tick: without the rt loop's standing a
     // busy machine leaves gaps of milliseconds (stale faults, and in lockstep an ESC missing
     // every few ticks, so that the fault never clears).
-    for w in crate::rt::elevate_current_thread() {
+    for w in crate::os::elevate_current_thread() {
         tracing::warn!("virtual trainer: {w}");
     }
     tracing::info!(dir = %dir.display(), "virtual trainer ready");

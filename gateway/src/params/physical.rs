@@ -12,6 +12,8 @@ use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
 use std::path::{Path, PathBuf};
 
+/// The M3508's planetary gearbox, rotor turns per output turn (19.2:1).
+pub const M3508_GEAR_RATIO: f64 = 3591.0 / 187.0;
 /// AMT22 and AS5048: counts per turn (14 bit).
 pub const ABS_COUNTS_PER_TURN: f64 = 16384.0;
 /// AS5311: 2 mm per pole pair, 4096 counts per pole pair.
@@ -271,7 +273,7 @@ impl PhysicalFile {
             can,
             serial,
             ratios: Ratios {
-                gear_ratio: crate::hw::c620::M3508_GEAR_RATIO,
+                gear_ratio: M3508_GEAR_RATIO,
                 stage_ratio,
                 motor_sign: 1.0,
             },

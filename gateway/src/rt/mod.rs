@@ -44,34 +44,22 @@ mod command;
 mod config;
 mod engine;
 mod event;
-mod os;
 mod sample;
 mod stats;
 mod thread;
 mod trial;
 
+pub use crate::os::survive_file_size_limit;
 pub use autopilot::{AutopilotOrder, AutopilotView, PAUSE_TICKS};
 pub use command::{Refusal, RtCommand};
 pub use config::{RtConfig, UnknownWait, WaitStrategy};
 pub use engine::{DT_S, Engine, EngineConfig, EngineError, tick_once};
 pub use event::{EventSink, RtEvent, RtEventKind, TrialEnd};
-pub use os::survive_file_size_limit;
 pub use sample::Sample;
 pub use stats::{CpuCost, LoopReport, LoopStats};
 pub use thread::{RtHandle, spawn, spawn_with};
 
 use crate::params::ParamError;
-
-/// Gives the calling thread the rt loop's standing (timer slack, SCHED_FIFO and mlockall when
-/// permitted; else a short fair-scheduler slice): for a thread that must keep a 1 kHz pace
-/// beside the loop, as the virtual trainer's devices do. Returns the warnings.
-pub(crate) fn elevate_current_thread() -> Vec<String> {
-    let (fifo, mut warnings) = os::elevate();
-    if !fifo {
-        warnings.extend(os::request_short_slice());
-    }
-    warnings
-}
 
 #[derive(Debug, thiserror::Error)]
 pub enum RtError {

@@ -2,6 +2,7 @@
 //! side's end of its rings, and `run_loop` waits for each deadline, applies queued commands
 //! and runs [`tick_once`].
 
+use super::RtError;
 use super::clock::{PERIOD_NS, SpinMargin, now_ns, thread_cpu_ns, wait_until_ns, wall_ms, wall_ns};
 use super::command::RtCommand;
 use super::config::{RtConfig, WaitStrategy};
@@ -9,7 +10,6 @@ use super::engine::{Engine, EngineConfig, EngineError, tick_once};
 use super::event::{EventSink, RtEvent};
 use super::sample::Sample;
 use super::stats::{CpuCost, LoopReport, LoopStats, Shared, publish, unreachable_histogram};
-use super::{RtError, os};
 use crate::hw::{SimTrainer, Trainer};
 use crate::params::ParamSet;
 use hdrhistogram::Histogram;
@@ -186,13 +186,13 @@ fn run_loop(
     (realtime, wait): (bool, WaitStrategy),
 ) -> LoopReport {
     let (elevated, mut warnings) = if realtime {
-        os::elevate()
+        crate::os::elevate()
     } else {
-        os::set_timer_slack();
+        crate::os::set_timer_slack();
         (false, vec![])
     };
     if !elevated {
-        warnings.extend(os::request_short_slice());
+        warnings.extend(crate::os::request_short_slice());
     }
     for w in &warnings {
         tracing::warn!("rt loop: {w}");

@@ -5,7 +5,7 @@
 
 /// Asks the kernel not to coalesce the calling thread's wake-ups (timer slack 1 ns; the
 /// default slack of a normal thread is 50 µs).
-pub(super) fn set_timer_slack() {
+pub(crate) fn set_timer_slack() {
     // SAFETY: prctl with PR_SET_TIMERSLACK takes a plain integer.
     unsafe {
         libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong);
@@ -14,7 +14,7 @@ pub(super) fn set_timer_slack() {
 
 /// Tries SCHED_FIFO and mlockall (after [`set_timer_slack`]); returns whether SCHED_FIFO was
 /// granted and the warnings for what was not permitted.
-pub(super) fn elevate() -> (bool, Vec<String>) {
+pub(crate) fn elevate() -> (bool, Vec<String>) {
     let mut warnings = vec![];
     set_timer_slack();
     // SAFETY: plain syscalls with valid arguments.
@@ -44,7 +44,7 @@ const SHORT_SLICE_NS: u64 = 100_000;
 
 /// Asks for a short EEVDF slice for the calling thread (SCHED_OTHER, nice unchanged); needs no
 /// privilege. Returns a warning when the kernel refuses (older kernels ignore the field).
-pub(super) fn request_short_slice() -> Option<String> {
+pub(crate) fn request_short_slice() -> Option<String> {
     // SAFETY: getpriority on the calling thread with valid arguments.
     let nice = unsafe { libc::getpriority(libc::PRIO_PROCESS, 0) };
     let attr = libc::sched_attr {
@@ -83,4 +83,15 @@ pub fn survive_file_size_limit() {
     unsafe {
         libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
     }
+}
+
+/// Gives the calling thread the rt loop's standing (timer slack, SCHED_FIFO and mlockall when
+/// permitted; else a short fair-scheduler slice): for a thread that must keep a 1 kHz pace
+/// beside the loop, as the virtual trainer's devices do. Returns the warnings.
+pub(crate) fn elevate_current_thread() -> Vec<String> {
+    let (fifo, mut warnings) = elevate();
+    if !fifo {
+        warnings.extend(request_short_slice());
+    }
+    warnings
 }
