@@ -97,6 +97,12 @@ async fn a_researcher_uploads_a_dataset_and_makes_a_parameter_set_from_it() -> a
             .await?;
         anyhow::bail!("the analysis failed in the page: {why}");
     }
+    b.client
+        .execute(
+            "document.querySelector('#dataset-detail').scrollIntoView()",
+            vec![],
+        )
+        .await?;
     b.screenshot("datasets-done").await.ok();
 
     // The per-level table: MAS 2, ours beside the research's.
@@ -123,6 +129,13 @@ async fn a_researcher_uploads_a_dataset_and_makes_a_parameter_set_from_it() -> a
 
     // A trial plotted: one SVG on one time axis with catch and release marked.
     b.wait_css("#dataset-trial-plot svg", T).await?;
+    b.client
+        .execute(
+            "document.querySelector('#dataset-trial-plot').scrollIntoView()",
+            vec![],
+        )
+        .await?;
+    b.screenshot("datasets-plot").await.ok();
     let marks = b
         .client
         .execute(
