@@ -33,8 +33,14 @@ async fn schemathesis_finds_no_server_error() -> anyhow::Result<()> {
                 .args(["--url", &url])
                 .args(["--header", &format!("Cookie: {cookie}")])
                 .args(["--header", &format!("X-CSRF-Token: {csrf}")])
-                // Logging out would end the session the rest of the run uses.
-                .args(["--exclude-path", "/api/v1/auth/logout"])
+                // Logging out, changing the password, revoking sessions or resetting a password
+                // (the fuzzer finds the admin's own id) would end the session the rest of the
+                // run uses; a zip body is one schemathesis cannot generate (no serializer for
+                // application/zip; server/tests/api/datasets.rs tries hostile zips instead).
+                .args([
+                    "--exclude-path-regex",
+                    r"^/api/v1/(auth/logout|auth/password|users/\{id\}/(sessions|password-reset)|studies/\{id\}/datasets)$",
+                ])
                 .args(["--checks", "not_a_server_error"])
                 .args(["--max-examples", &examples, "--seed", "1", "--no-color"])
                 .args(["--workers", "2"])

@@ -41,7 +41,7 @@ pub struct DataDirLock {
     _conn: sqlx::SqliteConnection,
 }
 
-/// Takes the data directory's lock, or fails at once if another process holds it.
+/// Takes the data directory's lock, or fails within 2 s if another process holds it.
 pub async fn hold_data_dir(data_dir: &Path) -> anyhow::Result<DataDirLock> {
     use sqlx::{ConnectOptions as _, Connection as _};
     let path = data_dir.join(LOCK_FILE);
@@ -51,7 +51,9 @@ pub async fn hold_data_dir(data_dir: &Path) -> anyhow::Result<DataDirLock> {
             .create_if_missing(true)
             .journal_mode(sqlx::sqlite::SqliteJournalMode::Delete)
             .locking_mode(sqlx::sqlite::SqliteLockingMode::Exclusive)
-            .busy_timeout(Duration::ZERO)
+            // A lock a process of ours has just let go of (an `Application` dropped and
+            // built again) is closed on sqlx's worker thread a moment later: wait that long.
+            .busy_timeout(Duration::from_secs(2))
             .connect()
             .await?;
         conn.begin_with("BEGIN EXCLUSIVE").await?.commit().await?;
