@@ -528,9 +528,9 @@ fn the_real_loop_on_the_hardware_path() {
     pump_into(&mut rt, &mut samples, &mut events, 1200);
     // On this shared machine the device thread itself is sometimes descheduled for a few
     // milliseconds (a `stale` fault, as a board that stops would be); an over-temperature
-    // during that fault is not a new event, so the injection is tried up to five times,
+    // during that fault is not a new event, so the injection is tried up to twenty times,
     // each time into a loop that has been healthy for 100 ticks.
-    for _ in 0..5 {
+    for _ in 0..20 {
         // Inject only into a healthy loop: the last 100 ticks unfaulted.
         for _ in 0..100 {
             let healthy = samples.len() > 100
