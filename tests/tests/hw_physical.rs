@@ -292,24 +292,38 @@ async fn faults_on_the_physical_path_are_raised_and_the_gateway_lives_on() -> an
     })?;
     let socket = std::os::unix::net::UnixDatagram::unbound()?;
     let say = |word: &str| socket.send_to(word.as_bytes(), &trainee).map(|_| ());
+    let mut injections = 0;
     for (word, want) in [
         ("over-temperature", "over_temperature"),
         ("esc-silent", "esc_missing"),
         ("crc-burst", "serial_crc_burst"),
     ] {
-        // Into a healthy loop (a fault already active keeps its own cause).
-        wait_log(&gw, "no active fault", 30, |l| {
-            let (raised, cleared) = fault_counts(l);
-            raised == cleared
-        })?;
-        say(&format!("fault:{word}"))?;
+        // Into a healthy loop (a fault already active keeps its own cause, so a `stale` the
+        // loaded machine raises at that moment hides the injected one: tried up to 5 times).
         let needle = format!("fault=\"{want}\"");
-        wait_log(&gw, &needle, 10, |l| l.contains(&needle))?;
-        say("fault:clear")?;
-        wait_log(&gw, "the fault clears", 10, |l| {
-            let (raised, cleared) = fault_counts(l);
-            raised == cleared
-        })?;
+        let mut seen = false;
+        for _ in 0..5 {
+            wait_log(&gw, "no active fault", 30, |l| {
+                let (raised, cleared) = fault_counts(l);
+                raised == cleared
+            })?;
+            say(&format!("fault:{word}"))?;
+            seen = wait_log(&gw, &needle, 10, |l| l.contains(&needle)).is_ok();
+            say("fault:clear")?;
+            injections += 2;
+            wait_log(&gw, "the fault clears", 10, |l| {
+                let (raised, cleared) = fault_counts(l);
+                raised == cleared
+            })?;
+            if seen {
+                break;
+            }
+        }
+        anyhow::ensure!(
+            seen,
+            "{needle} not raised in 5 injections: {}",
+            gw.log_tail()
+        );
     }
     say("fault:unplug")?;
     wait_log(&gw, "serial_disconnected", 10, |l| {
@@ -337,6 +351,10 @@ async fn faults_on_the_physical_path_are_raised_and_the_gateway_lives_on() -> an
         .log_tail_all()
         .matches("the virtual devices show a fault")
         .count();
-    assert_eq!(shown, 7, "three faults, three clears, the unplug");
+    assert_eq!(
+        shown,
+        injections + 1,
+        "each fault and its clear, and the unplug"
+    );
     Ok(())
 }
