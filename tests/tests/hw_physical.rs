@@ -77,13 +77,49 @@ fn clean_trials(log: &str) -> Vec<String> {
     clean
 }
 
-/// `gateway simulate`'s torque-tracking RMSE against the measured interaction torque over the
-/// whole trial (what a trial's `rmse_nm` is where the trainer has no ground truth).
-fn simulated_measured_rmse_nm(
+/// One run's columns: what the comparison needs of a trace.
+#[derive(Debug, Default)]
+struct Series {
+    angle_deg: Vec<f64>,
+    torque_desired_nm: Vec<f64>,
+    torque_estimated_nm: Vec<f64>,
+}
+
+impl Series {
+    fn len(&self) -> usize {
+        self.angle_deg.len()
+    }
+
+    /// RMSE of the desired torque against the trainer's measured interaction torque (4.18)
+    /// over `window` (sample indices) — what a trial's `rmse_nm` is where the trainer has no
+    /// ground truth, on a span both runs share.
+    fn rmse_nm(&self, window: std::ops::Range<usize>) -> f64 {
+        let n = window.len();
+        let sum: f64 = window
+            .map(|i| (self.torque_desired_nm[i] - self.torque_estimated_nm[i]).powi(2))
+            .sum();
+        (sum / n as f64).sqrt()
+    }
+}
+
+/// Column `name` of a JSON object of columns (a stored trace) as numbers.
+fn column(doc: &serde_json::Value, name: &str) -> anyhow::Result<Vec<f64>> {
+    doc[name]
+        .as_array()
+        .ok_or_else(|| anyhow::anyhow!("no column {name}"))?
+        .iter()
+        .map(|v| v.as_f64().ok_or_else(|| anyhow::anyhow!("{name}: not a number")))
+        .collect()
+}
+
+/// `gateway simulate`'s run of the maneuver, and the span of it that the research's tracking
+/// figure covers (sample indices): for spasticity the first second of the stretch after the
+/// approach (`gateway::sim::tracking_rmse_nm`'s window), for clonus the whole maneuver.
+fn simulated(
     trainer: &str,
     condition: &str,
     maneuver: &str,
-) -> anyhow::Result<f64> {
+) -> anyhow::Result<(Series, std::ops::Range<usize>)> {
     let out = Command::new(binary("gateway")?)
         .args(["simulate", "--trainer", trainer, "--condition", condition])
         .args(["--maneuver", maneuver, "--format", "json"])
@@ -92,15 +128,55 @@ fn simulated_measured_rmse_nm(
     let doc: serde_json::Value = serde_json::from_slice(&out.stdout)?;
     let samples = doc["samples"].as_array().cloned().unwrap_or_default();
     anyhow::ensure!(!samples.is_empty(), "no samples from gateway simulate");
-    let sum: f64 = samples
-        .iter()
-        .map(|s| {
-            let e = s["torque_desired_nm"].as_f64().unwrap_or(f64::NAN)
-                - s["torque_estimated_nm"].as_f64().unwrap_or(f64::NAN);
-            e * e
+    let mut s = Series::default();
+    let mut window = 0..samples.len();
+    // The approach before the script, and the length of the research's window (seed 4.2D).
+    const APPROACH_S: f64 = 0.4;
+    let spasticity = condition.starts_with("sp-");
+    let (mut first, mut last) = (None, 0);
+    for (i, x) in samples.iter().enumerate() {
+        let f = |k: &str| x[k].as_f64().unwrap_or(f64::NAN);
+        s.angle_deg.push(f("angle_deg"));
+        s.torque_desired_nm.push(f("torque_desired_nm"));
+        s.torque_estimated_nm.push(f("torque_estimated_nm"));
+        let script_s = f("t_s") - APPROACH_S;
+        if spasticity && (0.0..1.0).contains(&script_s) {
+            first.get_or_insert(i);
+            last = i + 1;
+        }
+    }
+    if spasticity {
+        window = first.ok_or_else(|| anyhow::anyhow!("no stretch in the simulated run"))?..last;
+    }
+    Ok((s, window))
+}
+
+/// The stored trace of trial `id`, read back through the server.
+async fn stored(api: &ApiClient, id: &str) -> anyhow::Result<Series> {
+    let doc = api.get_json(&format!("/api/v1/trials/{id}/trace")).await?;
+    Ok(Series {
+        angle_deg: column(&doc, "angle_deg")?,
+        torque_desired_nm: column(&doc, "torque_desired_nm")?,
+        torque_estimated_nm: column(&doc, "torque_estimated_nm")?,
+    })
+}
+
+/// Where `sim`'s samples start in `hw` (an offset into `hw`): the shift that brings the two
+/// joint-angle paths closest. A trial over the command path starts its trace at the start
+/// command and its maneuver a few ticks later (the trainee is told over a socket), so the
+/// runs are compared on the same span of the same motion, not sample `i` with sample `i`.
+fn offset_of(hw: &Series, sim: &Series, window: &std::ops::Range<usize>) -> Option<usize> {
+    let max = hw.len().checked_sub(window.end)?;
+    (0..=max.min(2_000))
+        .map(|lag| {
+            let sse: f64 = window
+                .clone()
+                .map(|i| (hw.angle_deg[i + lag] - sim.angle_deg[i]).powi(2))
+                .sum();
+            (lag, sse)
         })
-        .sum();
-    Ok((sum / samples.len() as f64).sqrt())
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(lag, _)| lag)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -208,11 +284,31 @@ async fn physical_gateways_on_virtual_trainers_store_their_trials() -> anyhow::R
                 continue;
             };
             assert_eq!(t["condition"], condition, "trial {}", t["id"]);
-            let hw_rmse = t["metrics"]["rmse_nm"].as_f64().expect("rmse_nm");
-            let sim_rmse = simulated_measured_rmse_nm(trainer, condition, maneuver)?;
+            let id = t["id"].as_str().expect("trial id");
+            let hw = stored(&api, id).await?;
+            let (sim, window) = simulated(trainer, condition, maneuver)?;
+            let Some(lag) = offset_of(&hw, &sim, &window) else {
+                anyhow::bail!(
+                    "trial {id} ({} samples) is shorter than the simulated span {window:?}",
+                    hw.len()
+                );
+            };
+            let sim_rmse = sim.rmse_nm(window.clone());
+            let hw_rmse = hw.rmse_nm(window.start + lag..window.end + lag);
+            let angle_rmse_deg = (window
+                .clone()
+                .map(|i| (hw.angle_deg[i + lag] - sim.angle_deg[i]).powi(2))
+                .sum::<f64>()
+                / window.len() as f64)
+                .sqrt();
             println!(
-                "{condition} {maneuver}: RMSE gateway run --physical {hw_rmse:.4} Nm, SimTrainer {sim_rmse:.4} Nm ({:+.1} %)",
-                (hw_rmse / sim_rmse - 1.0) * 100.0
+                "{condition} {maneuver}: RMSE over {} samples (trial {id} from sample {}, path \
+                 {angle_rmse_deg:.2}° apart): gateway run --physical {hw_rmse:.4} Nm, SimTrainer \
+                 {sim_rmse:.4} Nm ({:+.1} %); whole trial {:.4} Nm",
+                window.len(),
+                window.start + lag,
+                (hw_rmse / sim_rmse - 1.0) * 100.0,
+                t["metrics"]["rmse_nm"].as_f64().unwrap_or(f64::NAN),
             );
             if !strict {
                 continue;
