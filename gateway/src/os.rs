@@ -16,8 +16,7 @@ pub(crate) fn set_timer_slack() {
 /// granted and the warnings for what was not permitted.
 pub(crate) fn elevate() -> (bool, Vec<String>) {
     let mut warnings = vec![];
-    set_timer_slack();
-    // SAFETY: plain syscalls with valid arguments.
+    // SAFETY: plain syscall with valid arguments.
     let locked = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0;
     if !locked {
         warnings.push(format!(
@@ -25,7 +24,27 @@ pub(crate) fn elevate() -> (bool, Vec<String>) {
             std::io::Error::last_os_error()
         ));
     }
-    let param = libc::sched_param { sched_priority: 80 };
+    let (fifo, w) = elevate_at(LOOP_PRIORITY);
+    warnings.extend(w);
+    (fifo, warnings)
+}
+
+/// The loop's SCHED_FIFO priority.
+const LOOP_PRIORITY: i32 = 80;
+
+/// The priority of a thread that feeds the loop (the sensor board's reader): below the loop,
+/// so that the loop preempts it, above everything else, so that a busy machine does not hold
+/// the packets the loop waits for.
+const FEEDER_PRIORITY: i32 = LOOP_PRIORITY - 1;
+
+/// Timer slack and SCHED_FIFO at `priority` for the calling thread (memory locking is the
+/// loop's, process-wide).
+fn elevate_at(priority: i32) -> (bool, Vec<String>) {
+    let mut warnings = vec![];
+    set_timer_slack();
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
     // SAFETY: `param` is valid for the call; pid 0 is the calling thread.
     let fifo = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0;
     if !fifo {
@@ -90,6 +109,17 @@ pub fn survive_file_size_limit() {
 /// beside the loop, as the virtual trainer's devices do. Returns the warnings.
 pub(crate) fn elevate_current_thread() -> Vec<String> {
     let (fifo, mut warnings) = elevate();
+    if !fifo {
+        warnings.extend(request_short_slice());
+    }
+    warnings
+}
+
+/// The standing of a thread that feeds the loop and blocks between its inputs: SCHED_FIFO
+/// just below the loop when permitted, else a short fair-scheduler slice. Returns the
+/// warnings.
+pub(crate) fn elevate_feeder_thread() -> Vec<String> {
+    let (fifo, mut warnings) = elevate_at(FEEDER_PRIORITY);
     if !fifo {
         warnings.extend(request_short_slice());
     }

@@ -108,7 +108,10 @@ fn column(doc: &serde_json::Value, name: &str) -> anyhow::Result<Vec<f64>> {
         .as_array()
         .ok_or_else(|| anyhow::anyhow!("no column {name}"))?
         .iter()
-        .map(|v| v.as_f64().ok_or_else(|| anyhow::anyhow!("{name}: not a number")))
+        .map(|v| {
+            v.as_f64()
+                .ok_or_else(|| anyhow::anyhow!("{name}: not a number"))
+        })
         .collect()
 }
 

@@ -103,6 +103,12 @@ fn reader(
     st: &SerialStatus,
     ready: std::sync::mpsc::Sender<()>,
 ) {
+    // The loop reads what this thread decodes within a tick or two, or calls it stale: on a
+    // busy computer a reader at normal priority waits milliseconds behind compilers and
+    // databases (seen as stale faults every second on a loaded 2-core machine).
+    for w in crate::os::elevate_feeder_thread() {
+        tracing::warn!("serial reader: {w}");
+    }
     let mut decoder = Decoder::default();
     let mut port = open(&path, baud);
     st.connected.store(port.is_some(), Ordering::Relaxed);
