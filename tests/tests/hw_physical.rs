@@ -18,6 +18,12 @@ use std::time::{Duration, Instant};
 /// `gateway/tests/hw_virtual.rs`.
 const SPASTICITY: &str = "sp-biceps-2";
 
+/// Scripted trials per gateway: the arm's cycle (passive stretch twice, slow stretch) five
+/// passive stretches in seven, the ankle's (fast dorsiflexion held, released, slow) each three
+/// times, so that a stall of the shared machine around one trial leaves others to compare.
+const ARM_TRIALS: u32 = 7;
+const ANKLE_TRIALS: u32 = 9;
+
 /// The tests here run one at a time: each starts real-time processes (virtual trainers and
 /// gateways) whose 1 kHz pace a shared machine keeps better without the other's.
 static ONE_AT_A_TIME: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
@@ -55,31 +61,42 @@ fn start_virtual_trainer_in(
     Ok((p, file))
 }
 
-/// The ids of the trials a gateway spooled with no fault event logged since the trial
-/// before (or the start).
-fn clean_trials(log: &str) -> Vec<String> {
-    let mut clean = vec![];
-    let mut faulted = false;
+/// The spans of ticks a gateway's loop spent faulted, from its log (`fault: torque off
+/// tick=N` … `fault cleared tick=M`; a fault still on at the end runs to `u64::MAX`).
+fn fault_spans(log: &str) -> Vec<std::ops::Range<u64>> {
+    let tick = |line: &str| {
+        line.split_whitespace()
+            .find_map(|w| w.strip_prefix("tick="))
+            .and_then(|t| t.parse::<u64>().ok())
+    };
+    let mut spans = vec![];
+    let mut open = None;
     for line in log.lines() {
-        if line.contains("fault: torque off") || line.contains("fault cleared") {
-            faulted = true;
-        } else if line.contains("trial spooled") {
-            if !faulted
-                && let Some(id) = line
-                    .split_whitespace()
-                    .find_map(|w| w.strip_prefix("trial="))
-            {
-                clean.push(id.to_string());
+        if line.contains("fault: torque off") {
+            if let Some(t) = tick(line) {
+                open.get_or_insert(t);
             }
-            faulted = false;
+        } else if line.contains("fault cleared")
+            && let (Some(from), Some(to)) = (open, tick(line))
+        {
+            spans.push(from..to + 1);
+            open = None;
         }
     }
-    clean
+    if let Some(from) = open {
+        spans.push(from..u64::MAX);
+    }
+    spans
 }
+
+/// How long before the compared span the loop must have run without a fault: a fault turns
+/// the torque off and resets the controller, whose tracking takes this long to settle again.
+const SETTLE_TICKS: u64 = 300;
 
 /// One run's columns: what the comparison needs of a trace.
 #[derive(Debug, Default)]
 struct Series {
+    tick: Vec<u64>,
     angle_deg: Vec<f64>,
     torque_desired_nm: Vec<f64>,
     torque_estimated_nm: Vec<f64>,
@@ -157,7 +174,17 @@ fn simulated(
 /// The stored trace of trial `id`, read back through the server.
 async fn stored(api: &ApiClient, id: &str) -> anyhow::Result<Series> {
     let doc = api.get_json(&format!("/api/v1/trials/{id}/trace")).await?;
+    let tick = doc["tick"]
+        .as_array()
+        .ok_or_else(|| anyhow::anyhow!("no column tick"))?
+        .iter()
+        .map(|v| {
+            v.as_u64()
+                .ok_or_else(|| anyhow::anyhow!("tick: not a count"))
+        })
+        .collect::<anyhow::Result<_>>()?;
     Ok(Series {
+        tick,
         angle_deg: column(&doc, "angle_deg")?,
         torque_desired_nm: column(&doc, "torque_desired_nm")?,
         torque_estimated_nm: column(&doc, "torque_estimated_nm")?,
@@ -201,7 +228,7 @@ async fn physical_gateways_on_virtual_trainers_store_their_trials() -> anyhow::R
             "--condition",
             SPASTICITY,
             "--trials",
-            "4",
+            &ARM_TRIALS.to_string(),
         ],
     )?;
     let ankle = start_gateway(
@@ -209,15 +236,21 @@ async fn physical_gateways_on_virtual_trainers_store_their_trials() -> anyhow::R
         "demo",
         "ankle-hw",
         "ankle",
-        &["--physical", &ankle_file, "--trials", "6"],
+        &[
+            "--physical",
+            &ankle_file,
+            "--trials",
+            &ANKLE_TRIALS.to_string(),
+        ],
     )?;
     let api = ApiClient::login(&server, "admin@demo.local", "demo").await?;
-    let trials = eventually(Duration::from_secs(300), "10 stored trials", || {
+    let all = (ARM_TRIALS + ANKLE_TRIALS) as usize;
+    let trials = eventually(Duration::from_secs(300), "every trial stored", || {
         let api = &api;
         async move {
             let v = api.get_json("/api/v1/trials?limit=500").await?;
             let t = v.as_array().cloned().unwrap_or_default();
-            Ok((t.len() >= 10).then_some(t))
+            Ok((t.len() >= all).then_some(t))
         }
     })
     .await
@@ -230,9 +263,9 @@ async fn physical_gateways_on_virtual_trainers_store_their_trials() -> anyhow::R
             ankle_vt.log_tail()
         )
     })?;
-    assert_eq!(trials.len(), 10);
-    for (device, want) in [("arm-hw", 4), ("ankle-hw", 6)] {
-        let n = trials.iter().filter(|t| t["device"] == device).count();
+    assert_eq!(trials.len(), all);
+    for (device, want) in [("arm-hw", ARM_TRIALS), ("ankle-hw", ANKLE_TRIALS)] {
+        let n = trials.iter().filter(|t| t["device"] == device).count() as u32;
         assert_eq!(n, want, "{device} delivered {n} trials");
     }
     for t in &trials {
@@ -265,37 +298,52 @@ async fn physical_gateways_on_virtual_trainers_store_their_trials() -> anyhow::R
             &["fast-dorsiflex-hold", "fast-dorsiflex-release"][..],
         ),
     ] {
-        let clean = clean_trials(&gw.log_tail_all());
+        let faults = fault_spans(&gw.log_tail_all());
         let device = format!("{trainer}-hw");
         for &maneuver in maneuvers {
+            let (sim, window) = simulated(trainer, condition, maneuver)?;
             let of_maneuver: Vec<_> = trials
                 .iter()
                 .filter(|t| t["device"] == device.as_str() && t["maneuver"] == maneuver)
                 .collect();
-            let Some(t) = of_maneuver.iter().find(|t| {
-                t["id"]
-                    .as_str()
-                    .is_some_and(|id| clean.iter().any(|c| c == id))
-            }) else {
+            // The first trial whose compared span (and the settling time before it) the loop
+            // ran without a fault.
+            let mut found = None;
+            for t in &of_maneuver {
+                let id = t["id"].as_str().expect("trial id").to_owned();
+                let hw = stored(&api, &id).await?;
+                let Some(lag) = offset_of(&hw, &sim, &window) else {
+                    anyhow::bail!(
+                        "trial {id} ({} samples) is shorter than the simulated span {window:?}",
+                        hw.len()
+                    );
+                };
+                let ticks = hw.tick[window.start + lag].saturating_sub(SETTLE_TICKS)
+                    ..hw.tick[window.end + lag - 1] + 1;
+                if faults
+                    .iter()
+                    .all(|f| f.end <= ticks.start || f.start >= ticks.end)
+                {
+                    found = Some((t, id, hw, lag));
+                    break;
+                }
+            }
+            let Some((t, id, hw, lag)) = found else {
                 assert!(
                     !strict,
-                    "no fault-free trial of {maneuver} among {}; the gateway's log:\n{}",
+                    "no trial of {maneuver} among {} ran its compared span without a fault; \
+                     the gateway's log:\n{}",
                     of_maneuver.len(),
                     gw.log_tail()
                 );
-                println!("{condition} {maneuver}: no fault-free trial to compare on this run");
+                println!(
+                    "{condition} {maneuver}: none of {} trials ran its compared span without a \
+                     fault on this run",
+                    of_maneuver.len()
+                );
                 continue;
             };
-            assert_eq!(t["condition"], condition, "trial {}", t["id"]);
-            let id = t["id"].as_str().expect("trial id");
-            let hw = stored(&api, id).await?;
-            let (sim, window) = simulated(trainer, condition, maneuver)?;
-            let Some(lag) = offset_of(&hw, &sim, &window) else {
-                anyhow::bail!(
-                    "trial {id} ({} samples) is shorter than the simulated span {window:?}",
-                    hw.len()
-                );
-            };
+            assert_eq!(t["condition"], condition, "trial {id}");
             let sim_rmse = sim.rmse_nm(window.clone());
             let hw_rmse = hw.rmse_nm(window.start + lag..window.end + lag);
             let angle_rmse_deg = (window
@@ -330,7 +378,10 @@ async fn physical_gateways_on_virtual_trainers_store_their_trials() -> anyhow::R
             }
         }
     }
-    for (gw, vt, n) in [(&arm, &arm_vt, 4), (&ankle, &ankle_vt, 6)] {
+    for (gw, vt, n) in [
+        (&arm, &arm_vt, ARM_TRIALS),
+        (&ankle, &ankle_vt, ANKLE_TRIALS),
+    ] {
         let log = gw.log_tail_all();
         assert!(
             log.contains("driving the physical trainer"),
@@ -341,7 +392,7 @@ async fn physical_gateways_on_virtual_trainers_store_their_trials() -> anyhow::R
         let begun = vt
             .log_tail_all()
             .matches("the virtual trainee begins")
-            .count();
+            .count() as u32;
         assert_eq!(begun, n, "{}: {begun} maneuvers begun", vt.name);
     }
     Ok(())
