@@ -125,9 +125,12 @@ fn column(doc: &serde_json::Value, name: &str) -> anyhow::Result<Vec<f64>> {
         .as_array()
         .ok_or_else(|| anyhow::anyhow!("no column {name}"))?
         .iter()
-        .map(|v| {
-            v.as_f64()
-                .ok_or_else(|| anyhow::anyhow!("{name}: not a number"))
+        .map(|v| match v {
+            // A sample the trainer could not read (NaN) is written as null.
+            serde_json::Value::Null => Ok(f64::NAN),
+            v => v
+                .as_f64()
+                .ok_or_else(|| anyhow::anyhow!("{name}: not a number")),
         })
         .collect()
 }
