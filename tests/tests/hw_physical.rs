@@ -2,10 +2,10 @@
 //! virtual C620 on a unix-datagram CAN transport, a virtual sensor board on a real
 //! pseudo-terminal, around one simulated plant each, stepped once per command so that a run
 //! compares tick for tick with `SimTrainer`'s) and two gateways driving them through the
-//! hardware file each printed — the path a real trainer takes apart from the CAN transport —
-//! deliver their trials to the server, complete, as the simulated gateways do; the arm's
+//! hardware file each printed — the path a real trainer takes apart from the CAN transport —,
+//! one trainer after the other, deliver their trials to the server, complete, as the simulated gateways do; the arm's
 //! spasticity and the ankle's clonus trials are compared with `gateway simulate`'s RMSE
-//! (held within 10 % only where `NMT_E2E_HW_RMSE` is set; see the [choice] below).
+//! within 10 %, over the same span of the same motion.
 //! A second test shows the faults over the same path, the free-running virtual trainer told
 //! to show them.
 
@@ -212,182 +212,100 @@ fn offset_of(hw: &Series, sim: &Series, window: &std::ops::Range<usize>) -> Opti
         .map(|(lag, _)| lag)
 }
 
+/// One trainer of the trials test: which gateway, which condition, what is compared.
+struct Rig {
+    trainer: &'static str,
+    device: &'static str,
+    condition: &'static str,
+    trials: u32,
+    compared: &'static [&'static str],
+}
+
+const RIGS: [Rig; 2] = [
+    Rig {
+        trainer: "arm",
+        device: "arm-hw",
+        condition: SPASTICITY,
+        trials: ARM_TRIALS,
+        compared: &["passive-stretch"],
+    },
+    Rig {
+        trainer: "ankle",
+        device: "ankle-hw",
+        condition: "clonus",
+        trials: ANKLE_TRIALS,
+        compared: &["fast-dorsiflex-hold", "fast-dorsiflex-release"],
+    },
+];
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn physical_gateways_on_virtual_trainers_store_their_trials() -> anyhow::Result<()> {
     let _one = ONE_AT_A_TIME.lock().await;
     let server = Server::start(true).await?;
-    let (arm_vt, arm_file) = start_virtual_trainer("arm")?;
-    let (ankle_vt, ankle_file) = start_virtual_trainer("ankle")?;
-    let arm_file = arm_file.to_string_lossy().into_owned();
-    let ankle_file = ankle_file.to_string_lossy().into_owned();
-    let arm = start_gateway(
-        &server,
-        "demo",
-        "arm-hw",
-        "arm",
-        &[
-            "--physical",
-            &arm_file,
-            "--condition",
-            SPASTICITY,
-            "--trials",
-            &ARM_TRIALS.to_string(),
-        ],
-    )?;
-    let ankle = start_gateway(
-        &server,
-        "demo",
-        "ankle-hw",
-        "ankle",
-        &[
-            "--physical",
-            &ankle_file,
-            "--trials",
-            &ANKLE_TRIALS.to_string(),
-        ],
-    )?;
     let api = ApiClient::login(&server, "admin@demo.local", "demo").await?;
-    let all = (ARM_TRIALS + ANKLE_TRIALS) as usize;
-    let trials = eventually(Duration::from_secs(300), "every trial stored", || {
-        let api = &api;
-        async move {
-            let v = api.get_json("/api/v1/trials?limit=500").await?;
-            let t = v.as_array().cloned().unwrap_or_default();
-            Ok((t.len() >= all).then_some(t))
-        }
-    })
-    .await
-    .map_err(|e| {
-        anyhow::anyhow!(
-            "{e}\n--- arm gateway ---\n{}\n--- ankle gateway ---\n{}\n--- virtual arm ---\n{}\n--- virtual ankle ---\n{}",
-            arm.log_tail(),
-            ankle.log_tail(),
-            arm_vt.log_tail(),
-            ankle_vt.log_tail()
-        )
-    })?;
-    assert_eq!(trials.len(), all);
-    for (device, want) in [("arm-hw", ARM_TRIALS), ("ankle-hw", ANKLE_TRIALS)] {
-        let n = trials.iter().filter(|t| t["device"] == device).count() as u32;
-        assert_eq!(n, want, "{device} delivered {n} trials");
-    }
-    for t in &trials {
-        let samples = t["sample_count"].as_u64().expect("sample_count");
-        assert!(
-            samples > 500,
-            "trial {} has only {samples} samples",
-            t["id"]
+    // One trainer at a time: a virtual trainer and its gateway are three threads at real-time
+    // priority each keeping a 1 kHz pace; two such pairs beside the server on 2 cores fell
+    // behind (stale faults) every second or so, one pair every few seconds.
+    for rig in &RIGS {
+        let (vt, file) = start_virtual_trainer(rig.trainer)?;
+        let file = file.to_string_lossy().into_owned();
+        let n = rig.trials.to_string();
+        let gw = start_gateway(
+            &server,
+            "demo",
+            rig.device,
+            rig.trainer,
+            &[
+                "--physical",
+                &file,
+                "--condition",
+                rig.condition,
+                "--trials",
+                &n,
+            ],
+        )?;
+        let want = rig.trials as usize;
+        let trials = eventually(Duration::from_secs(300), "every trial stored", || {
+            let api = &api;
+            async move {
+                let v = api.get_json("/api/v1/trials?limit=500").await?;
+                let t: Vec<_> = v
+                    .as_array()
+                    .cloned()
+                    .unwrap_or_default()
+                    .into_iter()
+                    .filter(|t| t["device"] == rig.device)
+                    .collect();
+                Ok((t.len() >= want).then_some(t))
+            }
+        })
+        .await
+        .map_err(|e| {
+            anyhow::anyhow!(
+                "{e}\n--- gateway ---\n{}\n--- virtual trainer ---\n{}",
+                gw.log_tail(),
+                vt.log_tail()
+            )
+        })?;
+        assert_eq!(
+            trials.len(),
+            want,
+            "{} delivered {} trials",
+            rig.device,
+            trials.len()
         );
-        assert_eq!(t["tick_gaps"].as_u64(), Some(0), "trial {}", t["id"]);
-    }
-    // Each condition renders with SimTrainer's RMSE: the trial's own `rmse_nm` (on hardware,
-    // against the trainer's measured interaction torque) beside `gateway simulate`'s RMSE of
-    // the same measurement, for spasticity's passive stretch on the arm and the maneuvers that
-    // trigger clonus on the ankle (their trials span exactly the simulated run). A trial the
-    // loop raised a fault around (this shared machine let the loop or a virtual device fall
-    // behind) is not compared; each maneuver must have one clean trial.
-    // [choice] The comparison is held only where `NMT_E2E_HW_RMSE` is set: on this 2-core CI
-    // machine the cross-process lockstep run still differs from `gateway simulate` (sp-biceps-2
-    // passive stretch 0.116 vs 0.167 Nm in one run) and loaded runs raise stale faults around
-    // most trials, so issue 17's e2e RMSE figure is not yet shown here; the in-process
-    // `gateway/tests/hw_virtual.rs` holds the hardware path to SimTrainer's RMSE in CI.
-    let strict = std::env::var_os("NMT_E2E_HW_RMSE").is_some();
-    for (gw, trainer, condition, maneuvers) in [
-        (&arm, "arm", SPASTICITY, &["passive-stretch"][..]),
-        (
-            &ankle,
-            "ankle",
-            "clonus",
-            &["fast-dorsiflex-hold", "fast-dorsiflex-release"][..],
-        ),
-    ] {
-        let faults = fault_spans(&gw.log_tail_all());
-        let device = format!("{trainer}-hw");
-        for &maneuver in maneuvers {
-            let (sim, window) = simulated(trainer, condition, maneuver)?;
-            let of_maneuver: Vec<_> = trials
-                .iter()
-                .filter(|t| t["device"] == device.as_str() && t["maneuver"] == maneuver)
-                .collect();
-            // The first trial whose compared span (and the settling time before it) the loop
-            // ran without a fault.
-            let mut found = None;
-            for t in &of_maneuver {
-                let id = t["id"].as_str().expect("trial id").to_owned();
-                let hw = stored(&api, &id).await?;
-                let Some(lag) = offset_of(&hw, &sim, &window) else {
-                    anyhow::bail!(
-                        "trial {id} ({} samples) is shorter than the simulated span {window:?}",
-                        hw.len()
-                    );
-                };
-                let ticks = hw.tick[window.start + lag].saturating_sub(SETTLE_TICKS)
-                    ..hw.tick[window.end + lag - 1] + 1;
-                if faults
-                    .iter()
-                    .all(|f| f.end <= ticks.start || f.start >= ticks.end)
-                {
-                    found = Some((t, id, hw, lag));
-                    break;
-                }
-            }
-            let Some((t, id, hw, lag)) = found else {
-                assert!(
-                    !strict,
-                    "no trial of {maneuver} among {} ran its compared span without a fault; \
-                     the gateway's log:\n{}",
-                    of_maneuver.len(),
-                    gw.log_tail()
-                );
-                println!(
-                    "{condition} {maneuver}: none of {} trials ran its compared span without a \
-                     fault on this run",
-                    of_maneuver.len()
-                );
-                continue;
-            };
-            assert_eq!(t["condition"], condition, "trial {id}");
-            let sim_rmse = sim.rmse_nm(window.clone());
-            let hw_rmse = hw.rmse_nm(window.start + lag..window.end + lag);
-            let angle_rmse_deg = (window
-                .clone()
-                .map(|i| (hw.angle_deg[i + lag] - sim.angle_deg[i]).powi(2))
-                .sum::<f64>()
-                / window.len() as f64)
-                .sqrt();
-            println!(
-                "{condition} {maneuver}: RMSE over {} samples (trial {id} from sample {}, path \
-                 {angle_rmse_deg:.2}° apart): gateway run --physical {hw_rmse:.4} Nm, SimTrainer \
-                 {sim_rmse:.4} Nm ({:+.1} %); whole trial {:.4} Nm",
-                window.len(),
-                window.start + lag,
-                (hw_rmse / sim_rmse - 1.0) * 100.0,
-                t["metrics"]["rmse_nm"].as_f64().unwrap_or(f64::NAN),
-            );
-            if !strict {
-                continue;
-            }
+        for t in &trials {
+            let samples = t["sample_count"].as_u64().expect("sample_count");
             assert!(
-                (hw_rmse / sim_rmse - 1.0).abs() <= 0.10,
-                "{condition} {maneuver}: {hw_rmse} Nm on the physical path vs {sim_rmse} Nm simulated"
+                samples > 500,
+                "trial {} has only {samples} samples",
+                t["id"]
             );
-            let clonus_state = match maneuver {
-                "fast-dorsiflex-hold" => Some("sustained"),
-                "fast-dorsiflex-release" => Some("unsustained"),
-                _ => None,
-            };
-            if let Some(want) = clonus_state {
-                assert_eq!(t["metrics"]["clonus_state"], want);
-            }
+            assert_eq!(t["tick_gaps"].as_u64(), Some(0), "trial {}", t["id"]);
+            assert_eq!(t["condition"], rig.condition, "trial {}", t["id"]);
         }
-    }
-    for (gw, vt, n) in [
-        (&arm, &arm_vt, ARM_TRIALS),
-        (&ankle, &ankle_vt, ANKLE_TRIALS),
-    ] {
-        let log = gw.log_tail_all();
         assert!(
-            log.contains("driving the physical trainer"),
+            gw.log_tail_all().contains("driving the physical trainer"),
             "{} ran on the hardware path",
             gw.name
         );
@@ -395,8 +313,96 @@ async fn physical_gateways_on_virtual_trainers_store_their_trials() -> anyhow::R
         let begun = vt
             .log_tail_all()
             .matches("the virtual trainee begins")
-            .count() as u32;
-        assert_eq!(begun, n, "{}: {begun} maneuvers begun", vt.name);
+            .count();
+        assert_eq!(begun, want, "{}: {begun} maneuvers begun", vt.name);
+        compare(&api, rig, &trials, &gw).await?;
+    }
+    Ok(())
+}
+
+/// Each compared maneuver renders with SimTrainer's RMSE within 10 %: a stored trial's RMSE
+/// of the desired against the measured interaction torque (4.18) — the trainer has no ground
+/// truth on hardware; `gateway/tests/hw_virtual.rs` compares the felt torque in process —
+/// beside `gateway simulate`'s of the same measurement, over the same span of the same
+/// motion (the research's window for spasticity, the whole maneuver for clonus). A trial is
+/// compared only if the loop ran that span, and the settling time before it, without a fault
+/// (this shared machine can stall the loop or a virtual device for milliseconds); each
+/// maneuver must have one such trial among its several.
+async fn compare(
+    api: &ApiClient,
+    rig: &Rig,
+    trials: &[serde_json::Value],
+    gw: &Proc,
+) -> anyhow::Result<()> {
+    let faults = fault_spans(&gw.log_tail_all());
+    for &maneuver in rig.compared {
+        let (sim, window) = simulated(rig.trainer, rig.condition, maneuver)?;
+        let of_maneuver: Vec<_> = trials
+            .iter()
+            .filter(|t| t["maneuver"] == maneuver)
+            .collect();
+        let mut found = None;
+        for t in &of_maneuver {
+            let id = t["id"].as_str().expect("trial id").to_owned();
+            let hw = stored(api, &id).await?;
+            let Some(lag) = offset_of(&hw, &sim, &window) else {
+                anyhow::bail!(
+                    "trial {id} ({} samples) is shorter than the simulated span {window:?}",
+                    hw.len()
+                );
+            };
+            let ticks = hw.tick[window.start + lag].saturating_sub(SETTLE_TICKS)
+                ..hw.tick[window.end + lag - 1] + 1;
+            if faults
+                .iter()
+                .all(|f| f.end <= ticks.start || f.start >= ticks.end)
+            {
+                found = Some((t, id, hw, lag));
+                break;
+            }
+        }
+        let Some((t, id, hw, lag)) = found else {
+            anyhow::bail!(
+                "{} {maneuver}: none of {} trials ran its compared span without a fault ({} \
+                 faults); the gateway's log:\n{}",
+                rig.condition,
+                of_maneuver.len(),
+                faults.len(),
+                gw.log_tail()
+            );
+        };
+        let sim_rmse = sim.rmse_nm(window.clone());
+        let hw_rmse = hw.rmse_nm(window.start + lag..window.end + lag);
+        let angle_rmse_deg = (window
+            .clone()
+            .map(|i| (hw.angle_deg[i + lag] - sim.angle_deg[i]).powi(2))
+            .sum::<f64>()
+            / window.len() as f64)
+            .sqrt();
+        println!(
+            "{} {maneuver}: RMSE over {} samples (trial {id} from sample {}, paths {angle_rmse_deg:.2}° \
+             apart; {} faults in the gateway's run): gateway run --physical {hw_rmse:.4} Nm, \
+             SimTrainer {sim_rmse:.4} Nm ({:+.1} %); the whole trial's rmse_nm {:.4} Nm",
+            rig.condition,
+            window.len(),
+            window.start + lag,
+            faults.len(),
+            (hw_rmse / sim_rmse - 1.0) * 100.0,
+            t["metrics"]["rmse_nm"].as_f64().unwrap_or(f64::NAN),
+        );
+        assert!(
+            (hw_rmse / sim_rmse - 1.0).abs() <= 0.10,
+            "{} {maneuver}: {hw_rmse} Nm on the physical path vs {sim_rmse} Nm simulated",
+            rig.condition
+        );
+        let clonus_state = match maneuver {
+            "fast-dorsiflex-hold" => Some("sustained"),
+            "fast-dorsiflex-release" => Some("unsustained"),
+            _ => None,
+        };
+        if let Some(want) = clonus_state {
+            assert_eq!(t["metrics"]["clonus_state"], want, "trial {id}");
+        }
     }
     Ok(())
 }
