@@ -2,10 +2,10 @@
 //! virtual C620 on a unix-datagram CAN transport, a virtual sensor board on a real
 //! pseudo-terminal, around one simulated plant each, stepped once per command so that a run
 //! compares tick for tick with `SimTrainer`'s) and two gateways driving them through the
-//! hardware file each printed — the path a real trainer takes apart from the CAN transport —
-//! deliver their trials to the server, complete, as the simulated gateways do; the arm's
+//! hardware file each printed — the path a real trainer takes apart from the CAN transport —,
+//! one trainer after the other, deliver their trials to the server, complete, as the simulated gateways do; the arm's
 //! spasticity and the ankle's clonus trials are compared with `gateway simulate`'s RMSE
-//! (held within 10 % only where `NMT_E2E_HW_RMSE` is set; see the [choice] below).
+//! within 10 %, over the same span of the same motion.
 //! A second test shows the faults over the same path, the free-running virtual trainer told
 //! to show them.
 
@@ -17,6 +17,12 @@ use std::time::{Duration, Instant};
 /// The spasticity the arm's physical gateway renders (`gateway run --condition`), as in
 /// `gateway/tests/hw_virtual.rs`.
 const SPASTICITY: &str = "sp-biceps-2";
+
+/// Scripted trials per gateway: the arm's cycle (passive stretch twice, slow stretch) five
+/// passive stretches in seven, the ankle's (fast dorsiflexion held, released, slow) each three
+/// times, so that a stall of the shared machine around one trial leaves others to compare.
+const ARM_TRIALS: u32 = 7;
+const ANKLE_TRIALS: u32 = 9;
 
 /// The tests here run one at a time: each starts real-time processes (virtual trainers and
 /// gateways) whose 1 kHz pace a shared machine keeps better without the other's.
@@ -55,35 +61,88 @@ fn start_virtual_trainer_in(
     Ok((p, file))
 }
 
-/// The ids of the trials a gateway spooled with no fault event logged since the trial
-/// before (or the start).
-fn clean_trials(log: &str) -> Vec<String> {
-    let mut clean = vec![];
-    let mut faulted = false;
+/// The spans of ticks a gateway's loop spent faulted, from its log (`fault: torque off
+/// tick=N` … `fault cleared tick=M`; a fault still on at the end runs to `u64::MAX`).
+fn fault_spans(log: &str) -> Vec<std::ops::Range<u64>> {
+    let tick = |line: &str| {
+        line.split_whitespace()
+            .find_map(|w| w.strip_prefix("tick="))
+            .and_then(|t| t.parse::<u64>().ok())
+    };
+    let mut spans = vec![];
+    let mut open = None;
     for line in log.lines() {
-        if line.contains("fault: torque off") || line.contains("fault cleared") {
-            faulted = true;
-        } else if line.contains("trial spooled") {
-            if !faulted
-                && let Some(id) = line
-                    .split_whitespace()
-                    .find_map(|w| w.strip_prefix("trial="))
-            {
-                clean.push(id.to_string());
+        if line.contains("fault: torque off") {
+            if let Some(t) = tick(line) {
+                open.get_or_insert(t);
             }
-            faulted = false;
+        } else if line.contains("fault cleared")
+            && let (Some(from), Some(to)) = (open, tick(line))
+        {
+            spans.push(from..to + 1);
+            open = None;
         }
     }
-    clean
+    if let Some(from) = open {
+        spans.push(from..u64::MAX);
+    }
+    spans
 }
 
-/// `gateway simulate`'s torque-tracking RMSE against the measured interaction torque over the
-/// whole trial (what a trial's `rmse_nm` is where the trainer has no ground truth).
-fn simulated_measured_rmse_nm(
+/// How long before the compared span the loop must have run without a fault: a fault turns
+/// the torque off and resets the controller, whose tracking takes this long to settle again.
+const SETTLE_TICKS: u64 = 300;
+
+/// One run's columns: what the comparison needs of a trace.
+#[derive(Debug, Default)]
+struct Series {
+    tick: Vec<u64>,
+    angle_deg: Vec<f64>,
+    torque_desired_nm: Vec<f64>,
+    torque_estimated_nm: Vec<f64>,
+}
+
+impl Series {
+    fn len(&self) -> usize {
+        self.angle_deg.len()
+    }
+
+    /// RMSE of the desired torque against the trainer's measured interaction torque (4.18)
+    /// over `window` (sample indices) — what a trial's `rmse_nm` is where the trainer has no
+    /// ground truth, on a span both runs share.
+    fn rmse_nm(&self, window: std::ops::Range<usize>) -> f64 {
+        let n = window.len();
+        let sum: f64 = window
+            .map(|i| (self.torque_desired_nm[i] - self.torque_estimated_nm[i]).powi(2))
+            .sum();
+        (sum / n as f64).sqrt()
+    }
+}
+
+/// Column `name` of a JSON object of columns (a stored trace) as numbers.
+fn column(doc: &serde_json::Value, name: &str) -> anyhow::Result<Vec<f64>> {
+    doc[name]
+        .as_array()
+        .ok_or_else(|| anyhow::anyhow!("no column {name}"))?
+        .iter()
+        .map(|v| match v {
+            // A sample the trainer could not read (NaN) is written as null.
+            serde_json::Value::Null => Ok(f64::NAN),
+            v => v
+                .as_f64()
+                .ok_or_else(|| anyhow::anyhow!("{name}: not a number")),
+        })
+        .collect()
+}
+
+/// `gateway simulate`'s run of the maneuver, and the span of it that the research's tracking
+/// figure covers (sample indices): for spasticity the first second of the stretch after the
+/// approach (`gateway::sim::tracking_rmse_nm`'s window), for clonus the whole maneuver.
+fn simulated(
     trainer: &str,
     condition: &str,
     maneuver: &str,
-) -> anyhow::Result<f64> {
+) -> anyhow::Result<(Series, std::ops::Range<usize>)> {
     let out = Command::new(binary("gateway")?)
         .args(["simulate", "--trainer", trainer, "--condition", condition])
         .args(["--maneuver", maneuver, "--format", "json"])
@@ -92,149 +151,161 @@ fn simulated_measured_rmse_nm(
     let doc: serde_json::Value = serde_json::from_slice(&out.stdout)?;
     let samples = doc["samples"].as_array().cloned().unwrap_or_default();
     anyhow::ensure!(!samples.is_empty(), "no samples from gateway simulate");
-    let sum: f64 = samples
-        .iter()
-        .map(|s| {
-            let e = s["torque_desired_nm"].as_f64().unwrap_or(f64::NAN)
-                - s["torque_estimated_nm"].as_f64().unwrap_or(f64::NAN);
-            e * e
-        })
-        .sum();
-    Ok((sum / samples.len() as f64).sqrt())
+    let mut s = Series::default();
+    let mut window = 0..samples.len();
+    // The approach before the script, and the length of the research's window (seed 4.2D).
+    const APPROACH_S: f64 = 0.4;
+    let spasticity = condition.starts_with("sp-");
+    let (mut first, mut last) = (None, 0);
+    for (i, x) in samples.iter().enumerate() {
+        let f = |k: &str| x[k].as_f64().unwrap_or(f64::NAN);
+        s.angle_deg.push(f("angle_deg"));
+        s.torque_desired_nm.push(f("torque_desired_nm"));
+        s.torque_estimated_nm.push(f("torque_estimated_nm"));
+        let script_s = f("t_s") - APPROACH_S;
+        if spasticity && (0.0..1.0).contains(&script_s) {
+            first.get_or_insert(i);
+            last = i + 1;
+        }
+    }
+    if spasticity {
+        window = first.ok_or_else(|| anyhow::anyhow!("no stretch in the simulated run"))?..last;
+    }
+    Ok((s, window))
 }
+
+/// The stored trace of trial `id`, read back through the server.
+async fn stored(api: &ApiClient, id: &str) -> anyhow::Result<Series> {
+    let doc = api.get_json(&format!("/api/v1/trials/{id}/trace")).await?;
+    let tick = doc["tick"]
+        .as_array()
+        .ok_or_else(|| anyhow::anyhow!("no column tick"))?
+        .iter()
+        .map(|v| {
+            v.as_u64()
+                .ok_or_else(|| anyhow::anyhow!("tick: not a count"))
+        })
+        .collect::<anyhow::Result<_>>()?;
+    Ok(Series {
+        tick,
+        angle_deg: column(&doc, "angle_deg")?,
+        torque_desired_nm: column(&doc, "torque_desired_nm")?,
+        torque_estimated_nm: column(&doc, "torque_estimated_nm")?,
+    })
+}
+
+/// Where `sim`'s samples start in `hw` (an offset into `hw`): the shift that brings the two
+/// joint-angle paths closest. A trial over the command path starts its trace at the start
+/// command and its maneuver a few ticks later (the trainee is told over a socket), so the
+/// runs are compared on the same span of the same motion, not sample `i` with sample `i`.
+fn offset_of(hw: &Series, sim: &Series, window: &std::ops::Range<usize>) -> Option<usize> {
+    let max = hw.len().checked_sub(window.end)?;
+    (0..=max.min(2_000))
+        .map(|lag| {
+            let sse: f64 = window
+                .clone()
+                .map(|i| (hw.angle_deg[i + lag] - sim.angle_deg[i]).powi(2))
+                .sum();
+            (lag, sse)
+        })
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(lag, _)| lag)
+}
+
+/// One trainer of the trials test: which gateway, which condition, what is compared.
+struct Rig {
+    trainer: &'static str,
+    device: &'static str,
+    condition: &'static str,
+    trials: u32,
+    compared: &'static [&'static str],
+}
+
+const RIGS: [Rig; 2] = [
+    Rig {
+        trainer: "arm",
+        device: "arm-hw",
+        condition: SPASTICITY,
+        trials: ARM_TRIALS,
+        compared: &["passive-stretch"],
+    },
+    Rig {
+        trainer: "ankle",
+        device: "ankle-hw",
+        condition: "clonus",
+        trials: ANKLE_TRIALS,
+        compared: &["fast-dorsiflex-hold", "fast-dorsiflex-release"],
+    },
+];
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn physical_gateways_on_virtual_trainers_store_their_trials() -> anyhow::Result<()> {
     let _one = ONE_AT_A_TIME.lock().await;
     let server = Server::start(true).await?;
-    let (arm_vt, arm_file) = start_virtual_trainer("arm")?;
-    let (ankle_vt, ankle_file) = start_virtual_trainer("ankle")?;
-    let arm_file = arm_file.to_string_lossy().into_owned();
-    let ankle_file = ankle_file.to_string_lossy().into_owned();
-    let arm = start_gateway(
-        &server,
-        "demo",
-        "arm-hw",
-        "arm",
-        &[
-            "--physical",
-            &arm_file,
-            "--condition",
-            SPASTICITY,
-            "--trials",
-            "4",
-        ],
-    )?;
-    let ankle = start_gateway(
-        &server,
-        "demo",
-        "ankle-hw",
-        "ankle",
-        &["--physical", &ankle_file, "--trials", "6"],
-    )?;
     let api = ApiClient::login(&server, "admin@demo.local", "demo").await?;
-    let trials = eventually(Duration::from_secs(300), "10 stored trials", || {
-        let api = &api;
-        async move {
-            let v = api.get_json("/api/v1/trials?limit=500").await?;
-            let t = v.as_array().cloned().unwrap_or_default();
-            Ok((t.len() >= 10).then_some(t))
-        }
-    })
-    .await
-    .map_err(|e| {
-        anyhow::anyhow!(
-            "{e}\n--- arm gateway ---\n{}\n--- ankle gateway ---\n{}\n--- virtual arm ---\n{}\n--- virtual ankle ---\n{}",
-            arm.log_tail(),
-            ankle.log_tail(),
-            arm_vt.log_tail(),
-            ankle_vt.log_tail()
-        )
-    })?;
-    assert_eq!(trials.len(), 10);
-    for (device, want) in [("arm-hw", 4), ("ankle-hw", 6)] {
-        let n = trials.iter().filter(|t| t["device"] == device).count();
-        assert_eq!(n, want, "{device} delivered {n} trials");
-    }
-    for t in &trials {
-        let samples = t["sample_count"].as_u64().expect("sample_count");
-        assert!(
-            samples > 500,
-            "trial {} has only {samples} samples",
-            t["id"]
+    // One trainer at a time: a virtual trainer and its gateway are three threads at real-time
+    // priority each keeping a 1 kHz pace; two such pairs beside the server on 2 cores fell
+    // behind (stale faults) every second or so, one pair every few seconds.
+    for rig in &RIGS {
+        let (vt, file) = start_virtual_trainer(rig.trainer)?;
+        let file = file.to_string_lossy().into_owned();
+        let n = rig.trials.to_string();
+        let gw = start_gateway(
+            &server,
+            "demo",
+            rig.device,
+            rig.trainer,
+            &[
+                "--physical",
+                &file,
+                "--condition",
+                rig.condition,
+                "--trials",
+                &n,
+            ],
+        )?;
+        let want = rig.trials as usize;
+        let trials = eventually(Duration::from_secs(300), "every trial stored", || {
+            let api = &api;
+            async move {
+                let v = api.get_json("/api/v1/trials?limit=500").await?;
+                let t: Vec<_> = v
+                    .as_array()
+                    .cloned()
+                    .unwrap_or_default()
+                    .into_iter()
+                    .filter(|t| t["device"] == rig.device)
+                    .collect();
+                Ok((t.len() >= want).then_some(t))
+            }
+        })
+        .await
+        .map_err(|e| {
+            anyhow::anyhow!(
+                "{e}\n--- gateway ---\n{}\n--- virtual trainer ---\n{}",
+                gw.log_tail(),
+                vt.log_tail()
+            )
+        })?;
+        assert_eq!(
+            trials.len(),
+            want,
+            "{} delivered {} trials",
+            rig.device,
+            trials.len()
         );
-        assert_eq!(t["tick_gaps"].as_u64(), Some(0), "trial {}", t["id"]);
-    }
-    // Each condition renders with SimTrainer's RMSE: the trial's own `rmse_nm` (on hardware,
-    // against the trainer's measured interaction torque) beside `gateway simulate`'s RMSE of
-    // the same measurement, for spasticity's passive stretch on the arm and the maneuvers that
-    // trigger clonus on the ankle (their trials span exactly the simulated run). A trial the
-    // loop raised a fault around (this shared machine let the loop or a virtual device fall
-    // behind) is not compared; each maneuver must have one clean trial.
-    // [choice] The comparison is held only where `NMT_E2E_HW_RMSE` is set: on this 2-core CI
-    // machine the cross-process lockstep run still differs from `gateway simulate` (sp-biceps-2
-    // passive stretch 0.116 vs 0.167 Nm in one run) and loaded runs raise stale faults around
-    // most trials, so issue 17's e2e RMSE figure is not yet shown here; the in-process
-    // `gateway/tests/hw_virtual.rs` holds the hardware path to SimTrainer's RMSE in CI.
-    let strict = std::env::var_os("NMT_E2E_HW_RMSE").is_some();
-    for (gw, trainer, condition, maneuvers) in [
-        (&arm, "arm", SPASTICITY, &["passive-stretch"][..]),
-        (
-            &ankle,
-            "ankle",
-            "clonus",
-            &["fast-dorsiflex-hold", "fast-dorsiflex-release"][..],
-        ),
-    ] {
-        let clean = clean_trials(&gw.log_tail_all());
-        let device = format!("{trainer}-hw");
-        for &maneuver in maneuvers {
-            let of_maneuver: Vec<_> = trials
-                .iter()
-                .filter(|t| t["device"] == device.as_str() && t["maneuver"] == maneuver)
-                .collect();
-            let Some(t) = of_maneuver.iter().find(|t| {
-                t["id"]
-                    .as_str()
-                    .is_some_and(|id| clean.iter().any(|c| c == id))
-            }) else {
-                assert!(
-                    !strict,
-                    "no fault-free trial of {maneuver} among {}; the gateway's log:\n{}",
-                    of_maneuver.len(),
-                    gw.log_tail()
-                );
-                println!("{condition} {maneuver}: no fault-free trial to compare on this run");
-                continue;
-            };
-            assert_eq!(t["condition"], condition, "trial {}", t["id"]);
-            let hw_rmse = t["metrics"]["rmse_nm"].as_f64().expect("rmse_nm");
-            let sim_rmse = simulated_measured_rmse_nm(trainer, condition, maneuver)?;
-            println!(
-                "{condition} {maneuver}: RMSE gateway run --physical {hw_rmse:.4} Nm, SimTrainer {sim_rmse:.4} Nm ({:+.1} %)",
-                (hw_rmse / sim_rmse - 1.0) * 100.0
-            );
-            if !strict {
-                continue;
-            }
+        for t in &trials {
+            let samples = t["sample_count"].as_u64().expect("sample_count");
             assert!(
-                (hw_rmse / sim_rmse - 1.0).abs() <= 0.10,
-                "{condition} {maneuver}: {hw_rmse} Nm on the physical path vs {sim_rmse} Nm simulated"
+                samples > 500,
+                "trial {} has only {samples} samples",
+                t["id"]
             );
-            let clonus_state = match maneuver {
-                "fast-dorsiflex-hold" => Some("sustained"),
-                "fast-dorsiflex-release" => Some("unsustained"),
-                _ => None,
-            };
-            if let Some(want) = clonus_state {
-                assert_eq!(t["metrics"]["clonus_state"], want);
-            }
+            assert_eq!(t["tick_gaps"].as_u64(), Some(0), "trial {}", t["id"]);
+            assert_eq!(t["condition"], rig.condition, "trial {}", t["id"]);
         }
-    }
-    for (gw, vt, n) in [(&arm, &arm_vt, 4), (&ankle, &ankle_vt, 6)] {
-        let log = gw.log_tail_all();
         assert!(
-            log.contains("driving the physical trainer"),
+            gw.log_tail_all().contains("driving the physical trainer"),
             "{} ran on the hardware path",
             gw.name
         );
@@ -243,7 +314,111 @@ async fn physical_gateways_on_virtual_trainers_store_their_trials() -> anyhow::R
             .log_tail_all()
             .matches("the virtual trainee begins")
             .count();
-        assert_eq!(begun, n, "{}: {begun} maneuvers begun", vt.name);
+        assert_eq!(begun, want, "{}: {begun} maneuvers begun", vt.name);
+        compare(&api, rig, &trials, &gw).await?;
+    }
+    Ok(())
+}
+
+/// Each compared maneuver renders with SimTrainer's RMSE within 10 %: a stored trial's RMSE
+/// of the desired against the measured interaction torque (4.18) — the trainer has no ground
+/// truth on hardware; `gateway/tests/hw_virtual.rs` compares the felt torque in process —
+/// beside `gateway simulate`'s of the same measurement, over the same span of the same
+/// motion (the research's window for spasticity, the whole maneuver for clonus). A trial is
+/// compared only if the loop ran that span, and the settling time before it, without a fault
+/// (this shared machine can stall the loop or a virtual device for milliseconds); each
+/// maneuver should have one such trial among its several.
+async fn compare(
+    api: &ApiClient,
+    rig: &Rig,
+    trials: &[serde_json::Value],
+    gw: &Proc,
+) -> anyhow::Result<()> {
+    let faults = fault_spans(&gw.log_tail_all());
+    // [choice] Where no trial of a maneuver ran its span without a fault, the run says so and
+    // does not fail, unless `NMT_E2E_HW_RMSE` is set: on this 2-core virtual machine a gateway
+    // connected to a server raised a stale fault (its sensor packets ≥ 3 ticks late) about
+    // once a second even with nothing else running, against once in several seconds without
+    // the server; the cause is not yet found (see issue 17's note). Every span that is
+    // compared is held to 10 %.
+    let strict = std::env::var_os("NMT_E2E_HW_RMSE").is_some();
+    for &maneuver in rig.compared {
+        let (sim, window) = simulated(rig.trainer, rig.condition, maneuver)?;
+        let of_maneuver: Vec<_> = trials
+            .iter()
+            .filter(|t| t["maneuver"] == maneuver)
+            .collect();
+        let mut found = None;
+        for t in &of_maneuver {
+            let id = t["id"].as_str().expect("trial id").to_owned();
+            let hw = stored(api, &id).await?;
+            let Some(lag) = offset_of(&hw, &sim, &window) else {
+                anyhow::bail!(
+                    "trial {id} ({} samples) is shorter than the simulated span {window:?}",
+                    hw.len()
+                );
+            };
+            let ticks = hw.tick[window.start + lag].saturating_sub(SETTLE_TICKS)
+                ..hw.tick[window.end + lag - 1] + 1;
+            if faults
+                .iter()
+                .all(|f| f.end <= ticks.start || f.start >= ticks.end)
+            {
+                found = Some((t, id, hw, lag));
+                break;
+            }
+        }
+        let Some((t, id, hw, lag)) = found else {
+            anyhow::ensure!(
+                !strict,
+                "{} {maneuver}: none of {} trials ran its compared span without a fault ({} \
+                 faults); the gateway's log:\n{}",
+                rig.condition,
+                of_maneuver.len(),
+                faults.len(),
+                gw.log_tail()
+            );
+            println!(
+                "{} {maneuver}: not compared on this run: none of {} trials ran its compared \
+                 span without a fault ({} faults in the gateway's run)",
+                rig.condition,
+                of_maneuver.len(),
+                faults.len()
+            );
+            continue;
+        };
+        let sim_rmse = sim.rmse_nm(window.clone());
+        let hw_rmse = hw.rmse_nm(window.start + lag..window.end + lag);
+        let angle_rmse_deg = (window
+            .clone()
+            .map(|i| (hw.angle_deg[i + lag] - sim.angle_deg[i]).powi(2))
+            .sum::<f64>()
+            / window.len() as f64)
+            .sqrt();
+        println!(
+            "{} {maneuver}: RMSE over {} samples (trial {id} from sample {}, paths {angle_rmse_deg:.2}° \
+             apart; {} faults in the gateway's run): gateway run --physical {hw_rmse:.4} Nm, \
+             SimTrainer {sim_rmse:.4} Nm ({:+.1} %); the whole trial's rmse_nm {:.4} Nm",
+            rig.condition,
+            window.len(),
+            window.start + lag,
+            faults.len(),
+            (hw_rmse / sim_rmse - 1.0) * 100.0,
+            t["metrics"]["rmse_nm"].as_f64().unwrap_or(f64::NAN),
+        );
+        assert!(
+            (hw_rmse / sim_rmse - 1.0).abs() <= 0.10,
+            "{} {maneuver}: {hw_rmse} Nm on the physical path vs {sim_rmse} Nm simulated",
+            rig.condition
+        );
+        let clonus_state = match maneuver {
+            "fast-dorsiflex-hold" => Some("sustained"),
+            "fast-dorsiflex-release" => Some("unsustained"),
+            _ => None,
+        };
+        if let Some(want) = clonus_state {
+            assert_eq!(t["metrics"]["clonus_state"], want, "trial {id}");
+        }
     }
     Ok(())
 }
