@@ -178,3 +178,39 @@ fn cogwheel_torque_felt_by_the_trainee_is_modulated_at_6_hz() {
     let f = dominant_hz(&felt);
     assert!((f - 6.0).abs() <= 0.2, "cogwheel modulation at {f} Hz");
 }
+
+/// Issue 19: the ankle as the seed ran it. Held at the −5° tap posture before the tap, the
+/// (3.1) command with the seed's signs is ≈ 2.58 Nm (the benchtop's "roughly 2 Nm"); the
+/// ankle's feedback is on the spring torque (2.4), so the trainer's estimate — the spring — carries
+/// the command, and the hand feels it plus the foot's own weight (`mf g l cos θ`, 0.72 Nm).
+/// Before, the command was 4.0 Nm and the estimate took the foot's weight out.
+#[test]
+fn the_pre_tap_ankle_renders_3_1_through_its_spring() {
+    let r = check(ConditionId::Dtr(2), Maneuver::Tap, None);
+    let still: Vec<&Sample> = r
+        .samples
+        .iter()
+        .filter(|s| (APPROACH_S + 0.2..APPROACH_S + 0.45).contains(&s.t_s))
+        .collect();
+    let n = still.len() as f64;
+    let mean = |f: &dyn Fn(&Sample) -> f64| still.iter().map(|s| f(s)).sum::<f64>() / n;
+    let angle = mean(&|s| s.angle_deg);
+    let desired = mean(&|s| s.torque_desired_nm);
+    let spring = mean(&|s| s.torque_estimated_nm);
+    let felt = mean(&|s| s.torque_user_nm);
+    assert!((angle + 5.0).abs() < 1.0, "held at {angle}°");
+    let want = 0.15 * (17.0 - angle) - 1.06 * 9.81 * 0.07 * angle.to_radians().cos();
+    assert!(
+        (desired - want).abs() <= 0.1 * want,
+        "{desired} vs (3.1) {want}"
+    );
+    assert!(
+        (spring - desired).abs() < 0.1,
+        "spring {spring} vs {desired}"
+    );
+    let weight = 1.06 * 9.81 * 0.07 * angle.to_radians().cos();
+    assert!(
+        (felt - spring - weight).abs() < 0.15,
+        "felt {felt}, spring {spring}, weight {weight}"
+    );
+}

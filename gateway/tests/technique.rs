@@ -32,8 +32,9 @@ fn check(condition: &str, maneuver: &str) -> Vec<String> {
         summary.summary.technique,
         "{condition} {maneuver}"
     );
+    // Graded against the trial's own set (its thresholds travel with the trial).
     assert_eq!(
-        evaluate(&trace, condition, &Thresholds::SEED).unwrap(),
+        evaluate(&trace, condition, &run.trial.thresholds).unwrap(),
         summary.summary.technique
     );
     // The committed fixture of this maneuver grades the same way.
@@ -41,7 +42,7 @@ fn check(condition: &str, maneuver: &str) -> Vec<String> {
     let bytes = std::fs::read(fixtures().join(format!("{name}.json.zst"))).unwrap();
     let recorded: TraceColumns =
         serde_json::from_slice(&zstd::decode_all(bytes.as_slice()).unwrap()).unwrap();
-    let from_fixture = evaluate(&recorded, condition, &Thresholds::SEED).unwrap();
+    let from_fixture = evaluate(&recorded, condition, &run.trial.thresholds).unwrap();
     assert_eq!(
         verdicts(&from_fixture),
         verdicts(&summary.summary.technique),
@@ -60,11 +61,13 @@ fn check(condition: &str, maneuver: &str) -> Vec<String> {
 fn simulate_flags_each_faulty_maneuver_and_passes_the_good_ones() {
     let cases: [(&str, &str, &[&str]); 7] = [
         ("clonus", "fast-dorsiflex-hold", &[]),
-        // A slow stroke is also never followed by a hold above 3 Nm: both are flagged.
+        // A slow stroke is flagged for its speed; the 2 s it then holds the foot at 20° DF
+        // is above the default Day-2 set's 2 Nm sustaining torque (against Day 1's 3 Nm,
+        // graded before issue 19 whatever the set, it was flagged too).
         (
             "clonus",
             "slow-dorsiflex",
-            &["peak_dorsiflexion_velocity_dps", "torque_above_threshold_s"],
+            &["peak_dorsiflexion_velocity_dps"],
         ),
         (
             "clonus",
@@ -87,4 +90,35 @@ fn simulate_flags_each_faulty_maneuver_and_passes_the_good_ones() {
             "{condition} {maneuver}"
         );
     }
+}
+
+/// Issue 19: technique is graded against the trial's own set, not Day 1's table 2.1. A Day-2
+/// clonus trial (sustaining torque 2 Nm) whose trainee held 2.5 Nm for 1.5 s held enough; the
+/// same trace from a Day-1 trial (3 Nm) did not.
+#[test]
+fn a_day2_trial_sustaining_2_5_nm_is_graded_as_enough() {
+    let hold = |set: &str| {
+        let mut spec = SimSpec::new(
+            ConditionId::Clonus,
+            Maneuver::FastDorsiflexHold,
+            ControllerKind::FbFfDobHg,
+        )
+        .unwrap();
+        spec.params = gateway::params::behavior_set(set).unwrap();
+        let run = sim::run(&spec).unwrap();
+        let mut trace = trace_columns(&run.samples);
+        for (i, t) in trace.torque_estimated_nm.iter_mut().enumerate() {
+            *t = if (300..1800).contains(&i) { 2.5 } else { 0.0 };
+        }
+        let m = wire_summary(&run.trial, &trace)
+            .technique
+            .into_iter()
+            .find(|m| m.metric == technique::names::TORQUE_HOLD)
+            .unwrap();
+        (m, run.trial.thresholds.clonus_torque_nm)
+    };
+    let (day2, nm) = hold("ankle-day2");
+    assert!(day2.ok && nm == 2.0, "{day2:?} {nm}");
+    let (day1, nm) = hold("ankle-day1");
+    assert!(!day1.ok && nm == 3.0, "{day1:?} {nm}");
 }

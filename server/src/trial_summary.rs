@@ -36,14 +36,31 @@ pub fn rules_from_params(params: Option<&serde_json::Value>) -> OutcomeRules {
     }
 }
 
+/// The technique thresholds of a trial: the set's values of [`technique::TRIAL_PARAMS`]
+/// (`{"clonus": {"sustain_torque_nm": 2.0, …}, "dtr": {"tap_threshold_n": [..]}}`) times
+/// the factors the trial's jitter drew for them; the seed's where the server does not know
+/// the set or the set says something unusable.
+pub fn thresholds_from_params(params: Option<&serde_json::Value>, r: &TrialRecord) -> Thresholds {
+    let param = |name: &str, level: Option<usize>| -> Option<f64> {
+        let (table, field) = name.split_once('.')?;
+        let v = params?.get(table)?.get(field)?;
+        match level {
+            None => v.as_f64(),
+            Some(i) => v.get(i)?.as_f64(),
+        }
+    };
+    Thresholds::for_trial(r.condition, param, |name| r.jitter.get(name).copied())
+}
+
 /// Replaces the record's summary, sample count and tick range with what its trace says, and
 /// returns the names of the fields where the device had said otherwise.
 pub fn recompute(
     r: &mut TrialRecord,
     rules: &OutcomeRules,
+    thresholds: &Thresholds,
 ) -> Result<Vec<&'static str>, SummaryError> {
     let trace = protocol::decode_trace(&r.trace_zstd)?;
-    let technique = technique::evaluate(&trace, r.condition, &Thresholds::SEED)?;
+    let technique = technique::evaluate(&trace, r.condition, thresholds)?;
     let o = technique::outcome(&trace, r.condition, rules)?;
     let ours = summary(o, technique);
     let mut differ = differences(&r.summary, &ours);

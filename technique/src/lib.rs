@@ -44,7 +44,8 @@ pub enum TechniqueError {
 pub struct Thresholds {
     /// Table 2.1: clonus needs a dorsiflexion faster than this.
     pub clonus_velocity_dps: f64,
-    /// Table 2.1 (Day-1 set): dorsiflexion torque that triggers and sustains clonus.
+    /// Dorsiflexion torque that sustains clonus: table 2.1's 3 Nm for the seed (Day 1); a
+    /// trial's own set's `clonus.sustain_torque_nm` under [`Thresholds::for_trial`].
     pub clonus_torque_nm: f64,
     /// How long the torque must stay above [`Self::clonus_torque_nm`]: five beats (the seed's
     /// sustained-clonus definition) at the 5 Hz low end of the clinical 5–8 Hz. **[choice]**
@@ -106,6 +107,66 @@ impl Thresholds {
         moving_dps: 10.0,
         min_stroke_deg: 5.0,
     };
+}
+
+/// The parameter-set fields a trial's own thresholds come from, by their dotted name in the
+/// set (and in a trial's jitter map): table 2.1's trigger speed and sustaining torque, the
+/// foot-inversion tolerance, the level's tap threshold (ch. 3.3, one per DTR 2–4) and the
+/// spasticity catch's speed gate vL (4.4).
+pub const TRIAL_PARAMS: [&str; 5] = [
+    "clonus.trigger_velocity_dps",
+    "clonus.sustain_torque_nm",
+    "clonus.inversion_tolerance_deg",
+    "dtr.tap_threshold_n",
+    "spasticity.velocity_gate_dps",
+];
+
+impl Thresholds {
+    /// The thresholds a trial was run with: [`Thresholds::SEED`] with each of
+    /// [`TRIAL_PARAMS`] that `param` knows replaced by the trial's own value, times the factor
+    /// `jitter` drew for it (1 where it drew none). `param(name, level)` reads the set;
+    /// `level` is the index into a per-level list (DTR 2–4 → 0–2), `None` for a scalar. A
+    /// value that is not finite and positive (a corrupt set) leaves the seed's threshold.
+    /// Day 2's sustaining torque is 2 Nm, not table 2.1's 3 Nm: the trial is graded against
+    /// what it rendered, not against Day 1's.
+    pub fn for_trial(
+        condition: ConditionId,
+        param: impl Fn(&str, Option<usize>) -> Option<f64>,
+        jitter: impl Fn(&str) -> Option<f64>,
+    ) -> Thresholds {
+        let mut t = Thresholds::SEED;
+        let level = match condition {
+            ConditionId::Dtr(l) => Some(usize::from(l.clamp(2, 4) - 2)),
+            _ => None,
+        };
+        for name in TRIAL_PARAMS {
+            let idx = if name == "dtr.tap_threshold_n" {
+                level
+            } else {
+                None
+            };
+            if name == "dtr.tap_threshold_n" && idx.is_none() {
+                continue;
+            }
+            let Some(v) = param(name, idx) else { continue };
+            let f = jitter(name)
+                .filter(|f| f.is_finite() && *f > 0.0)
+                .unwrap_or(1.0);
+            let v = v * f;
+            let floor_ok = v > 0.0 || (name == "clonus.inversion_tolerance_deg" && v == 0.0);
+            if !(v.is_finite() && floor_ok) {
+                continue;
+            }
+            match name {
+                "clonus.trigger_velocity_dps" => t.clonus_velocity_dps = v,
+                "clonus.sustain_torque_nm" => t.clonus_torque_nm = v,
+                "clonus.inversion_tolerance_deg" => t.inversion_tolerance_deg = v,
+                "dtr.tap_threshold_n" => t.tap_force_n = v,
+                _ => t.stretch_velocity_dps = v,
+            }
+        }
+        t
+    }
 }
 
 impl Default for Thresholds {
@@ -712,6 +773,65 @@ mod tests {
         ] {
             assert!(evaluate(&empty, cond, &Thresholds::SEED).is_ok());
         }
+    }
+
+    /// A Day-2 set sustains clonus at 2 Nm (models.md §1): 2.5 Nm held for 1.5 s is enough
+    /// against the trial's own thresholds, not against Day 1's 3 Nm; a jitter factor drawn
+    /// for the sustaining torque moves the threshold with it.
+    #[test]
+    fn a_trial_is_graded_against_its_own_set_and_jitter() {
+        let mut c = trace(3000, |_| 0.0, |_| 0.0);
+        for i in 0..3000 {
+            c.torque_estimated_nm[i] = if (300..1800).contains(&i) { 2.5 } else { 0.0 };
+        }
+        let day2 = |name: &str, level: Option<usize>| match (name, level) {
+            ("clonus.sustain_torque_nm", None) => Some(2.0),
+            ("clonus.trigger_velocity_dps", None) => Some(200.0),
+            ("dtr.tap_threshold_n", Some(2)) => Some(13.0),
+            ("dtr.tap_threshold_n", Some(_)) => Some(20.0),
+            _ => None,
+        };
+        let t = Thresholds::for_trial(ConditionId::Clonus, day2, |_| None);
+        assert_eq!(t.clonus_torque_nm, 2.0);
+        assert!(
+            find(
+                &evaluate(&c, ConditionId::Clonus, &t).unwrap(),
+                names::TORQUE_HOLD
+            )
+            .ok
+        );
+        assert!(
+            !find(
+                &evaluate(&c, ConditionId::Clonus, &Thresholds::SEED).unwrap(),
+                names::TORQUE_HOLD
+            )
+            .ok
+        );
+        // Jittered up by 30 % the threshold is 2.6 Nm: 2.5 Nm no longer holds.
+        let up = |n: &str| (n == "clonus.sustain_torque_nm").then_some(1.3);
+        let t = Thresholds::for_trial(ConditionId::Clonus, day2, up);
+        assert!((t.clonus_torque_nm - 2.6).abs() < 1e-12);
+        assert!(
+            !find(
+                &evaluate(&c, ConditionId::Clonus, &t).unwrap(),
+                names::TORQUE_HOLD
+            )
+            .ok
+        );
+        // The tap threshold is the level's; a corrupt value leaves the seed's.
+        assert_eq!(
+            Thresholds::for_trial(ConditionId::Dtr(2), day2, |_| None).tap_force_n,
+            20.0
+        );
+        assert_eq!(
+            Thresholds::for_trial(ConditionId::Dtr(4), day2, |_| None).tap_force_n,
+            13.0
+        );
+        let bad = |_: &str, _: Option<usize>| Some(f64::NAN);
+        assert_eq!(
+            Thresholds::for_trial(ConditionId::Clonus, bad, |_| None),
+            Thresholds::SEED
+        );
     }
 
     #[test]

@@ -67,6 +67,13 @@ pub enum ModelEvent {
         beats: u32,
     },
     ClonusStopped,
+    /// A valid tap crossed its threshold this tick: the reflex's mock input starts now. The
+    /// [`ModelEvent::ValidTap`] with the tap's peak force follows once the force has peaked.
+    TapAccepted {
+        angle_deg: f64,
+    },
+    /// A valid tap's filtered peak force, reported on the tick the force turns down; the
+    /// angle is the ankle's at the threshold crossing.
     ValidTap {
         peak_force_n: f64,
         angle_deg: f64,

@@ -9,8 +9,11 @@
 //! The model runs in *stretch coordinates*: for the biceps the elbow angle itself (felt on
 //! extension), for the triceps the mirrored angle `mirror_sum − θ` (felt on flexion). The
 //! returned torque is limb on hand, positive toward flexion: positive for the biceps, negative
-//! for the triceps. **[choice]** H multiplies the catch speed in rad/s (models.md), and the
-//! catch and release edges rise over `edge_ms` because a muscle cannot step its torque.
+//! for the triceps. **[choice]** H multiplies the catch speed in rad/s (models.md). The catch
+//! and the release are (4.5)'s steps (δ = 1, then Q) when `edge_ms` is 0, as the built-in set
+//! has it; a positive `edge_ms` makes each a raised cosine of that length (a diagnosis knob).
+//! The catch is reported where the rendered torque has reached 90 % of the catch, so the
+//! summary's catch angle is what the trainee was given, not the parameter.
 
 use crate::params::SpasticityParams;
 
@@ -70,6 +73,11 @@ pub(super) struct Spasticity {
     last_nm: f64,
     /// The furthest stretch (stretch coordinates) of the stretch under way.
     peak_deg: f64,
+    /// The catch under way has been reported (its torque reached 90 % of the catch).
+    catch_reported: bool,
+    /// A step (4.5) the torque took this tick that nobody could see coming (the catch): its
+    /// size, given to `C_FF` as this tick's rate (Nm / dt).
+    step_now_nm: f64,
 }
 
 /// A catch this tick: the clinical angle and stretch speed at its onset.
@@ -92,6 +100,8 @@ impl Spasticity {
             ramp: (0.0, 0.0, 0.0),
             last_nm: 0.0,
             peak_deg: f64::MIN,
+            catch_reported: false,
+            step_now_nm: 0.0,
         }
     }
 
@@ -101,49 +111,59 @@ impl Spasticity {
     /// (4.7). What `C_FF` feeds forward; limb on hand.
     pub(super) fn time_rate_at_nm_s(&self, t_s: f64) -> f64 {
         let p = &self.p;
-        let rate = match self.state {
-            State::Rest | State::Pre { .. } => 0.0,
-            State::Catch {
-                start_s,
-                duration_s,
-                pre_end_nm,
-                amplitude_nm,
-            } => {
-                let release_s = start_s + duration_s;
-                if t_s < release_s {
-                    self.ramp_rate(self.ramp, t_s)
-                } else {
-                    // The release edge: from the catch edge's value to `pre_end + Q·H θ̇` (4.5).
-                    let from = self.ramp_at(self.ramp, release_s);
-                    let to = pre_end_nm + p.q[self.level] * amplitude_nm;
-                    self.ramp_rate((from, to, release_s), t_s)
+        let unforeseen = self.step_now_nm / self.dt_s;
+        let rate = unforeseen
+            + match self.state {
+                State::Rest | State::Pre { .. } => 0.0,
+                State::Catch {
+                    start_s,
+                    duration_s,
+                    pre_end_nm,
+                    amplitude_nm,
+                } => {
+                    let release_s = start_s + duration_s;
+                    if t_s < release_s {
+                        self.ramp_rate(self.ramp, t_s)
+                    } else {
+                        // The release edge: from the catch edge's value to `pre_end + Q·H θ̇` (4.5).
+                        let from = self.ramp_at(self.ramp, release_s);
+                        let to = pre_end_nm + p.q[self.level] * amplitude_nm;
+                        self.ramp_rate((from, to, release_s), t_s)
+                    }
                 }
-            }
-            State::Post { .. } => self.ramp_rate(self.ramp, t_s),
-            State::Reset {
-                start_s,
-                terminal_nm,
-            } => -p.beta_per_s * terminal_nm * (-p.beta_per_s * (t_s - start_s)).exp(), // (4.7)
-        };
+                State::Post { .. } => self.ramp_rate(self.ramp, t_s),
+                State::Reset {
+                    start_s,
+                    terminal_nm,
+                } => -p.beta_per_s * terminal_nm * (-p.beta_per_s * (t_s - start_s)).exp(), // (4.7)
+            };
         match self.muscle {
             Muscle::Biceps => rate,
             Muscle::Triceps => -rate,
         }
     }
 
-    /// The slope of the raised-cosine edge `ramp` at `t_s` (zero outside it).
+    /// The slope of the raised-cosine edge `ramp` at `t_s` (zero outside it). A step edge
+    /// (`edge_ms` 0) is its whole size in the one tick that starts at its time, so a release
+    /// scheduled ahead is fed forward on the tick the look-ahead reaches it.
     fn ramp_rate(&self, ramp: (f64, f64, f64), t_s: f64) -> f64 {
         let (from, to, t0) = ramp;
         let t_edge = self.p.edge_ms[self.level] * 1e-3;
+        if t_edge <= 0.0 {
+            return if (0.0..self.dt_s).contains(&(t_s - t0)) {
+                (to - from) / self.dt_s
+            } else {
+                0.0
+            };
+        }
         let x = (t_s - t0) / t_edge;
-        if t_edge <= 0.0 || !(0.0..1.0).contains(&x) {
+        if !(0.0..1.0).contains(&x) {
             return 0.0;
         }
         (to - from) * 0.5 * std::f64::consts::PI / t_edge * (std::f64::consts::PI * x).sin()
     }
 
-    /// **[choice]** The edge as a raised cosine over `edge_ms`: a muscle's force rises over its
-    /// electromechanical delay and twitch contraction time (tens of ms), never as a step.
+    /// The edge: (4.5)'s step when `edge_ms` is 0, else a raised cosine over `edge_ms`.
     fn ramp_at(&self, ramp: (f64, f64, f64), t_s: f64) -> f64 {
         let (from, to, t0) = ramp;
         let t_edge = self.p.edge_ms[self.level] * 1e-3;
@@ -181,6 +201,7 @@ impl Spasticity {
         let i = self.level;
         let (s, v) = self.stretch(elbow_deg, elbow_dps);
         let mut onset = None;
+        self.step_now_nm = 0.0;
         // **[choice]** A reversal is the examiner moving the limb back — faster than
         // `reversal_dps` *and* by more than `reversal_deg` from the furthest stretch of the
         // phase. The catch itself runs its ΔT whatever the motion: a reflex burst is not called
@@ -219,10 +240,7 @@ impl Spasticity {
                 let avg_dps = (s - start_deg) / (t_s - start_s).max(self.dt_s);
                 if avg_dps >= p.velocity_gate_dps {
                     // (4.4): fast enough — catch.
-                    onset = Some(CatchOnset {
-                        angle_deg: elbow_deg,
-                        stretch_velocity_dps: v,
-                    });
+                    self.catch_reported = false;
                     State::Catch {
                         start_s: t_s,
                         duration_s: p.d_deg[i] / avg_dps, // ΔTcatch = D / θ̇pre_avg
@@ -269,8 +287,19 @@ impl Spasticity {
             } => {
                 if entered {
                     self.ramp = (0.0, amplitude_nm, t_s - self.dt_s);
+                    if p.edge_ms[i] <= 0.0 {
+                        self.step_now_nm = amplitude_nm;
+                    }
                 }
                 self.edge_nm = self.ramp_at(self.ramp, t_s);
+                // The catch as rendered: reported where its torque has reached 90 %.
+                if !self.catch_reported && self.edge_nm >= 0.9 * amplitude_nm {
+                    self.catch_reported = true;
+                    onset = Some(CatchOnset {
+                        angle_deg: elbow_deg,
+                        stretch_velocity_dps: v,
+                    });
+                }
                 pre_end_nm + self.edge_nm // (4.5), δ = 1
             }
             State::Post {
@@ -398,6 +427,84 @@ mod tests {
         }
     }
 
+    /// Issue 19: (4.5) as the seed defines it. At the seed's stretch speeds (150 °/s, the
+    /// protocol's 1 s stretch) the rendered torque has 90 % of the catch `H θ̇` within 3° past
+    /// θcatch, drops within 3° of stretch after ΔTcatch = D / θ̇avg to within 10 % of the
+    /// release `Q H θ̇`, and the catch is reported at the angle its torque arrived.
+    #[test]
+    fn the_catch_and_release_are_the_seeds_steps() {
+        let p = params();
+        for mas in 1..=4u8 {
+            let i = usize::from(mas - 1);
+            for muscle in [Muscle::Biceps, Muscle::Triceps] {
+                let speed_dps: f64 = 150.0;
+                let mut m = Spasticity::new(p, muscle, mas, DT);
+                let sign = if muscle == Muscle::Biceps { 1.0 } else { -1.0 };
+                let (mut onset, mut catch_t, mut at_3deg, mut after_release) =
+                    (None, None, None, None);
+                let amplitude = p.h_nm_per_rad_s[i] * speed_dps.to_radians();
+                let pre_end = p.pre_damping_nm_per_dps * speed_dps;
+                let release = pre_end + p.q[i] * amplitude;
+                let catch_deg = p.catch_angle_deg[i];
+                let rom = p.rom_deg[i];
+                let duration_s = p.d_deg[i] / speed_dps;
+                let settle_s = 3.0 / speed_dps;
+                for k in 0..1200 {
+                    let t = k as f64 * DT;
+                    // Stretch coordinates 45° → (ROM), at constant speed.
+                    let s = (45.0 + speed_dps * t).min(rom - 1.0);
+                    let v = if s < rom - 1.0 { speed_dps } else { 0.0 };
+                    let (elbow, elbow_v) = match muscle {
+                        Muscle::Biceps => (s, v),
+                        Muscle::Triceps => (p.mirror_sum_deg - s, -v),
+                    };
+                    let (tau, o) = m.step(t, elbow, elbow_v);
+                    let tau = sign * tau;
+                    if let Some(o) = o {
+                        onset = Some(o.angle_deg);
+                    }
+                    if catch_t.is_none() && m.phase() == SpPhase::Catch {
+                        catch_t = Some(t);
+                    }
+                    if at_3deg.is_none() && s >= catch_deg + 3.0 {
+                        at_3deg = Some(tau);
+                    }
+                    if let Some(t0) = catch_t
+                        && after_release.is_none()
+                        && t >= t0 + duration_s + settle_s
+                        && v > 0.0
+                    {
+                        after_release = Some(tau);
+                    }
+                }
+                let at_3deg = at_3deg.unwrap();
+                assert!(
+                    at_3deg - pre_end >= 0.9 * amplitude,
+                    "MAS {mas} {muscle:?}: {at_3deg} Nm at θcatch + 3°, catch {amplitude}"
+                );
+                // Past the release, (4.6) adds the post-catch damping and stiffness.
+                let want = release + p.b_post_nm_per_dps * speed_dps + p.k_post_nm_per_deg[i] * 3.0;
+                // (MAS 1's release, 60° past its 110° catch, lies beyond the ROM.)
+                if catch_deg + p.d_deg[i] + 3.0 < rom - 1.0 {
+                    let after = after_release.expect("released inside the ROM");
+                    assert!(
+                        (after - want).abs() <= 0.1 * (amplitude - p.q[i] * amplitude),
+                        "MAS {mas} {muscle:?}: {after} Nm 3° after ΔT, release {want}"
+                    );
+                }
+                let onset = onset.expect("a catch");
+                let onset_s = match muscle {
+                    Muscle::Biceps => onset,
+                    Muscle::Triceps => p.mirror_sum_deg - onset,
+                };
+                assert!(
+                    (catch_deg..=catch_deg + 3.0).contains(&onset_s),
+                    "MAS {mas} {muscle:?}: reported at {onset_s}°, θcatch {catch_deg}°"
+                );
+            }
+        }
+    }
+
     #[test]
     fn triceps_catches_on_flexion_with_negative_torque() {
         let (onsets, torque) = stretch(Muscle::Triceps, 2, 150.0, 45.0, 1.0);
@@ -432,9 +539,9 @@ mod tests {
         assert!(back.abs() < 0.05, "{back}");
     }
 
-    /// The time-driven rate `C_FF` feeds forward, now and ahead: over the catch edge it adds
-    /// up to the catch's rise (H θ̇, (4.5)); near the end of ΔTcatch, looking ahead already
-    /// sees the release; in the reset, the rate ahead is the decay (4.7) that much further on.
+    /// The time-driven rate `C_FF` feeds forward, now and ahead: over the catch it adds up to
+    /// the catch's step (H θ̇, (4.5)); near the end of ΔTcatch, looking ahead already sees
+    /// the release step; in the reset, the rate ahead is the decay (4.7) that much further on.
     #[test]
     fn the_time_driven_rate_is_known_ahead() {
         let p = params();
@@ -442,6 +549,7 @@ mod tests {
         let mut m = Spasticity::new(p, Muscle::Biceps, 3, DT);
         let (mut catch_rise, mut amplitude) = (0.0, None);
         let (mut saw_release_ahead, mut saw_reset) = (false, false);
+        let (mut release_ahead, mut pre_end) = (0.0, 0.0);
         for k in 0..(2.0 * secs / DT) as usize {
             let t = k as f64 * DT;
             let u = t / secs;
@@ -462,15 +570,16 @@ mod tests {
                     start_s,
                     duration_s,
                     amplitude_nm,
-                    ..
+                    pre_end_nm,
                 } => {
                     amplitude = Some(amplitude_nm);
+                    pre_end = pre_end_nm;
                     catch_rise += m.time_rate_at_nm_s(t) * DT;
                     let left_s = start_s + duration_s - t;
-                    if left_s > 0.0 && left_s < 0.005 {
-                        // The catch edge is long done; 10 ms ahead lies the release.
+                    if left_s > 0.0 && left_s < 0.030 {
+                        // The catch step is long done; 10 ms ahead lies the release step.
                         assert_eq!(m.time_rate_at_nm_s(t), 0.0);
-                        assert!(m.time_rate_at_nm_s(t + 0.010) < -1.0);
+                        release_ahead += m.time_rate_at_nm_s(t + 0.010) * DT;
                         saw_release_ahead = true;
                     }
                 }
@@ -490,5 +599,13 @@ mod tests {
             "{catch_rise} vs {amplitude}"
         );
         assert!(saw_release_ahead && saw_reset);
+        // Seen 10 ms ahead, the release step takes the catch (τpre_end + H θ̇, δ = 1) to the
+        // release τpre_end + Q H θ̇ (4.5) the post-catch phase (4.6) carries on from; the
+        // phase's own b_post θ̇ is velocity-driven, not fed forward.
+        let drop = pre_end + p.q[2] * amplitude - amplitude;
+        assert!(
+            (release_ahead - drop).abs() < 0.02 * amplitude,
+            "{release_ahead} vs {drop}"
+        );
     }
 }

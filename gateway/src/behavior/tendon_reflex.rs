@@ -27,6 +27,9 @@ pub struct TendonReflex {
     in_tap: bool,
     tap_decided: bool,
     tap_peak_n: f64,
+    /// A tap decided at its threshold crossing whose event waits for the filtered force's
+    /// peak: the verdict (`None` = valid) and the ankle angle at the crossing.
+    pending: Option<(Option<TapReject>, f64)>,
     refractory_until_s: f64,
     mock_ticks_left: u32,
     delay: DelayLine,
@@ -49,6 +52,7 @@ impl TendonReflex {
             in_tap: false,
             tap_decided: false,
             tap_peak_n: 0.0,
+            pending: None,
             refractory_until_s: f64::NEG_INFINITY,
             mock_ticks_left: 0,
             delay: DelayLine::new((p.delay_ms * 1e-3 / dt_s).round() as usize),
@@ -69,14 +73,20 @@ impl TendonReflex {
         self.reflex_nm
     }
 
-    /// (3.1), (3.2) in the limb-on-hand convention: the seed writes the inertia and gravity
-    /// terms as the torque the trainee applies (`If θ̈ − mf g l cos θ`), so they change sign
-    /// here; the impedance term is already the limb's own torque.
+    /// (3.1) `τd = If θ̈ − mf g l cos θ + τimp`, (3.2) `τimp = Kp(θeq − θ) − Kd θ̇`, with the
+    /// seed's signs: τd is the torque command the ankle's SEA tracks with its spring torque
+    /// (2.4) (`sim-ankle.toml` [control]). At the −5° tap posture it is 3.30 − 0.72 = 2.58 Nm
+    /// of plantarflexion (1.82 Nm at neutral): the benchtop's "roughly 2 Nm" with the foot
+    /// held near neutral (seed 3.4). Read with the spring torque as the command, the signs
+    /// make sense: the trainer's foot carries its own weight and inertia (matched to If, mf,
+    /// section 3.3D), so the spring takes them off and the hand feels `τimp` plus the
+    /// foot's real dynamics. v1 flipped both terms (reading them as the trainee's torque)
+    /// and rendered 4.0 Nm at −5°.
     fn pre_tap_nm(&self, i: &ModelInput) -> f64 {
         let p = &self.p;
         let th = i.angle_deg.to_radians();
-        let inertia = -p.foot_inertia_kgm2 * i.accel_dps2.to_radians();
-        let gravity = p.foot_mass_kg * G * p.foot_com_m * th.cos();
+        let inertia = p.foot_inertia_kgm2 * i.accel_dps2.to_radians();
+        let gravity = -p.foot_mass_kg * G * p.foot_com_m * th.cos();
         let impedance = p.kp_nm_per_deg * (p.equilibrium_deg - i.angle_deg)
             - p.kd_nm_s_per_rad * i.velocity_dps.to_radians(); // (3.2)
         inertia + gravity + impedance // (3.1)
@@ -111,28 +121,40 @@ impl TendonReflex {
             self.tap_peak_n = force_n;
         }
         if self.in_tap {
+            // The filtered force has turned down (or the tap is over): its peak is known, and
+            // the decided tap's event carries it — not the force at the threshold crossing.
+            if let Some((verdict, angle_deg)) = self.pending
+                && (force_n < self.tap_peak_n || force_n < p.tap_release_n)
+            {
+                self.pending = None;
+                let peak_force_n = self.tap_peak_n;
+                event = Some(match verdict {
+                    None => ModelEvent::ValidTap {
+                        peak_force_n,
+                        angle_deg,
+                    },
+                    Some(reason) => ModelEvent::InvalidTap {
+                        reason,
+                        peak_force_n,
+                        angle_deg,
+                    },
+                });
+            }
             self.tap_peak_n = self.tap_peak_n.max(force_n);
             if !self.tap_decided && force_n > threshold_n {
+                // Decided at the crossing: a valid tap starts the mock input now, so the
+                // reflex's 40 ms delay counts from here.
                 self.tap_decided = true;
-                match self.judge(i) {
-                    None => {
-                        self.mock_ticks_left =
-                            (p.mock_duration_ms * 1e-3 / self.dt_s).round() as u32;
-                        self.refractory_until_s = i.t_s + p.tap_refractory_ms * 1e-3;
-                        self.accepted_at_s = Some(i.t_s);
-                        event = Some(ModelEvent::ValidTap {
-                            peak_force_n: force_n,
-                            angle_deg: i.angle_deg,
-                        });
-                    }
-                    Some(reason) => {
-                        event = Some(ModelEvent::InvalidTap {
-                            reason,
-                            peak_force_n: force_n,
-                            angle_deg: i.angle_deg,
-                        })
-                    }
+                let verdict = self.judge(i);
+                if verdict.is_none() {
+                    self.mock_ticks_left = (p.mock_duration_ms * 1e-3 / self.dt_s).round() as u32;
+                    self.refractory_until_s = i.t_s + p.tap_refractory_ms * 1e-3;
+                    self.accepted_at_s = Some(i.t_s);
+                    event = Some(ModelEvent::TapAccepted {
+                        angle_deg: i.angle_deg,
+                    });
                 }
+                self.pending = Some((verdict, i.angle_deg));
             }
             if force_n < p.tap_release_n {
                 self.in_tap = false;
@@ -249,7 +271,8 @@ mod tests {
     #[test]
     fn dtr2_peaks_at_2_nm_and_the_levels_keep_their_ratios() {
         let (t2, e2) = tap(2, -5.0, 20.0, [0.0, 0.0]);
-        assert!(matches!(e2[0].1, ModelEvent::ValidTap { .. }), "{e2:?}");
+        assert!(matches!(e2[0].1, ModelEvent::TapAccepted { .. }), "{e2:?}");
+        assert!(matches!(e2[1].1, ModelEvent::ValidTap { .. }), "{e2:?}");
         let (k2, p2) = peak(&t2);
         assert!((p2 - 2.0).abs() <= 0.1, "DTR 2 peak {p2}");
         // Rise ≈ 200 ms after the 40 ms delay (fig. 3.7).
@@ -266,6 +289,77 @@ mod tests {
         let (t4, _) = tap(4, -5.0, 20.0, [0.0, 0.0]);
         let (_, p4) = peak(&t4[..accepted + 290]);
         assert!((p4 / p2 - 16.5 / 6.0).abs() < 0.05, "DTR4/DTR2 {}", p4 / p2);
+    }
+
+    /// Issue 19: (3.1) with the seed's signs. At the −5° tap posture, still, the pre-tap
+    /// command is `Kp(θeq − θ) − mf g l cos θ` = 0.15·22 − 1.06·9.81·0.07·cos 5° = 2.58 Nm
+    /// (the benchtop's "roughly 2 Nm"; 4.0 Nm with the terms flipped); a dorsiflexing
+    /// acceleration (negative θ̈) lowers it by If·θ̈.
+    #[test]
+    fn the_pre_tap_torque_has_the_seeds_signs() {
+        let p = params();
+        let m = TendonReflex::new(p, 2, DT);
+        let at = |accel_dps2: f64| {
+            m.pre_tap_nm(&ModelInput {
+                angle_deg: -5.0,
+                accel_dps2,
+                ..Default::default()
+            })
+        };
+        let want = p.kp_nm_per_deg * (p.equilibrium_deg + 5.0)
+            - p.foot_mass_kg * G * p.foot_com_m * 5f64.to_radians().cos();
+        assert!((want - 2.58).abs() < 0.01, "{want}");
+        assert!(
+            (at(0.0) - want).abs() <= 0.1 * want,
+            "{} vs {want}",
+            at(0.0)
+        );
+        let inertia = at(-1000.0) - at(0.0);
+        assert!(
+            (inertia + p.foot_inertia_kgm2 * 1000f64.to_radians()).abs() < 1e-9,
+            "{inertia}"
+        );
+    }
+
+    /// Issue 19: the valid tap's event reports the filtered force's peak (what the technique
+    /// metric and the seed's "peak tap force" mean), not the force when it crossed 13 N.
+    #[test]
+    fn a_valid_tap_reports_its_peak_force() {
+        let (_, e) = tap(2, -5.0, 30.0, [0.0, 0.0]);
+        // The same 20 Hz Butterworth over the same calibrated signal gives the peak.
+        let p = params();
+        let mut f = Butterworth4::new(p.tap_filter_hz, DT);
+        let filtered_peak = (0..2500)
+            .map(|k| {
+                let dt_tap = k as f64 * DT - 0.5;
+                let force = if (0.0..0.015).contains(&dt_tap) {
+                    30.0 * (PI * dt_tap / 0.015).sin()
+                } else {
+                    0.0
+                };
+                f.step(p.adc_gain_n_per_count * force * 4.1 + p.adc_offset_n)
+            })
+            .fold(f64::MIN, f64::max);
+        let valid: Vec<f64> = e
+            .iter()
+            .filter_map(|(_, ev)| match ev {
+                ModelEvent::ValidTap { peak_force_n, .. } => Some(*peak_force_n),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(valid.len(), 1, "{e:?}");
+        assert!(
+            (valid[0] - filtered_peak).abs() < 1e-9,
+            "{} vs peak {filtered_peak}",
+            valid[0]
+        );
+        assert!(filtered_peak > 20.0, "{filtered_peak}");
+        // Off the spot the refusal carries the peak too.
+        let (_, e) = tap(2, -5.0, 30.0, [15.0, 0.0]);
+        assert!(
+            matches!(e[0].1, ModelEvent::InvalidTap { peak_force_n, .. } if (peak_force_n - filtered_peak).abs() < 1e-9),
+            "{e:?}"
+        );
     }
 
     #[test]

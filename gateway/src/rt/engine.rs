@@ -200,7 +200,10 @@ impl Engine {
                     self.model = m;
                 }
                 self.controller.reset();
-                self.trial = Some(TrialAcc::new(trial_id, maneuver, factors, self.tick));
+                let thresholds = crate::record::thresholds(self.condition, &params);
+                self.trial = Some(TrialAcc::new(
+                    trial_id, maneuver, factors, thresholds, self.tick,
+                ));
                 if let Some(m) = maneuver {
                     trainer.begin_maneuver(m);
                 }
@@ -260,6 +263,7 @@ impl Engine {
             controller: self.controller.kind(),
             jitter_pct: self.jitter_pct,
             jitter_factors: t.factors,
+            thresholds: t.thresholds,
             start_tick: t.start_tick,
             end_tick: self.tick,
             samples: t.samples,
@@ -410,18 +414,26 @@ impl Engine {
             ModelEvent::ClonusBeat { beats } => RtEventKind::ClonusBeat { beats },
             ModelEvent::ClonusSustained { beats } => RtEventKind::ClonusSustained { beats },
             ModelEvent::ClonusStopped => RtEventKind::ClonusStopped,
-            ModelEvent::ValidTap {
-                peak_force_n,
-                angle_deg,
-            } => {
+            ModelEvent::TapAccepted { angle_deg } => {
+                // The reflex window starts at the crossing; the event waits for the peak.
                 let base = self.slow_torque_nm;
                 if let Some(t) = &mut self.trial
                     && t.tap_tick.is_none()
                 {
                     t.tap_tick = Some(self.tick);
                     t.tap_angle = Some(angle_deg);
-                    t.tap_force = Some(peak_force_n);
                     t.baseline_nm = base;
+                }
+                return;
+            }
+            ModelEvent::ValidTap {
+                peak_force_n,
+                angle_deg,
+            } => {
+                if let Some(t) = &mut self.trial
+                    && t.tap_force.is_none()
+                {
+                    t.tap_force = Some(peak_force_n);
                 }
                 RtEventKind::ValidTap {
                     peak_force_n,

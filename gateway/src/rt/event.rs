@@ -166,6 +166,9 @@ pub struct TrialEnd {
     pub jitter_pct: f64,
     /// The factors drawn for this trial, named by [`crate::behavior::jitter::keys`].
     pub jitter_factors: [f64; 4],
+    /// What the trial's technique is graded against: its own set's thresholds, jitter
+    /// applied ([`crate::record::thresholds`]).
+    pub thresholds: technique::Thresholds,
     pub start_tick: u64,
     pub end_tick: u64,
     pub samples: u64,

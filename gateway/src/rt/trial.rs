@@ -15,6 +15,8 @@ pub(super) struct TrialAcc {
     pub id: Uuid,
     pub maneuver: Option<Maneuver>,
     pub factors: [f64; 4],
+    /// The technique thresholds of the trial's own (jittered) parameter set.
+    pub thresholds: technique::Thresholds,
     pub start_tick: u64,
     pub samples: u64,
     sq_err: f64,
@@ -34,12 +36,14 @@ impl TrialAcc {
         id: Uuid,
         maneuver: Option<Maneuver>,
         factors: [f64; 4],
+        thresholds: technique::Thresholds,
         start_tick: u64,
     ) -> Self {
         TrialAcc {
             id,
             maneuver,
             factors,
+            thresholds,
             start_tick,
             samples: 0,
             sq_err: 0.0,

@@ -280,7 +280,8 @@ pub async fn handle(
         }
     };
     let rules = trial_summary::rules_from_params(params.as_ref());
-    match trial_summary::recompute(&mut record, &rules) {
+    let thresholds = trial_summary::thresholds_from_params(params.as_ref(), &record);
+    match trial_summary::recompute(&mut record, &rules, &thresholds) {
         Ok(differ) if differ.is_empty() => {}
         Ok(differ) => {
             trials.corrected(&differ);
