@@ -4,6 +4,7 @@
 //! I/O; `hw` is the trainer boundary (the simulated trainer, and the research's hardware: the
 //! C620 over CAN and the sensor board over serial, with their virtual stand-ins);
 //! `rt` owns timing and the per-tick step; `sim` runs that same step faster than real time;
+//! `benchtop` reproduces the seed's bench tests on the simulated trainers;
 //! `record` turns a finished trial into the wire's terms (trace, summary, technique) for both
 //! `sim` and `link`; `params` holds every number as named, versioned data; `link` is the only
 //! module that talks to the network.
@@ -16,6 +17,7 @@
 #![warn(unreachable_pub)]
 
 pub mod behavior;
+pub mod benchtop;
 pub mod control;
 pub mod hw;
 pub mod link;

@@ -2,7 +2,8 @@
 //! link to the server.
 //!
 //! Run `cargo run -p gateway --release -- --help` for the subcommands (`run`, `simulate`,
-//! `ablation`, `bench`, `calibrate`, `virtual-trainer`); `../shared/contract.md` documents them.
+//! `ablation`, `benchtop`, `bench`, `calibrate`, `virtual-trainer`); `../shared/contract.md`
+//! documents them.
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -33,6 +34,9 @@ enum Cmd {
     Simulate(SimulateArgs),
     /// The seed's table 4.4 controller ablation on the simulated arm.
     Ablation(AblationArgs),
+    /// The seed's benchtop results (chirp, torque estimation, DTR tracking and lag, no-tap,
+    /// percent error) reproduced on the simulated trainers, each beside the seed's figure.
+    Benchtop(BenchtopArgs),
     /// The real 1 kHz loop on this machine: compute time, wake-up lateness, deadline misses.
     Bench(BenchArgs),
     /// Zero the encoders, FSRs and load cell of a physical trainer at rest (and check the
@@ -131,6 +135,12 @@ struct AblationArgs {
     /// Switch the plant's friction, backlash, quantisation and noise off (diagnosis only)
     #[arg(long)]
     ideal: bool,
+    #[arg(long, value_enum, default_value = "table")]
+    format: Format,
+}
+
+#[derive(Args)]
+struct BenchtopArgs {
     #[arg(long, value_enum, default_value = "table")]
     format: Format,
 }
@@ -359,6 +369,14 @@ fn main() -> anyhow::Result<()> {
         Cmd::Spool(args) => gateway::link::spool_command(args),
         Cmd::Simulate(a) => simulate(a),
         Cmd::Ablation(a) => ablation(a),
+        Cmd::Benchtop(a) => {
+            let rows = gateway::benchtop::benchtop()?;
+            match a.format {
+                Format::Json => println!("{}", serde_json::to_string_pretty(&rows)?),
+                _ => print!("{}", gateway::benchtop::benchtop_table(&rows)),
+            }
+            Ok(())
+        }
         Cmd::Bench(a) => bench(a),
         Cmd::Calibrate(a) => gateway::hw::edge::calibrate(&gateway::hw::edge::CalibrateSpec {
             path: a.physical,

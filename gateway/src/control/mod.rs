@@ -48,6 +48,16 @@ impl ControllerKind {
             ControllerKind::FbFfDobHg => "fb-ff-dob-hg",
         }
     }
+    /// The setting the seed ran each trainer with: the ankle (2.2C) feedback on the spring
+    /// torque with the command and motor inertia fed forward — `fb-ff` with the ankle's
+    /// nominal link at zero (`sim-ankle.toml`) — and no DOB (its (4.15) nominal plant is the
+    /// arm's); the arm (4.2C) table 4.4's high gain.
+    pub fn research(trainer: protocol::TrainerKind) -> ControllerKind {
+        match trainer {
+            protocol::TrainerKind::Ankle => ControllerKind::FbFf,
+            protocol::TrainerKind::Arm => ControllerKind::FbFfDobHg,
+        }
+    }
     pub fn feedforward(self) -> bool {
         self != ControllerKind::Fb
     }

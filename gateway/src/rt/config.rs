@@ -76,7 +76,7 @@ impl RtConfig {
             condition,
             params: crate::params::default_behavior(trainer)?,
             hw: crate::params::sim_hardware(trainer)?.hw,
-            controller: ControllerKind::FbFfDobHg,
+            controller: ControllerKind::research(trainer),
             autopilot: false,
             jitter_pct: 0.0,
             seed: 1,
