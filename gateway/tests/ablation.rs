@@ -64,7 +64,7 @@ fn each_controller_step_lowers_the_rmse() {
 /// Table 4.4's last column: with the plant's imperfections on, the high-gain RMSE (against
 /// the estimate, as the seed measured) of the lead-pipe and cogwheel rows is at or below the
 /// seed's hardware value, and the cogwheel rows fall at every step. The spasticity rows do not
-/// meet it with (4.5)'s step catch (see above; measured 0.82 / 0.96 / 1.44 / 2.09 Nm for MAS
+/// meet it with (4.5)'s step catch (see above; measured 0.73 / 0.84 / 1.30 / 1.91 Nm for MAS
 /// 1–4 against 0.122 / 0.122 / 0.212 / 0.236): they are held to the high gain beating
 /// feedback alone.
 #[test]

@@ -1,11 +1,11 @@
 //! `gateway benchtop`: the seed's bench results on the simulated trainers. Each figure we meet
 //! is held at or below the seed's; the ones we do not meet (DTR 4, the no-tap test, the
-//! spasticity percent errors with (4.5)'s step catch, CR 3's percent error) are reported by
+//! spasticity percent errors with (4.5)'s step catch) are reported by
 //! the command and listed here so that meeting them later shows up as a change.
 
 use gateway::benchtop::{BenchRow, benchtop};
 
-const MET: [&str; 11] = [
+const MET: [&str; 12] = [
     "chirp",
     "estimation-ankle",
     "estimation-arm",
@@ -17,16 +17,16 @@ const MET: [&str; 11] = [
     "percent-lr-3",
     "percent-cr-1",
     "percent-cr-2",
+    "percent-cr-3",
 ];
 
-const NOT_MET: [&str; 7] = [
+const NOT_MET: [&str; 6] = [
     "dtr-4",
     "no-tap",
     "percent-sp-biceps-1",
     "percent-sp-biceps-2",
     "percent-sp-biceps-3",
     "percent-sp-biceps-4",
-    "percent-cr-3",
 ];
 
 #[test]

@@ -99,6 +99,95 @@ pub struct Estimate {
     pub interaction_torque_nm: f64,
 }
 
+/// A steady-state Kalman filter on the link side of the SEA: state `[θ, θ̇, τh]` with
+/// `IT θ̈ = τs + τg + τh` ((4.17) rearranged: the spring torque τs measured, the gravity τg of
+/// the nominal link, τh the hand's torque on the link as a random walk), measured by the joint
+/// encoder. Its `−τh` is the interaction torque (4.18) without double-differencing the
+/// encoder; the gain is solved once at construction (Riccati iteration), so a tick is a few
+/// multiply-adds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinkObserver {
+    dt_s: f64,
+    inertia: f64,
+    gain: [f64; 3],
+    x: [f64; 3],
+    started: bool,
+}
+
+impl LinkObserver {
+    pub fn new(
+        inertia_kgm2: f64,
+        walk_nm_per_sqrt_s: f64,
+        angle_noise_rad: f64,
+        dt_s: f64,
+    ) -> Self {
+        let i = inertia_kgm2.max(1e-6);
+        let a = [[1.0, dt_s, 0.0], [0.0, 1.0, dt_s / i], [0.0, 0.0, 1.0]];
+        let qd = walk_nm_per_sqrt_s * walk_nm_per_sqrt_s * dt_s;
+        let r = angle_noise_rad * angle_noise_rad;
+        let mut p = [[0.0; 3]; 3];
+        p[0][0] = r;
+        p[1][1] = 1.0;
+        p[2][2] = 1.0;
+        let mut k = [0.0; 3];
+        for _ in 0..20_000 {
+            // Predict: P = A P Aᵀ + Q.
+            let mut ap = [[0.0; 3]; 3];
+            for (r_, row) in ap.iter_mut().enumerate() {
+                for (c, v) in row.iter_mut().enumerate() {
+                    *v = (0..3).map(|m| a[r_][m] * p[m][c]).sum();
+                }
+            }
+            let mut pn = [[0.0; 3]; 3];
+            for (r_, row) in pn.iter_mut().enumerate() {
+                for (c, v) in row.iter_mut().enumerate() {
+                    *v = (0..3).map(|m| ap[r_][m] * a[c][m]).sum();
+                }
+            }
+            pn[2][2] += qd;
+            // Correct with H = [1 0 0].
+            let s = pn[0][0] + r;
+            for (m, km) in k.iter_mut().enumerate() {
+                *km = pn[m][0] / s;
+            }
+            for r_ in 0..3 {
+                for c in 0..3 {
+                    p[r_][c] = pn[r_][c] - k[r_] * pn[0][c];
+                }
+            }
+        }
+        Self {
+            dt_s,
+            inertia: i,
+            gain: k,
+            x: [0.0; 3],
+            started: false,
+        }
+    }
+
+    pub fn reset(&mut self) {
+        self.started = false;
+    }
+
+    /// One tick: the joint angle measured now and the known torques on the link (spring +
+    /// gravity) over the last tick. Returns `(θ̇, θ̈, τh)`.
+    pub fn step(&mut self, joint_rad: f64, known_nm: f64) -> (f64, f64, f64) {
+        if !self.started {
+            self.x = [joint_rad, 0.0, -known_nm];
+            self.started = true;
+        }
+        let [q, qd, th] = self.x;
+        let acc = (known_nm + th) / self.inertia;
+        let pred = [q + qd * self.dt_s, qd + acc * self.dt_s, th];
+        let e = joint_rad - pred[0];
+        for (m, x) in self.x.iter_mut().enumerate() {
+            *x = pred[m] + self.gain[m] * e;
+        }
+        let qdd = (known_nm + self.x[2]) / self.inertia;
+        (self.x[1], qdd, self.x[2])
+    }
+}
+
 /// Velocities, accelerations and the interaction torque from the raw encoders.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TorqueEstimator {
@@ -111,6 +200,7 @@ pub struct TorqueEstimator {
     link_acc: FilteredDerivative,
     motor_vel: FilteredDerivative,
     drive_side: bool,
+    observer: Option<LinkObserver>,
 }
 
 impl TorqueEstimator {
@@ -125,6 +215,14 @@ impl TorqueEstimator {
             link_acc: FilteredDerivative::new(c.link_accel_filter_hz, dt_s),
             motor_vel: FilteredDerivative::new(c.motor_velocity_filter_hz, dt_s),
             drive_side: c.drive_side_link_velocity,
+            observer: c.link_observer_nm_per_sqrt_s.map(|w| {
+                LinkObserver::new(
+                    c.nominal_link_inertia_kgm2,
+                    w,
+                    c.link_observer_angle_noise_rad,
+                    dt_s,
+                )
+            }),
         }
     }
 
@@ -132,6 +230,9 @@ impl TorqueEstimator {
         self.link_vel.reset();
         self.link_acc.reset();
         self.motor_vel.reset();
+        if let Some(o) = &mut self.observer {
+            o.reset();
+        }
     }
 
     pub fn step(&mut self, joint_rad: f64, motor_rad: f64, deflection_rad: f64) -> Estimate {
@@ -147,7 +248,16 @@ impl TorqueEstimator {
         // (4.18) τ̂user = τs + IT θ̈F + mT g l cos θF, with τs = ks(θF − θm) the seed's
         // trainee-side spring torque; limb on hand it is the negative of that sum.
         let gravity = self.gravity_sign * self.link_mass * G * self.link_com * joint_rad.cos();
-        let interaction = spring + gravity - self.link_inertia * qdd;
+        let (qd, qdd, interaction) = match &mut self.observer {
+            // The spring and gravity push the link with `spring + gravity` (the plant's link
+            // equation); the hand's torque on the link is the rest, and the limb-on-hand
+            // interaction torque its negative (= spring + gravity − IT θ̈, (4.18)).
+            Some(o) => {
+                let (w, a, hand_nm) = o.step(joint_rad, spring + gravity);
+                (w, a, -hand_nm)
+            }
+            None => (qd, qdd, spring + gravity - self.link_inertia * qdd),
+        };
         Estimate {
             q_rad: joint_rad,
             qd_rad_s: qd,
@@ -539,5 +649,27 @@ mod tests {
         let wound_up = ticks_to_turn_round(false);
         assert!(clipped <= 2, "{clipped}");
         assert!(wound_up > 10 * clipped, "{wound_up} vs {clipped}");
+    }
+}
+
+#[cfg(test)]
+mod observer_tests {
+    use super::LinkObserver;
+
+    /// A link of 0.046 kg m² pushed by a known 1 Nm and a hand of −3 Nm, measured exactly:
+    /// the observer finds the hand's torque.
+    #[test]
+    fn the_observer_finds_a_constant_hand_torque() {
+        let (i, dt) = (0.046, 1e-3);
+        let mut o = LinkObserver::new(i, 30.0, 1.4e-4, dt);
+        let (mut q, mut qd) = (0.3, 0.0);
+        let mut last = (0.0, 0.0, 0.0);
+        for _ in 0..3000 {
+            last = o.step(q, 1.0);
+            let acc = (1.0 - 3.0) / i;
+            qd += acc * dt;
+            q += qd * dt;
+        }
+        assert!((last.2 + 3.0).abs() < 0.05, "{last:?}");
     }
 }

@@ -124,7 +124,19 @@ checked_params! {
         /// velocity-sourced form of the same feedforward).
         #[serde(default = "default_true")]
         pub feedforward_velocity: bool = unchecked(),
+        /// A steady-state Kalman filter on the link (`LinkObserver`) in place of the
+        /// double-differenced `IT θ̈F` of (4.18): the random-walk intensity of the hand's
+        /// torque, Nm/√s. Absent: the filters above.
+        #[serde(default)]
+        pub link_observer_nm_per_sqrt_s: Option<f64> = optional(1e-3, 1e6),
+        /// The joint encoder's noise for that filter (quantisation and noise), rad.
+        #[serde(default = "default_angle_noise")]
+        pub link_observer_angle_noise_rad: f64 = range(1e-7, 1e-1),
     }
+}
+
+fn default_angle_noise() -> f64 {
+    1.4e-4
 }
 
 fn default_one() -> f64 {
