@@ -3,7 +3,6 @@
 //! ([`wire_summary`]). The link builds trial records from it and `sim` the `simulate`
 //! summary, so both say the same thing about a trial.
 
-use crate::params::BehaviorParams;
 use crate::rt::{Sample, TrialEnd};
 use protocol::{ConditionId, SCHEMA_VERSION, TechniqueMetric, TraceColumns};
 
@@ -108,30 +107,6 @@ pub fn technique(
     thresholds: &technique::Thresholds,
 ) -> Vec<TechniqueMetric> {
     technique::evaluate(trace, condition, thresholds).unwrap_or_default()
-}
-
-/// The technique thresholds of a trial run with `params` (its set, jitter already applied):
-/// [`technique::Thresholds::for_trial`] reading the typed set, so a Day-2 trial is graded
-/// against Day 2's 2 Nm sustaining torque. The server reads the same names from the set's
-/// JSON and the record's jitter map. Allocation-free (it runs when the rt loop starts a
-/// trial).
-pub fn thresholds(condition: ConditionId, params: &BehaviorParams) -> technique::Thresholds {
-    let param = |name: &str, level: Option<usize>| -> Option<f64> {
-        match params {
-            BehaviorParams::Ankle(a) => match (name, level) {
-                ("clonus.trigger_velocity_dps", None) => Some(a.clonus.trigger_velocity_dps),
-                ("clonus.sustain_torque_nm", None) => Some(a.clonus.sustain_torque_nm),
-                ("clonus.inversion_tolerance_deg", None) => Some(a.clonus.inversion_tolerance_deg),
-                ("dtr.tap_threshold_n", Some(i)) => a.dtr.tap_threshold_n.get(i).copied(),
-                _ => None,
-            },
-            BehaviorParams::Arm(a) => match name {
-                "spasticity.velocity_gate_dps" => Some(a.spasticity.velocity_gate_dps),
-                _ => None,
-            },
-        }
-    };
-    technique::Thresholds::for_trial(condition, param, |_| None)
 }
 
 /// The wire summary of an ended trial, with its technique list computed from the recorded

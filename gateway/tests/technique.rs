@@ -7,7 +7,7 @@ use gateway::record::{trace_columns, wire_summary};
 use gateway::sim::{self, SimSpec, SummaryJson};
 use protocol::Maneuver;
 use protocol::{ConditionId, TechniqueMetric, TraceColumns};
-use technique::{Thresholds, evaluate};
+use technique::evaluate;
 
 fn fixtures() -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../technique/tests/fixtures")

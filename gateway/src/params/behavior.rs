@@ -3,7 +3,7 @@
 use super::ParamError;
 use super::SetId;
 use super::check::Check;
-use protocol::TrainerKind;
+use protocol::{ConditionId, TrainerKind};
 use serde::Deserialize;
 
 checked_params! {
@@ -227,5 +227,34 @@ impl ParamSet {
     }
     pub fn trainer(&self) -> TrainerKind {
         self.behavior.trainer()
+    }
+}
+
+impl BehaviorParams {
+    /// The technique thresholds of a trial run with this set (jitter already applied):
+    /// [`technique::Thresholds::for_trial`] reading the typed set, so a Day-2 trial is graded
+    /// against Day 2's 2 Nm sustaining torque. The server reads the same names from the set's
+    /// JSON and the record's jitter map. Allocation-free (it runs when the rt loop starts a
+    /// trial).
+    pub fn technique_thresholds(&self, condition: ConditionId) -> technique::Thresholds {
+        let params = self;
+        let param = |name: &str, level: Option<usize>| -> Option<f64> {
+            match params {
+                BehaviorParams::Ankle(a) => match (name, level) {
+                    ("clonus.trigger_velocity_dps", None) => Some(a.clonus.trigger_velocity_dps),
+                    ("clonus.sustain_torque_nm", None) => Some(a.clonus.sustain_torque_nm),
+                    ("clonus.inversion_tolerance_deg", None) => {
+                        Some(a.clonus.inversion_tolerance_deg)
+                    }
+                    ("dtr.tap_threshold_n", Some(i)) => a.dtr.tap_threshold_n.get(i).copied(),
+                    _ => None,
+                },
+                BehaviorParams::Arm(a) => match name {
+                    "spasticity.velocity_gate_dps" => Some(a.spasticity.velocity_gate_dps),
+                    _ => None,
+                },
+            }
+        };
+        technique::Thresholds::for_trial(condition, param, |_| None)
     }
 }

@@ -200,7 +200,7 @@ impl Engine {
                     self.model = m;
                 }
                 self.controller.reset();
-                let thresholds = crate::record::thresholds(self.condition, &params);
+                let thresholds = params.technique_thresholds(self.condition);
                 self.trial = Some(TrialAcc::new(
                     trial_id, maneuver, factors, thresholds, self.tick,
                 ));

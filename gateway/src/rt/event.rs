@@ -167,7 +167,7 @@ pub struct TrialEnd {
     /// The factors drawn for this trial, named by [`crate::behavior::jitter::keys`].
     pub jitter_factors: [f64; 4],
     /// What the trial's technique is graded against: its own set's thresholds, jitter
-    /// applied ([`crate::record::thresholds`]).
+    /// applied ([`crate::params::BehaviorParams::technique_thresholds`]).
     pub thresholds: technique::Thresholds,
     pub start_tick: u64,
     pub end_tick: u64,
