@@ -101,15 +101,19 @@ pub fn trace_columns(samples: &[Sample]) -> TraceColumns {
 /// Technique feedback from the trial's full-rate trace: the `technique` crate, the one
 /// implementation the server uses too. A trace it cannot grade (it never happens for a
 /// recorded one) gives no feedback rather than failing the trial.
-pub fn technique(condition: ConditionId, trace: &TraceColumns) -> Vec<TechniqueMetric> {
-    technique::evaluate(trace, condition, &technique::Thresholds::SEED).unwrap_or_default()
+pub fn technique(
+    condition: ConditionId,
+    trace: &TraceColumns,
+    thresholds: &technique::Thresholds,
+) -> Vec<TechniqueMetric> {
+    technique::evaluate(trace, condition, thresholds).unwrap_or_default()
 }
 
 /// The wire summary of an ended trial, with its technique list computed from the recorded
 /// trace.
 pub fn wire_summary(end: &TrialEnd, trace: &TraceColumns) -> protocol::TrialSummary {
     protocol::TrialSummary {
-        technique: technique(end.condition, trace),
+        technique: technique(end.condition, trace, &end.thresholds),
         ..end.summary.clone()
     }
 }
