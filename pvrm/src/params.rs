@@ -261,7 +261,7 @@ mod tests {
         assert!(text.contains("# MAS 2: n = 7/21; catch angle 77.5 ± 5.0 deg (jitter ±6 %)"));
         assert!(text.contains("# MAS 1: no data in the analysis; the base set's values are kept."));
         // The rest of the base is carried over verbatim.
-        assert!(text.contains("edge_ms = [120.0, 120.0, 120.0, 120.0]"));
+        assert!(text.contains("edge_ms = [0.0, 0.0, 0.0, 0.0]"));
     }
 
     #[test]

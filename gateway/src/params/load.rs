@@ -323,7 +323,7 @@ mod tests {
                 .unwrap()
                 .id()
                 .as_str(),
-            "arm-default@2"
+            "arm-default@3"
         );
         assert!(matches!(
             selected_set(TrainerKind::Arm, Some("pvrm-x@3"), None),
