@@ -535,6 +535,90 @@ pub struct UserView {
     pub name: String,
     pub role: Role,
     pub site: String,
+    /// True until the user set a password through their invitation or reset link.
+    #[serde(default)]
+    pub pending_invitation: bool,
+    /// True while an administrator has the account disabled.
+    #[serde(default)]
+    pub disabled: bool,
+}
+
+pub const ACCEPT_INVITE_PATH: &str = "/api/v1/auth/accept-invite";
+pub const PASSWORD_PATH: &str = "/api/v1/auth/password";
+pub const AUDIT_PATH: &str = "/api/v1/audit";
+
+/// `PATCH` here with an [`AccountChange`].
+pub fn user_account_path(user_id: i64) -> String {
+    format!("{USERS_PATH}/{user_id}/account")
+}
+
+/// `DELETE` here ends every session of the user.
+pub fn user_sessions_path(user_id: i64) -> String {
+    format!("{USERS_PATH}/{user_id}/sessions")
+}
+
+/// `POST` here (administrators) answers an [`InvitationView`] with a one-time reset token.
+pub fn user_password_reset_path(user_id: i64) -> String {
+    format!("{USERS_PATH}/{user_id}/password-reset")
+}
+
+/// `DELETE` here removes the member.
+pub fn cohort_member_path(cohort_id: i64, user_id: i64) -> String {
+    format!("{COHORTS_PATH}/{cohort_id}/members/{user_id}")
+}
+
+/// `POST /api/v1/users` as the web app sends it (the server parses each field into its domain
+/// type and names the one it refuses).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct InviteRequest {
+    pub email: String,
+    pub name: String,
+    pub role: Role,
+}
+
+/// The answer of `POST /api/v1/users` and `POST /api/v1/users/{id}/password-reset`: the token
+/// is shown once and never stored in the clear.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct InvitationView {
+    pub user: UserView,
+    pub invite_token: String,
+    pub expires_at: String,
+}
+
+/// `POST /api/v1/auth/accept-invite`: an invitation's or a reset's token and the new password
+/// (the server's policy: at least 12 characters, not a common password).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AcceptInviteRequest {
+    pub token: String,
+    pub password: String,
+}
+
+/// `POST /api/v1/cohorts`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CreateCohortRequest {
+    pub name: String,
+    /// Required when an administrator creates it; an instructor's own by default.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub instructor_id: Option<i64>,
+}
+
+/// `POST /api/v1/cohorts/{id}/members`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AddMemberRequest {
+    pub user_id: i64,
+}
+
+/// One row of `GET /api/v1/audit` (newest first).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct AuditEntryView {
+    pub id: i64,
+    pub at_ms: i64,
+    pub actor_id: Option<i64>,
+    pub action: String,
+    pub entity: String,
+    pub entity_id: String,
+    pub before_json: Option<String>,
+    pub after_json: Option<String>,
 }
 
 /// `GET /api/v1/parameter-sets`.

@@ -3,8 +3,9 @@
 use crate::auth::Auth;
 use crate::components::{Header, RequireAuth, RequireRole};
 use crate::pages::{
-    CohortDashboard, Devices, History, Home, Instructor, LiveView, Login, NotFound, ProgressPage,
-    QuestionnaireForm, Questionnaires, Research, TestRun, Tests, TrialPage,
+    Account, Audit, CohortDashboard, Cohorts, Devices, History, Home, Instructor, LiveView, Login,
+    NotFound, ProgressPage, QuestionnaireForm, Questionnaires, Research, SetPassword, TestRun,
+    Tests, TrialPage, Users,
 };
 use leptos::prelude::*;
 use leptos_router::components::{Route, Router, Routes};
@@ -21,6 +22,8 @@ pub fn App() -> impl IntoView {
                 <Routes fallback=|| view! { <NotFound/> }>
                     <Route path=path!("/") view=Home/>
                     <Route path=path!("/login") view=Login/>
+                    <Route path=path!("/set-password") view=SetPassword/>
+                    <Route path=path!("/account") view=|| view! { <RequireAuth><Account/></RequireAuth> }/>
                     <Route
                         path=path!("/devices")
                         view=|| view! { <RequireAuth><Devices/></RequireAuth> }
@@ -51,6 +54,18 @@ pub fn App() -> impl IntoView {
                         view=|| view! { <RequireRole allowed=Role::teaches><CohortDashboard/></RequireRole> }
                     />
                     <Route
+                        path=path!("/cohorts")
+                        view=|| view! { <RequireRole allowed=Role::teaches><Cohorts/></RequireRole> }
+                    />
+                    <Route
+                        path=path!("/users")
+                        view=|| view! { <RequireRole allowed=is_admin><Users/></RequireRole> }
+                    />
+                    <Route
+                        path=path!("/audit")
+                        view=|| view! { <RequireRole allowed=is_admin><Audit/></RequireRole> }
+                    />
+                    <Route
                         path=path!("/research")
                         view=|| view! { <RequireRole allowed=Role::researches><Research/></RequireRole> }
                     />
@@ -58,4 +73,8 @@ pub fn App() -> impl IntoView {
             </main>
         </Router>
     }
+}
+
+fn is_admin(role: Role) -> bool {
+    role == Role::Admin
 }

@@ -21,13 +21,15 @@ pub struct User {
     pub degree: Option<String>,
     pub experience_years: Option<i64>,
     pub assessments_per_month: Option<i64>,
-    /// True until the user accepted their invitation.
+    /// True until the user accepted their invitation (or a password-reset link).
     pub pending_invitation: bool,
+    /// True while an administrator has the account disabled.
+    pub disabled: bool,
 }
 
 const SELECT: &str = "SELECT u.id, u.email, u.name, u.role, u.site_id, s.code AS site, u.job_title, u.degree, \
-     u.experience_years, u.assessments_per_month, (u.password_hash IS NULL) AS pending_invitation \
-     FROM users u JOIN sites s ON s.id = u.site_id WHERE ";
+     u.experience_years, u.assessments_per_month, (u.password_hash IS NULL) AS pending_invitation, \
+     (u.disabled_at_ms IS NOT NULL) AS disabled FROM users u JOIN sites s ON s.id = u.site_id WHERE ";
 
 /// The research profile, all optional.
 #[derive(Debug, Clone, Default)]

@@ -423,3 +423,52 @@ async fn an_admin_reset_ends_the_old_password_and_its_token_sets_a_new_one_once(
         .await;
     assert_eq!(r.status(), 403, "only administrators reset passwords");
 }
+
+#[tokio::test]
+async fn the_user_list_shows_who_is_disabled_and_who_has_a_link_open() {
+    // The web app's Users page reads its status column from here.
+    let app = spawn_app().await;
+    let student = app.login_demo(STUDENT).await;
+    let admin = app.login_demo(ADMIN).await;
+    let status = |list: &Value, id: i64| {
+        let u = list
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|u| u["id"] == id)
+            .unwrap_or_else(|| panic!("user {id} not listed: {list}"))
+            .clone();
+        (u["disabled"].clone(), u["pending_invitation"].clone())
+    };
+    let list: Value = admin.get("/api/v1/users").await.json().await.unwrap();
+    assert_eq!(status(&list, student.id()), (json!(false), json!(false)));
+    let r = admin
+        .send(
+            reqwest::Method::PATCH,
+            &format!("/api/v1/users/{}/account", student.id()),
+            Some(&json!({"disabled": true})),
+        )
+        .await;
+    assert_eq!(r.status(), 200);
+    let list: Value = admin.get("/api/v1/users").await.json().await.unwrap();
+    assert_eq!(status(&list, student.id()), (json!(true), json!(false)));
+    let r = admin
+        .post(
+            &format!("/api/v1/users/{}/password-reset", student.id()),
+            &json!({}),
+        )
+        .await;
+    assert_eq!(r.status(), 200);
+    let reset: Value = r.json().await.unwrap();
+    assert_eq!(reset["user"]["pending_invitation"], true);
+    let one: Value = admin
+        .get(&format!("/api/v1/users/{}", student.id()))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(
+        (&one["disabled"], &one["pending_invitation"]),
+        (&json!(true), &json!(true))
+    );
+}

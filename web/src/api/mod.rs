@@ -157,6 +157,17 @@ pub async fn post_empty<T: DeserializeOwned>(path: impl AsRef<str>) -> Result<T,
     send(Method::POST, path.as_ref(), None::<&()>).await
 }
 
+pub async fn patch<B: Serialize, T: DeserializeOwned>(
+    path: impl AsRef<str>,
+    body: &B,
+) -> Result<T, ApiError> {
+    send(Method::PATCH, path.as_ref(), Some(body)).await
+}
+
+pub async fn delete<T: DeserializeOwned>(path: impl AsRef<str>) -> Result<T, ApiError> {
+    send(Method::DELETE, path.as_ref(), None::<&()>).await
+}
+
 async fn send<B: Serialize, T: DeserializeOwned>(
     method: Method,
     path: &str,
@@ -190,7 +201,10 @@ async fn send<B: Serialize, T: DeserializeOwned>(
 /// also sends the user back to the login screen.
 fn refused(status: u16, path: &str, body: &str) -> ApiError {
     let err = ApiError::from_response(status, body);
-    if err.is_unauthorized() && path != protocol::api::LOGIN_PATH {
+    // A wrong current password (a 401 naming `current_password`) is an answer to the form,
+    // not a session that ended.
+    let about_a_field = err.field.as_deref() == Some("current_password");
+    if err.is_unauthorized() && path != protocol::api::LOGIN_PATH && !about_a_field {
         unauthorized();
     }
     err

@@ -40,3 +40,40 @@ pub fn errors_fallback(errors: ArcRwSignal<Errors>) -> impl IntoView {
             .collect_view()
     }
 }
+
+/// Whether `error` is about `field`, for an input's `aria-invalid`.
+pub fn names_field(error: &Option<ApiError>, field: &str) -> bool {
+    error.as_ref().and_then(|e| e.field.as_deref()) == Some(field)
+}
+
+/// A form's error shown beside the input it names (`{field}-error`, for the input's
+/// `aria-describedby`): the server's own words, e.g. its password policy.
+#[component]
+pub fn FieldError(error: RwSignal<Option<ApiError>>, field: &'static str) -> impl IntoView {
+    move || {
+        error
+            .get()
+            .filter(|e| e.field.as_deref() == Some(field))
+            .map(|e| {
+                view! {
+                    <p class="field-error" id=format!("{field}-error") role="alert" data-code=e.code.clone()>
+                        {e.message.clone()}
+                    </p>
+                }
+            })
+    }
+}
+
+/// A form's error that names none of its inputs, through [`ErrorMessage`].
+#[component]
+pub fn FormError(
+    error: RwSignal<Option<ApiError>>,
+    fields: &'static [&'static str],
+) -> impl IntoView {
+    move || {
+        error
+            .get()
+            .filter(|e| !e.field.as_deref().is_some_and(|f| fields.contains(&f)))
+            .map(|error| view! { <ErrorMessage error/> })
+    }
+}

@@ -6,6 +6,6 @@ pub mod guard;
 pub mod likert;
 pub mod nav;
 
-pub use errors::errors_fallback;
+pub use errors::{ErrorMessage, FieldError, FormError, errors_fallback, names_field};
 pub use guard::{RequireAuth, RequireRole};
 pub use nav::Header;

@@ -1,4 +1,6 @@
-//! The header: where you are, what your role lets you open, and the logout button.
+//! The header: where you are, what your role lets you open, your name (a link to your
+//! account) and the logout button. The menu wraps within its own space, so the name and
+//! "Log out" stay on the first row at laptop width.
 
 use crate::auth::Auth;
 use leptos::prelude::*;
@@ -21,8 +23,15 @@ pub fn nav_links(role: Role) -> Vec<(&'static str, &'static str)> {
         links.push(("/instructor", "Device panel"));
         links.push(("/cohort", "Cohort dashboard"));
     }
+    if role.teaches() {
+        links.push(("/cohorts", "Cohorts"));
+    }
     if role.researches() {
         links.push(("/research", "Studies"));
+    }
+    if role == Role::Admin {
+        links.push(("/users", "Users"));
+        links.push(("/audit", "Audit"));
     }
     links
 }
@@ -54,9 +63,12 @@ pub fn Header() -> impl IntoView {
                             <nav aria-label="Main" id="nav" data-role=me.role.as_str()>
                                 <ul>{links}</ul>
                             </nav>
-                            <span class="who" id="who">
-                                {me.name.clone()} " · " {me.role.as_str()} " · " {me.site.clone()}
-                            </span>
+                            <div class="who" id="who">
+                                <A href="/account" attr:id="account-link" attr:title="My account: password">
+                                    {me.name.clone()}
+                                </A>
+                                <span class="who-role">{me.role.as_str()} " · " {me.site.clone()}</span>
+                            </div>
                         }
                     })
             }}

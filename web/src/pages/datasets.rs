@@ -233,7 +233,7 @@ fn DatasetResultView(id: i64, result: DatasetResult) -> impl IntoView {
         .map(|t| t.n);
     plotted.set(first);
     view! {
-        <h4>"Per MAS level (mean ± SD over subjects), beside the research's (§4.2B)"</h4>
+        <h4>"Per MAS level (mean ± SD over subjects), beside “" {crate::pages::RESEARCH_TITLE} "” (§4.2B)"</h4>
         <LevelTable levels/>
         <CreateSet id/>
         <h4>"Trials"</h4>

@@ -57,7 +57,7 @@ pub fn Research() -> impl IntoView {
             <div class="card" id="datasets" data-study=move || study_id.get().map(|id| id.to_string())>
                 <h2>"Datasets"</h2>
                 <p class="muted">
-                    "Recordings of clinicians stretching patients' elbows on the PVRM rig (the trainers' dissertation research, ch. 5), "
+                    "Recordings of clinicians stretching patients' elbows on the PVRM rig (ch. 5 of “" {crate::pages::RESEARCH_TITLE} "”), "
                     "analysed into catch angle, H and Q per MAS level; the result becomes a parameter set "
                     "an instructor can select on an arm trainer."
                 </p>
