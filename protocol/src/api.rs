@@ -28,6 +28,24 @@ pub const LOGIN_PATH: &str = "/api/v1/auth/login";
 pub const LOGOUT_PATH: &str = "/api/v1/auth/logout";
 pub const ME_PATH: &str = "/api/v1/auth/me";
 pub const DEVICES_PATH: &str = "/api/v1/devices";
+pub const DEVICE_ENROLMENTS_PATH: &str = "/api/v1/devices/enrolments";
+
+/// One row of `GET /api/v1/devices/enrolments` (administrators): which signing key speaks for
+/// which device, current and past. Enrolment itself is `server device enroll` on the server's
+/// machine, so a device's private keys never pass through a browser.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct DeviceEnrolment {
+    pub site: String,
+    pub device: String,
+    /// Unknown for an enrolment made before trainers were recorded.
+    pub trainer: Option<crate::TrainerKind>,
+    /// The first 16 hex digits of the device's Ed25519 public key.
+    pub key_fingerprint: String,
+    pub enrolled_at: String,
+    pub revoked_at: Option<String>,
+    pub revoked_reason: Option<String>,
+}
 pub const SESSIONS_PATH: &str = "/api/v1/sessions";
 pub const TRIALS_PATH: &str = "/api/v1/trials";
 

@@ -549,3 +549,59 @@ async fn the_audit_page_lists_the_logins_just_made_newest_first() -> anyhow::Res
     b.close().await?;
     Ok(())
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_admin_sees_the_enrolled_devices_and_others_do_not() -> anyhow::Result<()> {
+    // The harness enrols its test devices with `server device enroll` before the server
+    // starts; the page lists exactly what the server's enrolment table holds.
+    let server = Server::start(true).await?;
+    let api = ApiClient::login(&server, "admin@demo.local", "demo").await?;
+    let listed = api.get_json("/api/v1/devices/enrolments").await?;
+    let expected: Vec<String> = listed
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|e| e["device"].as_str().map(str::to_owned))
+                .collect()
+        })
+        .unwrap_or_default();
+    anyhow::ensure!(
+        !expected.is_empty(),
+        "the harness enrolled no device: {listed}"
+    );
+    let b = Browser::start().await?;
+    b.login(&server, "admin@demo.local", "demo").await?;
+    b.open(&server, "/devices").await?;
+    b.wait_css("#enrolments tr.enrolment", T).await?;
+    let mut shown = Vec::new();
+    for r in b
+        .client
+        .find_all(Locator::Css("#enrolments tr.enrolment"))
+        .await?
+    {
+        shown.push(r.attr("data-device").await?.unwrap_or_default());
+    }
+    assert_eq!(shown, expected);
+    eprintln!(
+        "screenshot: {}",
+        b.screenshot("devices-enrolments").await?.display()
+    );
+    click(&b, "#logout").await?;
+    b.wait_css("#email", T).await?;
+    b.login(&server, "instructor@demo.local", "demo").await?;
+    assert_eq!(
+        b.attr("nav#nav", "data-role").await?.as_deref(),
+        Some("instructor")
+    );
+    b.open(&server, "/devices").await?;
+    b.wait_css("#devices[data-loaded]", T).await?;
+    assert!(
+        b.client
+            .find_all(Locator::Css("#enrolments-card"))
+            .await?
+            .is_empty(),
+        "an instructor sees the enrolments"
+    );
+    b.close().await?;
+    Ok(())
+}

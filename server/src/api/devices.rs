@@ -4,6 +4,7 @@
 use super::error::ApiResult;
 use super::extract::ApiQuery;
 use crate::auth::Actor;
+use crate::auth::policy::{Action, authorize};
 use crate::db;
 use crate::domain::Page;
 use crate::state::AppState;
@@ -43,6 +44,32 @@ pub async fn list(
     Ok(Json(
         rows.iter()
             .map(|d| d.info(state.presence.is_online(&d.site, &d.code)))
+            .collect(),
+    ))
+}
+
+#[utoipa::path(get, path = "/api/v1/devices/enrolments", tag = "devices",
+    description = "Administrators: every device enrolment, current and revoked, oldest first.",
+    responses((status = 200, body = [protocol::api::DeviceEnrolment]), (status = 403, body = super::error::ErrorBody)))]
+pub async fn enrolments(
+    State(state): State<AppState>,
+    actor: Actor,
+) -> ApiResult<Json<Vec<protocol::api::DeviceEnrolment>>> {
+    authorize(&actor, Action::ReadEnrolments)?;
+    let rows = db::enrolments::list(&state.db).await?;
+    Ok(Json(
+        rows.into_iter()
+            .map(|e| protocol::api::DeviceEnrolment {
+                // A word the vocabulary does not know is shown as unknown, not refused: the
+                // row is the server's own.
+                trainer: e.trainer.as_deref().and_then(|t| t.parse().ok()),
+                key_fingerprint: e.signing_key_hex.chars().take(16).collect(),
+                enrolled_at: crate::clock::ms_to_rfc3339(e.enrolled_at_ms),
+                revoked_at: e.revoked_at_ms.map(crate::clock::ms_to_rfc3339),
+                revoked_reason: e.revoked_reason,
+                site: e.site_code,
+                device: e.device_code,
+            })
             .collect(),
     ))
 }

@@ -65,6 +65,7 @@ pub fn router(state: AppState, web_dir: &Path, max_body_bytes: usize) -> Router 
             put(curriculum::set_criterion),
         )
         .route("/devices", get(devices::list))
+        .route("/devices/enrolments", get(devices::enrolments))
         .route("/devices/{site}/{device}/commands", post(devices::command))
         // The router needs one name per position: `{site}` here is the device id (the contract's
         // `/devices/{id}/live`), resolved within the actor's scope.

@@ -16,7 +16,7 @@ use utoipa::OpenApi;
         super::auth::me,
         super::auth::accept_invite,
         super::auth::change_password,
-        super::devices::list, super::devices::command, super::devices::command_by_id,
+        super::devices::list, super::devices::enrolments, super::devices::command, super::devices::command_by_id,
         super::sites::list, super::sites::get, super::sites::create,
         super::users::list, super::users::get, super::users::invite, super::users::update_me,
         super::users::change_account, super::users::revoke_sessions, super::users::reset_password,

@@ -66,6 +66,8 @@ pub enum Action {
         site_in_study: bool,
     },
     ReadAudit,
+    /// List the site's device enrolments (current and revoked).
+    ReadEnrolments,
     /// Upload a recording dataset to a study, read its analysis, or make a parameter set
     /// from it; `is_researcher` says whether the actor belongs to the study. Only the study's
     /// researchers see its recordings, even de-identified.
@@ -89,7 +91,7 @@ pub fn authorize(actor: &Actor, action: Action) -> Result<(), Forbidden> {
     use Role::*;
     let role = actor.role;
     let allowed = match action {
-        Action::CreateSite | Action::ReadAudit => role == Admin,
+        Action::CreateSite | Action::ReadAudit | Action::ReadEnrolments => role == Admin,
         Action::InviteUser {
             role: invited,
             site_id,

@@ -46,6 +46,9 @@ pub mod db {
     pub mod devices {
         pub use crate::db::devices::upsert;
     }
+    pub mod enrolments {
+        pub use crate::db::enrolments::revoke;
+    }
     pub mod instruments {
         pub use crate::db::instruments::{NewItem, NewResponse, create, insert_response};
     }

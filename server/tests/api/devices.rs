@@ -68,3 +68,34 @@ async fn device_pages_are_bounded() {
     .await;
     assert_eq!(field.as_deref(), Some("colour"));
 }
+
+#[tokio::test]
+async fn administrators_list_enrolments_current_and_revoked() {
+    let app = spawn_app().await;
+    server::testkit::enroll(&app.db, "demo", "arm-7").await;
+    server::testkit::enroll(&app.db, "demo", "arm-8").await;
+    server::testkit::db::enrolments::revoke(&app.db, "demo", "arm-8", "lost")
+        .await
+        .unwrap();
+    let admin = app.login_demo(ADMIN).await;
+    let r = admin.get("/api/v1/devices/enrolments").await;
+    assert_eq!(r.status(), 200);
+    let list: Vec<protocol::api::DeviceEnrolment> = r.json().await.unwrap();
+    let find = |d: &str| {
+        list.iter()
+            .find(|e| e.site == "demo" && e.device == d)
+            .unwrap_or_else(|| panic!("{d} not listed: {list:?}"))
+    };
+    assert!(find("arm-7").revoked_at.is_none());
+    assert_eq!(find("arm-8").revoked_reason.as_deref(), Some("lost"));
+    assert!(find("arm-8").revoked_at.is_some());
+    assert_eq!(find("arm-7").key_fingerprint.len(), 16);
+    for who in [STUDENT, INSTRUCTOR] {
+        let r = app
+            .login_demo(who)
+            .await
+            .get("/api/v1/devices/enrolments")
+            .await;
+        assert_eq!(r.status(), StatusCode::FORBIDDEN, "{who}");
+    }
+}

@@ -1,12 +1,16 @@
-//! `/devices`: every trainer the user may see, with its online state, refreshed every 2 s.
+//! `/devices`: every trainer the user may see, with its online state, refreshed every 2 s; for
+//! administrators also the enrolments (current and revoked). Enrolling is `server device
+//! enroll` on the server's machine: it writes the device's private keys, which never pass
+//! through a browser.
 
 use crate::api::{self, ApiError};
+use crate::auth::Auth;
 use crate::components::errors_fallback;
 use leptos::prelude::*;
 use leptos::task::spawn_local;
 use leptos_router::components::A;
 use protocol::DeviceInfo;
-use protocol::api::DEVICES_PATH;
+use protocol::api::{DEVICE_ENROLMENTS_PATH, DEVICES_PATH, DeviceEnrolment};
 use std::time::Duration;
 
 const REFRESH: Duration = Duration::from_secs(2);
@@ -63,8 +67,72 @@ pub fn Devices() -> impl IntoView {
                 }.into_any(),
                 Some(_) => view! { <DeviceList devices/> }.into_any(),
             }}
+            {move || Auth::expect().user().filter(|m| m.role == protocol::Role::Admin).map(|_| view! { <Enrolments/> })}
         </section>
     }
+}
+
+#[component]
+fn Enrolments() -> impl IntoView {
+    let rows = LocalResource::new(|| api::get::<Vec<DeviceEnrolment>>(DEVICE_ENROLMENTS_PATH));
+    view! {
+        <div class="card" id="enrolments-card">
+            <h2>"Enrolled devices"</h2>
+            <p class="muted">
+                "Enrol a trainer on the server's machine with "
+                <code>"server device enroll --site SITE --device ID --trainer arm --out DIR"</code>
+                " and give DIR to the trainer's " <code>"gateway run --credentials DIR"</code>
+                ": it holds the device's private keys, which never pass through a browser. Then write the site router's file again ("
+                <code>"server router config"</code> ") and restart the router. "
+                <code>"server device revoke"</code> " ends an enrolment."
+            </p>
+            <Suspense fallback=|| view! { <p class="loading" aria-busy="true">"Loading enrolments…"</p> }>
+                <ErrorBoundary fallback=errors_fallback>
+                    {move || rows.get().map(|r| r.map(|list| view! { <EnrolmentTable list/> }))}
+                </ErrorBoundary>
+            </Suspense>
+        </div>
+    }
+}
+
+#[component]
+fn EnrolmentTable(list: Vec<DeviceEnrolment>) -> impl IntoView {
+    if list.is_empty() {
+        return view! { <p id="no-enrolments">"No device is enrolled."</p> }.into_any();
+    }
+    let body = list
+        .into_iter()
+        .map(|e| {
+            let state = if e.revoked_at.is_some() { "revoked" } else { "current" };
+            view! {
+                <tr class="enrolment" data-device=e.device.clone() data-site=e.site.clone() data-state=state>
+                    <td>{e.site.clone()}</td>
+                    <td><code>{e.device.clone()}</code></td>
+                    <td>{e.trainer.map(trainer_label).unwrap_or("—")}</td>
+                    <td><code>{e.key_fingerprint.clone()}</code></td>
+                    <td>{e.enrolled_at.clone()}</td>
+                    <td>{match (e.revoked_at.clone(), e.revoked_reason.clone()) {
+                        (None, _) => "current".to_string(),
+                        (Some(at), Some(why)) => format!("revoked {at}: {why}"),
+                        (Some(at), None) => format!("revoked {at}"),
+                    }}</td>
+                </tr>
+            }
+        })
+        .collect_view();
+    view! {
+        <div class="table-scroll">
+            <table class="data" id="enrolments">
+                <caption>"Every enrolment, oldest first"</caption>
+                <thead><tr>
+                    <th scope="col">"Site"</th><th scope="col">"Device"</th><th scope="col">"Trainer"</th>
+                    <th scope="col">"Key"</th><th scope="col">"Enrolled"</th><th scope="col">"State"</th>
+                </tr></thead>
+                <tbody>{body}</tbody>
+            </table>
+        </div>
+    }
+    .into_any()
 }
 
 #[component]
