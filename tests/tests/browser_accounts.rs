@@ -116,6 +116,35 @@ async fn try_login(
     }
 }
 
+/// Issue 21: "Log out" (and the name beside it) on the same row as the menu's first link,
+/// however many links the role has: the menu wraps inside its own space.
+async fn logout_on_the_first_row(b: &Browser) -> anyhow::Result<()> {
+    let rows = b
+        .client
+        .execute(
+            "const l = document.querySelector('#logout').getBoundingClientRect();
+             const n = document.querySelector('nav#nav li').getBoundingClientRect();
+             const w = document.documentElement.clientWidth;
+             return [l.top, l.bottom, n.top, n.bottom, w];",
+            vec![],
+        )
+        .await?;
+    let f = |i: usize| rows[i].as_f64().unwrap_or(f64::NAN);
+    eprintln!(
+        "header at width {}: logout {}–{}, first link {}–{}",
+        f(4),
+        f(0),
+        f(1),
+        f(2),
+        f(3)
+    );
+    anyhow::ensure!(
+        f(0) < f(3) && f(2) < f(1),
+        "\"Log out\" is not on the first link's row: {rows:?}"
+    );
+    Ok(())
+}
+
 async fn me_status(b: &Browser) -> anyhow::Result<u16> {
     Ok(b.fetch("GET", "/api/v1/auth/me", None).await?.0)
 }
@@ -124,7 +153,10 @@ async fn me_status(b: &Browser) -> anyhow::Result<u16> {
 async fn an_admin_invites_disables_re_enables_promotes_and_resets_a_user() -> anyhow::Result<()> {
     let server = Server::start(true).await?;
     let admin = Browser::start().await?;
+    admin.client.set_window_size(1366, 900).await?;
     admin.login(&server, "admin@demo.local", "demo").await?;
+    // The administrator's menu is the longest.
+    logout_on_the_first_row(&admin).await?;
     let nav = admin.wait_css("nav#nav", T).await?;
     for href in ["/users", "/audit", "/cohorts"] {
         nav.find(Locator::Css(&format!("a[href=\"{href}\"]")))
@@ -319,29 +351,7 @@ async fn a_user_changes_their_own_password_and_the_header_fits_at_1366() -> anyh
     b.login(&server, "instructor@demo.local", "demo").await?;
 
     // Issue 21: "Log out" on the menu's first row, not wrapped below it.
-    let rows = b
-        .client
-        .execute(
-            "const l = document.querySelector('#logout').getBoundingClientRect();
-             const n = document.querySelector('nav#nav li').getBoundingClientRect();
-             const w = document.documentElement.clientWidth;
-             return [l.top, l.bottom, n.top, n.bottom, w];",
-            vec![],
-        )
-        .await?;
-    let f = |i: usize| rows[i].as_f64().unwrap_or(f64::NAN);
-    eprintln!(
-        "header at width {}: logout {}–{}, first link {}–{}",
-        f(4),
-        f(0),
-        f(1),
-        f(2),
-        f(3)
-    );
-    anyhow::ensure!(
-        f(0) < f(3) && f(2) < f(1),
-        "\"Log out\" is not on the first link's row: {rows:?}"
-    );
+    logout_on_the_first_row(&b).await?;
     eprintln!(
         "screenshot: {}",
         b.screenshot("accounts-header-instructor-1366")
