@@ -40,6 +40,11 @@ fn row(email: &str) -> String {
 async fn confirmed(b: &Browser, email: &str, button: &str, action: &str) -> anyhow::Result<()> {
     let row = row(email);
     let before = b.attr(&row, "data-status").await?;
+    let notice = "#user-action-result .notice";
+    let said_before = match b.client.find(Locator::Css(notice)).await {
+        Ok(el) => Some(el.text().await?),
+        Err(_) => None,
+    };
     click(b, &format!("{row} button.{button}")).await?;
     b.wait_css(&format!("{row} .confirm[data-action=\"{action}\"]"), T)
         .await?;
@@ -48,7 +53,18 @@ async fn confirmed(b: &Browser, email: &str, button: &str, action: &str) -> anyh
         "{action} took effect before it was confirmed"
     );
     click(b, &format!("{row} .confirm button.confirm-yes")).await?;
-    b.wait_css("#user-action-result .notice", T).await?;
+    // The answer to this action, not the last one's.
+    eventually(T, "the action's answer", || {
+        let said_before = said_before.clone();
+        async move {
+            let now = match b.client.find(Locator::Css(notice)).await {
+                Ok(el) => Some(el.text().await?),
+                Err(_) => None,
+            };
+            Ok(now.filter(|n| Some(n) != said_before.as_ref()).map(|_| ()))
+        }
+    })
+    .await?;
     Ok(())
 }
 
@@ -83,6 +99,11 @@ async fn set_password(b: &Browser, link: &str, password: &str) -> anyhow::Result
     b.client.goto("about:blank").await?;
     b.client.goto(link).await?;
     type_into(b, "#password", password).await?;
+    let address = b.client.current_url().await?;
+    anyhow::ensure!(
+        address.fragment().is_none(),
+        "the token stays in the address bar: {address}"
+    );
     type_into(b, "#confirm_password", password).await?;
     click(b, "button#set-password").await?;
     let shown = b

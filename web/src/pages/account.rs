@@ -135,6 +135,9 @@ pub fn Account() -> impl IntoView {
 #[component]
 pub fn SetPassword() -> impl IntoView {
     let token = token_from_hash(&window().location().hash().unwrap_or_default());
+    if token.is_some() {
+        forget_fragment();
+    }
     let password = RwSignal::new(String::new());
     let confirm = RwSignal::new(String::new());
     let pending = RwSignal::new(false);
@@ -216,6 +219,27 @@ pub fn SetPassword() -> impl IntoView {
                 }.into_any(),
             }}
         </section>
+    }
+}
+
+/// Takes the token out of the address bar and the history entry (`history.replaceState`,
+/// through `Reflect`: no web-sys feature for it), so it is not left behind for the next person
+/// at a shared computer. The page keeps it in memory until the password is set.
+fn forget_fragment() {
+    use wasm_bindgen::JsCast;
+    let Ok(history) = js_sys::Reflect::get(&window(), &"history".into()) else {
+        return;
+    };
+    let Ok(replace) = js_sys::Reflect::get(&history, &"replaceState".into()) else {
+        return;
+    };
+    if let Ok(replace) = replace.dyn_into::<js_sys::Function>() {
+        let _ = replace.call3(
+            &history,
+            &wasm_bindgen::JsValue::NULL,
+            &"".into(),
+            &"/set-password".into(),
+        );
     }
 }
 
