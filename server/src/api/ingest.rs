@@ -45,6 +45,10 @@ pub struct DeviceTrace {
 }
 
 /// Any signed-in user may read the counters: they say nothing about people.
+#[utoipa::path(get, path = "/api/v1/ingest", tag = "devices",
+    description = "What the zenoh side received, stored and dropped, by cause; trace frames per device. Counters only: nothing about people or conditions.",
+    responses((status = 200, description = "The counters (JSON object)", content_type = "application/json"),
+              (status = 401, body = crate::api::error::ErrorBody)))]
 pub async fn ingest(State(state): State<AppState>, _actor: Actor) -> ApiResult<Json<IngestStats>> {
     let c = &state.presence.counters;
     let get = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed);

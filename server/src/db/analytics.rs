@@ -21,6 +21,9 @@ pub struct Cols<'a> {
     /// The instrument id column, when the record is a response (else `instrument` means
     /// "people who answered it").
     pub instrument: Option<&'a str>,
+    /// The record's session, when it can belong to a test: rows of running tests are left
+    /// out (`scope::OPEN_TEST_SESSIONS`), so no figure moves while a test is blind.
+    pub session: Option<&'a str>,
 }
 
 /// `AND …` conditions: the actor's scope, then every filter.
@@ -32,6 +35,10 @@ pub fn push_scope_and_filter<'a>(
 ) {
     q.push(" AND ");
     scope.push_own_records_filter(q, c.person);
+    if let Some(session) = c.session {
+        q.push(" AND ");
+        super::push_not_open_test(q, session);
+    }
     if scope.role == Role::Researcher {
         // Researchers see their participants only at the sites of their studies.
         q.push(" AND ").push(c.site).push(
@@ -228,6 +235,7 @@ pub async fn test_items(
                     site: "ps.site_id",
                     time: "ps.started_at_ms",
                     parameter_set: Some("t.parameter_set"),
+                    session: Some("ps.id"),
                     instrument: None,
                 },
             );
@@ -272,6 +280,7 @@ pub async fn clonus(
             site: "ps.site_id",
             time: "ps.started_at_ms",
             parameter_set: Some("t.parameter_set"),
+            session: Some("ps.id"),
             instrument: None,
         },
     );
@@ -364,6 +373,7 @@ pub async fn likert(
             site: "r.site_id",
             time: "r.submitted_at_ms",
             parameter_set: Some("r.parameter_set"),
+            session: None,
             instrument: Some("r.instrument_id"),
         },
     );
@@ -412,6 +422,7 @@ pub async fn session_counts(
             site: "ps.site_id",
             time: "ps.started_at_ms",
             parameter_set: Some("t.parameter_set"),
+            session: Some("ps.id"),
             instrument: None,
         },
     );

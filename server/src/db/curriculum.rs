@@ -259,7 +259,9 @@ async fn histories(
     who: Who,
 ) -> Result<BTreeMap<i64, History>, sqlx::Error> {
     let mut out: BTreeMap<i64, History> = BTreeMap::new();
-    // Only clonus trials feed a trial-level rule; judgments come from test items.
+    // Only clonus trials feed a trial-level rule; judgments come from test items. Neither
+    // counts while its test runs (`scope::OPEN_TEST_SESSIONS`): progress is recomputed when
+    // the session ends.
     // Each read is one JSON value (`db::push_json_rows`): a cohort's history is many rows.
     let mut q = QueryBuilder::<Sqlite>::new("");
     super::push_json_rows(
@@ -281,6 +283,8 @@ async fn histories(
                  WHERE t.condition = 'clonus' AND ",
             );
             who.push(q, "t.trainee_id");
+            q.push(" AND ");
+            super::push_not_open_test(q, "t.session_id");
         },
     );
     let json: String = q.build_query_scalar().fetch_one(&mut *conn).await?;
@@ -313,6 +317,8 @@ async fn histories(
                  WHERE i.judgment IS NOT NULL AND ",
             );
             who.push(q, "ps.trainee_id");
+            q.push(" AND ");
+            super::push_not_open_test(q, "ps.id");
         },
     );
     let json: String = q.build_query_scalar().fetch_one(&mut *conn).await?;

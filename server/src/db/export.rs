@@ -158,8 +158,8 @@ pub fn push_query<'a>(q: &mut QueryBuilder<'a, Sqlite>, e: &'a ExportQuery, for_
     let order = match e.entity {
         Entity::Trials => {
             push_person(q, e, "t.trainee_id");
-            // Conditions of open blind tests are never exported, to anyone.
-            let hidden = "(ps.mode IN ('blind', 'classification') AND ps.status = 'open') IS 1";
+            // Conditions of running tests are never exported, to anyone.
+            let hidden = super::open_test_expr("t.session_id");
             q.push(format!(
                 ", t.id, s.code, d.code, t.session_id, ps.mode, CASE WHEN {hidden} THEN NULL ELSE t.condition END, \
                  CASE WHEN {hidden} THEN NULL ELSE t.parameter_set END, CAST(t.jitter_pct AS TEXT), CAST(t.attempt AS TEXT), \
@@ -180,6 +180,7 @@ pub fn push_query<'a>(q: &mut QueryBuilder<'a, Sqlite>, e: &'a ExportQuery, for_
                     site: "t.site_id",
                     time: "t.started_at_ms",
                     parameter_set: Some("t.parameter_set"),
+                    session: None,
                     instrument: None,
                 },
             );
@@ -205,6 +206,7 @@ pub fn push_query<'a>(q: &mut QueryBuilder<'a, Sqlite>, e: &'a ExportQuery, for_
                     site: "ps.site_id",
                     time: "ps.started_at_ms",
                     parameter_set: Some("t.parameter_set"),
+                    session: Some("ps.id"),
                     instrument: None,
                 },
             );
@@ -229,6 +231,7 @@ pub fn push_query<'a>(q: &mut QueryBuilder<'a, Sqlite>, e: &'a ExportQuery, for_
                     site: "r.site_id",
                     time: "r.submitted_at_ms",
                     parameter_set: Some("r.parameter_set"),
+                    session: None,
                     instrument: Some("r.instrument_id"),
                 },
             );
@@ -258,6 +261,7 @@ pub fn push_query<'a>(q: &mut QueryBuilder<'a, Sqlite>, e: &'a ExportQuery, for_
                     site: "ps.site_id",
                     time: "ps.started_at_ms",
                     parameter_set: None,
+                    session: None,
                     instrument: None,
                 },
             );
@@ -281,6 +285,7 @@ pub fn push_query<'a>(q: &mut QueryBuilder<'a, Sqlite>, e: &'a ExportQuery, for_
                     site: "u.site_id",
                     time: "sp.consent_given_at_ms",
                     parameter_set: None,
+                    session: None,
                     instrument: None,
                 },
             );
@@ -325,8 +330,9 @@ pub fn push_xapi_trials<'a>(q: &mut QueryBuilder<'a, Sqlite>, scope: &Scope, f: 
     q.push(
         ", t.id, t.session_id, ps.mode, t.condition, t.judgment, t.outcome, t.started_at_ms, t.ended_at_ms \
          FROM trials t LEFT JOIN practice_sessions ps ON ps.id = t.session_id \
-         WHERE t.trainee_id IS NOT NULL AND NOT ((ps.mode IN ('blind', 'classification') AND ps.status = 'open') IS 1)",
+         WHERE t.trainee_id IS NOT NULL AND ",
     );
+    super::push_not_open_test(q, "t.session_id");
     push_scope_and_filter(
         q,
         scope,
@@ -336,6 +342,7 @@ pub fn push_xapi_trials<'a>(q: &mut QueryBuilder<'a, Sqlite>, scope: &Scope, f: 
             site: "t.site_id",
             time: "t.started_at_ms",
             parameter_set: Some("t.parameter_set"),
+            session: None,
             instrument: None,
         },
     );
@@ -358,6 +365,7 @@ pub fn push_xapi_answers<'a>(q: &mut QueryBuilder<'a, Sqlite>, scope: &Scope, f:
             site: "r.site_id",
             time: "r.submitted_at_ms",
             parameter_set: Some("r.parameter_set"),
+            session: None,
             instrument: Some("r.instrument_id"),
         },
     );

@@ -23,7 +23,7 @@ pub mod studies;
 pub mod trials;
 pub mod users;
 
-pub use scope::Scope;
+pub use scope::{Scope, open_test_expr, push_not_open_test};
 
 use anyhow::Context;
 use serde::de::DeserializeOwned;

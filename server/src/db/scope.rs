@@ -33,6 +33,31 @@ const PARTICIPANTS_OF: &str = "SELECT sp.user_id FROM study_participants sp \
      JOIN study_researchers sr ON sr.study_id = sp.study_id \
      WHERE sp.withdrawn_at_ms IS NULL AND sr.user_id = ";
 
+/// The one definition of what a test hides while it runs: the sessions of blind and
+/// classification tests that have not ended. Every value derived from trials or test items
+/// that a trainee can read (curriculum progress, analytics, learning curves, exports, xAPI)
+/// is computed without these sessions' rows ([`push_not_open_test`]); the record views that
+/// list a trainee's own hidden trials (`GET /trials`, the trials export) blank their condition
+/// with [`open_test_expr`]. Both end with the session: its items count from then on.
+pub const OPEN_TEST_SESSIONS: &str = "SELECT id FROM practice_sessions \
+     WHERE mode IN ('blind', 'classification') AND status = 'open'";
+
+/// `session_col` is not a running test (a row with no session passes).
+pub fn push_not_open_test(q: &mut QueryBuilder<'_, Sqlite>, session_col: &str) {
+    q.push("(")
+        .push(session_col)
+        .push(" IS NULL OR ")
+        .push(session_col)
+        .push(" NOT IN (")
+        .push(OPEN_TEST_SESSIONS)
+        .push("))");
+}
+
+/// An SQL expression, true when `session_col` is a running test.
+pub fn open_test_expr(session_col: &str) -> String {
+    format!("(COALESCE({session_col} IN ({OPEN_TEST_SESSIONS}), 0) = 1)")
+}
+
 impl Scope {
     pub fn is_admin(&self) -> bool {
         self.role == Role::Admin

@@ -450,11 +450,14 @@ fn push_select(q: &mut QueryBuilder<'_, Sqlite>, scope: &Scope, index: Option<&s
         " AS participant, ps.mode, t.condition, t.parameter_set, t.jitter_pct, t.jitter_json, t.attempt, \
          t.configuration, t.maneuver, t.outcome, t.metrics_json, t.judgment, t.started_at_ms, t.ended_at_ms, \
          t.sample_count, t.tick_gaps, \
-         (ps.mode IN ('blind', 'classification') AND ps.status = 'open' AND t.trainee_id = ",
+         (",
     );
-    q.push_bind(scope.user_id);
+    // The reader's own running test (`scope::OPEN_TEST_SESSIONS`); others see its condition.
+    q.push(super::open_test_expr("t.session_id"))
+        .push(" AND t.trainee_id IS ")
+        .push_bind(scope.user_id);
     q.push(
-        ") IS 1 AS hidden \
+        ") AS hidden \
          FROM trials t ",
     );
     // With statistics saying one device holds most trials, SQLite may prefer a full scan and
@@ -509,8 +512,11 @@ fn push_list<'a>(q: &mut QueryBuilder<'a, Sqlite>, scope: &Scope, f: &'a TrialFi
     if let Some(c) = f.condition {
         // Filtering by condition must not reveal hidden trials' conditions either.
         q.push(" AND t.condition = ").push_bind(c.to_string());
-        q.push(" AND NOT ((ps.mode IN ('blind', 'classification') AND ps.status = 'open' AND t.trainee_id = ");
-        q.push_bind(scope.user_id).push(") IS 1)");
+        q.push(" AND NOT (")
+            .push(super::open_test_expr("t.session_id"))
+            .push(" AND t.trainee_id IS ")
+            .push_bind(scope.user_id)
+            .push(")");
     }
     if let Some(m) = f.mode {
         q.push(" AND ps.mode = ").push_bind(m.as_str());

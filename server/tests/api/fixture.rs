@@ -31,7 +31,7 @@ pub struct Fixture {
     pub instrument_b: i64,
 }
 
-async fn user(app: &TestApp, email: &str, role: Role, site: i64) -> i64 {
+pub async fn user(app: &TestApp, email: &str, role: Role, site: i64) -> i64 {
     let hash = server::testkit::auth::password::hash(
         "password-1".into(),
         server::testkit::auth::password::HashParams {
@@ -110,7 +110,7 @@ pub fn trial(
     }
 }
 
-async fn session(app: &TestApp, site: i64, trainee: i64, device: &str) -> String {
+pub async fn session(app: &TestApp, site: i64, trainee: i64, device: &str) -> String {
     let device_id: i64 =
         sqlx::query_scalar("SELECT id FROM devices WHERE code = ? AND site_id = ?")
             .bind(device)
@@ -139,7 +139,7 @@ async fn session(app: &TestApp, site: i64, trainee: i64, device: &str) -> String
     id
 }
 
-async fn response(app: &TestApp, respondent: i64, site: i64) -> i64 {
+pub async fn response(app: &TestApp, respondent: i64, site: i64) -> i64 {
     let item: i64 = sqlx::query_scalar("SELECT id FROM instrument_items WHERE instrument_id = 4")
         .fetch_one(&app.db)
         .await
