@@ -180,7 +180,11 @@ pub struct Session {
     pub site_id: i64,
     /// Site code of the session's device.
     pub site: String,
-    pub trainee_id: i64,
+    /// The trainee's user id; null for researchers, who read `participant` instead.
+    pub trainee_id: Option<i64>,
+    /// The trainee's study pseudonym, for researchers (null for everyone else).
+    #[serde(default)]
+    pub participant: Option<String>,
     pub instructor_id: Option<i64>,
     pub device_id: Option<i64>,
     /// Device code.
@@ -609,7 +613,8 @@ mod tests {
                 id: "s1".into(),
                 site_id: 1,
                 site: "demo".into(),
-                trainee_id: 3,
+                trainee_id: Some(3),
+                participant: None,
                 instructor_id: None,
                 device_id: Some(2),
                 device: Some("ankle-1".into()),

@@ -87,6 +87,30 @@ pub struct Settings {
     #[arg(long, env = "NMT_SECURE_COOKIES")]
     pub secure_cookies: bool,
 
+    /// Origins besides this server's own that may open the live WebSocket (e.g.
+    /// `https://nmt.hospital.example` when the app is served under another name), comma
+    /// separated. A handshake from any other origin is refused.
+    #[arg(
+        long = "allowed-origin",
+        env = "NMT_ALLOWED_ORIGINS",
+        value_delimiter = ','
+    )]
+    pub allowed_origins: Vec<String>,
+
+    /// Reverse proxies (CIDR, comma separated) whose `X-Forwarded-For` names the client the
+    /// rate limiters key on. Off by default: the socket's peer address is the client.
+    #[arg(
+        long = "trusted-proxy",
+        env = "NMT_TRUSTED_PROXIES",
+        value_delimiter = ','
+    )]
+    pub trusted_proxies: Vec<crate::domain::Cidr>,
+
+    /// An export whose query sends nothing for this many seconds is cut off (the client sees
+    /// an aborted transfer) and its pool connection returned.
+    #[arg(long, env = "NMT_EXPORT_STALL_SECONDS", default_value_t = 60)]
+    pub export_stall_seconds: u64,
+
     /// Failed logins allowed per e-mail address and per client address within the window.
     #[arg(long, env = "NMT_LOGIN_MAX_FAILURES", default_value_t = 5)]
     pub login_max_failures: u32,
@@ -178,6 +202,9 @@ impl Settings {
             session_ttl_hours: 12,
             session_idle_minutes: 30,
             secure_cookies: false,
+            allowed_origins: Vec::new(),
+            trusted_proxies: Vec::new(),
+            export_stall_seconds: 60,
             login_max_failures: 5,
             login_window_secs: 300,
             argon2_memory_kib: 19 * 1024,

@@ -164,6 +164,14 @@ impl Application {
                 time_limit: Duration::from_secs(settings.dataset_time_limit_secs),
             },
             trials,
+            http: Arc::new(crate::state::HttpConfig {
+                hsts: settings.secure_cookies,
+                allowed_origins: settings.allowed_origins.clone(),
+                trusted_proxies: settings.trusted_proxies.clone(),
+                csp: crate::api::hardening::csp_for(&settings.web_dir),
+                export_stall: Duration::from_secs(settings.export_stall_seconds.max(1)),
+                origin_refused: Default::default(),
+            }),
         };
         let router = crate::api::router(state.clone(), &settings.web_dir, settings.max_body_bytes);
         let addr = SocketAddr::new(settings.host, settings.port);

@@ -24,6 +24,8 @@ pub struct AppState {
     pub trials: Arc<TrialCounters>,
     /// Bounds on a dataset upload and its analysis.
     pub datasets: crate::datasets::DatasetLimits,
+    /// Security headers, the WebSocket origin rule, trusted proxies, the export stall limit.
+    pub http: Arc<HttpConfig>,
 }
 
 /// How sessions and passwords are made.
@@ -65,4 +67,21 @@ impl FromRef<AppState> for Arc<SessionCache> {
     fn from_ref(s: &AppState) -> Self {
         s.sessions.clone()
     }
+}
+
+/// The HTTP edge's settings and its counters (used in `api/hardening.rs`).
+#[derive(Debug, Default)]
+pub struct HttpConfig {
+    /// `Strict-Transport-Security` is sent only when cookies are `Secure` (HTTPS).
+    pub hsts: bool,
+    /// Origins beside the request's own that may open the live WebSocket (`https://host`).
+    pub allowed_origins: Vec<String>,
+    /// Peers whose `X-Forwarded-For` is believed.
+    pub trusted_proxies: Vec<crate::domain::Cidr>,
+    /// The `Content-Security-Policy` value.
+    pub csp: String,
+    /// Export bodies stop when their producer sends nothing for this long.
+    pub export_stall: std::time::Duration,
+    /// WebSocket handshakes refused for their `Origin`.
+    pub origin_refused: std::sync::atomic::AtomicU64,
 }

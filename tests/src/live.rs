@@ -72,6 +72,9 @@ impl Login {
         let mut req =
             format!("{}/api/v1/devices/{device}/live", self.ws_base).into_client_request()?;
         req.headers_mut().insert("cookie", self.cookie.parse()?);
+        // As a browser on the app's own page: the server refuses other origins.
+        let origin = self.ws_base.replacen("ws", "http", 1);
+        req.headers_mut().insert("origin", origin.parse()?);
         let (ws, _) = tokio_tungstenite::connect_async(req)
             .await
             .with_context(|| format!("live WebSocket of {device}"))?;

@@ -36,6 +36,13 @@ pub async fn prepare(
     let params = parse_query(raw.as_deref())?;
     let mut f = Filter::parse(&params)?;
     let scope = actor.scope();
+    if !scope.identifies_trainees() && f.exclude.iter().any(|p| p.parse::<i64>().is_ok()) {
+        // Excluding by user id would tell a researcher which pseudonymous rows are whose.
+        return Err(ApiError::invalid(
+            "exclude",
+            "researchers exclude participants by pseudonym, not by user id",
+        ));
+    }
     if let Some(c) = f.cohort_id
         && !db::analytics::visible_cohort(pool, &scope, c).await?
     {

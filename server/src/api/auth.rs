@@ -12,7 +12,7 @@ use crate::db;
 use crate::domain::{Email, NewPassword, Password};
 use crate::state::AppState;
 use axum::Json;
-use axum::extract::{ConnectInfo, FromRequestParts, State};
+use axum::extract::{ConnectInfo, FromRef, FromRequestParts, State};
 use axum::http::request::Parts;
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
@@ -34,18 +34,22 @@ fn me_of(a: &Actor) -> Me {
     }
 }
 
-/// The client's address, when the server was started with connect info.
+/// The client's address, when the server was started with connect info: the socket's peer,
+/// or what a trusted proxy says in `X-Forwarded-For` (`--trusted-proxy`).
 pub struct ClientAddr(pub Option<IpAddr>);
 
-impl<S: Send + Sync> FromRequestParts<S> for ClientAddr {
+impl<S: Send + Sync> FromRequestParts<S> for ClientAddr
+where
+    AppState: FromRef<S>,
+{
     type Rejection = std::convert::Infallible;
-    async fn from_request_parts(parts: &mut Parts, _: &S) -> Result<Self, Self::Rejection> {
-        Ok(ClientAddr(
-            parts
-                .extensions
-                .get::<ConnectInfo<SocketAddr>>()
-                .map(|c| c.0.ip()),
-        ))
+    async fn from_request_parts(parts: &mut Parts, s: &S) -> Result<Self, Self::Rejection> {
+        let peer = parts
+            .extensions
+            .get::<ConnectInfo<SocketAddr>>()
+            .map(|c| c.0.ip());
+        let state = AppState::from_ref(s);
+        Ok(ClientAddr(state.http.client_ip(peer, &parts.headers)))
     }
 }
 

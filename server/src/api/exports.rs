@@ -61,6 +61,7 @@ fn entity_of(file: &str, study: bool) -> ApiResult<Entity> {
 #[allow(clippy::too_many_arguments)]
 async fn csv_response(
     pool: SqlitePool,
+    stall: std::time::Duration,
     actor_id: i64,
     method: Method,
     count_only: bool,
@@ -86,7 +87,7 @@ async fn csv_response(
         Some(&serde_json::json!({"rows": rows, "study_export": e.study_export})),
     )
     .await?;
-    let body = spawn_body(move |mut sink: Sink| async move {
+    let body = spawn_body(stall, move |mut sink: Sink| async move {
         let columns = e.entity.columns();
         csv_record(sink.buf(), columns.iter().map(|c| Some(*c)));
         let mut q = QueryBuilder::<Sqlite>::new("");
@@ -146,6 +147,7 @@ pub async fn entity_csv(
     };
     csv_response(
         state.db.clone(),
+        state.http.export_stall,
         actor.user_id,
         method,
         count_only,
@@ -192,6 +194,7 @@ pub async fn study_csv(
     let filename = format!("study-{study_id}-{file}");
     csv_response(
         state.db.clone(),
+        state.http.export_stall,
         actor.user_id,
         method,
         count_only,
@@ -223,7 +226,7 @@ pub async fn trace_csv(
     if method == Method::HEAD {
         return Ok((h, Body::empty()).into_response());
     }
-    let body = spawn_body(move |mut sink: Sink| async move {
+    let body = spawn_body(state.http.export_stall, move |mut sink: Sink| async move {
         csv_record(
             sink.buf(),
             crate::export::trace::HEADER.iter().map(|c| Some(*c)),
@@ -303,7 +306,7 @@ pub async fn xapi(
     }
     let home = home_page(&req_headers);
     let pool = state.db.clone();
-    let body = spawn_body(move |mut sink: Sink| async move {
+    let body = spawn_body(state.http.export_stall, move |mut sink: Sink| async move {
         sink.buf().push('[');
         let mut first = true;
         let mut emit = |sink: &mut Sink, v: serde_json::Value| {

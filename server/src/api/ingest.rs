@@ -28,6 +28,8 @@ pub struct IngestStats {
     /// trace, by field (`clonus_state`, `catch_angle_deg`, ...); the trace's reading is stored.
     pub trials_summary_corrected: std::collections::BTreeMap<&'static str, u64>,
     pub live_forwarded: u64,
+    /// Live WebSocket handshakes refused for their `Origin`.
+    pub live_origin_refused: u64,
     /// Trace frames, samples and lost ticks over all devices.
     pub trace_frames: u64,
     pub trace_samples: u64,
@@ -80,5 +82,6 @@ pub async fn ingest(State(state): State<AppState>, _actor: Actor) -> ApiResult<J
         trials_refused_by: state.trials.refusals(),
         trials_summary_corrected: state.trials.corrections(),
         live_forwarded: get(&state.live.forwarded),
+        live_origin_refused: get(&state.http.origin_refused),
     }))
 }

@@ -23,8 +23,26 @@ pub async fn live(
     actor: Actor,
     Path(id): Path<String>,
     Query(q): Query<LiveQuery>,
+    headers: axum::http::HeaderMap,
     upgrade: WebSocketUpgrade,
 ) -> ApiResult<Response> {
+    // The cookie goes along with a handshake from any page: only this app's own may open it.
+    if let Err(refusal) = crate::api::hardening::check_origin(&headers, &state.http.allowed_origins)
+    {
+        state.http.count_origin_refused();
+        let message = match refusal {
+            crate::api::hardening::OriginRefusal::Missing => {
+                "a live view needs the `Origin` header a browser sends".to_owned()
+            }
+            crate::api::hardening::OriginRefusal::Foreign(o) => format!(
+                "the origin `{o}` may not open a live view (this server's own, or one given with --allowed-origin)"
+            ),
+        };
+        return Err(
+            ApiError::new(axum::http::StatusCode::FORBIDDEN, "origin_refused", message)
+                .with_field("origin"),
+        );
+    }
     let rows =
         crate::db::devices::find_by_code(&state.db, &actor.scope(), &id, q.site.as_deref()).await?;
     let row = match rows.as_slice() {

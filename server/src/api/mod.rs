@@ -10,6 +10,7 @@ pub mod devices;
 pub mod error;
 pub mod exports;
 pub mod extract;
+pub mod hardening;
 pub mod health;
 pub mod ingest;
 pub mod instruments;
@@ -154,6 +155,10 @@ pub fn router(state: AppState, web_dir: &Path, max_body_bytes: usize) -> Router 
         .fallback(ServeFile::new(index).precompressed_gzip());
 
     api.fallback_service(web)
+        .layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            hardening::security_headers,
+        ))
         .layer(TraceLayer::new_for_http())
         .with_state(state)
 }

@@ -12,6 +12,7 @@ use crate::assessment::{self, Scored};
 use crate::auth::Actor;
 use crate::auth::policy::{Action, authorize};
 use crate::db;
+use crate::db::Scope;
 use crate::db::sessions::{ItemRow, NewSession, SessionRow};
 use crate::domain::{Configuration, Page, ParseWord, SessionMode, TestProtocol};
 use crate::link::LinkError;
@@ -36,7 +37,8 @@ fn word<T: ParseWord>(column: &str, raw: &str) -> ApiResult<T> {
 }
 
 /// The session as the API shows it.
-fn session_body(row: SessionRow) -> ApiResult<Session> {
+/// Researchers read the trainee's pseudonym, never their user id.
+fn session_body(row: SessionRow, scope: &Scope) -> ApiResult<Session> {
     let status = match row.status.as_str() {
         "open" => SessionStatus::Open,
         "ended" => SessionStatus::Ended,
@@ -62,7 +64,8 @@ fn session_body(row: SessionRow) -> ApiResult<Session> {
         id: row.id,
         site_id: row.site_id,
         site: row.site,
-        trainee_id: row.trainee_id,
+        trainee_id: scope.identifies_trainees().then_some(row.trainee_id),
+        participant: row.participant,
         instructor_id: row.instructor_id,
         device_id: row.device_id,
         device: row.device,
@@ -131,7 +134,7 @@ fn view(session: SessionRow, items: Vec<ItemRow>, actor: &Actor) -> ApiResult<Se
         .collect::<ApiResult<_>>()?;
     Ok(SessionView {
         started_at: session.started_at(),
-        session: session_body(session)?,
+        session: session_body(session, &actor.scope())?,
         items,
         results,
         clonus,
@@ -281,10 +284,18 @@ pub async fn list(
     ApiQuery(q): ApiQuery<SessionQuery>,
 ) -> ApiResult<Json<Vec<Session>>> {
     let page = Page::parse(q.limit, q.offset).map_err(|(f, e)| ApiError::invalid(f, e.0))?;
-    let rows = db::sessions::list(&state.db, &actor.scope(), q.trainee, page).await?;
+    let scope = actor.scope();
+    if q.trainee.is_some() && !scope.identifies_trainees() {
+        // A user id in, a pseudonymous session out, would join the two.
+        return Err(ApiError::invalid(
+            "trainee",
+            "researchers read participants by pseudonym, not by user id",
+        ));
+    }
+    let rows = db::sessions::list(&state.db, &scope, q.trainee, page).await?;
     Ok(Json(
         rows.into_iter()
-            .map(session_body)
+            .map(|r| session_body(r, &scope))
             .collect::<ApiResult<_>>()?,
     ))
 }

@@ -51,6 +51,13 @@ pub async fn list(
 ) -> ApiResult<Json<Vec<Trial>>> {
     let page = Page::parse(q.limit, q.offset).map_err(|(f, e)| ApiError::invalid(f, e.0))?;
     let scope = actor.scope();
+    if q.trainee.is_some() && !scope.identifies_trainees() {
+        // A user id in, pseudonymous trials out, would join the two.
+        return Err(ApiError::invalid(
+            "trainee",
+            "researchers read participants by pseudonym, not by user id",
+        ));
+    }
     let mut filter = TrialFilter {
         trainee_id: q.trainee,
         session_id: q.session.clone(),

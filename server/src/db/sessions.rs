@@ -25,6 +25,8 @@ pub struct SessionRow {
     pub status: String,
     pub started_at_ms: i64,
     pub ended_at_ms: Option<i64>,
+    /// The reader's study pseudonym for the trainee (researchers only).
+    pub participant: Option<String>,
 }
 
 impl SessionRow {
@@ -39,9 +41,19 @@ impl SessionRow {
     }
 }
 
-const SELECT: &str = "SELECT ps.id, ps.site_id, s.code AS site, ps.trainee_id, ps.instructor_id, ps.device_id, \
-     d.code AS device, ps.study_id, ps.mode, ps.configuration, ps.protocol, ps.status, ps.started_at_ms, ps.ended_at_ms \
-     FROM practice_sessions ps JOIN sites s ON s.id = ps.site_id LEFT JOIN devices d ON d.id = ps.device_id WHERE ";
+const COLUMNS: &str = "SELECT ps.id, ps.site_id, s.code AS site, ps.trainee_id, ps.instructor_id, ps.device_id, \
+     d.code AS device, ps.study_id, ps.mode, ps.configuration, ps.protocol, ps.status, ps.started_at_ms, ps.ended_at_ms, ";
+const FROM: &str = " AS participant FROM practice_sessions ps JOIN sites s ON s.id = ps.site_id \
+     LEFT JOIN devices d ON d.id = ps.device_id WHERE ";
+
+/// The select of a scoped read: `participant` is the reader's pseudonym for the trainee
+/// (researchers), null for others.
+fn scoped_select(scope: &Scope) -> QueryBuilder<'static, Sqlite> {
+    let mut q = QueryBuilder::<Sqlite>::new(COLUMNS);
+    scope.push_pseudonym_expr(&mut q, "ps.trainee_id");
+    q.push(FROM);
+    q
+}
 
 pub struct NewSession<'a> {
     pub id: &'a str,
@@ -110,7 +122,7 @@ pub async fn get_unscoped(
     conn: &mut SqliteConnection,
     id: &str,
 ) -> Result<Option<SessionRow>, sqlx::Error> {
-    sqlx::query_as(&format!("{SELECT} ps.id = ?"))
+    sqlx::query_as(&format!("{COLUMNS}NULL{FROM} ps.id = ?"))
         .bind(id)
         .fetch_optional(conn)
         .await
@@ -121,7 +133,7 @@ pub async fn get(
     scope: &Scope,
     id: &str,
 ) -> Result<Option<SessionRow>, sqlx::Error> {
-    let mut q = QueryBuilder::<Sqlite>::new(SELECT);
+    let mut q = scoped_select(scope);
     q.push("ps.id = ").push_bind(id.to_owned()).push(" AND ");
     scope.push_own_records_filter(&mut q, "ps.trainee_id");
     q.build_query_as().fetch_optional(pool).await
@@ -133,7 +145,7 @@ pub async fn list(
     trainee: Option<i64>,
     page: Page,
 ) -> Result<Vec<SessionRow>, sqlx::Error> {
-    let mut q = QueryBuilder::<Sqlite>::new(SELECT);
+    let mut q = scoped_select(scope);
     scope.push_own_records_filter(&mut q, "ps.trainee_id");
     if let Some(t) = trainee {
         q.push(" AND ps.trainee_id = ").push_bind(t);

@@ -58,25 +58,65 @@ impl Sink {
     }
 }
 
-/// Runs `produce` in its own task and returns the body it streams, through a spool file.
-pub fn spawn_body<F, Fut>(produce: F) -> Body
+/// The producer, and how long it may go without sending a chunk before it is stopped.
+struct Producer {
+    rx: mpsc::Receiver<Chunk>,
+    task: tokio::task::AbortHandle,
+    stall: std::time::Duration,
+}
+
+impl Producer {
+    /// The next chunk; `None` at the end. A producer silent for longer than `stall` (a query
+    /// stuck on a lock, a disk that hangs) is aborted, which drops its query and gives its
+    /// pool connection back, and the body ends with an error.
+    async fn next(&mut self) -> Option<Chunk> {
+        match tokio::time::timeout(self.stall, self.rx.recv()).await {
+            Ok(c) => c,
+            Err(_) => {
+                self.task.abort();
+                tracing::warn!(
+                    stall_s = self.stall.as_secs_f64(),
+                    "an export stalled and was cut off"
+                );
+                Some(Err(std::io::Error::other(format!(
+                    "the export stalled for {} s and was cut off",
+                    self.stall.as_secs()
+                ))))
+            }
+        }
+    }
+}
+
+/// Runs `produce` in its own task and returns the body it streams, through a spool file. A
+/// producer that sends nothing for `stall` is cut off (`--export-stall-seconds`).
+pub fn spawn_body<F, Fut>(stall: std::time::Duration, produce: F) -> Body
 where
     F: FnOnce(Sink) -> Fut + Send + 'static,
     Fut: std::future::Future<Output = ()> + Send + 'static,
 {
     let (tx, rx) = mpsc::channel::<Chunk>(CHANNEL_CHUNKS);
-    tokio::spawn(produce(Sink {
+    let task = tokio::spawn(produce(Sink {
         tx,
         buf: String::with_capacity(CHUNK_BYTES + 1024),
-    }));
+    }))
+    .abort_handle();
+    let producer = Producer { rx, task, stall };
     match tempfile::tempfile().and_then(|f| Ok((f.try_clone()?, f))) {
-        Ok((writer, reader)) => spool(rx, writer, reader),
+        Ok((writer, reader)) => spool(producer, writer, reader),
         Err(e) => {
             // No spool: stream straight from the query, at the client's pace.
             tracing::warn!(error = %e, "no temporary file for an export spool");
-            Body::from_stream(futures::stream::unfold(rx, |mut rx| async move {
-                rx.recv().await.map(|c| (c, rx))
-            }))
+            Body::from_stream(futures::stream::unfold(
+                (producer, false),
+                |(mut p, done)| async move {
+                    if done {
+                        return None;
+                    }
+                    let c = p.next().await?;
+                    let failed = c.is_err();
+                    Some((c, (p, failed)))
+                },
+            ))
         }
     }
 }
@@ -90,7 +130,7 @@ struct Spooled {
 
 /// Copies the producer's chunks into `writer` as they come, and returns a body that reads
 /// them back from `reader` as the client takes them.
-fn spool(mut rx: mpsc::Receiver<Chunk>, writer: std::fs::File, reader: std::fs::File) -> Body {
+fn spool(mut producer: Producer, writer: std::fs::File, reader: std::fs::File) -> Body {
     use std::os::unix::fs::FileExt as _;
     let (progress, watch) = tokio::sync::watch::channel(Spooled {
         bytes: 0,
@@ -102,7 +142,7 @@ fn spool(mut rx: mpsc::Receiver<Chunk>, writer: std::fs::File, reader: std::fs::
         let end = loop {
             // The client is gone: stop reading, which stops the query.
             let chunk = tokio::select! {
-                c = rx.recv() => c,
+                c = producer.next() => c,
                 () = progress.closed() => return,
             };
             match chunk {
@@ -171,41 +211,112 @@ fn spool(mut rx: mpsc::Receiver<Chunk>, writer: std::fs::File, reader: std::fs::
     ))
 }
 
-/// Appends one CSV field (RFC 4180: quoted when it holds a comma, quote or line break).
-///
-/// A cell a spreadsheet would read as a formula (OWASP's rule: it begins with `=`, `+`, `-`,
-/// `@`, a tab or a carriage return) is neutralised with a leading `'` and quoted, so a
+/// A cell as it is written: one a spreadsheet would read as a formula (OWASP's rule: it
+/// begins with `=`, `+`, `-`, `@`, a tab or a carriage return) gets a leading `'`, so a
 /// researcher who opens the file runs nothing a trainee typed. A plain number (`-3.5`,
 /// `+1e3`) is data and is left as it is.
-pub fn csv_field(out: &mut String, v: Option<&str>) {
-    let Some(v) = v else { return };
+pub fn neutralised(v: &str) -> std::borrow::Cow<'_, str> {
     let formula = v.starts_with(['=', '+', '-', '@', '\t', '\r']) && v.parse::<f64>().is_err();
-    if formula || v.contains([',', '"', '\n', '\r']) {
-        out.push('"');
-        if formula {
-            out.push('\'');
-        }
-        out.push_str(&v.replace('"', "\"\""));
-        out.push('"');
+    if formula {
+        std::borrow::Cow::Owned(format!("'{v}"))
     } else {
-        out.push_str(v);
+        std::borrow::Cow::Borrowed(v)
     }
 }
 
-/// Appends one CSV record and its line end.
+/// Appends one CSV field, quoted by the `csv` crate (RFC 4180) and neutralised.
+#[cfg(test)]
+fn csv_field(out: &mut String, v: Option<&str>) {
+    write_record(out, [v], false);
+}
+
+/// Appends one CSV record and its line end (`\r\n`).
 pub fn csv_record<'a>(out: &mut String, fields: impl IntoIterator<Item = Option<&'a str>>) {
-    for (i, f) in fields.into_iter().enumerate() {
-        if i > 0 {
-            out.push(',');
-        }
-        csv_field(out, f);
+    write_record(out, fields, true);
+}
+
+fn write_record<'a>(
+    out: &mut String,
+    fields: impl IntoIterator<Item = Option<&'a str>>,
+    line_end: bool,
+) {
+    let mut w = csv::WriterBuilder::new()
+        .terminator(csv::Terminator::CRLF)
+        .quote_style(csv::QuoteStyle::Necessary)
+        .buffer_capacity(512)
+        .from_writer(Vec::with_capacity(256));
+    let cells: Vec<std::borrow::Cow<'_, str>> = fields
+        .into_iter()
+        .map(|f| f.map_or(std::borrow::Cow::Borrowed(""), neutralised))
+        .collect();
+    // A lone empty field is written `""` by the crate (so the line is not blank); a record
+    // of one missing value stays empty, as the hand-written exports always had it.
+    let written = if cells.len() == 1 && cells[0].is_empty() {
+        Ok(if line_end {
+            b"\r\n".to_vec()
+        } else {
+            Vec::new()
+        })
+    } else {
+        w.write_record(cells.iter().map(|c| c.as_bytes()))
+            .and_then(|()| w.into_inner().map_err(|e| e.into_error().into()))
+            .map(|mut bytes| {
+                if !line_end {
+                    bytes.truncate(bytes.len().saturating_sub(2));
+                }
+                bytes
+            })
+    };
+    // Every cell is UTF-8 text and the writer is memory: neither can fail.
+    match written.map(String::from_utf8) {
+        Ok(Ok(text)) => out.push_str(&text),
+        _ => tracing::error!("a CSV record could not be written into memory"),
     }
-    out.push_str("\r\n");
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    const LONG: std::time::Duration = std::time::Duration::from_secs(60);
+
+    #[tokio::test]
+    async fn a_stalled_export_is_cut_off_and_gives_its_pool_connection_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let pool = sqlx::sqlite::SqlitePoolOptions::new()
+            .max_connections(1)
+            .acquire_timeout(std::time::Duration::from_secs(5))
+            .connect_with(
+                sqlx::sqlite::SqliteConnectOptions::new()
+                    .filename(dir.path().join("stall.sqlite"))
+                    .create_if_missing(true),
+            )
+            .await
+            .unwrap();
+        let held = pool.clone();
+        let body = spawn_body(
+            std::time::Duration::from_millis(300),
+            |mut sink: Sink| async move {
+                // The pool's only connection, then a query that never yields a row.
+                let mut conn = held.acquire().await.unwrap();
+                sqlx::query("SELECT 1").execute(&mut *conn).await.unwrap();
+                sink.buf().push_str("a,b\r\n");
+                sink.flush().await;
+                std::future::pending::<()>().await;
+                drop(conn);
+            },
+        );
+        let text = tokio::time::timeout(std::time::Duration::from_secs(10), body_text(body))
+            .await
+            .expect("the body ended");
+        assert!(
+            text.is_err(),
+            "a cut-off export is an aborted transfer: {text:?}"
+        );
+        // The connection is back in the pool: acquiring it does not time out.
+        let mut conn = pool.acquire().await.expect("the connection was given back");
+        sqlx::query("SELECT 1").execute(&mut *conn).await.unwrap();
+    }
 
     async fn body_text(body: Body) -> Result<String, String> {
         let bytes = axum::body::to_bytes(body, usize::MAX)
@@ -216,7 +327,7 @@ mod tests {
 
     #[tokio::test]
     async fn a_spooled_body_is_every_chunk_in_order() {
-        let body = spawn_body(|mut sink: Sink| async move {
+        let body = spawn_body(LONG, |mut sink: Sink| async move {
             for i in 0..5000 {
                 csv_record(
                     sink.buf(),
@@ -244,7 +355,7 @@ mod tests {
         // Far more than the channel holds: without the spool the producer would wait for the
         // client (and hold its pool connection) until the client read.
         let (done_tx, done_rx) = tokio::sync::oneshot::channel();
-        let body = spawn_body(|mut sink: Sink| async move {
+        let body = spawn_body(LONG, |mut sink: Sink| async move {
             for _ in 0..(CHANNEL_CHUNKS * 20) {
                 sink.buf().push_str(&"y".repeat(CHUNK_BYTES));
                 if !sink.maybe_flush().await {
@@ -264,7 +375,7 @@ mod tests {
 
     #[tokio::test]
     async fn a_failure_mid_stream_aborts_the_body() {
-        let body = spawn_body(|mut sink: Sink| async move {
+        let body = spawn_body(LONG, |mut sink: Sink| async move {
             sink.buf().push_str("a,b\r\n");
             sink.flush().await;
             sink.fail(anyhow::anyhow!("boom")).await;
@@ -301,10 +412,10 @@ mod tests {
                 "=HYPERLINK(\"http://x\")",
                 "\"'=HYPERLINK(\"\"http://x\"\")\"",
             ),
-            ("+cmd|' /C calc'!A0", "\"'+cmd|' /C calc'!A0\""),
-            ("-2+3", "\"'-2+3\""),
-            ("@SUM(A1)", "\"'@SUM(A1)\""),
-            ("\t=1", "\"'\t=1\""),
+            ("+cmd|' /C calc'!A0", "'+cmd|' /C calc'!A0"),
+            ("-2+3", "'-2+3"),
+            ("@SUM(A1)", "'@SUM(A1)"),
+            ("\t=1", "'\t=1"),
             ("\r=1", "\"'\r=1\""),
         ] {
             assert_eq!(cell(v), written, "{v:?}");

@@ -35,7 +35,7 @@ impl CohortData {
     pub fn sessions_of<'a>(&'a self, who: &'a [i64]) -> impl Iterator<Item = &'a SessionView> {
         self.sessions
             .iter()
-            .filter(move |s| who.contains(&s.session.trainee_id))
+            .filter(move |s| s.session.trainee_id.is_some_and(|t| who.contains(&t)))
     }
 }
 
@@ -81,14 +81,11 @@ pub fn learning_curves<'a>(
 ) -> BTreeMap<i64, Vec<CurvePoint>> {
     let mut curves: BTreeMap<i64, Vec<CurvePoint>> = BTreeMap::new();
     for s in sessions.filter(|s| s.session.protocol == Some(protocol)) {
-        if let Some(r) = &s.results {
-            curves
-                .entry(s.session.trainee_id)
-                .or_default()
-                .push(CurvePoint {
-                    started_at: s.started_at.clone(),
-                    agreement_pct: r.agreement_pct,
-                });
+        if let (Some(r), Some(trainee)) = (&s.results, s.session.trainee_id) {
+            curves.entry(trainee).or_default().push(CurvePoint {
+                started_at: s.started_at.clone(),
+                agreement_pct: r.agreement_pct,
+            });
         }
     }
     curves
@@ -158,12 +155,13 @@ fn Dashboard(data: CohortData) -> impl IntoView {
         data.with_value(|d| {
             d.sessions_of(&who.get())
                 .filter(|s| s.session.protocol == Some(TestProtocol::ClonusInduction))
-                .flat_map(|s| {
+                .filter_map(|s| Some((s, s.session.trainee_id?)))
+                .flat_map(|(s, trainee)| {
                     s.clonus
                         .clone()
                         .unwrap_or_default()
                         .into_iter()
-                        .map(move |c| (s.session.trainee_id, s.started_at.clone(), c))
+                        .map(move |c| (trainee, s.started_at.clone(), c))
                 })
                 .collect::<Vec<_>>()
         })
@@ -478,7 +476,8 @@ mod tests {
                 id: at.into(),
                 site_id: 1,
                 site: "demo".into(),
-                trainee_id: trainee,
+                trainee_id: Some(trainee),
+                participant: None,
                 instructor_id: None,
                 device_id: Some(1),
                 device: Some("arm-1".into()),
