@@ -33,6 +33,23 @@ async fn a_student_cannot_open_the_instructor_pages() -> anyhow::Result<()> {
     b.login(&server, "student@demo.local", "demo").await?;
     let nav = b.client.find(Locator::Css("nav#nav")).await?;
     assert_eq!(nav.attr("data-role").await?.as_deref(), Some("student"));
+    // The app above booted under the server's Content-Security-Policy: its inline boot module
+    // allowed by hash, the wasm compiled under 'wasm-unsafe-eval', the API on 'self'.
+    let csp = b
+        .client
+        .execute_async(
+            r#"const done = arguments[arguments.length - 1];
+               fetch("/").then(r => done(r.headers.get("content-security-policy"))).catch(e => done(String(e)));"#,
+            vec![],
+        )
+        .await?;
+    let csp = csp.as_str().unwrap_or_default();
+    assert!(
+        csp.contains("'wasm-unsafe-eval'")
+            && csp.contains("'sha256-")
+            && !csp.contains("'unsafe-eval'"),
+        "the page is served under the CSP: {csp}"
+    );
     for href in ["/instructor", "/cohort"] {
         assert!(
             nav.find_all(Locator::Css(&format!("a[href=\"{href}\"]")))
