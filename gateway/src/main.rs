@@ -100,8 +100,10 @@ struct SimulateArgs {
     condition: ConditionId,
     #[arg(long)]
     maneuver: Maneuver,
-    #[arg(long, default_value = "fb-ff-dob-hg")]
-    controller: ControllerKind,
+    /// The controller; defaults to the one a running gateway uses on this trainer (the
+    /// research's: `fb-ff` on the ankle, `fb-ff-dob-hg` on the arm).
+    #[arg(long)]
+    controller: Option<ControllerKind>,
     /// Length of the run; defaults to the maneuver's own length.
     #[arg(long)]
     seconds: Option<f64>,
@@ -192,7 +194,10 @@ fn simulate(a: SimulateArgs) -> anyhow::Result<()> {
         a.condition.trainer(),
         a.trainer
     );
-    let mut spec = sim::SimSpec::new(a.condition, a.maneuver, a.controller)?;
+    let controller = a
+        .controller
+        .unwrap_or_else(|| ControllerKind::research(a.trainer));
+    let mut spec = sim::SimSpec::new(a.condition, a.maneuver, controller)?;
     spec.seconds = a.seconds;
     spec.seed = a.seed;
     spec.jitter_pct = a.jitter;
