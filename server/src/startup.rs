@@ -197,6 +197,7 @@ impl Application {
         self.port
     }
 
+    #[cfg(feature = "testkit")]
     pub(crate) fn state(&self) -> &AppState {
         &self.state
     }

@@ -32,14 +32,6 @@ pub enum Rule {
     SeveritySeparation { window: u32, min_pct: f64 },
 }
 
-/// The kind names, as stored and as the API shows them.
-pub const KINDS: [&str; 4] = [
-    "sustained_clonus",
-    "blind_test",
-    "classification",
-    "severity_separation",
-];
-
 pub const CONFIGURATIONS: [&str; 2] = ["seated", "supine"];
 
 /// A rule edit that cannot be accepted, naming the field at fault.
@@ -58,15 +50,6 @@ fn bad(field: &str, message: impl Into<String>) -> RuleError {
 }
 
 impl Rule {
-    pub fn kind(&self) -> &'static str {
-        match self {
-            Rule::SustainedClonus { .. } => KINDS[0],
-            Rule::BlindTest { .. } => KINDS[1],
-            Rule::Classification { .. } => KINDS[2],
-            Rule::SeveritySeparation { .. } => KINDS[3],
-        }
-    }
-
     /// The number the progress value is compared against.
     pub fn threshold(&self) -> f64 {
         match self {

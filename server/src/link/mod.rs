@@ -18,6 +18,7 @@ mod session;
 mod trials;
 
 pub(crate) use command::{DeviceLink, DisabledLink, LinkError, ZenohLink};
+#[cfg(feature = "testkit")]
 pub use counters::IngestCounters;
 pub(crate) use enrolled::{Enrolled, SiteScope};
 pub(crate) use live::{LiveHub, TraceStats};
