@@ -26,9 +26,11 @@ pub fn csp_for(web_dir: &Path) -> String {
             base64::engine::general_purpose::STANDARD.encode(digest)
         ));
     }
+    // `connect-src blob:`: an export is assembled in the page as an object URL (with its
+    // progress shown) and read back from it, by the page or by a test checking what was saved.
     format!(
         "default-src 'self'; script-src 'self' 'wasm-unsafe-eval'{hashes}; \
-         style-src 'self' 'unsafe-inline'; img-src 'self' data: blob:; connect-src 'self'; \
+         style-src 'self' 'unsafe-inline'; img-src 'self' data: blob:; connect-src 'self' blob:; \
          font-src 'self'; object-src 'none'; base-uri 'none'; form-action 'self'; frame-ancestors 'none'"
     )
 }
