@@ -194,22 +194,34 @@ async fn stored(api: &ApiClient, id: &str) -> anyhow::Result<Series> {
     })
 }
 
-/// Where `sim`'s samples start in `hw` (an offset into `hw`): the shift that brings the two
-/// joint-angle paths closest. A trial over the command path starts its trace at the start
-/// command and its maneuver a few ticks later (the trainee is told over a socket), so the
-/// runs are compared on the same span of the same motion, not sample `i` with sample `i`.
-fn offset_of(hw: &Series, sim: &Series, window: &std::ops::Range<usize>) -> Option<usize> {
-    let max = hw.len().checked_sub(window.end)?;
-    (0..=max.min(2_000))
-        .map(|lag| {
-            let sse: f64 = window
+/// Where `sim`'s samples start in `hw` (an offset into `hw`), and the part of `window` both
+/// hold: the shift that brings the two joint-angle paths closest. A trial over the command
+/// path starts its trace at the start command and its maneuver a few ticks later (the trainee
+/// is told over a socket), and its stop comes after a wall-clock wait, so that the trace may
+/// end a few dozen ticks before the simulated run does: the runs are compared on the same span
+/// of the same motion — at least 90 % of `window` — not sample `i` with sample `i`.
+fn offset_of(
+    hw: &Series,
+    sim: &Series,
+    window: &std::ops::Range<usize>,
+) -> Option<(usize, std::ops::Range<usize>)> {
+    let least = window.len() * 9 / 10;
+    (0..=2_000usize)
+        .map_while(|lag| {
+            let end = (window.end + lag).min(hw.len()).checked_sub(lag)?;
+            (end >= window.start + least).then_some((lag, window.start..end))
+        })
+        .map(|(lag, span)| {
+            let n = span.len() as f64;
+            let mse: f64 = span
                 .clone()
                 .map(|i| (hw.angle_deg[i + lag] - sim.angle_deg[i]).powi(2))
-                .sum();
-            (lag, sse)
+                .sum::<f64>()
+                / n;
+            (lag, span, mse)
         })
-        .min_by(|a, b| a.1.total_cmp(&b.1))
-        .map(|(lag, _)| lag)
+        .min_by(|a, b| a.2.total_cmp(&b.2))
+        .map(|(lag, span, _)| (lag, span))
 }
 
 /// One trainer of the trials test: which gateway, which condition, what is compared.
@@ -352,23 +364,23 @@ async fn compare(
         for t in &of_maneuver {
             let id = t["id"].as_str().expect("trial id").to_owned();
             let hw = stored(api, &id).await?;
-            let Some(lag) = offset_of(&hw, &sim, &window) else {
+            let Some((lag, span)) = offset_of(&hw, &sim, &window) else {
                 anyhow::bail!(
-                    "trial {id} ({} samples) is shorter than the simulated span {window:?}",
+                    "trial {id} ({} samples) holds less than 90 % of the simulated span {window:?}",
                     hw.len()
                 );
             };
-            let ticks = hw.tick[window.start + lag].saturating_sub(SETTLE_TICKS)
-                ..hw.tick[window.end + lag - 1] + 1;
+            let ticks = hw.tick[span.start + lag].saturating_sub(SETTLE_TICKS)
+                ..hw.tick[span.end + lag - 1] + 1;
             if faults
                 .iter()
                 .all(|f| f.end <= ticks.start || f.start >= ticks.end)
             {
-                found = Some((t, id, hw, lag));
+                found = Some((t, id, hw, lag, span));
                 break;
             }
         }
-        let Some((t, id, hw, lag)) = found else {
+        let Some((t, id, hw, lag, span)) = found else {
             anyhow::ensure!(
                 !strict,
                 "{} {maneuver}: none of {} trials ran its compared span without a fault ({} \
@@ -387,21 +399,21 @@ async fn compare(
             );
             continue;
         };
-        let sim_rmse = sim.rmse_nm(window.clone());
-        let hw_rmse = hw.rmse_nm(window.start + lag..window.end + lag);
-        let angle_rmse_deg = (window
+        let sim_rmse = sim.rmse_nm(span.clone());
+        let hw_rmse = hw.rmse_nm(span.start + lag..span.end + lag);
+        let angle_rmse_deg = (span
             .clone()
             .map(|i| (hw.angle_deg[i + lag] - sim.angle_deg[i]).powi(2))
             .sum::<f64>()
-            / window.len() as f64)
+            / span.len() as f64)
             .sqrt();
         println!(
             "{} {maneuver}: RMSE over {} samples (trial {id} from sample {}, paths {angle_rmse_deg:.2}° \
              apart; {} faults in the gateway's run): gateway run --physical {hw_rmse:.4} Nm, \
              SimTrainer {sim_rmse:.4} Nm ({:+.1} %); the whole trial's rmse_nm {:.4} Nm",
             rig.condition,
-            window.len(),
-            window.start + lag,
+            span.len(),
+            span.start + lag,
             faults.len(),
             (hw_rmse / sim_rmse - 1.0) * 100.0,
             t["metrics"]["rmse_nm"].as_f64().unwrap_or(f64::NAN),
