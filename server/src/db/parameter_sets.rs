@@ -87,7 +87,51 @@ pub async fn params_of_label(
             .bind(label)
             .fetch_optional(pool)
             .await?;
-    Ok(json.and_then(|j| serde_json::from_str(&j).ok()))
+    Ok(json
+        .and_then(|j| serde_json::from_str(&j).ok())
+        .or_else(|| builtin_params(label)))
+}
+
+/// The gateways' built-in behaviour sets, the very files the gateway embeds: a trial
+/// recorded under one of them is read by the server (outcome rules, technique thresholds)
+/// against the values the gateway rendered and graded it with, not against the research's
+/// defaults.
+const BUILTIN_SETS: [&str; 4] = [
+    include_str!("../../../gateway/params/ankle-day1.toml"),
+    include_str!("../../../gateway/params/ankle-day2.toml"),
+    include_str!("../../../gateway/params/ankle-kp18.toml"),
+    include_str!("../../../gateway/params/arm-default.toml"),
+];
+
+/// The values of the built-in set `label` (`name@version`) as JSON tables, if it is one.
+fn builtin_params(label: &str) -> Option<serde_json::Value> {
+    BUILTIN_SETS.iter().find_map(|text| {
+        let t: toml::Table = toml::from_str(text).ok()?;
+        let name = t.get("name")?.as_str()?;
+        let version = t.get("version")?.as_integer()?;
+        if format!("{name}@{version}") != label {
+            return None;
+        }
+        serde_json::to_value(&t).ok()
+    })
+}
+
+#[cfg(test)]
+mod builtin_tests {
+    use super::builtin_params;
+
+    #[test]
+    fn the_gateways_built_in_sets_are_known_by_label() {
+        let day2 = builtin_params("ankle-day2@1").expect("ankle-day2@1");
+        assert_eq!(day2["clonus"]["sustain_torque_nm"].as_f64(), Some(2.0));
+        let arm = builtin_params("arm-default@3").expect("arm-default@3");
+        assert!(arm["spasticity"]["velocity_gate_dps"].as_f64().is_some());
+        assert!(
+            builtin_params("arm-default@1").is_none(),
+            "an older version is not this file"
+        );
+        assert!(builtin_params("nope@1").is_none());
+    }
 }
 
 /// Creates the next version of `name` (1 when new).
