@@ -116,24 +116,6 @@ fn builtin_params(label: &str) -> Option<serde_json::Value> {
     })
 }
 
-#[cfg(test)]
-mod builtin_tests {
-    use super::builtin_params;
-
-    #[test]
-    fn the_gateways_built_in_sets_are_known_by_label() {
-        let day2 = builtin_params("ankle-day2@1").expect("ankle-day2@1");
-        assert_eq!(day2["clonus"]["sustain_torque_nm"].as_f64(), Some(2.0));
-        let arm = builtin_params("arm-default@3").expect("arm-default@3");
-        assert!(arm["spasticity"]["velocity_gate_dps"].as_f64().is_some());
-        assert!(
-            builtin_params("arm-default@1").is_none(),
-            "an older version is not this file"
-        );
-        assert!(builtin_params("nope@1").is_none());
-    }
-}
-
 /// Creates the next version of `name` (1 when new).
 pub async fn create_version(
     conn: &mut SqliteConnection,
@@ -230,4 +212,22 @@ pub async fn gateway_text(
     .bind(id)
     .fetch_optional(pool)
     .await
+}
+
+#[cfg(test)]
+mod builtin_tests {
+    use super::builtin_params;
+
+    #[test]
+    fn the_gateways_built_in_sets_are_known_by_label() {
+        let day2 = builtin_params("ankle-day2@1").expect("ankle-day2@1");
+        assert_eq!(day2["clonus"]["sustain_torque_nm"].as_f64(), Some(2.0));
+        let arm = builtin_params("arm-default@3").expect("arm-default@3");
+        assert!(arm["spasticity"]["velocity_gate_dps"].as_f64().is_some());
+        assert!(
+            builtin_params("arm-default@1").is_none(),
+            "an older version is not this file"
+        );
+        assert!(builtin_params("nope@1").is_none());
+    }
 }
