@@ -11,7 +11,7 @@ use super::frames::FrameBatcher;
 use super::spool::Spool;
 use crate::params;
 use crate::record::{TickSample, TraceRecorder, wire_summary};
-use crate::rt::{RtCommand, RtEvent, RtEventKind, RtHandle, Sample, TrialEnd};
+use crate::rt::{Refusal, RtCommand, RtEvent, RtEventKind, RtHandle, Sample, TrialEnd};
 use protocol::Maneuver;
 use protocol::{
     Command, CommandReply, ConditionId, DeviceState, Event, SCHEMA_VERSION, TrainerKind,
@@ -60,6 +60,21 @@ enum Expect {
     Ended,
     EStop,
     EStopReset,
+}
+
+impl Expect {
+    /// Whether the rt thread refuses the command awaiting this answer with `r`
+    /// (`Engine::command`).
+    fn refusable_by(self, r: Refusal) -> bool {
+        match r {
+            Refusal::TrialRunning => matches!(self, Expect::Selected | Expect::Started(_)),
+            Refusal::WrongTrainer => self == Expect::Selected,
+            Refusal::ManeuverForOtherTrainer => matches!(self, Expect::Started(_)),
+            Refusal::NoTrial => self == Expect::Ended,
+            Refusal::Faulted => self == Expect::EStopReset,
+            Refusal::BadJitter => false,
+        }
+    }
 }
 
 struct Pending {
@@ -413,9 +428,13 @@ impl Pump {
                 self.lock_state().fault = Some(f.as_str().to_owned());
                 None
             }
+            // A refusal answers the pending command only if that command can be refused so:
+            // a late refusal of a command whose reply already timed out must not be taken
+            // for the next command's.
             RtEventKind::Refused(r) => self
                 .pending
                 .as_ref()
+                .filter(|p| p.expect.refusable_by(r))
                 .map(|p| (p.expect, false, Some(r.as_str().replace('_', " ")))),
             _ => None,
         };
@@ -516,4 +535,21 @@ fn now_rfc3339() -> String {
     time::OffsetDateTime::now_utc()
         .format(&time::format_description::well_known::Rfc3339)
         .unwrap_or_else(|_| "1970-01-01T00:00:00Z".into())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_refusal_answers_only_a_command_that_can_be_refused_so() {
+        // A stop's late "no trial is running" must not refuse the condition sent after it.
+        assert!(!Expect::Selected.refusable_by(Refusal::NoTrial));
+        assert!(Expect::Ended.refusable_by(Refusal::NoTrial));
+        assert!(Expect::Selected.refusable_by(Refusal::TrialRunning));
+        assert!(Expect::Started(Uuid::nil()).refusable_by(Refusal::TrialRunning));
+        assert!(!Expect::Ended.refusable_by(Refusal::TrialRunning));
+        assert!(!Expect::EStop.refusable_by(Refusal::Faulted));
+        assert!(Expect::EStopReset.refusable_by(Refusal::Faulted));
+    }
 }

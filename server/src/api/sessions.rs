@@ -1,7 +1,8 @@
 //! Practice sessions and the research's tests (`/api/v1/sessions`).
 //!
 //! A blind or classification test is a session whose hidden sequence the server draws at
-//! creation. `POST …/next` drives the device to the next condition and starts its trial;
+//! creation. `POST …/next` stops the previous item's trial, drives the device to the next
+//! condition and starts its trial;
 //! `POST …/judgments` records the trainee's answer; `POST …/end` ends the test and only then
 //! reveals the truth and the score. Until the end, nothing the trainee can read names the
 //! condition (session view, trial list, trial filters).
@@ -391,6 +392,15 @@ pub async fn next(
     };
     // Trainees' live views go dark before the device learns the hidden condition.
     state.live.set_under_test(&key, true);
+    // The previous item's trial runs until it is stopped: end it here, so that a client
+    // need not know to send the device a stop first (the device refuses a new condition
+    // while a trial runs). A refusal only says that no trial was running.
+    if items.iter().any(|i| i.presented_at_ms.is_some()) {
+        match send(Command::StopTrial).await {
+            Ok(_) | Err(LinkError::Refused { .. }) => {}
+            Err(e) => return Err(link_err(e)),
+        }
+    }
     send(Command::SelectCondition {
         condition,
         parameter_set: None,

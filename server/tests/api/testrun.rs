@@ -211,6 +211,22 @@ async fn an_arm_classification_test_runs_blind_and_reveals_only_at_the_end() {
             .count(),
         15
     );
+    // `next` ends the previous item's trial itself: each presentation after the first
+    // stops the device before selecting the next condition (a client need not know to).
+    let kinds: Vec<&str> = sent
+        .iter()
+        .filter_map(|(_, c)| match c {
+            Command::StopTrial => Some("stop"),
+            Command::SelectCondition { .. } => Some("select"),
+            Command::StartTrial { .. } => Some("start"),
+            _ => None,
+        })
+        .collect();
+    let mut expected = vec!["select", "start"];
+    for _ in 1..15 {
+        expected.extend(["stop", "select", "start"]);
+    }
+    assert_eq!(&kinds[..expected.len()], &expected[..]);
 
     let r = student
         .post(&format!("/api/v1/sessions/{sid}/end"), &json!({}))

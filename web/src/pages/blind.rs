@@ -159,9 +159,11 @@ fn TestSession(id: String) -> impl IntoView {
                 .and_then(|i| i.trial_id.clone())
         });
         spawn_local(async move {
-            // The trial of the item before runs until it is stopped; a device with no trial
-            // running refuses the stop, which is fine here.
-            if let Some((site, device)) = &device {
+            // `next` ends the previous item's trial itself; `end` does too, after the test
+            // is closed, so the last trial is stopped here first for it to be stored.
+            if what != "next"
+                && let Some((site, device)) = &device
+            {
                 let _ = send_command(site, device, &Command::StopTrial).await;
             }
             let r = if what == "next" {
