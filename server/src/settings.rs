@@ -106,6 +106,12 @@ pub struct Settings {
     )]
     pub trusted_proxies: Vec<crate::domain::Cidr>,
 
+    /// How a trial's commit is made durable before its ack: `full` fsyncs the WAL first, so a
+    /// power cut cannot lose a trial the gateway has deleted; `normal` (the rest of the
+    /// database's setting) only to measure what `full` costs.
+    #[arg(long, env = "NMT_TRIAL_SYNC", default_value_t = crate::db::trials::TrialSync::Full)]
+    pub trial_sync: crate::db::trials::TrialSync,
+
     /// An export whose query sends nothing for this many seconds is cut off (the client sees
     /// an aborted transfer) and its pool connection returned.
     #[arg(long, env = "NMT_EXPORT_STALL_SECONDS", default_value_t = 60)]
@@ -205,6 +211,7 @@ impl Settings {
             allowed_origins: Vec::new(),
             trusted_proxies: Vec::new(),
             export_stall_seconds: 60,
+            trial_sync: crate::db::trials::TrialSync::Full,
             login_max_failures: 5,
             login_window_secs: 300,
             argon2_memory_kib: 19 * 1024,
@@ -246,5 +253,18 @@ mod tests {
         assert!(
             parse(&["--zenoh-listen", "tls/0.0.0.0:7447", "--no-zenoh"]).listens_only_on_loopback()
         );
+    }
+
+    #[test]
+    fn trials_are_acked_after_a_durable_commit_unless_told_otherwise() {
+        use crate::db::trials::TrialSync;
+        let parse = |args: &[&str]| Settings::try_parse_from([&["server"][..], args].concat());
+        if std::env::var_os("NMT_TRIAL_SYNC").is_none() {
+            assert_eq!(parse(&[]).unwrap().trial_sync, TrialSync::Full);
+        }
+        let normal = parse(&["--trial-sync", "normal"]).unwrap();
+        assert_eq!(normal.trial_sync, TrialSync::Normal);
+        let err = parse(&["--trial-sync", "off"]).unwrap_err().to_string();
+        assert!(err.contains("full or normal"), "{err}");
     }
 }

@@ -120,6 +120,7 @@ impl Application {
                 live: live.clone(),
                 trials: trials.clone(),
                 device_timeout,
+                trial_sync: settings.trial_sync,
             };
             let session = link::start_session(bus, enrolled.clone(), tasks).await?;
             tracing::info!(

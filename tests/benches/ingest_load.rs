@@ -10,6 +10,9 @@
 //! Beside the streams, `NMT_BENCH_OFFERERS` test offerers (default 2, at most 4) offer sealed
 //! trial records back to back, as many as the server takes (it handles 2 offers at once): the
 //! ack latency and rate show what the durable (fsynced) trial commit costs under this load.
+//! By default the window runs twice, on a server with `--trial-sync normal` and then one with
+//! `--trial-sync full` (the default), and the last line compares them;
+//! `NMT_BENCH_TRIAL_SYNC=full|normal` runs one.
 //!
 //! `NMT_BENCH_GATEWAYS` and `NMT_BENCH_SECONDS` change the size. The gateways run with their
 //! plain sleeping wait (`NMT_RT_WAIT=sleep`): fifty busy-waiting loops cannot share 2 cores.
@@ -76,12 +79,62 @@ async fn totals(api: &Login) -> anyhow::Result<Totals> {
     Ok(t)
 }
 
+/// What one window measured.
+struct Window {
+    acked: usize,
+    acked_per_s: f64,
+    p50_ms: f64,
+    p99_ms: f64,
+    received_pct: f64,
+    server_cpu_pct: f64,
+}
+
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() -> anyhow::Result<()> {
     let n = env_u64("NMT_BENCH_GATEWAYS", 50);
     let seconds = env_u64("NMT_BENCH_SECONDS", 60);
+    // `both` (the default) measures the durable ack and the one without it side by side, one
+    // server after the other on the same load; `full` or `normal` measures one.
+    let modes: Vec<&str> = match std::env::var("NMT_BENCH_TRIAL_SYNC").as_deref() {
+        Ok("full") => vec!["full"],
+        Ok("normal") => vec!["normal"],
+        Ok("both") | Err(_) => vec!["normal", "full"],
+        Ok(other) => anyhow::bail!("NMT_BENCH_TRIAL_SYNC={other}: full, normal or both"),
+    };
     // SAFETY: set before any thread of ours reads the environment; the gateways inherit it.
     unsafe { std::env::set_var("NMT_RT_WAIT", "sleep") };
+    let mut windows = vec![];
+    for mode in modes {
+        // SAFETY: as above; the server started next reads it (`--trial-sync`).
+        unsafe { std::env::set_var("NMT_TRIAL_SYNC", mode) };
+        println!("--- server --trial-sync {mode}");
+        windows.push((mode, window(n, seconds).await?));
+    }
+    if let [("normal", a), ("full", b)] = &windows[..] {
+        println!(
+            "durable ack (full vs normal, same load, one run): {:.1} vs {:.1} trials/s acked \
+             ({:.2}×), ack latency p50 {:.1} vs {:.1} ms ({:.2}×), p99 {:.1} vs {:.1} ms, \
+             samples received {:.2} vs {:.2} %, server CPU {:.1} vs {:.1} %; {} vs {} acked",
+            b.acked_per_s,
+            a.acked_per_s,
+            b.acked_per_s / a.acked_per_s,
+            b.p50_ms,
+            a.p50_ms,
+            b.p50_ms / a.p50_ms,
+            b.p99_ms,
+            a.p99_ms,
+            b.received_pct,
+            a.received_pct,
+            b.server_cpu_pct,
+            a.server_cpu_pct,
+            b.acked,
+            a.acked,
+        );
+    }
+    Ok(())
+}
+
+async fn window(n: u64, seconds: u64) -> anyhow::Result<Window> {
     let server = Server::start(true).await?;
     let admin = Login::new(&server, "admin@demo.local", "demo").await?;
     println!("starting {n} gateways ...");
@@ -182,5 +235,14 @@ async fn main() -> anyhow::Result<()> {
     for mut g in gateways {
         let _ = g.terminate(Duration::from_secs(10));
     }
-    Ok(())
+    let mut server = server;
+    let _ = server.proc.terminate(Duration::from_secs(20));
+    Ok(Window {
+        acked: lat.len(),
+        acked_per_s: lat.len() as f64 / elapsed,
+        p50_ms: q(0.5),
+        p99_ms: q(0.99),
+        received_pct: received as f64 / expected as f64 * 100.0,
+        server_cpu_pct: cpu_pct,
+    })
 }

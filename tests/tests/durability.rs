@@ -8,7 +8,7 @@
 //! can only be shown on a machine whose power is cut, not in a test.
 
 use e2e::offer::{Acked, spawn_offerer};
-use e2e::{Server, binary, eventually};
+use e2e::{ApiClient, Server, binary, eventually, start_gateway};
 use sqlx::sqlite::{SqliteConnectOptions, SqlitePoolOptions};
 use std::collections::HashSet;
 use std::path::Path;
@@ -30,28 +30,39 @@ async fn stored_ids(db: &Path) -> anyhow::Result<HashSet<uuid::Uuid>> {
     Ok(ids.iter().filter_map(|s| s.parse().ok()).collect())
 }
 
-/// Row counts of the tables a restore must bring back, from a database file.
+/// Row counts of every table of a database file, by name: what a restore must bring back.
 async fn row_counts(db: &Path) -> anyhow::Result<Vec<(String, i64)>> {
     let pool = SqlitePoolOptions::new()
         .max_connections(1)
         .connect_with(SqliteConnectOptions::new().filename(db).read_only(true))
         .await?;
+    let tables: Vec<String> = sqlx::query_scalar(
+        "SELECT name FROM sqlite_master WHERE type = 'table' AND name NOT LIKE 'sqlite_%' ORDER BY name",
+    )
+    .fetch_all(&pool)
+    .await?;
     let mut out = vec![];
-    for t in [
-        "trials",
-        "trial_traces",
-        "users",
-        "sites",
-        "devices",
-        "practice_sessions",
-    ] {
-        let n: i64 = sqlx::query_scalar(&format!("SELECT COUNT(*) FROM {t}"))
+    for t in tables {
+        let n: i64 = sqlx::query_scalar(&format!("SELECT COUNT(*) FROM \"{t}\""))
             .fetch_one(&pool)
             .await?;
-        out.push((t.to_owned(), n));
+        out.push((t, n));
     }
     pool.close().await;
     Ok(out)
+}
+
+/// `PRAGMA integrity_check` on a database file, opened read-only by this process.
+async fn integrity(db: &Path) -> anyhow::Result<String> {
+    let pool = SqlitePoolOptions::new()
+        .max_connections(1)
+        .connect_with(SqliteConnectOptions::new().filename(db).read_only(true))
+        .await?;
+    let rows: Vec<String> = sqlx::query_scalar("PRAGMA integrity_check")
+        .fetch_all(&pool)
+        .await?;
+    pool.close().await;
+    Ok(rows.join("; "))
 }
 
 fn server_cli(args: &[&str], data_dir: &Path) -> anyhow::Result<String> {
@@ -120,18 +131,67 @@ async fn every_acked_trial_survives_sigkill_in_the_middle_of_offers() -> anyhow:
     Ok(())
 }
 
+/// The gateways streaming while the backup is taken (issue 18: "while 50 gateways stream").
+const STREAMING_GATEWAYS: usize = e2e::LOAD_DEVICES;
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_backup_taken_under_write_load_restores_with_every_acked_trial() -> anyhow::Result<()> {
+async fn a_backup_taken_while_50_gateways_stream_trials_is_intact_and_restores_to_its_row_counts()
+-> anyhow::Result<()> {
     let mut server = Server::start(true).await?;
+    // Fifty real gateways on simulated trainers, each streaming its 1 kHz trace and running
+    // scripted trials that it spools and delivers; their loops sleep rather than spin, since
+    // fifty spinning loops cannot share 2 cores.
+    let mut gateways = vec![];
+    for i in 0..STREAMING_GATEWAYS {
+        let trainer = if i % 2 == 0 { "arm" } else { "ankle" };
+        gateways.push(start_gateway(
+            &server,
+            "demo",
+            &format!("load-{i:02}"),
+            trainer,
+            &["--trials", "2", "--wait", "sleep"],
+        )?);
+    }
+    let admin = ApiClient::login(&server, "admin@demo.local", "demo").await?;
+    let streaming = || async {
+        let v = admin.get_json("/api/v1/ingest").await?;
+        let n = v["traces"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter(|d| d["device"].as_str().is_some_and(|s| s.starts_with("load-")))
+            .count();
+        anyhow::Ok(n)
+    };
+    let seen = std::sync::atomic::AtomicUsize::new(0);
+    eventually(
+        Duration::from_secs(300),
+        "every gateway streaming",
+        || async {
+            let n = streaming().await?;
+            seen.store(n, Ordering::Relaxed);
+            Ok((n == STREAMING_GATEWAYS).then_some(()))
+        },
+    )
+    .await
+    .map_err(|e| {
+        let n = seen.load(Ordering::Relaxed);
+        let tails: Vec<String> = gateways.iter().take(2).map(|g| g.log_tail()).collect();
+        anyhow::anyhow!(
+            "{e}: {n} of {STREAMING_GATEWAYS} streaming\n{}",
+            tails.join("\n---\n")
+        )
+    })?;
+    // Offers whose acks the test sees, beside the gateways' own trials.
     let acked = Acked::default();
     let stop = Arc::new(AtomicBool::new(false));
-    let tasks = OFFERERS
+    let tasks = OFFERERS[..2]
         .iter()
         .map(|d| spawn_offerer(&server, d, acked.clone(), stop.clone()))
         .collect::<anyhow::Result<Vec<_>>>()?;
-    eventually(Duration::from_secs(60), "40 acked offers", || {
+    eventually(Duration::from_secs(120), "20 acked offers", || {
         let n = acked.ids().len();
-        async move { Ok((n >= 40).then_some(())) }
+        async move { Ok((n >= 20).then_some(())) }
     })
     .await?;
 
@@ -140,14 +200,17 @@ async fn a_backup_taken_under_write_load_restores_with_every_acked_trial() -> an
     let copy = server.data_dir.with_extension("backup.sqlite");
     let data_dir = server.data_dir.clone();
     let to = copy.to_str().unwrap_or_default().to_owned();
+    let started = std::time::Instant::now();
     let report =
         tokio::task::spawn_blocking(move || server_cli(&["backup", "--to", &to], &data_dir))
             .await??;
+    let took = started.elapsed();
     let during = acked.ids().len() - before.len();
+    let still = streaming().await?;
     // Still writing after it: the backup did not stop the ingest.
     let after_backup = acked.ids().len();
     eventually(
-        Duration::from_secs(30),
+        Duration::from_secs(60),
         "offers acked after the backup",
         || {
             let n = acked.ids().len();
@@ -159,8 +222,21 @@ async fn a_backup_taken_under_write_load_restores_with_every_acked_trial() -> an
     for t in tasks {
         t.await??;
     }
-    println!("{report}(trials acked while it ran: {during})");
+    for g in &mut gateways {
+        let _ = g.terminate(Duration::from_secs(10));
+    }
+    println!(
+        "{report}backup took {:.2} s with {still} of {STREAMING_GATEWAYS} gateways streaming \
+         (offers acked while it ran: {during})",
+        took.as_secs_f64()
+    );
     assert!(report.contains("integrity ok"), "{report}");
+    assert_eq!(
+        still, STREAMING_GATEWAYS,
+        "every gateway streamed across the backup"
+    );
+    // The copy opens here, in another process than the one that wrote it, and is intact.
+    assert_eq!(integrity(&copy).await?, "ok");
 
     let in_copy = stored_ids(&copy).await?;
     let missing: Vec<_> = before.difference(&in_copy).collect();
@@ -170,10 +246,19 @@ async fn a_backup_taken_under_write_load_restores_with_every_acked_trial() -> an
         missing.len()
     );
     let copy_counts = row_counts(&copy).await?;
+    let trials_in_copy = copy_counts
+        .iter()
+        .find(|(t, _)| t == "trials")
+        .map_or(0, |(_, n)| *n);
+    assert!(
+        trials_in_copy > before.len() as i64,
+        "the gateways' own trials are in the copy too ({trials_in_copy} trials, {} offered)",
+        before.len()
+    );
     server.proc.terminate(Duration::from_secs(20))?;
 
     // A fresh server restored from the copy (with the devices' credentials, so that its
-    // start enrols nothing) holds what the copy holds.
+    // start enrols nothing) holds what the copy holds, table by table.
     let fresh = server.data_dir.with_extension("restored");
     std::fs::create_dir_all(&fresh)?;
     for dir in ["credentials", "pki"] {
@@ -184,7 +269,12 @@ async fn a_backup_taken_under_write_load_restores_with_every_acked_trial() -> an
     let mut again = Server::start_in(&fresh, true).await?;
     again.proc.terminate(Duration::from_secs(20))?;
     let fresh_db = fresh.join("nmt.sqlite");
-    assert_eq!(row_counts(&fresh_db).await?, copy_counts);
+    let fresh_counts = row_counts(&fresh_db).await?;
+    assert_eq!(fresh_counts, copy_counts);
+    println!(
+        "restored: {} tables with the copy's row counts ({trials_in_copy} trials)",
+        fresh_counts.len()
+    );
     let all_acked_before = stored_ids(&fresh_db).await?;
     assert!(before.is_subset(&all_acked_before));
     Ok(())

@@ -130,15 +130,67 @@ pub enum InsertOutcome {
     Conflict,
 }
 
+/// How a trial's commit is made durable before the trial is acked (`server --trial-sync`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum TrialSync {
+    /// `synchronous=FULL` for the trial's write: the WAL is fsynced before the ack, so a power
+    /// cut cannot lose a trial the gateway has deleted.
+    #[default]
+    Full,
+    /// The database's `synchronous=NORMAL`: a power cut may lose the last acked trials
+    /// (a crash of the process loses nothing). Only to measure what `Full` costs.
+    Normal,
+}
+
+impl TrialSync {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            TrialSync::Full => "full",
+            TrialSync::Normal => "normal",
+        }
+    }
+}
+
+impl std::fmt::Display for TrialSync {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for TrialSync {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "full" => Ok(TrialSync::Full),
+            "normal" => Ok(TrialSync::Normal),
+            _ => Err(format!("`{s}` is not a trial sync mode: full or normal")),
+        }
+    }
+}
+
 /// Stores a trial exactly once, durably: the commit is on disk (WAL fsynced) before this
 /// returns, because the caller acks the trial and the gateway then deletes its copy. The rest
 /// of the database runs under `synchronous=NORMAL` (a power cut may lose its last
-/// transactions, never corrupt it); see [`super::synchronous_full`].
+/// transactions, never corrupt it); see [`super::synchronous_full`]. (The ingest calls
+/// [`insert_with`] with the server's `--trial-sync`; tests call this.)
+#[cfg(any(test, feature = "testkit"))]
 pub async fn insert_idempotent(
     pool: &SqlitePool,
     t: &TrialInsert,
 ) -> Result<InsertOutcome, sqlx::Error> {
+    insert_with(pool, t, TrialSync::Full).await
+}
+
+/// [`insert_idempotent`] with the durability `sync` asks for.
+pub async fn insert_with(
+    pool: &SqlitePool,
+    t: &TrialInsert,
+    sync: TrialSync,
+) -> Result<InsertOutcome, sqlx::Error> {
     let mut conn = pool.acquire().await?;
+    if sync == TrialSync::Normal {
+        return insert_on(&mut conn, t).await;
+    }
     super::synchronous_full(&mut conn).await?;
     let result = insert_on(&mut conn, t).await;
     super::synchronous_normal(&mut conn).await;

@@ -84,6 +84,7 @@ pub(crate) fn spawn_tasks(
     live: &LiveHub,
     trials: &Arc<TrialCounters>,
     device_timeout: Duration,
+    trial_sync: crate::db::trials::TrialSync,
 ) {
     let (s, d, p, k, tr) = (
         session.clone(),
@@ -118,7 +119,7 @@ pub(crate) fn spawn_tasks(
         trust.clone(),
     );
     tokio::spawn(async move {
-        if let Err(e) = trials::run(s, k, tr, d, c, t).await {
+        if let Err(e) = trials::run(s, k, tr, d, c, t, trial_sync).await {
             tracing::error!(error = ?e, "the trial ingest stopped");
         }
     });

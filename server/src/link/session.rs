@@ -38,6 +38,7 @@ pub(crate) struct Tasks {
     pub live: LiveHub,
     pub trials: Arc<TrialCounters>,
     pub device_timeout: Duration,
+    pub trial_sync: crate::db::trials::TrialSync,
 }
 
 impl Tasks {
@@ -51,6 +52,7 @@ impl Tasks {
             &self.live,
             &self.trials,
             self.device_timeout,
+            self.trial_sync,
         );
     }
 }

@@ -88,6 +88,7 @@ pub async fn run(
     db: SqlitePool,
     counters: Arc<IngestCounters>,
     trials: Arc<TrialCounters>,
+    sync: db::trials::TrialSync,
 ) -> anyhow::Result<()> {
     let key = scope.key(leaf::TRIAL);
     let queryable = session
@@ -128,6 +129,7 @@ pub async fn run(
                 &counters,
                 &trials,
                 &logged,
+                sync,
             )
             .await;
             drop(permit);
@@ -161,6 +163,7 @@ pub(crate) async fn offer_trial(
         &IngestCounters::default(),
         &trials,
         &LogOnce::default(),
+        db::trials::TrialSync::Full,
     )
     .await;
     (ack, trials)
@@ -170,6 +173,7 @@ pub(crate) async fn offer_trial(
 /// `protocol::MAX_TRACE_BYTES`, so this bounds the memory a flood of hostile offers can take.
 const MAX_CONCURRENT_OFFERS: usize = 2;
 
+#[allow(clippy::too_many_arguments)]
 pub async fn handle(
     key: &str,
     payload: Option<&[u8]>,
@@ -178,6 +182,7 @@ pub async fn handle(
     counters: &IngestCounters,
     trials: &TrialCounters,
     logged: &LogOnce,
+    sync: db::trials::TrialSync,
 ) -> TrialAck {
     let refuse = |trial_id: Uuid, why: &'static str, reason: String| {
         trials.refuse(why);
@@ -330,7 +335,7 @@ pub async fn handle(
             return refuse(record.trial_id, "invalid", e.to_string());
         }
     };
-    match db::trials::insert_idempotent(db, &insert).await {
+    match db::trials::insert_with(db, &insert, sync).await {
         Ok(outcome) => {
             match outcome {
                 db::trials::InsertOutcome::Inserted => {

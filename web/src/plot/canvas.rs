@@ -87,7 +87,8 @@ impl TracePlot {
         ctx.fill_rect(0.0, 0.0, w, h);
         let left = 58.0 * dpr;
         let right = 84.0 * dpr;
-        let top = 14.0 * dpr;
+        // Room above the lanes for the event labels' rows.
+        let top = (2.0 + LABEL_ROWS as f64 * LABEL_ROW_PX) * dpr;
         let bottom = 22.0 * dpr;
         let gap = 12.0 * dpr;
         let pw = (w - left - right).max(1.0);
@@ -238,21 +239,38 @@ impl TracePlot {
             let bottom_y = top + 3.0 * lane_h + 2.0 * gap;
             ctx.set_text_align("center");
             ctx.set_text_baseline("bottom");
-            for m in overlay.markers.iter().filter(|m| m.tick >= start) {
-                let f = (m.tick - start) as f64 / cap as f64;
-                if f > 1.0 {
-                    continue;
-                }
-                let x = (left + f * pw).round() + 0.5;
-                let (color, label) = marker_style(&m.kind);
+            let shown: Vec<_> = overlay
+                .markers
+                .iter()
+                .filter(|m| m.tick >= start)
+                .filter_map(|m| {
+                    let f = (m.tick - start) as f64 / cap as f64;
+                    let (color, label) = marker_style(&m.kind);
+                    // An upper bound on the 11 px font's advance per character, which
+                    // saves asking the canvas to measure each label every frame.
+                    let width = label.chars().count() as f64 * 6.5 * dpr;
+                    (f <= 1.0).then(|| ((left + f * pw).round() + 0.5, width, color, label))
+                })
+                .collect();
+            let rows = label_rows(
+                shown.iter().map(|&(x, width, ..)| (x, width)),
+                LABEL_ROWS,
+                4.0 * dpr,
+            );
+            for (&(x, _, color, label), row) in shown.iter().zip(rows) {
                 ctx.set_stroke_style_str(color);
                 ctx.set_line_width(dpr);
                 ctx.begin_path();
                 ctx.move_to(x, top);
                 ctx.line_to(x, bottom_y);
                 ctx.stroke();
-                ctx.set_fill_style_str(color);
-                let _ = ctx.fill_text(label, x, top - 1.0 * dpr);
+                // A label with no free row keeps its line and goes unwritten: labels never
+                // overprint one another (a clonus's beats come faster than their words fit).
+                if let Some(row) = row {
+                    ctx.set_fill_style_str(color);
+                    let y = top - 1.0 * dpr - row as f64 * LABEL_ROW_PX * dpr;
+                    let _ = ctx.fill_text(label, x, y);
+                }
             }
         }
     }
@@ -283,6 +301,30 @@ fn dash_pattern(segments: &[f64]) -> JsValue {
         a.push(&JsValue::from_f64(*s));
     }
     a.into()
+}
+
+/// Rows of event labels above the lanes, and each row's height in CSS pixels.
+const LABEL_ROWS: usize = 3;
+const LABEL_ROW_PX: f64 = 12.0;
+
+/// The row each label centred at `x` with `width` is written in, so that no two labels of a
+/// row come closer than `pad`: the lowest row free at its left edge, or none when all `rows`
+/// are taken there. Labels come in order of `x`.
+fn label_rows(
+    labels: impl IntoIterator<Item = (f64, f64)>,
+    rows: usize,
+    pad: f64,
+) -> Vec<Option<usize>> {
+    let mut right_edge = vec![f64::NEG_INFINITY; rows];
+    labels
+        .into_iter()
+        .map(|(x, width)| {
+            let (lo, hi) = (x - width / 2.0, x + width / 2.0);
+            let row = right_edge.iter().position(|&r| r + pad <= lo)?;
+            right_edge[row] = hi;
+            Some(row)
+        })
+        .collect()
 }
 
 /// A grid label with as many decimals as the step needs.
@@ -402,5 +444,38 @@ mod tests {
         assert_eq!(fmt_value(-0.0, 1.0), "0");
         assert_eq!(fmt_value(0.5, 0.5), "0.5");
         assert_eq!(fmt_value(0.25, 0.05), "0.25");
+    }
+
+    #[test]
+    fn event_labels_never_overlap_in_a_row() {
+        // Clonus beats 15 px apart, each label 22 px wide: they alternate between rows, and
+        // when the beats come faster than three rows hold, the extra ones go unwritten.
+        for spacing in [15.0, 8.0, 30.0] {
+            let labels: Vec<(f64, f64)> = (0..40)
+                .map(|i| (100.0 + spacing * i as f64, 22.0))
+                .collect();
+            let rows = label_rows(labels.iter().copied(), 3, 4.0);
+            for r in 0..3 {
+                let in_row: Vec<_> = labels
+                    .iter()
+                    .zip(&rows)
+                    .filter(|(_, row)| **row == Some(r))
+                    .map(|(l, _)| *l)
+                    .collect();
+                for w in in_row.windows(2) {
+                    assert!(
+                        w[1].0 - w[1].1 / 2.0 >= w[0].0 + w[0].1 / 2.0 + 4.0,
+                        "{spacing}: {w:?} overlap in row {r}"
+                    );
+                }
+            }
+            let written = rows.iter().filter(|r| r.is_some()).count();
+            if spacing >= 30.0 {
+                assert_eq!(written, 40, "a single row holds them");
+                assert!(rows.iter().all(|r| *r == Some(0)));
+            } else {
+                assert!(written >= 20, "{spacing}: only {written} written");
+            }
+        }
     }
 }
