@@ -262,6 +262,7 @@ async fn physical_gateways_on_virtual_trainers_store_their_trials() -> anyhow::R
         let (vt, file) = start_virtual_trainer(rig.trainer)?;
         let file = file.to_string_lossy().into_owned();
         let n = rig.trials.to_string();
+        let wait = physical_wait();
         let gw = start_gateway(
             &server,
             "demo",
@@ -274,6 +275,8 @@ async fn physical_gateways_on_virtual_trainers_store_their_trials() -> anyhow::R
                 rig.condition,
                 "--trials",
                 &n,
+                "--wait",
+                &wait,
             ],
         )?;
         let want = rig.trials as usize;
@@ -348,10 +351,10 @@ async fn compare(
 ) -> anyhow::Result<()> {
     let faults = fault_spans(&gw.log_tail_all());
     // [choice] Where no trial of a maneuver ran its span without a fault, the run says so and
-    // does not fail, unless `NMT_E2E_HW_RMSE` is set: on this 2-core virtual machine a gateway
-    // connected to a server raised a stale fault (its sensor packets ≥ 3 ticks late) about
-    // once a second even with nothing else running, against once in several seconds without
-    // the server; the cause is not yet found (see issue 17's note). Every span that is
+    // does not fail, unless `NMT_E2E_HW_RMSE` is set: on this 2-core virtual machine a loop
+    // that sleeps to each deadline woke late enough to fault (stale: its sensor packets ≥ 3
+    // ticks late) about once a second; the deployed `hybrid` wait (see `physical_wait`)
+    // faulted once in a run, but a shared CI machine may still stall it. Every span that is
     // compared is held to 10 %.
     let strict = std::env::var_os("NMT_E2E_HW_RMSE").is_some();
     for &maneuver in rig.compared {
@@ -433,6 +436,15 @@ async fn compare(
         }
     }
     Ok(())
+}
+
+/// How the physical gateways' loops wait for each tick (`NMT_E2E_HW_WAIT`): by default
+/// `hybrid`, as a trainer computer runs it (`deploy/gateway.env`). With `sleep`, the
+/// program's default for shared machines, this VM's late wake-ups left the loop ≥ 3 ticks
+/// behind about once a second (stale faults: 14 in the ankle's run, one clonus maneuver
+/// with no fault-free trial); with `hybrid`, 1.
+fn physical_wait() -> String {
+    std::env::var("NMT_E2E_HW_WAIT").unwrap_or_else(|_| "hybrid".into())
 }
 
 /// Waits until `log()` satisfies `pred`, or fails with `what` and the log's tail.
