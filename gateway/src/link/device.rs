@@ -23,8 +23,11 @@ use std::time::{Duration, Instant};
 use tokio::sync::{Notify, mpsc, oneshot};
 use uuid::Uuid;
 
-/// How long a command may wait for the rt thread's answer.
-const COMMAND_TIMEOUT: Duration = Duration::from_millis(500);
+/// How long a command may wait for the rt thread's answer: the rt thread answers within a
+/// tick, but this task sees it only when it runs, which a loaded machine delays (fifty
+/// gateways starting at once on 2 cores timed out at 500 ms). Below the server's own wait
+/// (`server --device-timeout-ms`, 3 s), so that the server hears this answer, not silence.
+const COMMAND_TIMEOUT: Duration = Duration::from_millis(2000);
 
 /// A command from the queryable, with where its reply goes.
 pub(super) struct CommandRequest {
