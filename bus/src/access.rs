@@ -38,7 +38,14 @@ const BETWEEN_SERVER_AND_DEVICE: &[&str] = &[
 pub enum AccessPolicy {
     /// A site server: each enrolled device of the served sites, by name, and the sites'
     /// routers, which carry the devices' traffic once a router sits between.
-    Server { devices: Vec<(String, String)> },
+    ///
+    /// With `central`, the server also offers its site's study records to the coordinating
+    /// centre (`central.{hub}`, directly or through the site's router): it may query only
+    /// `nmt/fed/v1/{site}/record` and hear only central's queryable and answers there.
+    Server {
+        devices: Vec<(String, String)>,
+        central: Option<CentralPeer>,
+    },
     /// A gateway: only its site's server, or the site's router on the server's way, may reach
     /// it.
     Device { site: String, device: String },
@@ -54,6 +61,15 @@ pub enum AccessPolicy {
     /// `nmt/fed/v1/{site}/record` and hear central's answers there, and nothing else. The device
     /// key space is not admitted at all.
     Central { sites: Vec<String> },
+}
+
+/// The coordinating centre a site server offers its records to.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CentralPeer {
+    /// The hub's id: central's certificate names `central.{hub}`.
+    pub hub: String,
+    /// The site whose records the server offers (`nmt/fed/v1/{site}/record`).
+    pub site: String,
 }
 
 /// The rules, subjects and policies of an `access_control` block being built.
@@ -172,12 +188,53 @@ impl Acl {
     }
 }
 
+impl Acl {
+    /// The site's server may offer records to `name` on its own federation key and hear the
+    /// answers: the mirror of [`Acl::federated_site`], on the site's side.
+    fn offers_to(&mut self, name: &str, site: &str) {
+        let key = format!("{}/{site}/{}", protocol::fed::PREFIX, protocol::fed::RECORD);
+        let offers = format!("{name} takes records");
+        let answers = format!("{name} answers records");
+        self.rules.push(json!({
+            "id": offers,
+            "permission": "allow",
+            "flows": ["egress"],
+            "messages": ["query"],
+            "key_exprs": [key],
+        }));
+        self.rules.push(json!({
+            "id": answers,
+            "permission": "allow",
+            "flows": ["ingress"],
+            "messages": ["declare_queryable", "reply"],
+            "key_exprs": [key],
+        }));
+        let rules = vec![offers, answers];
+        // A router's subject exists already when it carries the site's devices: the rules
+        // join its policy.
+        if let Some(p) = self
+            .policies
+            .iter_mut()
+            .find(|p| p["id"] == json!(name))
+        {
+            if let Some(r) = p["rules"].as_array_mut() {
+                r.extend(rules.into_iter().map(Value::from));
+            }
+            return;
+        }
+        self.subjects
+            .push(json!({ "id": name, "cert_common_names": [name] }));
+        self.policies
+            .push(json!({ "id": name, "rules": rules, "subjects": [name] }));
+    }
+}
+
 impl AccessPolicy {
     /// zenoh's `access_control` object, as JSON text.
     pub fn to_json(&self) -> String {
         let mut acl = Acl::default();
         match self {
-            AccessPolicy::Server { devices } => {
+            AccessPolicy::Server { devices, central } => {
                 for (site, device) in devices {
                     acl.device(site, device);
                 }
@@ -185,6 +242,10 @@ impl AccessPolicy {
                     devices.iter().map(|(s, _)| s.as_str()).collect();
                 for site in sites {
                     acl.whole_site(&router_name(site), site, "carries its site");
+                }
+                if let Some(c) = central {
+                    acl.offers_to(&protocol::sealed::central_name(&c.hub), &c.site);
+                    acl.offers_to(&router_name(&c.site), &c.site);
                 }
             }
             AccessPolicy::Device { site, device } => {
@@ -229,6 +290,7 @@ mod tests {
                 ("demo".into(), "arm-1".into()),
                 ("demo".into(), "ankle-1".into()),
             ],
+            central: None,
         };
         let v: Value = serde_json::from_str(&p.to_json()).unwrap();
         assert_eq!(v["default_permission"], "deny");
@@ -265,6 +327,7 @@ mod tests {
         // The server and the gateways admit the site's router.
         let s = AccessPolicy::Server {
             devices: vec![("demo".into(), "arm-1".into())],
+            central: None,
         };
         assert!(s.to_json().contains("\"router.demo\""));
         let d = AccessPolicy::Device {
@@ -273,6 +336,44 @@ mod tests {
         };
         assert!(d.to_json().contains("\"router.demo\""));
         assert!(d.to_json().contains("\"server.demo\""));
+    }
+
+    #[test]
+    fn a_federated_server_offers_to_central_on_its_own_key_only() {
+        let p = AccessPolicy::Server {
+            devices: vec![("site-a".into(), "arm-1".into())],
+            central: Some(CentralPeer {
+                hub: "hub".into(),
+                site: "site-a".into(),
+            }),
+        };
+        let v: Value = serde_json::from_str(&p.to_json()).unwrap();
+        let names: Vec<&str> = v["subjects"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s["cert_common_names"][0].as_str().unwrap())
+            .collect();
+        // The router's subject is not repeated: its federation rules join its policy.
+        assert_eq!(names, ["site-a/arm-1", "router.site-a", "central.hub"]);
+        let rules = v["rules"].as_array().unwrap();
+        let central: Vec<&Value> = rules
+            .iter()
+            .filter(|r| r["id"].as_str().unwrap().starts_with("central.hub"))
+            .collect();
+        assert_eq!(central.len(), 2);
+        for r in &central {
+            assert_eq!(r["key_exprs"], json!(["nmt/fed/v1/site-a/record"]));
+        }
+        let router = v["policies"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["id"] == "router.site-a")
+            .unwrap();
+        assert_eq!(router["rules"].as_array().unwrap().len(), 3);
+        let mut c = zenoh::Config::default();
+        c.insert_json5("access_control", &p.to_json()).unwrap();
     }
 
     #[test]
@@ -310,7 +411,10 @@ mod tests {
 
     #[test]
     fn an_empty_server_policy_still_parses() {
-        let p = AccessPolicy::Server { devices: vec![] };
+        let p = AccessPolicy::Server {
+            devices: vec![],
+            central: None,
+        };
         let mut c = zenoh::Config::default();
         c.insert_json5("access_control", &p.to_json()).unwrap();
         let d = AccessPolicy::Device {

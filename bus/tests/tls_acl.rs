@@ -90,6 +90,7 @@ async fn site_with(policy: bool) -> Site {
                 ("demo".into(), "arm-1".into()),
                 ("demo".into(), "arm-2".into()),
             ],
+            central: None,
         });
     }
     let server = s.open().await.unwrap();

@@ -221,6 +221,9 @@ async fn main() -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The file in central's credentials directory holding its public signing key in hex.
+const PUBLIC_KEY_FILE: &str = "central.pub";
+
 fn issue_credentials(
     pki: &std::path::Path,
     hub: &str,
@@ -241,11 +244,18 @@ fn issue_credentials(
     let signer = Signer::generate(role.name());
     Credentials::write(out, &role, &issued, ca.cert_pem(), &signer, None)
         .with_context(|| format!("failed to write the credentials to {}", out.display()))?;
+    // What each site server is given (`server --central-key FILE`), beside the CA certificate
+    // it trusts central's link by (`--central-ca`, the `ca.pem` here).
+    let key_hex = identity::public_key_hex(&signer.verifying_key());
+    let pub_path = out.join(PUBLIC_KEY_FILE);
+    std::fs::write(&pub_path, format!("{key_hex}\n"))
+        .with_context(|| format!("failed to write {}", pub_path.display()))?;
     println!(
-        "central's credentials ({}) written to {}; its public signing key: {}",
+        "central's credentials ({}) written to {}; its public signing key ({}): {}",
         role.name(),
         out.display(),
-        identity::public_key_hex(&signer.verifying_key())
+        pub_path.display(),
+        key_hex
     );
     Ok(())
 }

@@ -302,10 +302,50 @@ pub struct CohortView {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 pub struct StudyView {
     pub id: i64,
+    /// The study's global id, the same at central and at every site.
+    pub global_id: uuid::Uuid,
+    /// Whether this site sends the study's consenting participants' records to central.
+    pub federated: bool,
     pub code: String,
     pub title: String,
     pub sites: i64,
     pub participants: i64,
+}
+
+/// `GET /api/v1/federation` (admins): the site's outbox to central.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct FederationView {
+    /// Whether a delivery task runs (`--central-hub` and `--central-key` given).
+    pub delivering: bool,
+    /// The hub whose seal (`central.{hub}`) acknowledges records, when delivering.
+    pub hub: Option<String>,
+    /// Records waiting for central's ack.
+    pub outbox_depth: i64,
+    /// Records central acknowledged as stored since the server started.
+    pub delivered: u64,
+    /// Offers that failed (no answer, a retryable refusal, an ack not sealed by central)
+    /// since the server started.
+    pub failed_attempts: u64,
+    /// The last failure's words, if any since the server started.
+    pub last_error: Option<String>,
+    /// Records central refused for good, newest first (at most 100).
+    pub dead_letters: Vec<FedDeadLetter>,
+    /// How many there are in all.
+    pub dead_letter_count: i64,
+}
+
+/// A record central refused for good, kept at the site with central's reason.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct FedDeadLetter {
+    pub record_id: uuid::Uuid,
+    /// `trial`, `judgment`, `response`, `session`, `participant` or `withdrawal`.
+    pub kind: String,
+    pub study_id: i64,
+    pub reason: String,
+    /// RFC 3339.
+    pub buried_at: String,
 }
 
 /// One item of a test; `condition` is null while it is hidden from the reader.
@@ -423,6 +463,7 @@ pub const USERS_PATH: &str = "/api/v1/users";
 pub const PARAMETER_SETS_PATH: &str = "/api/v1/parameter-sets";
 pub const COHORTS_PATH: &str = "/api/v1/cohorts";
 pub const STUDIES_PATH: &str = "/api/v1/studies";
+pub const FEDERATION_PATH: &str = "/api/v1/federation";
 
 /// A questionnaire as `GET /api/v1/instruments` lists it.
 #[derive(Debug, Clone, PartialEq, Deserialize)]

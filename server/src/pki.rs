@@ -103,3 +103,50 @@ pub(crate) async fn enroll(
     .context("failed to record the enrolment")?;
     Ok(())
 }
+
+/// Larger files are not a key or a certificate; refused before they are read.
+const MAX_TRUST_FILE_BYTES: u64 = 64 * 1024;
+
+fn read_small(path: &Path, what: &str) -> anyhow::Result<String> {
+    let len = std::fs::metadata(path)
+        .with_context(|| format!("cannot read {what} {}", path.display()))?
+        .len();
+    if len > MAX_TRUST_FILE_BYTES {
+        anyhow::bail!("{what} {} is {len} bytes: too large", path.display());
+    }
+    std::fs::read_to_string(path).with_context(|| format!("cannot read {what} {}", path.display()))
+}
+
+/// Central's public signing key from the file `central credentials` writes (`central.pub`,
+/// 64 hex digits).
+pub(crate) fn central_key(path: &Path) -> anyhow::Result<ed25519_dalek::VerifyingKey> {
+    let text = read_small(path, "central's key")?;
+    identity::public_key_from_hex(text.trim()).with_context(|| {
+        format!(
+            "{} is not an Ed25519 public key in hex (64 digits)",
+            path.display()
+        )
+    })
+}
+
+/// `pki/trust.pem`: the site CA and the federation authority's certificate, the CAs the zenoh
+/// link trusts when it reaches central directly; written at each start from both files.
+pub(crate) fn trust_bundle(
+    data_dir: &Path,
+    own: &Credentials,
+    central_ca: &Path,
+) -> anyhow::Result<PathBuf> {
+    let site_ca = read_small(&own.ca_path(), "the site CA's certificate")?;
+    let hub_ca = read_small(central_ca, "the federation authority's certificate")?;
+    if !hub_ca.contains("-----BEGIN CERTIFICATE-----") {
+        anyhow::bail!("{} is not a PEM certificate", central_ca.display());
+    }
+    let path = data_dir.join("pki").join("trust.pem");
+    let mut bundle = site_ca;
+    if !bundle.ends_with('\n') {
+        bundle.push('\n');
+    }
+    bundle.push_str(&hub_ca);
+    std::fs::write(&path, bundle).with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(path)
+}

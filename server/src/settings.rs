@@ -143,6 +143,22 @@ pub struct Settings {
     /// How long one dataset's analysis may run, in seconds, before it is stopped and failed.
     #[arg(long, env = "NMT_DATASET_TIME_LIMIT_SECS", default_value_t = 600)]
     pub dataset_time_limit_secs: u64,
+
+    /// The coordinating centre's hub id: federated studies' records are offered to central
+    /// (`central.{hub}`) on `nmt/fed/v1/{site}/record`. Needs `--central-key`; reach central
+    /// through `--zenoh-connect` (central's endpoint, or the site router's uplink).
+    #[arg(long, env = "NMT_CENTRAL_HUB", requires = "central_key")]
+    pub central_hub: Option<String>,
+
+    /// Central's public signing key, the file `central credentials` writes (`central.pub`:
+    /// 64 hex digits). Only acks sealed under it take a record out of the outbox.
+    #[arg(long, env = "NMT_CENTRAL_KEY", requires = "central_hub")]
+    pub central_key: Option<PathBuf>,
+
+    /// The federation authority's certificate (`ca.pem` of central's credentials), trusted on
+    /// the zenoh link beside the site CA, for a direct link to central.
+    #[arg(long, env = "NMT_CENTRAL_CA", requires = "central_hub")]
+    pub central_ca: Option<PathBuf>,
 }
 
 impl Settings {
@@ -213,6 +229,9 @@ impl Settings {
             device_timeout_ms: 3000,
             dataset_max_expanded_mib: 2048,
             dataset_time_limit_secs: 600,
+            central_hub: None,
+            central_key: None,
+            central_ca: None,
         }
     }
 }

@@ -94,6 +94,23 @@ impl Application {
         let trials = Arc::new(TrialCounters::default());
         let device_timeout = Duration::from_millis(settings.device_timeout_ms);
 
+        let central = match (&settings.central_hub, &settings.central_key) {
+            (Some(hub), Some(key)) => {
+                protocol::fed::record_key(hub).context("invalid --central-hub")?;
+                if settings.no_zenoh {
+                    anyhow::bail!("--central-hub delivers over zenoh: it cannot go with --no-zenoh");
+                }
+                Some(link::Central {
+                    hub: hub.clone(),
+                    key: crate::pki::central_key(key).context("invalid --central-key")?,
+                })
+            }
+            _ => None,
+        };
+        let federation = Arc::new(crate::state::FederationState {
+            hub: central.as_ref().map(|c| c.hub.clone()),
+            stats: Arc::default(),
+        });
         let zenoh = if settings.no_zenoh {
             None
         } else {
@@ -111,7 +128,22 @@ impl Application {
                 enrolled: enrolled.clone(),
                 signer: Some(own.signer().clone()),
             };
-            let bus = link::bus_settings(&settings, Some(&own), &scope, &enrolled);
+            let bundle = match &settings.central_ca {
+                Some(ca) => Some(
+                    crate::pki::trust_bundle(&settings.data_dir, &own, ca)
+                        .context("invalid --central-ca")?,
+                ),
+                None => None,
+            };
+            let bus = link::bus_settings(
+                &settings,
+                Some(&own),
+                &scope,
+                &enrolled,
+                central
+                    .as_ref()
+                    .map(|c| (c.hub.as_str(), bundle.as_deref())),
+            );
             let tasks = link::Tasks {
                 scope: scope.clone(),
                 trust: trust.clone(),
@@ -122,6 +154,17 @@ impl Application {
                 device_timeout,
             };
             let session = link::start_session(bus, enrolled.clone(), tasks).await?;
+            if let Some(c) = central {
+                tracing::info!(hub = %c.hub, site = %sites[0], "delivering federated study records to central");
+                link::spawn_federation(
+                    &session,
+                    sites[0].clone(),
+                    own.signer().clone(),
+                    c,
+                    &db,
+                    &federation.stats,
+                );
+            }
             tracing::info!(
                 listen = settings.zenoh_listen,
                 sites = %sites.join(","),
@@ -172,6 +215,7 @@ impl Application {
                 export_stall: Duration::from_secs(settings.export_stall_seconds.max(1)),
                 origin_refused: Default::default(),
             }),
+            federation,
         };
         let router = crate::api::router(state.clone(), &settings.web_dir, settings.max_body_bytes);
         let addr = SocketAddr::new(settings.host, settings.port);

@@ -26,6 +26,16 @@ pub struct AppState {
     pub datasets: crate::datasets::DatasetLimits,
     /// Security headers, the WebSocket origin rule, trusted proxies, the export stall limit.
     pub http: Arc<HttpConfig>,
+    /// The federation outbox's delivery to central, if configured, and its figures.
+    pub federation: Arc<FederationState>,
+}
+
+/// Whether the site delivers its federated studies' records to central, and how it goes.
+#[derive(Default)]
+pub struct FederationState {
+    /// Central's hub id (`--central-hub`), when a delivery task runs.
+    pub hub: Option<String>,
+    pub stats: Arc<crate::link::FedStats>,
 }
 
 /// How sessions and passwords are made.

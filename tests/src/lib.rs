@@ -173,6 +173,8 @@ pub struct Server {
     pub port: u16,
     pub zenoh_endpoint: String,
     pub data_dir: PathBuf,
+    /// Flags given beside the usual ones (kept for a restart).
+    pub extra_args: Vec<String>,
 }
 
 impl Server {
@@ -183,6 +185,15 @@ impl Server {
     }
 
     pub async fn start_in(data_dir: &Path, seed_demo: bool) -> anyhow::Result<Server> {
+        Self::start_with(data_dir, seed_demo, &[]).await
+    }
+
+    /// [`Server::start_in`] with more flags (`--central-hub …`), given again on a restart.
+    pub async fn start_with(
+        data_dir: &Path,
+        seed_demo: bool,
+        extra_args: &[String],
+    ) -> anyhow::Result<Server> {
         let proto = if plain_bus() { "tcp" } else { "tls" };
         let zenoh_endpoint = format!("{proto}/127.0.0.1:{}", free_port());
         Self::launch(
@@ -190,6 +201,7 @@ impl Server {
             zenoh_endpoint,
             data_dir.to_path_buf(),
             seed_demo,
+            extra_args.to_vec(),
         )
         .await
     }
@@ -200,6 +212,7 @@ impl Server {
         zenoh_endpoint: String,
         data_dir: PathBuf,
         seed_demo: bool,
+        extra_args: Vec<String>,
     ) -> anyhow::Result<Server> {
         enrol_test_devices(&data_dir)?;
         let mut cmd = Command::new(binary("server")?);
@@ -218,12 +231,14 @@ impl Server {
         if plain_bus() {
             cmd.arg("--insecure-loopback");
         }
+        cmd.args(&extra_args);
         let proc = Proc::spawn(&format!("server-{port}-{}", free_port()), &mut cmd)?;
         let mut server = Server {
             proc,
             port,
             zenoh_endpoint,
             data_dir,
+            extra_args,
         };
         server.wait_healthy(Duration::from_secs(60)).await?;
         Ok(server)
@@ -244,6 +259,7 @@ impl Server {
         StoppedServer {
             zenoh_endpoint: self.zenoh_endpoint.clone(),
             data_dir: self.data_dir.clone(),
+            extra_args: std::mem::take(&mut self.extra_args),
         }
     }
 
@@ -351,11 +367,19 @@ pub fn server_device(data_dir: &Path, args: &[&str]) -> anyhow::Result<String> {
 pub struct StoppedServer {
     pub zenoh_endpoint: String,
     pub data_dir: PathBuf,
+    pub extra_args: Vec<String>,
 }
 
 impl StoppedServer {
     pub async fn start_again(self, port: u16) -> anyhow::Result<Server> {
-        Server::launch(port, self.zenoh_endpoint, self.data_dir, true).await
+        Server::launch(
+            port,
+            self.zenoh_endpoint,
+            self.data_dir,
+            true,
+            self.extra_args,
+        )
+        .await
     }
 }
 

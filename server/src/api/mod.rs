@@ -10,6 +10,7 @@ pub mod devices;
 pub mod error;
 pub mod exports;
 pub mod extract;
+pub mod federation;
 pub mod hardening;
 pub mod health;
 pub mod ingest;
@@ -74,6 +75,7 @@ pub fn router(state: AppState, web_dir: &Path, max_body_bytes: usize) -> Router 
         // Likewise `{site}` is the device id here (the contract's `/devices/{id}/commands`).
         .route("/devices/{site}/commands", post(devices::command_by_id))
         .route("/ingest", get(ingest::ingest))
+        .route("/federation", get(federation::status))
         .route(
             "/parameter-sets",
             get(parameter_sets::list).post(parameter_sets::create),

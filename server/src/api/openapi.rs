@@ -32,6 +32,7 @@ use utoipa::OpenApi;
         super::datasets::upload, super::datasets::list, super::datasets::get, super::datasets::series, super::datasets::create_parameter_set,
         super::audit::list,
         super::ingest::ingest,
+        super::federation::status,
         super::analytics::classification, super::analytics::reflex, super::analytics::clonus,
         super::analytics::likert, super::analytics::ttest, super::analytics::learning_curves,
         super::exports::entity_csv, super::exports::study_csv, super::exports::trace_csv, super::exports::xapi,

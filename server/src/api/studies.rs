@@ -44,6 +44,14 @@ pub async fn get(
 pub struct CreateStudy {
     pub code: Code,
     pub title: Text,
+    /// The study's global id when central knows the study already (it is made here
+    /// otherwise).
+    #[serde(default)]
+    pub global_id: Option<uuid::Uuid>,
+    /// Whether this site sends the study's consenting participants' records to central
+    /// (default: true when `global_id` is given, false otherwise).
+    #[serde(default)]
+    pub federated: Option<bool>,
 }
 
 #[utoipa::path(post, path = "/api/v1/studies", tag = "studies", request_body = CreateStudy,
@@ -59,12 +67,22 @@ pub async fn create(
         &mut tx,
         req.code.as_str(),
         req.title.as_str(),
+        db::studies::Federation {
+            global_id: req.global_id.unwrap_or_else(uuid::Uuid::now_v7),
+            federated: req.federated.unwrap_or(req.global_id.is_some()),
+        },
         actor.site_id,
         actor.user_id,
         actor.role == Role::Researcher,
     )
     .await
     {
+        Err(e) if db::is_unique_violation(&e) && e.to_string().contains("global_id") => {
+            return Err(ApiError::conflict(
+                "global_id",
+                "a study with this global id exists",
+            ));
+        }
         Err(e) if db::is_unique_violation(&e) => {
             return Err(ApiError::conflict("code", "a study with this code exists"));
         }

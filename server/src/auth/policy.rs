@@ -17,6 +17,8 @@ use crate::domain::Role;
 #[derive(Debug, Clone, Copy)]
 pub enum Action {
     CreateSite,
+    /// Read the federation outbox's state (`GET /api/v1/federation`).
+    ReadFederation,
     /// Invite a user with `role` to `site_id`.
     InviteUser {
         role: Role,
@@ -91,7 +93,10 @@ pub fn authorize(actor: &Actor, action: Action) -> Result<(), Forbidden> {
     use Role::*;
     let role = actor.role;
     let allowed = match action {
-        Action::CreateSite | Action::ReadAudit | Action::ReadEnrolments => role == Admin,
+        Action::CreateSite
+        | Action::ReadAudit
+        | Action::ReadEnrolments
+        | Action::ReadFederation => role == Admin,
         Action::InviteUser {
             role: invited,
             site_id,

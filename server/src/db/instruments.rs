@@ -250,6 +250,7 @@ pub async fn insert_response(
             .execute(&mut *conn)
             .await?;
     }
+    super::fed::enqueue_response(conn, id).await?;
     let after = serde_json::json!({"submission_id": r.submission_id, "instrument_id": r.instrument_id,
         "respondent_id": r.respondent_id, "answers": r.answers});
     super::audit::record(

@@ -12,6 +12,7 @@ pub mod datasets;
 pub mod devices;
 pub mod enrolments;
 pub mod export;
+pub mod fed;
 #[cfg(feature = "testkit")]
 pub mod fixtures;
 pub mod instruments;

@@ -292,6 +292,8 @@ pub async fn end(
             after.as_ref(),
         )
         .await?;
+        // The study records of the session, and of a test its items and held-back trials.
+        super::fed::enqueue_ended_session(conn, session_id).await?;
     }
     Ok(n == 1)
 }

@@ -9,6 +9,11 @@ use utoipa::ToSchema;
 #[derive(Debug, Clone, Serialize, FromRow, ToSchema)]
 pub struct Study {
     pub id: i64,
+    /// The study's global id (a UUID), the same at central and at every site.
+    #[schema(value_type = String, format = Uuid)]
+    pub global_id: String,
+    /// Whether this site sends the study's consenting participants' records to central.
+    pub federated: bool,
     pub code: String,
     pub title: String,
     pub lead_site_id: i64,
@@ -16,7 +21,7 @@ pub struct Study {
     pub participants: i64,
 }
 
-const SELECT: &str = "SELECT st.id, st.code, st.title, st.lead_site_id, \
+const SELECT: &str = "SELECT st.id, st.global_id, st.federated, st.code, st.title, st.lead_site_id, \
      (SELECT COUNT(*) FROM study_sites ss WHERE ss.study_id = st.id) AS sites, \
      (SELECT COUNT(*) FROM study_participants sp WHERE sp.study_id = st.id AND sp.withdrawn_at_ms IS NULL) AS participants \
      FROM studies st WHERE ";
@@ -40,17 +45,28 @@ pub async fn get(pool: &SqlitePool, scope: &Scope, id: i64) -> Result<Option<Stu
     q.build_query_as().fetch_optional(pool).await
 }
 
+/// The study's identity across sites: its global id (made here unless central knows the
+/// study already) and whether this site sends its records to central.
+#[derive(Debug, Clone, Copy)]
+pub struct Federation {
+    pub global_id: uuid::Uuid,
+    pub federated: bool,
+}
+
 pub async fn create(
     conn: &mut SqliteConnection,
     code: &str,
     title: &str,
+    federation: Federation,
     site_id: i64,
     actor_id: i64,
     creator_is_researcher: bool,
 ) -> Result<i64, sqlx::Error> {
-    let id: i64 = sqlx::query_scalar("INSERT INTO studies (code, title, lead_site_id, created_by, created_at_ms) VALUES (?, ?, ?, ?, ?) RETURNING id")
+    let id: i64 = sqlx::query_scalar("INSERT INTO studies (code, title, global_id, federated, lead_site_id, created_by, created_at_ms) VALUES (?, ?, ?, ?, ?, ?, ?) RETURNING id")
         .bind(code)
         .bind(title)
+        .bind(federation.global_id.to_string())
+        .bind(federation.federated)
         .bind(site_id)
         .bind(actor_id)
         .bind(crate::clock::now_ms())
@@ -68,7 +84,8 @@ pub async fn create(
             .execute(&mut *conn)
             .await?;
     }
-    let after = serde_json::json!({"code": code, "title": title, "lead_site_id": site_id});
+    let after = serde_json::json!({"code": code, "title": title, "lead_site_id": site_id,
+        "global_id": federation.global_id, "federated": federation.federated});
     super::audit::record(
         conn,
         Some(actor_id),
@@ -192,6 +209,7 @@ pub async fn enrol(
         Some(&e),
     )
     .await?;
+    super::fed::enqueue_participant(conn, study_id, user_id).await?;
     Ok(e)
 }
 
@@ -201,8 +219,9 @@ pub async fn withdraw(
     study_id: i64,
     user_id: i64,
 ) -> Result<bool, sqlx::Error> {
+    let now = crate::clock::now_ms();
     let n = sqlx::query("UPDATE study_participants SET withdrawn_at_ms = ? WHERE study_id = ? AND user_id = ? AND withdrawn_at_ms IS NULL")
-        .bind(crate::clock::now_ms())
+        .bind(now)
         .bind(study_id)
         .bind(user_id)
         .execute(&mut *conn)
@@ -220,6 +239,7 @@ pub async fn withdraw(
             Some(&after),
         )
         .await?;
+        super::fed::enqueue_withdrawal(conn, study_id, user_id, now).await?;
     }
     Ok(n == 1)
 }

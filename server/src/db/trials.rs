@@ -289,6 +289,7 @@ async fn insert_on(
     .await?;
     // Test items know their trial from the moment they are presented (the server chose the
     // id), so a test trial needs no linking here.
+    super::fed::enqueue_trial(&mut tx, &id).await?;
     tx.commit().await?;
     Ok(InsertOutcome::Inserted)
 }

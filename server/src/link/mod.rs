@@ -4,7 +4,8 @@
 //! - `trials`: the `nmt/v1/*/*/trial` queryable that stores offered trial records once;
 //! - `live`: trace and event fan-out to WebSocket clients, per device;
 //! - `command`: commands to a device's `cmd` queryable (the [`DeviceLink`] the API calls);
-//! - `counters`: what was dropped, by cause.
+//! - `counters`: what was dropped, by cause;
+//! - `fed`: the federation outbox's delivery to central (issue 16).
 //!
 //! Nothing here knows of HTTP or the application state: the API reads the handles
 //! ([`Presence`], [`LiveHub`], [`TrialCounters`]) that `startup` creates and passes in.
@@ -12,6 +13,7 @@
 mod command;
 mod counters;
 mod enrolled;
+mod fed;
 mod live;
 mod presence;
 mod session;
@@ -21,6 +23,7 @@ pub(crate) use command::{DeviceLink, DisabledLink, LinkError, ZenohLink};
 #[cfg(feature = "testkit")]
 pub use counters::IngestCounters;
 pub(crate) use enrolled::{Enrolled, SiteScope};
+pub(crate) use fed::{Central, FedStats};
 pub(crate) use live::{LiveHub, TraceStats};
 pub(crate) use presence::Presence;
 pub(crate) use session::{SessionCell, Tasks, start as start_session};
@@ -34,12 +37,15 @@ use std::time::Duration;
 
 /// Opens the server's zenoh peer: listening on `settings.zenoh_listen` with the home site's
 /// certificate (mutual TLS on the site CA), connecting to `settings.zenoh_connect`, with the
-/// access policy of the devices enrolled at the served sites, multicast scouting off.
+/// access policy of the devices enrolled at the served sites, multicast scouting off. With
+/// `federation` (central's hub and the trust bundle holding the site CA and the federation's
+/// authority), the policy also lets the server offer its site's study records to central.
 pub(crate) fn bus_settings(
     settings: &crate::settings::Settings,
     own: Option<&identity::Credentials>,
     scope: &SiteScope,
     enrolled: &Enrolled,
+    federation: Option<(&str, Option<&std::path::Path>)>,
 ) -> bus::BusSettings {
     let listen = if settings.zenoh_listen.is_empty() {
         Vec::new()
@@ -50,8 +56,11 @@ pub(crate) fn bus_settings(
     bus.insecure_loopback = settings.insecure_loopback;
     bus.config_file = settings.zenoh_config.clone();
     if let Some(own) = own {
+        let ca = federation
+            .and_then(|(_, bundle)| bundle)
+            .map_or_else(|| own.ca_path(), std::path::Path::to_path_buf);
         bus.tls = Some(bus::Tls {
-            ca: own.ca_path(),
+            ca,
             cert: own.cert_path(),
             key: own.key_path(),
         });
@@ -60,6 +69,10 @@ pub(crate) fn bus_settings(
         if !settings.insecure_loopback {
             bus.access = Some(bus::access::AccessPolicy::Server {
                 devices: enrolled.devices(scope),
+                central: federation.map(|(hub, _)| bus::access::CentralPeer {
+                    hub: hub.to_owned(),
+                    site: own.role.site().to_owned(),
+                }),
             });
         }
     }
@@ -122,4 +135,25 @@ pub(crate) fn spawn_tasks(
             tracing::error!(error = ?e, "the trial ingest stopped");
         }
     });
+}
+
+/// Starts the federation outbox's delivery to central for `site`, on whatever session `cell`
+/// holds at each round (it is reopened when the enrolments change).
+pub(crate) fn spawn_federation(
+    cell: &SessionCell,
+    site: String,
+    signer: identity::Signer,
+    central: Central,
+    db: &SqlitePool,
+    stats: &Arc<FedStats>,
+) {
+    tokio::spawn(fed::run(
+        cell.clone(),
+        site,
+        signer,
+        central,
+        db.clone(),
+        stats.clone(),
+        Duration::from_secs(10),
+    ));
 }

@@ -110,9 +110,10 @@ async fn open(
     devices: &[(String, String)],
 ) -> anyhow::Result<zenoh::Session> {
     let mut bus = bus.clone();
-    if bus.access.is_some() {
+    if let Some(bus::access::AccessPolicy::Server { central, .. }) = &bus.access {
         bus.access = Some(bus::access::AccessPolicy::Server {
             devices: devices.to_vec(),
+            central: central.clone(),
         });
     }
     super::open_session(&bus).await

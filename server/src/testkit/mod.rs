@@ -52,11 +52,40 @@ pub mod db {
     pub mod instruments {
         pub use crate::db::instruments::{NewItem, NewResponse, create, insert_response};
     }
+    pub mod fed {
+        pub use crate::db::fed::pending;
+    }
     pub mod sessions {
-        pub use crate::db::sessions::{NewSession, create, end};
+        pub use crate::db::sessions::{NewSession, create, end, mark_presented, record_judgment};
     }
     pub mod studies {
-        pub use crate::db::studies::{create, enrol, withdraw};
+        pub use crate::db::studies::{Federation, enrol, withdraw};
+
+        /// A study of this site only (not federated), with a new global id.
+        pub async fn create(
+            conn: &mut sqlx::SqliteConnection,
+            code: &str,
+            title: &str,
+            site_id: i64,
+            actor_id: i64,
+            creator_is_researcher: bool,
+        ) -> Result<i64, sqlx::Error> {
+            create_with(
+                conn,
+                code,
+                title,
+                Federation {
+                    global_id: uuid::Uuid::now_v7(),
+                    federated: false,
+                },
+                site_id,
+                actor_id,
+                creator_is_researcher,
+            )
+            .await
+        }
+
+        pub use crate::db::studies::create as create_with;
     }
     pub mod trials {
         pub use crate::db::trials::{

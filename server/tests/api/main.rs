@@ -8,6 +8,7 @@ mod curriculum;
 mod datasets;
 mod devices;
 mod errors;
+mod federation;
 mod fixture;
 mod hardening;
 mod health;
