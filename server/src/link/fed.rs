@@ -88,6 +88,7 @@ impl Backoff {
 }
 
 /// What one offer came to.
+#[derive(Debug)]
 enum Outcome {
     Stored,
     Refused { reason: String },
@@ -255,23 +256,33 @@ async fn offer(
                     .map_err(|e| format!("an answer is not central's: {e}"))?;
                 protocol::decode::<FedAck>(body).map_err(|e| format!("an undecodable ack: {e}"))
             });
-        match ack {
-            Ok(a) if a.stored && a.record_id == record_id => return Outcome::Stored,
-            Ok(a) if !a.stored && a.permanent && (a.record_id == record_id || a.record_id.is_nil()) => {
-                return Outcome::Refused {
-                    reason: a.reason.unwrap_or_else(|| "refused".into()),
-                };
-            }
-            Ok(a) => {
-                last = format!(
-                    "central did not store it: {}",
-                    a.reason.unwrap_or_else(|| "no reason given".into())
-                );
-            }
+        match ack.and_then(|a| outcome_of(a, record_id)) {
+            Ok(outcome) => return outcome,
             Err(e) => last = e,
         }
     }
     retry(last)
+}
+
+/// What central's (verified) ack means for the record offered: stored, refused for good, or
+/// (`Err`, with why) neither, so the record stays queued.
+fn outcome_of(a: FedAck, record_id: uuid::Uuid) -> Result<Outcome, String> {
+    if a.stored && a.record_id == record_id {
+        return Ok(Outcome::Stored);
+    }
+    // A refusal before the record could be read names no record (`nil`).
+    if !a.stored && a.permanent && (a.record_id == record_id || a.record_id.is_nil()) {
+        return Ok(Outcome::Refused {
+            reason: a.reason.unwrap_or_else(|| "refused".into()),
+        });
+    }
+    if a.stored {
+        return Err(format!("an ack for another record ({})", a.record_id));
+    }
+    Err(format!(
+        "central did not store it: {}",
+        a.reason.unwrap_or_else(|| "no reason given".into())
+    ))
 }
 
 #[cfg(test)]
@@ -303,6 +314,28 @@ mod tests {
             kinds(vec![pending("trial"), pending("session")]),
             ["trial", "session"]
         );
+    }
+
+    #[test]
+    fn only_an_ack_for_this_record_takes_it_out_of_the_outbox() {
+        let id = uuid::Uuid::now_v7();
+        let ack = |record_id, stored, permanent| FedAck {
+            v: protocol::SCHEMA_VERSION,
+            record_id,
+            stored,
+            reason: (!stored).then(|| "unknown_study: not registered".to_owned()),
+            permanent,
+        };
+        assert!(matches!(outcome_of(ack(id, true, false), id), Ok(Outcome::Stored)));
+        assert!(outcome_of(ack(uuid::Uuid::now_v7(), true, false), id).is_err());
+        // Retryable refusals leave it queued; permanent ones bury it, with central's words.
+        let retry = outcome_of(ack(id, false, false), id).unwrap_err();
+        assert!(retry.contains("unknown_study"), "{retry}");
+        match outcome_of(ack(uuid::Uuid::nil(), false, true), id) {
+            Ok(Outcome::Refused { reason }) => assert!(reason.contains("unknown_study")),
+            _ => panic!("a permanent refusal buries the record"),
+        }
+        assert!(outcome_of(ack(uuid::Uuid::now_v7(), false, true), id).is_err());
     }
 
     #[test]

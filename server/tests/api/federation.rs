@@ -93,7 +93,7 @@ async fn a_consenting_participants_trial_is_queued_by_pseudonym_and_no_one_elses
         "arm-1",
         TrainerKind::Arm,
         Some(student_id),
-        ConditionId::Lr2,
+        ConditionId::LeadPipe(2),
         None,
     );
     let theirs = trial(
@@ -101,10 +101,10 @@ async fn a_consenting_participants_trial_is_queued_by_pseudonym_and_no_one_elses
         "arm-1",
         TrainerKind::Arm,
         Some(other),
-        ConditionId::Lr3,
+        ConditionId::LeadPipe(3),
         None,
     );
-    let unattributed = trial("demo", "arm-1", TrainerKind::Arm, None, ConditionId::Lr1, None);
+    let unattributed = trial("demo", "arm-1", TrainerKind::Arm, None, ConditionId::LeadPipe(1), None);
     for t in [&mine, &theirs, &unattributed] {
         db::trials::insert_idempotent(&app.db, t).await.unwrap();
     }
@@ -121,7 +121,7 @@ async fn a_consenting_participants_trial_is_queued_by_pseudonym_and_no_one_elses
         unreachable!()
     };
     assert_eq!(t.trial_id, mine.id);
-    assert_eq!(t.condition, ConditionId::Lr2);
+    assert_eq!(t.condition, ConditionId::LeadPipe(2));
     assert_eq!(t.device, "arm-1");
     assert_eq!(t.sample_count, 2000);
     assert!(!t.trace_zstd.is_empty());
@@ -193,7 +193,7 @@ async fn a_tests_trials_and_judgments_wait_for_its_end() {
     let student_id = student.my_id().await.unwrap();
 
     let session = Uuid::now_v7().to_string();
-    let sequence = [ConditionId::Dtr2, ConditionId::Dtr4];
+    let sequence = [ConditionId::Dtr(2), ConditionId::Dtr(4)];
     let mut tx = db::begin_write(&app.db).await.unwrap();
     db::sessions::create(
         &mut tx,
@@ -218,7 +218,7 @@ async fn a_tests_trials_and_judgments_wait_for_its_end() {
         "ankle-1",
         TrainerKind::Ankle,
         None,
-        ConditionId::Dtr2,
+        ConditionId::Dtr(2),
         None,
     );
     first.maneuver = Some("tap".into());
@@ -259,8 +259,8 @@ async fn a_tests_trials_and_judgments_wait_for_its_end() {
     assert_eq!(
         judged,
         [
-            (1, ConditionId::Dtr2, Some(ConditionId::Dtr3), Some(first.id)),
-            (2, ConditionId::Dtr4, None, None),
+            (1, ConditionId::Dtr(2), Some(ConditionId::Dtr(3)), Some(first.id)),
+            (2, ConditionId::Dtr(4), None, None),
         ]
     );
     for r in &queued {
@@ -273,7 +273,7 @@ async fn a_tests_trials_and_judgments_wait_for_its_end() {
         "ankle-1",
         TrainerKind::Ankle,
         Some(student_id),
-        ConditionId::Dtr4,
+        ConditionId::Dtr(4),
         Some(&session),
     );
     db::trials::insert_idempotent(&app.db, &late).await.unwrap();
@@ -311,7 +311,7 @@ async fn a_withdrawal_queues_a_withdrawal_and_nothing_after_it() {
         "arm-1",
         TrainerKind::Arm,
         Some(student_id),
-        ConditionId::Lr2,
+        ConditionId::LeadPipe(2),
         None,
     );
     db::trials::insert_idempotent(&app.db, &t).await.unwrap();
