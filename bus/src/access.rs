@@ -212,11 +212,7 @@ impl Acl {
         let rules = vec![offers, answers];
         // A router's subject exists already when it carries the site's devices: the rules
         // join its policy.
-        if let Some(p) = self
-            .policies
-            .iter_mut()
-            .find(|p| p["id"] == json!(name))
-        {
+        if let Some(p) = self.policies.iter_mut().find(|p| p["id"] == json!(name)) {
             if let Some(r) = p["rules"].as_array_mut() {
                 r.extend(rules.into_iter().map(Value::from));
             }

@@ -98,7 +98,9 @@ impl Application {
             (Some(hub), Some(key)) => {
                 protocol::fed::record_key(hub).context("invalid --central-hub")?;
                 if settings.no_zenoh {
-                    anyhow::bail!("--central-hub delivers over zenoh: it cannot go with --no-zenoh");
+                    anyhow::bail!(
+                        "--central-hub delivers over zenoh: it cannot go with --no-zenoh"
+                    );
                 }
                 Some(link::Central {
                     hub: hub.clone(),

@@ -73,8 +73,8 @@ async fn federation(admin: &ApiClient) -> anyhow::Result<Value> {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_sites_consenting_trials_reach_central_exactly_once_across_restarts()
--> anyhow::Result<()> {
+async fn a_sites_consenting_trials_reach_central_exactly_once_across_restarts() -> anyhow::Result<()>
+{
     let pg = pgtest::PgServer::start()?;
     let db = pg.url();
     let dir = e2e::artifacts_dir().join(format!("fed-{}-{}", std::process::id(), free_port()));
@@ -93,7 +93,10 @@ async fn a_sites_consenting_trials_reach_central_exactly_once_across_restarts()
         central_creds.to_str().unwrap(),
     ])?;
     let central_key = central_creds.join("central.pub");
-    anyhow::ensure!(central_key.is_file(), "central credentials wrote no central.pub");
+    anyhow::ensure!(
+        central_key.is_file(),
+        "central credentials wrote no central.pub"
+    );
 
     // The site's server credentials exist once a device is enrolled (the real CLI).
     let site_dir: PathBuf = dir.join("site");
@@ -125,12 +128,30 @@ async fn a_sites_consenting_trials_reach_central_exactly_once_across_restarts()
     // Central knows the site and the study.
     let global = Uuid::now_v7();
     central_cli(&[
-        "site", "add", "--site", "demo", "--name", "Demo", "--server-key", &server_key,
-        "--database-url", &db,
+        "site",
+        "add",
+        "--site",
+        "demo",
+        "--name",
+        "Demo",
+        "--server-key",
+        &server_key,
+        "--database-url",
+        &db,
     ])?;
     central_cli(&[
-        "study", "add", "--id", &global.to_string(), "--code", "fed", "--title", "Fed",
-        "--sites", "demo", "--database-url", &db,
+        "study",
+        "add",
+        "--id",
+        &global.to_string(),
+        "--code",
+        "fed",
+        "--title",
+        "Fed",
+        "--sites",
+        "demo",
+        "--database-url",
+        &db,
     ])?;
     let central_endpoint = format!("tls/127.0.0.1:{}", free_port());
     let mut central = start_central(&db, &central_creds, &central_endpoint, &bundle).await?;
@@ -170,18 +191,22 @@ async fn a_sites_consenting_trials_reach_central_exactly_once_across_restarts()
 
     // The simulated trainer runs trials; the student's practice session owns them.
     let gateway = start_gateway(&server, "demo", "arm-1", "arm", &["--autopilot"])?;
-    let session = eventually(Duration::from_secs(60), "a practice session on arm-1", || {
-        let student = &student;
-        async move {
-            let (status, body) = student
-                .post_json(
-                    "/api/v1/sessions",
-                    &json!({"device": "arm-1", "mode": "practice"}),
-                )
-                .await?;
-            Ok((status == 201).then(|| body["id"].as_str().unwrap_or_default().to_owned()))
-        }
-    })
+    let session = eventually(
+        Duration::from_secs(60),
+        "a practice session on arm-1",
+        || {
+            let student = &student;
+            async move {
+                let (status, body) = student
+                    .post_json(
+                        "/api/v1/sessions",
+                        &json!({"device": "arm-1", "mode": "practice"}),
+                    )
+                    .await?;
+                Ok((status == 201).then(|| body["id"].as_str().unwrap_or_default().to_owned()))
+            }
+        },
+    )
     .await?;
     eventually(Duration::from_secs(120), "3 trials at central", || {
         let pool = &pool;
@@ -229,9 +254,16 @@ async fn a_sites_consenting_trials_reach_central_exactly_once_across_restarts()
 
     let at_site = site_trials(&site_dir.join("nmt.sqlite"), student_id).await?;
     let at_central = central_trials(&pool).await?;
-    anyhow::ensure!(at_site.len() >= 5, "only {} trials at the site", at_site.len());
+    anyhow::ensure!(
+        at_site.len() >= 5,
+        "only {} trials at the site",
+        at_site.len()
+    );
     let central_ids: BTreeSet<Uuid> = at_central.keys().copied().collect();
-    assert_eq!(central_ids, at_site, "central has every trial of the participant");
+    assert_eq!(
+        central_ids, at_site,
+        "central has every trial of the participant"
+    );
     assert!(
         at_central.values().all(|n| *n == 1),
         "each trial once: {at_central:?}"

@@ -14,8 +14,8 @@
 //! central's sealed `stored: true`, or buries it in `fed_dead_letters` on a permanent refusal.
 
 use protocol::fed::{
-    FedAnswer, FedBody, FedJudgment, FedParticipant, FedRecord, FedResponse, FedSession,
-    FedTrial, FedWithdrawal,
+    FedAnswer, FedBody, FedJudgment, FedParticipant, FedRecord, FedResponse, FedSession, FedTrial,
+    FedWithdrawal,
 };
 use protocol::{ConditionId, SCHEMA_VERSION};
 use sqlx::{FromRow, SqliteConnection, SqlitePool};
@@ -49,7 +49,10 @@ async fn targets(
     let mut out = Vec::with_capacity(rows.len());
     for (study_id, global) in rows {
         let Ok(global_id) = Uuid::parse_str(&global) else {
-            tracing::error!(study_id, "a study's global id is not a UUID; nothing queued");
+            tracing::error!(
+                study_id,
+                "a study's global id is not a UUID; nothing queued"
+            );
             continue;
         };
         out.push(Target {
@@ -166,7 +169,10 @@ struct TrialRow {
 
 /// Queues a stored trial, unless its session is a running test (then [`enqueue_ended_session`]
 /// queues it at the test's end) or it has no trainee.
-pub async fn enqueue_trial(conn: &mut SqliteConnection, trial_id: &str) -> Result<u64, sqlx::Error> {
+pub async fn enqueue_trial(
+    conn: &mut SqliteConnection,
+    trial_id: &str,
+) -> Result<u64, sqlx::Error> {
     // Who and where first: most trials go to no study, and need not be read whole.
     let head: Option<(Option<i64>, i64, bool)> = sqlx::query_as(&format!(
         "SELECT t.trainee_id, t.site_id, {} FROM trials t WHERE t.id = ?",
@@ -207,7 +213,8 @@ fn trial_body(r: &TrialRow) -> Option<FedBody> {
             // The ingest stores the whole summary; rows written otherwise may lack its list.
             let mut v: serde_json::Value = serde_json::from_str(m).ok()?;
             if let Some(o) = v.as_object_mut() {
-                o.entry("technique").or_insert_with(|| serde_json::json!([]));
+                o.entry("technique")
+                    .or_insert_with(|| serde_json::json!([]));
             }
             serde_json::from_value(v).ok()?
         }
@@ -313,8 +320,10 @@ pub async fn enqueue_ended_session(
     .fetch_all(&mut *conn)
     .await?;
     for i in items {
-        let (Ok(position), Ok(condition)) = (u32::try_from(i.position), i.condition.parse::<ConditionId>())
-        else {
+        let (Ok(position), Ok(condition)) = (
+            u32::try_from(i.position),
+            i.condition.parse::<ConditionId>(),
+        ) else {
             continue;
         };
         let body = FedBody::Judgment(FedJudgment {
@@ -328,7 +337,14 @@ pub async fn enqueue_ended_session(
             presented_at_unix_ms: i.presented_at_ms,
             judged_at_unix_ms: i.judged_at_ms,
         });
-        n += push(conn, &targets, &s.site, &format!("{}/{position}", s.id), &body).await?;
+        n += push(
+            conn,
+            &targets,
+            &s.site,
+            &format!("{}/{position}", s.id),
+            &body,
+        )
+        .await?;
     }
     // The trials the test held back (a trial arriving after the end is queued as it comes).
     let trials: Vec<String> =
@@ -404,7 +420,14 @@ pub async fn enqueue_response(
             })
             .collect(),
     });
-    push(conn, &targets, &r.site, &format!("response/{response_id}"), &body).await
+    push(
+        conn,
+        &targets,
+        &r.site,
+        &format!("response/{response_id}"),
+        &body,
+    )
+    .await
 }
 
 #[derive(FromRow)]
@@ -501,12 +524,18 @@ pub struct Pending {
 }
 
 /// The oldest `limit` records of `site` waiting for central.
-pub async fn pending(pool: &SqlitePool, site: &str, limit: i64) -> Result<Vec<Pending>, sqlx::Error> {
-    sqlx::query_as("SELECT record_id, kind, payload FROM fed_outbox WHERE site = ? ORDER BY seq LIMIT ?")
-        .bind(site)
-        .bind(limit)
-        .fetch_all(pool)
-        .await
+pub async fn pending(
+    pool: &SqlitePool,
+    site: &str,
+    limit: i64,
+) -> Result<Vec<Pending>, sqlx::Error> {
+    sqlx::query_as(
+        "SELECT record_id, kind, payload FROM fed_outbox WHERE site = ? ORDER BY seq LIMIT ?",
+    )
+    .bind(site)
+    .bind(limit)
+    .fetch_all(pool)
+    .await
 }
 
 /// Central stored the record: it leaves the outbox.
@@ -539,12 +568,18 @@ pub async fn bury(pool: &SqlitePool, record_id: &str, reason: &str) -> Result<()
 }
 
 /// An offer that failed, for the record's row.
-pub async fn record_attempt(pool: &SqlitePool, record_id: &str, error: &str) -> Result<(), sqlx::Error> {
-    sqlx::query("UPDATE fed_outbox SET attempts = attempts + 1, last_error = ? WHERE record_id = ?")
-        .bind(error)
-        .bind(record_id)
-        .execute(pool)
-        .await?;
+pub async fn record_attempt(
+    pool: &SqlitePool,
+    record_id: &str,
+    error: &str,
+) -> Result<(), sqlx::Error> {
+    sqlx::query(
+        "UPDATE fed_outbox SET attempts = attempts + 1, last_error = ? WHERE record_id = ?",
+    )
+    .bind(error)
+    .bind(record_id)
+    .execute(pool)
+    .await?;
     Ok(())
 }
 

@@ -72,9 +72,7 @@ impl Backoff {
     const MAX: Duration = Duration::from_secs(30);
 
     fn new() -> Self {
-        Backoff {
-            current: Self::MIN,
-        }
+        Backoff { current: Self::MIN }
     }
     /// The wait after a failure; each failure doubles it up to the maximum.
     fn fail(&mut self) -> Duration {
@@ -140,16 +138,8 @@ pub(crate) async fn run(
                 central_name.as_str(),
             );
             async move {
-                let outcome = offer(
-                    &session,
-                    &signer,
-                    keyring,
-                    name,
-                    key,
-                    &item,
-                    reply_timeout,
-                )
-                .await;
+                let outcome =
+                    offer(&session, &signer, keyring, name, key, &item, reply_timeout).await;
                 (item, outcome)
             }
         });
@@ -303,7 +293,11 @@ mod tests {
             in_order(b).into_iter().map(|p| p.kind).collect()
         };
         assert_eq!(
-            kinds(vec![pending("trial"), pending("withdrawal"), pending("trial")]),
+            kinds(vec![
+                pending("trial"),
+                pending("withdrawal"),
+                pending("trial")
+            ]),
             ["trial"]
         );
         assert_eq!(
@@ -326,7 +320,10 @@ mod tests {
             reason: (!stored).then(|| "unknown_study: not registered".to_owned()),
             permanent,
         };
-        assert!(matches!(outcome_of(ack(id, true, false), id), Ok(Outcome::Stored)));
+        assert!(matches!(
+            outcome_of(ack(id, true, false), id),
+            Ok(Outcome::Stored)
+        ));
         assert!(outcome_of(ack(uuid::Uuid::now_v7(), true, false), id).is_err());
         // Retryable refusals leave it queued; permanent ones bury it, with central's words.
         let retry = outcome_of(ack(id, false, false), id).unwrap_err();

@@ -104,7 +104,14 @@ async fn a_consenting_participants_trial_is_queued_by_pseudonym_and_no_one_elses
         ConditionId::LeadPipe(3),
         None,
     );
-    let unattributed = trial("demo", "arm-1", TrainerKind::Arm, None, ConditionId::LeadPipe(1), None);
+    let unattributed = trial(
+        "demo",
+        "arm-1",
+        TrainerKind::Arm,
+        None,
+        ConditionId::LeadPipe(1),
+        None,
+    );
     for t in [&mine, &theirs, &unattributed] {
         db::trials::insert_idempotent(&app.db, t).await.unwrap();
     }
@@ -229,7 +236,9 @@ async fn a_tests_trials_and_judgments_wait_for_its_end() {
     );
     tx.commit().await.unwrap();
     // The trial arrives while the test runs: it belongs to the test, and waits.
-    db::trials::insert_idempotent(&app.db, &first).await.unwrap();
+    db::trials::insert_idempotent(&app.db, &first)
+        .await
+        .unwrap();
     let mut tx = db::begin_write(&app.db).await.unwrap();
     db::sessions::record_judgment(&mut tx, &session, 1, "dtr-3", student_id)
         .await
@@ -242,7 +251,11 @@ async fn a_tests_trials_and_judgments_wait_for_its_end() {
     );
 
     let mut tx = db::begin_write(&app.db).await.unwrap();
-    assert!(db::sessions::end(&mut tx, &session, student_id).await.unwrap());
+    assert!(
+        db::sessions::end(&mut tx, &session, student_id)
+            .await
+            .unwrap()
+    );
     tx.commit().await.unwrap();
     let queued = outbox(&app).await;
     assert_eq!(
@@ -259,7 +272,12 @@ async fn a_tests_trials_and_judgments_wait_for_its_end() {
     assert_eq!(
         judged,
         [
-            (1, ConditionId::Dtr(2), Some(ConditionId::Dtr(3)), Some(first.id)),
+            (
+                1,
+                ConditionId::Dtr(2),
+                Some(ConditionId::Dtr(3)),
+                Some(first.id)
+            ),
             (2, ConditionId::Dtr(4), None, None),
         ]
     );
