@@ -110,7 +110,7 @@ async fn a_sites_consenting_trials_reach_central_exactly_once_across_restarts() 
             "--device",
             "arm-1",
             "--out",
-            site_dir.join("credentials").to_str().unwrap(),
+            e2e::credentials_dir(&site_dir, "arm-1").to_str().unwrap(),
         ],
     )?;
     let server_creds = identity::Credentials::load(&site_dir.join("pki/demo/server"))?;
