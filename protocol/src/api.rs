@@ -5,6 +5,12 @@
 //! from them. A request the server parses into its own domain types (an e-mail address, a
 //! password) arrives here as a string and is parsed by the server right after.
 
+pub mod analytics;
+pub mod studies;
+
+pub use analytics::*;
+pub use studies::*;
+
 use crate::{Configuration, Role, SessionMode, TestProtocol};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -333,6 +339,10 @@ pub struct NextRequest {
     /// seated).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub configuration: Option<Configuration>,
+    /// The maneuver a simulated trainer's virtual trainee performs in this trial (a person on
+    /// hardware ignores it); it must be one for the protocol's trainer.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub maneuver: Option<crate::Maneuver>,
 }
 
 /// The answer to `POST /api/v1/sessions/{id}/next`.

@@ -4,8 +4,8 @@ use crate::auth::Auth;
 use crate::components::{Header, RequireAuth, RequireRole};
 use crate::pages::{
     Account, Audit, CohortDashboard, Cohorts, Devices, History, Home, Instructor, LiveView, Login,
-    NotFound, ProgressPage, QuestionnaireForm, Questionnaires, Research, SetPassword, TestRun,
-    Tests, TrialPage, Users,
+    NotFound, ProgressPage, QuestionnaireForm, Questionnaires, Research, SetPassword, Studies,
+    StudyPage, StudyResults, TestRun, Tests, TrialPage, Users,
 };
 use leptos::prelude::*;
 use leptos_router::components::{Route, Router, Routes};
@@ -64,6 +64,12 @@ pub fn App() -> impl IntoView {
                     <Route
                         path=path!("/audit")
                         view=|| view! { <RequireRole allowed=is_admin><Audit/></RequireRole> }
+                    />
+                    <Route path=path!("/studies") view=|| view! { <RequireAuth><Studies/></RequireAuth> }/>
+                    <Route path=path!("/studies/:id") view=|| view! { <RequireAuth><StudyPage/></RequireAuth> }/>
+                    <Route
+                        path=path!("/studies/:id/results")
+                        view=|| view! { <RequireAuth><StudyResults/></RequireAuth> }
                     />
                     <Route
                         path=path!("/research")

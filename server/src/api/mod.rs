@@ -103,9 +103,15 @@ pub fn router(state: AppState, web_dir: &Path, max_body_bytes: usize) -> Router 
         .route("/curriculum/progress", get(curriculum::progress))
         .route("/studies", get(studies::list).post(studies::create))
         .route("/studies/{id}", get(studies::get))
-        .route("/studies/{id}/sites", post(studies::add_site))
+        .route(
+            "/studies/{id}/sites",
+            get(studies::sites).post(studies::add_site),
+        )
         .route("/studies/{id}/researchers", post(studies::add_researcher))
-        .route("/studies/{id}/participants", post(studies::enrol))
+        .route(
+            "/studies/{id}/participants",
+            get(studies::participants).post(studies::enrol),
+        )
         .route("/studies/{id}/participants/me", delete(studies::withdraw))
         // A dataset upload is the one body allowed past the general limit.
         .route(

@@ -28,7 +28,7 @@ use utoipa::OpenApi;
         super::instruments::submit, super::instruments::list_responses, super::instruments::get_response,
         super::curriculum::modules, super::curriculum::progress, super::curriculum::cohort_progress, super::curriculum::set_criterion,
         super::studies::list, super::studies::get, super::studies::create, super::studies::add_site, super::studies::add_researcher,
-        super::studies::enrol, super::studies::withdraw,
+        super::studies::enrol, super::studies::withdraw, super::studies::sites, super::studies::participants,
         super::datasets::upload, super::datasets::list, super::datasets::get, super::datasets::series, super::datasets::create_parameter_set,
         super::audit::list,
         super::ingest::ingest,

@@ -380,6 +380,14 @@ pub async fn next(
         (0, ConditionId::Clonus, Some(configuration), true)
     };
 
+    if let Some(m) = req.maneuver
+        && !m.is_for(protocol.trainer())
+    {
+        return Err(ApiError::invalid(
+            "maneuver",
+            format!("{m} is not a maneuver of the {} trainer", protocol.trainer()),
+        ));
+    }
     let trial_id = Uuid::now_v7();
     let send = |command| state.link.send(&key, command);
     let link_err = |e: LinkError| match e {
@@ -410,7 +418,7 @@ pub async fn next(
     .map_err(link_err)?;
     let reply = send(Command::StartTrial {
         trial_id: Some(trial_id),
-        maneuver: None,
+        maneuver: req.maneuver,
     })
     .await
     .map_err(link_err)?;

@@ -6,12 +6,13 @@ use super::extract::{ApiJson, ApiPath, ApiQuery};
 use crate::auth::Actor;
 use crate::auth::policy::{Action, authorize};
 use crate::db;
-use crate::db::studies::{Enrolment, Membership, Study};
+use crate::db::studies::{Enrolment, Membership, ParticipantsReader, Study};
 use crate::domain::{Code, Role, Text};
 use crate::state::AppState;
 use axum::Json;
 use axum::extract::State;
 use axum::http::StatusCode;
+use protocol::api::{StudyParticipantView, StudySiteView};
 use serde::Deserialize;
 use utoipa::ToSchema;
 
@@ -221,4 +222,43 @@ pub async fn withdraw(
     }
     tx.commit().await?;
     Ok(StatusCode::NO_CONTENT)
+}
+
+#[utoipa::path(get, path = "/api/v1/studies/{id}/sites", tag = "studies", params(("id" = i64, Path)),
+    description = "The study's sites, lead site first, each with its participants enrolled, consenting and withdrawn.",
+    responses((status = 200, body = [StudySiteView]), (status = 404, body = super::error::ErrorBody)))]
+pub async fn sites(
+    State(state): State<AppState>,
+    actor: Actor,
+    ApiPath(id): ApiPath<i64>,
+) -> ApiResult<Json<Vec<StudySiteView>>> {
+    db::studies::get(&state.db, &actor.scope(), id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("study"))?;
+    Ok(Json(db::studies::sites(&state.db, id).await?))
+}
+
+#[utoipa::path(get, path = "/api/v1/studies/{id}/participants", tag = "studies", params(("id" = i64, Path), PageQuery),
+    description = "The study's enrolments with their consent. A researcher of the study reads every participant by pseudonym only (`user_id`, `name` null); an administrator reads everyone, an instructor the people of their own site, a participant only themselves.",
+    responses((status = 200, body = [StudyParticipantView]), (status = 404, body = super::error::ErrorBody)))]
+pub async fn participants(
+    State(state): State<AppState>,
+    actor: Actor,
+    ApiPath(id): ApiPath<i64>,
+    ApiQuery(q): ApiQuery<PageQuery>,
+) -> ApiResult<Json<Vec<StudyParticipantView>>> {
+    let page = q.page()?;
+    db::studies::get(&state.db, &actor.scope(), id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("study"))?;
+    let reader = match actor.role {
+        Role::Admin => ParticipantsReader::Everyone,
+        // The study is visible to a researcher only when they are one of its researchers.
+        Role::Researcher => ParticipantsReader::Pseudonymous,
+        Role::Instructor => ParticipantsReader::Site(actor.site_id),
+        Role::Student => ParticipantsReader::Own(actor.user_id),
+    };
+    Ok(Json(
+        db::studies::participants(&state.db, id, reader, page).await?,
+    ))
 }

@@ -2,6 +2,7 @@
 
 use super::Scope;
 use crate::domain::Page;
+use protocol::api::{StudyParticipantView, StudySiteView};
 use serde::Serialize;
 use sqlx::{FromRow, QueryBuilder, Sqlite, SqliteConnection, SqlitePool};
 use utoipa::ToSchema;
@@ -222,6 +223,103 @@ pub async fn withdraw(
         .await?;
     }
     Ok(n == 1)
+}
+
+/// A study's sites with their enrolment and consent counts, lead site first.
+pub async fn sites(pool: &SqlitePool, study_id: i64) -> Result<Vec<StudySiteView>, sqlx::Error> {
+    let rows: Vec<(i64, String, String, bool, i64, i64)> = sqlx::query_as(
+        "SELECT s.id, s.code, s.name, s.id = st.lead_site_id, \
+         (SELECT COUNT(*) FROM study_participants sp JOIN users u ON u.id = sp.user_id \
+          WHERE sp.study_id = ss.study_id AND u.site_id = s.id), \
+         (SELECT COUNT(*) FROM study_participants sp JOIN users u ON u.id = sp.user_id \
+          WHERE sp.study_id = ss.study_id AND u.site_id = s.id AND sp.withdrawn_at_ms IS NOT NULL) \
+         FROM study_sites ss JOIN sites s ON s.id = ss.site_id JOIN studies st ON st.id = ss.study_id \
+         WHERE ss.study_id = ? ORDER BY s.id = st.lead_site_id DESC, s.code",
+    )
+    .bind(study_id)
+    .fetch_all(pool)
+    .await?;
+    Ok(rows
+        .into_iter()
+        .map(
+            |(site_id, code, name, lead, enrolled, withdrawn)| StudySiteView {
+                site_id,
+                code,
+                name,
+                lead,
+                enrolled,
+                consenting: enrolled - withdrawn,
+                withdrawn,
+            },
+        )
+        .collect())
+}
+
+/// Whose enrolments a reader of a study's participants sees.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ParticipantsReader {
+    /// Everyone's, by pseudonym only (a researcher of the study).
+    Pseudonymous,
+    /// Everyone's, with whom each pseudonym is (an administrator).
+    Everyone,
+    /// Those of one site's people, with who they are (an instructor enrols at their site).
+    Site(i64),
+    /// Only one's own (a participant).
+    Own(i64),
+}
+
+#[derive(FromRow)]
+struct ParticipantRow {
+    pseudonym: String,
+    site: String,
+    consent_version: String,
+    consent_given_at_ms: i64,
+    withdrawn_at_ms: Option<i64>,
+    user_id: i64,
+    name: String,
+}
+
+/// The participants of `study_id` that `reader` may see, in enrolment order.
+pub async fn participants(
+    pool: &SqlitePool,
+    study_id: i64,
+    reader: ParticipantsReader,
+    page: Page,
+) -> Result<Vec<StudyParticipantView>, sqlx::Error> {
+    let mut q = QueryBuilder::<Sqlite>::new(
+        "SELECT sp.pseudonym, s.code AS site, sp.consent_version, sp.consent_given_at_ms, \
+         sp.withdrawn_at_ms, u.id AS user_id, u.name \
+         FROM study_participants sp JOIN users u ON u.id = sp.user_id JOIN sites s ON s.id = u.site_id \
+         WHERE sp.study_id = ",
+    );
+    q.push_bind(study_id);
+    match reader {
+        ParticipantsReader::Pseudonymous | ParticipantsReader::Everyone => {}
+        ParticipantsReader::Site(site_id) => {
+            q.push(" AND u.site_id = ").push_bind(site_id);
+        }
+        ParticipantsReader::Own(user_id) => {
+            q.push(" AND u.id = ").push_bind(user_id);
+        }
+    }
+    q.push(" ORDER BY sp.consent_given_at_ms, sp.pseudonym LIMIT ")
+        .push_bind(page.limit)
+        .push(" OFFSET ")
+        .push_bind(page.offset);
+    let rows: Vec<ParticipantRow> = q.build_query_as().fetch_all(pool).await?;
+    let identified = reader != ParticipantsReader::Pseudonymous;
+    Ok(rows
+        .into_iter()
+        .map(|r| StudyParticipantView {
+            pseudonym: r.pseudonym,
+            site: r.site,
+            consent_version: r.consent_version,
+            consent_given_at: crate::clock::ms_to_rfc3339(r.consent_given_at_ms),
+            withdrawn_at: r.withdrawn_at_ms.map(crate::clock::ms_to_rfc3339),
+            user_id: identified.then_some(r.user_id),
+            name: identified.then_some(r.name),
+        })
+        .collect())
 }
 
 /// Whether `user_id` is a participant of `study_id` with current consent.

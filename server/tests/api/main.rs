@@ -16,6 +16,7 @@ mod ingest;
 mod leaks;
 mod ops;
 mod pseudonyms;
+mod studies;
 mod testrun;
 mod trials;
 mod walk;

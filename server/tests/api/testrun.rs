@@ -418,6 +418,50 @@ async fn clonus_induction_counts_sustained_attempts_per_configuration() {
     assert!(sent.iter().all(|(_, c)| !matches!(c, Command::SelectCondition { condition, .. } if *condition != ConditionId::Clonus)));
 }
 
+/// A clonus attempt on a simulated ankle names the maneuver its virtual trainee performs; the
+/// device is told it with the start, and a maneuver of the other trainer is refused before
+/// anything is sent.
+#[tokio::test]
+async fn a_clonus_attempt_passes_its_maneuver_to_the_device() {
+    let (app, student, _) = setup().await;
+    let r = student
+        .post(
+            "/api/v1/sessions",
+            &json!({"device": "ankle-1", "mode": "practice", "protocol": "clonus-induction"}),
+        )
+        .await;
+    assert_eq!(r.status(), 201);
+    let sid = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let before = app.link.sent().len();
+    let r = student
+        .post(
+            &format!("/api/v1/sessions/{sid}/next"),
+            &json!({"configuration": "seated", "maneuver": "passive-stretch"}),
+        )
+        .await;
+    let (_, field) = error_of(r, reqwest::StatusCode::UNPROCESSABLE_ENTITY).await;
+    assert_eq!(field.as_deref(), Some("maneuver"));
+    assert_eq!(app.link.sent().len(), before, "nothing reached the device");
+    let r = student
+        .post(
+            &format!("/api/v1/sessions/{sid}/next"),
+            &json!({"configuration": "seated", "maneuver": "fast-dorsiflex-hold"}),
+        )
+        .await;
+    assert_eq!(r.status(), 200);
+    let sent = app.link.sent();
+    assert!(
+        matches!(
+            sent.last(),
+            Some((_, Command::StartTrial { maneuver: Some(protocol::Maneuver::FastDorsiflexHold), .. }))
+        ),
+        "{sent:?}"
+    );
+}
+
 #[tokio::test]
 async fn a_test_fails_cleanly_when_the_device_does_not_answer() {
     let app = spawn_app_with(|_| {}).await;

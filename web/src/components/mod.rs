@@ -1,5 +1,6 @@
 //! Pieces shared by several pages: the error view, the navigation header, the login guard.
 
+pub mod chart;
 pub mod confusion;
 pub mod errors;
 pub mod guard;

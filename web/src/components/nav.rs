@@ -26,8 +26,9 @@ pub fn nav_links(role: Role) -> Vec<(&'static str, &'static str)> {
     if role.teaches() {
         links.push(("/cohorts", "Cohorts"));
     }
+    links.push(("/studies", "Studies"));
     if role.researches() {
-        links.push(("/research", "Studies"));
+        links.push(("/research", "Exports"));
     }
     if role == Role::Admin {
         links.push(("/users", "Users"));

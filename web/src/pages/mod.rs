@@ -15,6 +15,8 @@ pub mod login;
 pub mod progress;
 pub mod questionnaire;
 pub mod research;
+pub mod results;
+pub mod studies;
 pub mod trial;
 pub mod users;
 
@@ -32,6 +34,8 @@ pub use login::Login;
 pub use progress::ProgressPage;
 pub use questionnaire::{QuestionnaireForm, Questionnaires};
 pub use research::Research;
+pub use results::StudyResults;
+pub use studies::{Studies, StudyPage};
 pub use trial::TrialPage;
 pub use users::Users;
 

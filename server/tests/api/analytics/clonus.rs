@@ -75,6 +75,9 @@ async fn clonus_breakdown_of_table_2_3() {
     let admin = app.login_demo(ADMIN).await;
     let r = get_json(&admin, "/api/v1/analytics/clonus").await;
     assert_eq!(r["participants"], 17);
+    // The web reads the same answer through protocol's view, field for field.
+    let view: protocol::api::ClonusReportView = serde_json::from_value(r.clone()).unwrap();
+    assert_eq!(serde_json::to_value(&view).unwrap(), r);
     let seated = &r["configurations"][0];
     assert_eq!(seated["configuration"], "seated");
     assert_eq!(seated["participants"], 17);

@@ -81,6 +81,11 @@ async fn likert_and_t_test_match_scipy_end_to_end() {
     .await;
     assert_eq!(empty["result"]["status"], "insufficient_data");
     assert_eq!(empty["result"]["reason"], "empty_group");
+    // The web reads these answers through protocol's views, field for field.
+    for answer in [&t, &empty] {
+        let view: protocol::api::TTestReportView = serde_json::from_value(answer.clone()).unwrap();
+        assert_eq!(&serde_json::to_value(&view).unwrap(), answer);
+    }
 
     let l = get_json(
         &admin,
@@ -88,6 +93,8 @@ async fn likert_and_t_test_match_scipy_end_to_end() {
     )
     .await;
     assert_eq!(l["ideal"], 3);
+    let view: protocol::api::LikertReportView = serde_json::from_value(l.clone()).unwrap();
+    assert_eq!(serde_json::to_value(&view).unwrap(), l);
     let sttt = l["items"]
         .as_array()
         .unwrap()

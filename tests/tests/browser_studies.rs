@@ -1,0 +1,353 @@
+//! Issue 21: a study run from the browser, end to end. A researcher creates a study on
+//! `/studies` with the demo site; the demo instructor enrols the demo student on the study's
+//! page with their consent recorded; the student makes a clonus-induction attempt on the real
+//! simulated ankle (its virtual trainee dorsiflexes fast and holds, the server stores what the
+//! trace shows); the researcher's `/studies/:id/results` shows that attempt in the clonus chart
+//! and its table, and every number the page shows is the analytics API's for the same query,
+//! read here with the researcher's own session. Screenshots of the setup and results pages at
+//! 1366 and 820 px wide go to `target/e2e/`.
+
+use e2e::{ApiClient, Browser, Server, eventually, start_gateway};
+use fantoccini::Locator;
+use serde_json::{Value, json};
+use std::time::Duration;
+
+const T: Duration = Duration::from_secs(30);
+
+/// A number as the page's chart writes it (`components/chart.rs`'s `fmt`).
+fn fmt(v: f64) -> String {
+    let s = format!("{v:.3}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    s.to_owned()
+}
+
+/// Screenshots of the page at laptop and tablet width, `element` scrolled into view.
+async fn shots(b: &Browser, element: &str, name: &str) -> anyhow::Result<()> {
+    for width in [1366u32, 820] {
+        b.client.set_window_size(width, 1000).await?;
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        b.scroll_to(element).await?;
+        let shot = b.screenshot(&format!("{name}-{width}")).await?;
+        eprintln!("screenshot: {}", shot.display());
+    }
+    b.client.set_window_size(1366, 1000).await?;
+    Ok(())
+}
+
+/// The page's bars of `#clonus-chart`: (category, series, mean, sd, n).
+async fn page_bars(b: &Browser) -> anyhow::Result<Vec<(String, String, String, String, String)>> {
+    let mut out = Vec::new();
+    for g in b
+        .client
+        .find_all(Locator::Css("#clonus-chart g.bar"))
+        .await?
+    {
+        let a = |k: &'static str| {
+            let g = g.clone();
+            async move { Ok::<_, anyhow::Error>(g.attr(k).await?.unwrap_or_default()) }
+        };
+        out.push((
+            a("data-category").await?,
+            a("data-series").await?,
+            a("data-mean").await?,
+            a("data-sd").await?,
+            a("data-n").await?,
+        ));
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// The bars the API's clonus report makes, overall (one per configuration with a mean).
+fn api_bars(report: &Value) -> Vec<(String, String, String, String, String)> {
+    let mut out: Vec<_> = report["configurations"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|c| {
+            let s = &c["attempts_to_first_sustained"];
+            Some((
+                c["configuration"].as_str()?.to_owned(),
+                "all".to_owned(),
+                fmt(s["mean"].as_f64()?),
+                s["sd"].as_f64().map(fmt).unwrap_or_default(),
+                s["n"].as_u64()?.to_string(),
+            ))
+        })
+        .collect();
+    out.sort();
+    out
+}
+
+/// The bars of the API's breakdown along `dimension`: one per group and configuration.
+fn api_breakdown_bars(report: &Value, dimension: &str) -> Vec<(String, String, String, String, String)> {
+    let mut out = Vec::new();
+    for c in report["configurations"].as_array().into_iter().flatten() {
+        let cfg = c["configuration"].as_str().unwrap_or_default();
+        for b in c["breakdown"].as_array().into_iter().flatten() {
+            if b["dimension"] != dimension {
+                continue;
+            }
+            for g in b["groups"].as_array().into_iter().flatten() {
+                let s = &g["summary"];
+                if let (Some(group), Some(mean), Some(n)) =
+                    (g["group"].as_str(), s["mean"].as_f64(), s["n"].as_u64())
+                {
+                    out.push((
+                        group.to_owned(),
+                        cfg.to_owned(),
+                        fmt(mean),
+                        s["sd"].as_f64().map(fmt).unwrap_or_default(),
+                        n.to_string(),
+                    ));
+                }
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_study_from_setup_to_its_results_in_the_browser() -> anyhow::Result<()> {
+    let server = Server::start(true).await?;
+    // No autopilot: the only trial is the student's attempt.
+    let _ankle = start_gateway(&server, "demo", "ankle-1", "ankle", &[])?;
+    let student = ApiClient::login(&server, "student@demo.local", "demo").await?;
+    let student_id = student.my_id().await?;
+    let researcher_api = ApiClient::login(&server, "researcher@demo.local", "demo").await?;
+
+    // The researcher creates the study with the demo site.
+    let r = Browser::start().await?;
+    r.login(&server, "researcher@demo.local", "demo").await?;
+    r.wait_css("nav#nav a[href=\"/studies\"]", T)
+        .await?
+        .click()
+        .await?;
+    r.wait_css("#create-study input.study-site[value=\"demo\"]", T)
+        .await?;
+    assert!(
+        r.client
+            .find(Locator::Css("#create-study input.study-site[value=\"demo\"]"))
+            .await?
+            .is_selected()
+            .await?,
+        "the researcher's own site is the study's lead site, chosen"
+    );
+    r.client
+        .find(Locator::Css("#study-code"))
+        .await?
+        .send_keys("clonus-e2e")
+        .await?;
+    r.client
+        .find(Locator::Css("#study-title"))
+        .await?
+        .send_keys("Clonus induction across trainers")
+        .await?;
+    r.client
+        .find(Locator::Css("#create-study-button"))
+        .await?
+        .click()
+        .await?;
+    let study = r
+        .wait_attr("#study-page", "data-study", T, |v| !v.is_empty())
+        .await?;
+    let study_id: i64 = study.parse()?;
+    r.wait_css("#study-sites tr.study-site-row[data-site=\"demo\"]", T)
+        .await?;
+    let listed = researcher_api
+        .get_json(&format!("/api/v1/studies/{study_id}/sites"))
+        .await?;
+    assert_eq!(listed[0]["code"], "demo", "{listed}");
+
+    // The instructor enrols the student with consent on the study's page.
+    let i = Browser::start().await?;
+    i.login(&server, "instructor@demo.local", "demo").await?;
+    i.open(&server, &format!("/studies/{study_id}")).await?;
+    i.wait_css(&format!("#enrol-user option[value=\"{student_id}\"]"), T)
+        .await?;
+    i.client
+        .find(Locator::Css("#enrol-user"))
+        .await?
+        .select_by_value(&student_id.to_string())
+        .await?;
+    // Without consent recorded, nothing is sent.
+    i.client
+        .find(Locator::Css("#enrol-button"))
+        .await?
+        .click()
+        .await?;
+    i.wait_css("#consent-error", T).await?;
+    i.client
+        .find(Locator::Css("#enrol-consent"))
+        .await?
+        .click()
+        .await?;
+    i.client
+        .find(Locator::Css("#enrol-button"))
+        .await?
+        .click()
+        .await?;
+    i.wait_css("#study-participants tr.participant[data-consent=\"current\"]", T)
+        .await?;
+    i.wait_css("#study-sites tr.study-site-row[data-site=\"demo\"][data-consenting=\"1\"]", T)
+        .await?;
+    i.close().await?;
+
+    // The researcher's setup page now shows the site's consenting participant, by pseudonym.
+    r.open(&server, &format!("/studies/{study_id}")).await?;
+    r.wait_css("#study-sites tr.study-site-row[data-site=\"demo\"][data-enrolled=\"1\"][data-consenting=\"1\"]", T)
+        .await?;
+    let pseudonym = r
+        .wait_attr("#study-participants tr.participant", "data-pseudonym", T, |v| v.starts_with("P-"))
+        .await?;
+    let row = r
+        .client
+        .find(Locator::Css("#study-participants tr.participant"))
+        .await?
+        .text()
+        .await?;
+    assert!(!row.contains("Demo Student"), "a researcher reads a pseudonym only: {row}");
+    shots(&r, "#study-participants", "study-setup").await?;
+
+    // The student's clonus-induction attempt on the simulated ankle, for the study.
+    eventually(T, "ankle-1 online over HTTP", || {
+        let api = &student;
+        async move {
+            let d = api.get_json("/api/v1/devices").await?;
+            Ok(d.as_array()
+                .is_some_and(|a| a.iter().any(|d| d["id"] == "ankle-1" && d["online"] == true))
+                .then_some(()))
+        }
+    })
+    .await?;
+    let (status, session) = student
+        .post_json(
+            "/api/v1/sessions",
+            &json!({"device": "ankle-1", "mode": "practice", "protocol": "clonus-induction", "study_id": study_id}),
+        )
+        .await?;
+    assert_eq!(status, 201, "{session}");
+    let sid = session["id"].as_str().unwrap_or_default().to_owned();
+    let (status, presented) = student
+        .post_json(
+            &format!("/api/v1/sessions/{sid}/next"),
+            &json!({"configuration": "seated", "maneuver": "fast-dorsiflex-hold"}),
+        )
+        .await?;
+    assert_eq!(status, 200, "{presented}");
+    let trial_id = presented["trial_id"].as_str().unwrap_or_default().to_owned();
+    // The maneuver takes 4 s; ending the test stops the trial, and the gateway sends it.
+    tokio::time::sleep(Duration::from_secs(5)).await;
+    let (status, ended) = student
+        .post_json(&format!("/api/v1/sessions/{sid}/end"), &json!({}))
+        .await?;
+    assert_eq!(status, 200, "{ended}");
+    let trial = eventually(T, "the attempt's trial stored", || {
+        let api = &student;
+        let path = format!("/api/v1/trials/{trial_id}");
+        async move {
+            let res = api.get(&path).await;
+            if res.status() != 200 {
+                return Ok(None);
+            }
+            Ok(Some(res.json::<Value>().await?))
+        }
+    })
+    .await?;
+    eprintln!("the attempt's outcome: {}", trial["outcome"]);
+
+    // The results page: the chart and its tables hold the API's numbers for the same query.
+    let report = researcher_api
+        .get_json(&format!("/api/v1/analytics/clonus?study={study_id}"))
+        .await?;
+    assert_eq!(report["participants"], 1, "the student's attempt counts: {report}");
+    r.open(&server, &format!("/studies/{study_id}/results")).await?;
+    r.wait_attr("#clonus-report", "data-participants", T, |v| v == "1")
+        .await?;
+    let seated = "#clonus-participants tr.clonus-configuration[data-configuration=\"seated\"]";
+    let cfg = &report["configurations"][0];
+    assert_eq!(cfg["configuration"], "seated");
+    assert_eq!(
+        r.attr(seated, "data-participants").await?,
+        Some(cfg["participants"].to_string())
+    );
+    assert_eq!(
+        r.attr(seated, "data-never").await?,
+        Some(cfg["never_sustained"].to_string())
+    );
+    assert_eq!(cfg["participants"], 1, "{cfg}");
+    let want = api_bars(&report);
+    assert_eq!(page_bars(&r).await?, want, "the chart's bars are the API's");
+    if trial["outcome"] == "sustained" {
+        assert_eq!(
+            want,
+            [(
+                "seated".to_owned(),
+                "all".to_owned(),
+                "1".to_owned(),
+                String::new(),
+                "1".to_owned()
+            )],
+            "sustained at the first attempt"
+        );
+    }
+    // The table repeats each bar's numbers.
+    for (category, series, mean, _, n) in &want {
+        let text = r
+            .client
+            .find(Locator::Css(&format!(
+                "#clonus-chart-table tr[data-category=\"{category}\"][data-series=\"{series}\"]"
+            )))
+            .await?
+            .text()
+            .await?;
+        assert!(text.contains(mean.as_str()) && text.contains(n.as_str()), "{text}");
+    }
+    let csv = r.attr("#clonus-chart-csv", "href").await?.unwrap_or_default();
+    assert!(csv.starts_with("data:text/csv"), "{csv}");
+    shots(&r, "#clonus-results", "study-results").await?;
+
+    // The breakdown by job title, kept in the address, is the API's breakdown.
+    r.client
+        .find(Locator::Css("#clonus-breakdown"))
+        .await?
+        .select_by_value("job_title")
+        .await?;
+    eventually(T, "the breakdown in the address", || {
+        let r = &r;
+        async move {
+            let url = r.client.current_url().await?;
+            Ok(url
+                .query()
+                .is_some_and(|q| q.contains("breakdown=job_title"))
+                .then_some(()))
+        }
+    })
+    .await?;
+    let want = api_breakdown_bars(&report, "job_title");
+    let got = eventually(T, "the chart broken down by job title", || {
+        let r = &r;
+        let want = want.clone();
+        async move {
+            let got = page_bars(r).await?;
+            Ok((got == want).then_some(got))
+        }
+    })
+    .await?;
+    eprintln!("bars by job title: {got:?}");
+    // A shared address opens the same view.
+    let url = r.client.current_url().await?;
+    r.client.goto(url.as_str()).await?;
+    eventually(T, "the breakdown chosen after a reload", || {
+        let r = &r;
+        async move {
+            let el = r.wait_css("#clonus-breakdown", T).await?;
+            Ok((el.prop("value").await?.as_deref() == Some("job_title")).then_some(()))
+        }
+    })
+    .await?;
+    assert_eq!(pseudonym.len(), 10, "P- and 8 characters: {pseudonym}");
+    r.close().await?;
+    Ok(())
+}
