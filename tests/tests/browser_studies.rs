@@ -80,7 +80,10 @@ fn api_bars(report: &Value) -> Vec<(String, String, String, String, String)> {
 }
 
 /// The bars of the API's breakdown along `dimension`: one per group and configuration.
-fn api_breakdown_bars(report: &Value, dimension: &str) -> Vec<(String, String, String, String, String)> {
+fn api_breakdown_bars(
+    report: &Value,
+    dimension: &str,
+) -> Vec<(String, String, String, String, String)> {
     let mut out = Vec::new();
     for c in report["configurations"].as_array().into_iter().flatten() {
         let cfg = c["configuration"].as_str().unwrap_or_default();
@@ -128,7 +131,9 @@ async fn a_study_from_setup_to_its_results_in_the_browser() -> anyhow::Result<()
         .await?;
     assert!(
         r.client
-            .find(Locator::Css("#create-study input.study-site[value=\"demo\"]"))
+            .find(Locator::Css(
+                "#create-study input.study-site[value=\"demo\"]"
+            ))
             .await?
             .is_selected()
             .await?,
@@ -188,10 +193,16 @@ async fn a_study_from_setup_to_its_results_in_the_browser() -> anyhow::Result<()
         .await?
         .click()
         .await?;
-    i.wait_css("#study-participants tr.participant[data-consent=\"current\"]", T)
-        .await?;
-    i.wait_css("#study-sites tr.study-site-row[data-site=\"demo\"][data-consenting=\"1\"]", T)
-        .await?;
+    i.wait_css(
+        "#study-participants tr.participant[data-consent=\"current\"]",
+        T,
+    )
+    .await?;
+    i.wait_css(
+        "#study-sites tr.study-site-row[data-site=\"demo\"][data-consenting=\"1\"]",
+        T,
+    )
+    .await?;
     i.close().await?;
 
     // The researcher's setup page now shows the site's consenting participant, by pseudonym.
@@ -199,7 +210,12 @@ async fn a_study_from_setup_to_its_results_in_the_browser() -> anyhow::Result<()
     r.wait_css("#study-sites tr.study-site-row[data-site=\"demo\"][data-enrolled=\"1\"][data-consenting=\"1\"]", T)
         .await?;
     let pseudonym = r
-        .wait_attr("#study-participants tr.participant", "data-pseudonym", T, |v| v.starts_with("P-"))
+        .wait_attr(
+            "#study-participants tr.participant",
+            "data-pseudonym",
+            T,
+            |v| v.starts_with("P-"),
+        )
         .await?;
     let row = r
         .client
@@ -207,7 +223,10 @@ async fn a_study_from_setup_to_its_results_in_the_browser() -> anyhow::Result<()
         .await?
         .text()
         .await?;
-    assert!(!row.contains("Demo Student"), "a researcher reads a pseudonym only: {row}");
+    assert!(
+        !row.contains("Demo Student"),
+        "a researcher reads a pseudonym only: {row}"
+    );
     shots(&r, "#study-participants", "study-setup").await?;
 
     // The student's clonus-induction attempt on the simulated ankle, for the study.
@@ -216,7 +235,10 @@ async fn a_study_from_setup_to_its_results_in_the_browser() -> anyhow::Result<()
         async move {
             let d = api.get_json("/api/v1/devices").await?;
             Ok(d.as_array()
-                .is_some_and(|a| a.iter().any(|d| d["id"] == "ankle-1" && d["online"] == true))
+                .is_some_and(|a| {
+                    a.iter()
+                        .any(|d| d["id"] == "ankle-1" && d["online"] == true)
+                })
                 .then_some(()))
         }
     })
@@ -236,7 +258,10 @@ async fn a_study_from_setup_to_its_results_in_the_browser() -> anyhow::Result<()
         )
         .await?;
     assert_eq!(status, 200, "{presented}");
-    let trial_id = presented["trial_id"].as_str().unwrap_or_default().to_owned();
+    let trial_id = presented["trial_id"]
+        .as_str()
+        .unwrap_or_default()
+        .to_owned();
     // The maneuver takes 4 s; ending the test stops the trial, and the gateway sends it.
     tokio::time::sleep(Duration::from_secs(5)).await;
     let (status, ended) = student
@@ -261,8 +286,12 @@ async fn a_study_from_setup_to_its_results_in_the_browser() -> anyhow::Result<()
     let report = researcher_api
         .get_json(&format!("/api/v1/analytics/clonus?study={study_id}"))
         .await?;
-    assert_eq!(report["participants"], 1, "the student's attempt counts: {report}");
-    r.open(&server, &format!("/studies/{study_id}/results")).await?;
+    assert_eq!(
+        report["participants"], 1,
+        "the student's attempt counts: {report}"
+    );
+    r.open(&server, &format!("/studies/{study_id}/results"))
+        .await?;
     r.wait_attr("#clonus-report", "data-participants", T, |v| v == "1")
         .await?;
     let seated = "#clonus-participants tr.clonus-configuration[data-configuration=\"seated\"]";
@@ -302,9 +331,15 @@ async fn a_study_from_setup_to_its_results_in_the_browser() -> anyhow::Result<()
             .await?
             .text()
             .await?;
-        assert!(text.contains(mean.as_str()) && text.contains(n.as_str()), "{text}");
+        assert!(
+            text.contains(mean.as_str()) && text.contains(n.as_str()),
+            "{text}"
+        );
     }
-    let csv = r.attr("#clonus-chart-csv", "href").await?.unwrap_or_default();
+    let csv = r
+        .attr("#clonus-chart-csv", "href")
+        .await?
+        .unwrap_or_default();
     assert!(csv.starts_with("data:text/csv"), "{csv}");
     shots(&r, "#clonus-results", "study-results").await?;
 

@@ -192,7 +192,7 @@ pub struct LikertReportView {
 }
 
 /// A computed Welch test.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct WelchView {
     pub a: SummaryView,
     pub b: SummaryView,
@@ -261,6 +261,8 @@ mod tests {
             r#"{"status":"insufficient_data","reason":"group_too_small","a":{"n":1,"mean":4.0,"sd":null,"se":null},"b":{"n":0,"mean":null,"sd":null,"se":null}}"#,
         )
         .unwrap();
-        assert!(matches!(short, WelchOutcomeView::InsufficientData { ref reason, .. } if reason == "group_too_small"));
+        assert!(
+            matches!(short, WelchOutcomeView::InsufficientData { ref reason, .. } if reason == "group_too_small")
+        );
     }
 }

@@ -385,7 +385,10 @@ pub async fn next(
     {
         return Err(ApiError::invalid(
             "maneuver",
-            format!("{m} is not a maneuver of the {} trainer", protocol.trainer()),
+            format!(
+                "{m} is not a maneuver of the {} trainer",
+                protocol.trainer()
+            ),
         ));
     }
     let trial_id = Uuid::now_v7();

@@ -457,6 +457,21 @@ fn cases() -> Vec<Case> {
             none,
             [200, 200, 200, 200]
         ),
+        // Each role reads what it may of a study it sees (which rows: `studies.rs`).
+        case!(
+            "study sites",
+            GET,
+            |f| format!("/api/v1/studies/{}/sites", f.study),
+            none,
+            [200, 200, 200, 200]
+        ),
+        case!(
+            "study participants",
+            GET,
+            |f| format!("/api/v1/studies/{}/participants", f.study),
+            none,
+            [200, 200, 200, 200]
+        ),
         case!(
             "create study",
             POST,

@@ -111,12 +111,17 @@ async fn sites_and_participants_show_enrolment_and_consent_to_each_role() {
             .all(|p| p.user_id.is_none() && p.name.is_none() && p.consenting()),
         "{seen:?}"
     );
-    assert!(seen.iter().all(|p| p.site == "demo" && p.consent_version == "v2"));
+    assert!(
+        seen.iter()
+            .all(|p| p.site == "demo" && p.consent_version == "v2")
+    );
     // The instructor, who enrolled them at their site: who each pseudonym is.
     let seen: Vec<StudyParticipantView> = list(&instructor, &path).await;
     assert_eq!(seen.len(), 2);
-    assert!(seen.iter().any(|p| p.user_id == Some(student.id())
-        && p.name.as_deref() == Some("Demo Student")));
+    assert!(
+        seen.iter()
+            .any(|p| p.user_id == Some(student.id()) && p.name.as_deref() == Some("Demo Student"))
+    );
     // The student: only their own enrolment.
     let own: Vec<StudyParticipantView> = list(&student, &path).await;
     assert_eq!(own.len(), 1);

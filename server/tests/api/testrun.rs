@@ -456,7 +456,13 @@ async fn a_clonus_attempt_passes_its_maneuver_to_the_device() {
     assert!(
         matches!(
             sent.last(),
-            Some((_, Command::StartTrial { maneuver: Some(protocol::Maneuver::FastDorsiflexHold), .. }))
+            Some((
+                _,
+                Command::StartTrial {
+                    maneuver: Some(protocol::Maneuver::FastDorsiflexHold),
+                    ..
+                }
+            ))
         ),
         "{sent:?}"
     );

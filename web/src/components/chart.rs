@@ -46,7 +46,9 @@ const LEFT: f64 = 70.0;
 const RIGHT: f64 = 16.0;
 const TOP: f64 = 28.0;
 const BOTTOM: f64 = 74.0;
-const COLOURS: [&str; 6] = ["#1f5f99", "#c8551b", "#2e7d4f", "#7b3f98", "#8a6d00", "#555555"];
+const COLOURS: [&str; 6] = [
+    "#1f5f99", "#c8551b", "#2e7d4f", "#7b3f98", "#8a6d00", "#555555",
+];
 
 /// Round tick values from `lo` to at least `hi`: steps of 1, 2 or 5 × 10ⁿ, about 5 of them.
 pub fn ticks(lo: f64, hi: f64) -> Vec<f64> {
@@ -168,11 +170,7 @@ pub fn csv(data: &ChartData) -> String {
         };
         format!("\"{}\"", s.replace('"', "\"\""))
     };
-    let mut out = format!(
-        "{},{},n,mean,sd\n",
-        quote(&data.x_label),
-        quote("series")
-    );
+    let mut out = format!("{},{},n,mean,sd\n", quote(&data.x_label), quote("series"));
     for (ci, (_, label)) in data.categories.iter().enumerate() {
         for s in &data.series {
             if let Some(b) = s.bars.get(ci).copied().flatten() {
@@ -306,9 +304,7 @@ pub fn BarChart(data: ChartData, #[prop(optional)] csv_name: Option<String>) -> 
         .categories
         .iter()
         .enumerate()
-        .flat_map(|(ci, (_, label))| {
-            data.series.iter().map(move |s| (ci, label.clone(), s))
-        })
+        .flat_map(|(ci, (_, label))| data.series.iter().map(move |s| (ci, label.clone(), s)))
         .map(|(ci, label, s)| {
             let b = s.bars.get(ci).copied().flatten();
             view! {
@@ -367,7 +363,10 @@ mod tests {
             title: "T".into(),
             x_label: "Configuration".into(),
             y_label: "Attempts (count)".into(),
-            categories: vec![("seated".into(), "Seated".into()), ("supine".into(), "Supine".into())],
+            categories: vec![
+                ("seated".into(), "Seated".into()),
+                ("supine".into(), "Supine".into()),
+            ],
             series: vec![Series {
                 key: "all".into(),
                 label: "All".into(),
@@ -391,7 +390,11 @@ mod tests {
     #[test]
     fn bars_stand_on_the_axis_with_whiskers_at_mean_plus_minus_sd() {
         let d = data(vec![
-            Some(Bar { mean: 3.0, sd: Some(1.0), n: 4 }),
+            Some(Bar {
+                mean: 3.0,
+                sd: Some(1.0),
+                n: 4,
+            }),
             None,
         ]);
         assert_eq!(y_range(&d), (0.0, 4.0));
@@ -399,14 +402,24 @@ mod tests {
         assert_eq!(p.len(), 1, "no bar where there is no data");
         let bottom = HEIGHT - BOTTOM;
         assert!((p[0].y_mean - y_of(3.0, (0.0, 4.0))).abs() < 1e-9);
-        assert!((p[0].y_hi - TOP).abs() < 1e-9, "mean + SD is the top of the axis");
+        assert!(
+            (p[0].y_hi - TOP).abs() < 1e-9,
+            "mean + SD is the top of the axis"
+        );
         assert!(p[0].y_lo < bottom && p[0].y_lo > p[0].y_mean);
         assert!(p[0].x + p[0].width <= category_x(0, 2).0 + category_x(0, 2).1 / 2.0);
     }
 
     #[test]
     fn the_csv_holds_each_bar_and_neutralises_formulas() {
-        let mut d = data(vec![Some(Bar { mean: 2.5, sd: None, n: 1 }), None]);
+        let mut d = data(vec![
+            Some(Bar {
+                mean: 2.5,
+                sd: None,
+                n: 1,
+            }),
+            None,
+        ]);
         d.categories[0].1 = "=cmd".into();
         assert_eq!(
             csv(&d),

@@ -115,7 +115,12 @@ pub fn clonus_chart(r: &ClonusReportView, breakdown: Option<BreakdownDimension>)
         None => (
             r.configurations
                 .iter()
-                .map(|c| (c.configuration.clone(), configuration_label(&c.configuration)))
+                .map(|c| {
+                    (
+                        c.configuration.clone(),
+                        configuration_label(&c.configuration),
+                    )
+                })
                 .collect::<Vec<_>>(),
             vec![Series {
                 key: "all".into(),
@@ -236,13 +241,20 @@ pub fn likert_chart(
         .iter()
         .enumerate()
         .filter_map(|(k, i)| {
-            tests.iter().find(|(item, _)| item == &i.item).and_then(|(_, t)| match &t.result {
-                WelchOutcomeView::Computed(w) if w.reject_null => Some((
-                    k,
-                    format!("Welch's t-test rejects H0 at α = {}: p = {}", fmt(w.alpha), fmt(w.p)),
-                )),
-                _ => None,
-            })
+            tests
+                .iter()
+                .find(|(item, _)| item == &i.item)
+                .and_then(|(_, t)| match &t.result {
+                    WelchOutcomeView::Computed(w) if w.reject_null => Some((
+                        k,
+                        format!(
+                            "Welch's t-test rejects H0 at α = {}: p = {}",
+                            fmt(w.alpha),
+                            fmt(w.p)
+                        ),
+                    )),
+                    _ => None,
+                })
         })
         .collect();
     ChartData {
@@ -334,14 +346,15 @@ fn FilterForm(study_id: i64, filters: Memo<AnalyticsQuery>) -> impl IntoView {
         let href = results_href(study_id, &q, &own_choices(&query.get_untracked()));
         navigate(&href, NavigateOptions::default());
     };
-    let field = |id: &'static str, label: &'static str, hint: &'static str, value: RwSignal<String>| {
-        view! {
-            <div>
-                <label for=id>{label}</label>
-                <input id=id type="text" autocomplete="off" bind:value=value placeholder=hint/>
-            </div>
-        }
-    };
+    let field =
+        |id: &'static str, label: &'static str, hint: &'static str, value: RwSignal<String>| {
+            view! {
+                <div>
+                    <label for=id>{label}</label>
+                    <input id=id type="text" autocomplete="off" bind:value=value placeholder=hint/>
+                </div>
+            }
+        };
     view! {
         <form class="card" id="results-filters" on:submit=submit>
             <h2>"Filters"</h2>
@@ -451,8 +464,11 @@ async fn load_likert(
         ("instrument", instrument.to_string()),
         ("group_by", group_by.clone()),
     ];
-    let report: LikertReportView =
-        api::get(format!("{ANALYTICS_LIKERT_PATH}?{}", filters.to_query(&extra))).await?;
+    let report: LikertReportView = api::get(format!(
+        "{ANALYTICS_LIKERT_PATH}?{}",
+        filters.to_query(&extra)
+    ))
+    .await?;
     let groups = likert_groups(&report);
     let mut tests = Vec::new();
     if let [a, b] = groups.as_slice() {
@@ -476,8 +492,9 @@ async fn load_likert(
 fn LikertSection(study_id: i64, filters: Memo<AnalyticsQuery>) -> impl IntoView {
     let query = use_query_map();
     let navigate = use_navigate();
-    let instruments =
-        LocalResource::new(|| api::get::<Vec<InstrumentRow>>(format!("{INSTRUMENTS_PATH}?limit=500")));
+    let instruments = LocalResource::new(|| {
+        api::get::<Vec<InstrumentRow>>(format!("{INSTRUMENTS_PATH}?limit=500"))
+    });
     let group_by = Memo::new(move |_| {
         query
             .read()
@@ -492,7 +509,12 @@ fn LikertSection(study_id: i64, filters: Memo<AnalyticsQuery>) -> impl IntoView 
             .filter(|a| ALTERNATIVES.iter().any(|(k, _)| k == a))
             .unwrap_or_else(|| "greater".to_owned())
     });
-    let chosen = Memo::new(move |_| query.read().get(INSTRUMENT).and_then(|i| i.parse::<i64>().ok()));
+    let chosen = Memo::new(move |_| {
+        query
+            .read()
+            .get(INSTRUMENT)
+            .and_then(|i| i.parse::<i64>().ok())
+    });
     let set = move |key: &'static str, value: String| {
         let mut extra = own_choices(&query.get_untracked());
         for e in &mut extra {
@@ -584,7 +606,10 @@ fn TTestTable(tests: Vec<(String, TTestReportView)>) -> impl IntoView {
         .into_any();
     }
     let first = &tests[0].1;
-    let caption = format!("Welch's t-test per item: a = {} vs b = {}", first.a, first.b);
+    let caption = format!(
+        "Welch's t-test per item: a = {} vs b = {}",
+        first.a, first.b
+    );
     let rows = tests
         .iter()
         .map(|(item, t)| match &t.result {
@@ -628,31 +653,42 @@ mod tests {
     use protocol::api::{ClonusConfigurationView, DimensionBreakdownView, GroupSummaryView};
 
     fn summary(n: u64, mean: Option<f64>, sd: Option<f64>) -> SummaryView {
-        SummaryView { n, mean, sd, se: None }
+        SummaryView {
+            n,
+            mean,
+            sd,
+            se: None,
+        }
     }
 
     fn report() -> ClonusReportView {
-        let cfg = |name: &str, mean: Option<f64>, groups: Vec<(&str, Option<f64>)>| ClonusConfigurationView {
-            configuration: name.into(),
-            participants: 2,
-            never_sustained: 0,
-            attempts_to_first_sustained: summary(2, mean, Some(1.0)),
-            breakdown: vec![DimensionBreakdownView {
-                dimension: BreakdownDimension::JobTitle,
-                groups: groups
-                    .into_iter()
-                    .map(|(g, m)| GroupSummaryView {
-                        group: g.into(),
-                        participants: 1,
-                        summary: summary(1, m, None),
-                    })
-                    .collect(),
-            }],
+        let cfg = |name: &str, mean: Option<f64>, groups: Vec<(&str, Option<f64>)>| {
+            ClonusConfigurationView {
+                configuration: name.into(),
+                participants: 2,
+                never_sustained: 0,
+                attempts_to_first_sustained: summary(2, mean, Some(1.0)),
+                breakdown: vec![DimensionBreakdownView {
+                    dimension: BreakdownDimension::JobTitle,
+                    groups: groups
+                        .into_iter()
+                        .map(|(g, m)| GroupSummaryView {
+                            group: g.into(),
+                            participants: 1,
+                            summary: summary(1, m, None),
+                        })
+                        .collect(),
+                }],
+            }
         };
         ClonusReportView {
             participants: 2,
             configurations: vec![
-                cfg("seated", Some(2.0), vec![("physician", Some(1.0)), ("nurse", Some(3.0))]),
+                cfg(
+                    "seated",
+                    Some(2.0),
+                    vec![("physician", Some(1.0)), ("nurse", Some(3.0))],
+                ),
                 cfg("supine", None, vec![("physician", None)]),
             ],
         }
@@ -663,7 +699,10 @@ mod tests {
         let overall = clonus_chart(&report(), None);
         assert_eq!(overall.categories.len(), 2);
         assert_eq!(overall.series[0].bars[0].map(|b| b.mean), Some(2.0));
-        assert_eq!(overall.series[0].bars[1], None, "no sustained clonus: no bar");
+        assert_eq!(
+            overall.series[0].bars[1], None,
+            "no sustained clonus: no bar"
+        );
         let by_job = clonus_chart(&report(), Some(BreakdownDimension::JobTitle));
         let cats: Vec<&str> = by_job.categories.iter().map(|c| c.0.as_str()).collect();
         assert_eq!(cats, ["nurse", "physician"]);
@@ -679,11 +718,24 @@ mod tests {
         map.insert("exclude", "P-1".to_owned());
         map.insert("breakdown", "degree".to_owned());
         let f = filters_of(&map, 7);
-        assert_eq!((f.study, f.site.as_str(), f.exclude.as_str()), (Some(7), "demo", "P-1"));
         assert_eq!(
-            results_href(7, &f, &[("breakdown", "degree".into()), ("instrument", String::new())]),
+            (f.study, f.site.as_str(), f.exclude.as_str()),
+            (Some(7), "demo", "P-1")
+        );
+        assert_eq!(
+            results_href(
+                7,
+                &f,
+                &[
+                    ("breakdown", "degree".into()),
+                    ("instrument", String::new())
+                ]
+            ),
             "/studies/7/results?site=demo&exclude=P-1&breakdown=degree"
         );
-        assert_eq!(results_href(7, &AnalyticsQuery::default(), &[]), "/studies/7/results");
+        assert_eq!(
+            results_href(7, &AnalyticsQuery::default(), &[]),
+            "/studies/7/results"
+        );
     }
 }

@@ -18,8 +18,8 @@ use leptos_router::hooks::{use_navigate, use_params_map};
 use protocol::Role;
 use protocol::api::{
     AddResearcherRequest, AddSiteRequest, CreateStudyRequest, EnrolRequest, EnrolmentView,
-    SITES_PATH, STUDIES_PATH, SiteView, StudyParticipantView, StudySiteView, StudyView,
-    USERS_PATH, UserView, study_participants_path, study_researchers_path, study_sites_path,
+    SITES_PATH, STUDIES_PATH, SiteView, StudyParticipantView, StudySiteView, StudyView, USERS_PATH,
+    UserView, study_participants_path, study_researchers_path, study_sites_path,
     study_withdraw_path,
 };
 
@@ -46,10 +46,10 @@ async fn load_list(me: i64) -> Result<Vec<(StudyView, Option<StudyParticipantVie
 pub fn Studies() -> impl IntoView {
     let auth = Auth::expect();
     let me = auth.user();
-    let (me_id, role, site_id) = me
-        .as_ref()
-        .map(|m| (m.id, m.role, m.site_id))
-        .unwrap_or((0, Role::Student, 0));
+    let (me_id, role, site_id) =
+        me.as_ref()
+            .map(|m| (m.id, m.role, m.site_id))
+            .unwrap_or((0, Role::Student, 0));
     let reload = RwSignal::new(0u32);
     let data = LocalResource::new(move || {
         reload.track();
@@ -100,17 +100,19 @@ fn StudyList(
                 }.into_any(),
             };
             let can_withdraw = own.as_ref().is_some_and(StudyParticipantView::consenting);
+            let link_text = s.code.clone();
+            let withdraw_code = s.code.clone();
             view! {
                 <tr class="study" data-study=id data-code=s.code.clone()
                     data-consent=own.as_ref().map(|p| if p.consenting() { "current" } else { "withdrawn" }).unwrap_or("none")>
-                    <td><A href=format!("/studies/{id}")>{s.code.clone()}</A></td>
+                    <td><A href=format!("/studies/{id}")>{link_text}</A></td>
                     <td>{s.title.clone()}</td>
                     <td class="num">{s.sites}</td>
                     <td class="num">{s.participants}</td>
                     <td>{consent}</td>
                     <td>
                         <A href=format!("/studies/{id}/results") attr:class="button secondary">"Results"</A>
-                        {can_withdraw.then(|| view! { <Withdraw study_id=id code=s.code.clone() reload outcome/> })}
+                        {can_withdraw.then(|| view! { <Withdraw study_id=id code=withdraw_code.clone() reload outcome/> })}
                     </td>
                 </tr>
             }
@@ -144,7 +146,10 @@ fn Withdraw(study_id: i64, code: String, reload: RwSignal<u32>, outcome: Outcome
             asking.try_set(false);
             let ok = r.is_ok();
             outcome.try_set(Some(r.map(|()| {
-                format!("You withdrew from {}. Your records leave its results and exports.", code.get_value())
+                format!(
+                    "You withdrew from {}. Your records leave its results and exports.",
+                    code.get_value()
+                )
             })));
             if ok {
                 reload.try_update(|n| *n += 1);
@@ -390,7 +395,7 @@ pub fn StudyPage() -> impl IntoView {
                             {role.teaches().then(|| view! {
                                 <EnrolForm study_id=sid candidates=d.candidates.clone() reload outcome/>
                             })}
-                            <ParticipantTable participants=d.participants.clone() identified=role != Role::Researcher/>
+                            <ParticipantTable participants=d.participants.clone() identified={role != Role::Researcher}/>
                         }
                     }))}
                 </ErrorBoundary>
@@ -429,8 +434,18 @@ fn SiteTable(sites: Vec<StudySiteView>) -> impl IntoView {
 }
 
 #[component]
-fn AddSite(study_id: i64, other_sites: Vec<SiteView>, reload: RwSignal<u32>, outcome: Outcome) -> impl IntoView {
-    let chosen = RwSignal::new(other_sites.first().map(|s| s.id.to_string()).unwrap_or_default());
+fn AddSite(
+    study_id: i64,
+    other_sites: Vec<SiteView>,
+    reload: RwSignal<u32>,
+    outcome: Outcome,
+) -> impl IntoView {
+    let chosen = RwSignal::new(
+        other_sites
+            .first()
+            .map(|s| s.id.to_string())
+            .unwrap_or_default(),
+    );
     let busy = RwSignal::new(false);
     let add = move |_| {
         let Ok(site_id) = chosen.get_untracked().parse::<i64>() else {
@@ -438,7 +453,8 @@ fn AddSite(study_id: i64, other_sites: Vec<SiteView>, reload: RwSignal<u32>, out
         };
         busy.set(true);
         spawn_local(async move {
-            let r = api::post::<_, ()>(study_sites_path(study_id), &AddSiteRequest { site_id }).await;
+            let r =
+                api::post::<_, ()>(study_sites_path(study_id), &AddSiteRequest { site_id }).await;
             busy.try_set(false);
             let ok = r.is_ok();
             outcome.try_set(Some(r.map(|()| "Site added.".to_owned())));
@@ -475,13 +491,21 @@ fn AddResearcher(study_id: i64, reload: RwSignal<u32>, outcome: Outcome) -> impl
     let add = move |ev: SubmitEvent| {
         ev.prevent_default();
         let Ok(user_id) = user.get_untracked().trim().parse::<i64>() else {
-            error.set(Some(ApiError::local("invalid_field", "Give the researcher's user id.", Some("user_id"))));
+            error.set(Some(ApiError::local(
+                "invalid_field",
+                "Give the researcher's user id.",
+                Some("user_id"),
+            )));
             return;
         };
         busy.set(true);
         error.set(None);
         spawn_local(async move {
-            let r = api::post::<_, ()>(study_researchers_path(study_id), &AddResearcherRequest { user_id }).await;
+            let r = api::post::<_, ()>(
+                study_researchers_path(study_id),
+                &AddResearcherRequest { user_id },
+            )
+            .await;
             busy.try_set(false);
             match r {
                 Ok(()) => {
@@ -509,8 +533,18 @@ fn AddResearcher(study_id: i64, reload: RwSignal<u32>, outcome: Outcome) -> impl
 }
 
 #[component]
-fn EnrolForm(study_id: i64, candidates: Vec<UserView>, reload: RwSignal<u32>, outcome: Outcome) -> impl IntoView {
-    let who = RwSignal::new(candidates.first().map(|u| u.id.to_string()).unwrap_or_default());
+fn EnrolForm(
+    study_id: i64,
+    candidates: Vec<UserView>,
+    reload: RwSignal<u32>,
+    outcome: Outcome,
+) -> impl IntoView {
+    let who = RwSignal::new(
+        candidates
+            .first()
+            .map(|u| u.id.to_string())
+            .unwrap_or_default(),
+    );
     let version = RwSignal::new("v1".to_owned());
     let consented = RwSignal::new(false);
     let busy = RwSignal::new(false);
@@ -518,7 +552,11 @@ fn EnrolForm(study_id: i64, candidates: Vec<UserView>, reload: RwSignal<u32>, ou
     let enrol = move |ev: SubmitEvent| {
         ev.prevent_default();
         let Ok(user_id) = who.get_untracked().parse::<i64>() else {
-            error.set(Some(ApiError::local("invalid_field", "Choose the participant.", Some("user_id"))));
+            error.set(Some(ApiError::local(
+                "invalid_field",
+                "Choose the participant.",
+                Some("user_id"),
+            )));
             return;
         };
         if !consented.get_untracked() {
@@ -541,7 +579,10 @@ fn EnrolForm(study_id: i64, candidates: Vec<UserView>, reload: RwSignal<u32>, ou
             match r {
                 Ok(e) => {
                     consented.try_set(false);
-                    outcome.try_set(Some(Ok(format!("Enrolled as {} with consent {}.", e.pseudonym, e.consent_version))));
+                    outcome.try_set(Some(Ok(format!(
+                        "Enrolled as {} with consent {}.",
+                        e.pseudonym, e.consent_version
+                    ))));
                     reload.try_update(|n| *n += 1);
                 }
                 Err(e) => {
