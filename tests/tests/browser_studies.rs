@@ -1,8 +1,8 @@
 //! Issue 21: a study run from the browser, end to end. A researcher creates a study on
 //! `/studies` with the demo site; the demo instructor enrols the demo student on the study's
-//! page with their consent recorded; the student makes a clonus-induction attempt on the real
-//! simulated ankle (its virtual trainee dorsiflexes fast and holds, the server stores what the
-//! trace shows); the researcher's `/studies/:id/results` shows that attempt in the clonus chart
+//! page with their consent recorded; the student, on `/tests/:id` in their own browser, makes a
+//! clonus-induction attempt on the real simulated ankle (its virtual trainee dorsiflexes fast
+//! and holds; the server stores what the trace shows); the researcher's `/studies/:id/results` shows that attempt in the clonus chart
 //! and its table, and every number the page shows is the analytics API's for the same query,
 //! read here with the researcher's own session. Screenshots of the setup and results pages at
 //! 1366 and 820 px wide go to `target/e2e/`.
@@ -251,23 +251,38 @@ async fn a_study_from_setup_to_its_results_in_the_browser() -> anyhow::Result<()
         .await?;
     assert_eq!(status, 201, "{session}");
     let sid = session["id"].as_str().unwrap_or_default().to_owned();
-    let (status, presented) = student
-        .post_json(
-            &format!("/api/v1/sessions/{sid}/next"),
-            &json!({"configuration": "seated", "maneuver": "fast-dorsiflex-hold"}),
-        )
+    // The attempt itself in the student's browser: the virtual trainee's maneuver chosen,
+    // the attempt presented, the test ended (which stops the trial and waits for it).
+    let st = Browser::start().await?;
+    st.login(&server, "student@demo.local", "demo").await?;
+    st.open(&server, &format!("/tests/{sid}")).await?;
+    st.wait_css("#test-maneuver option[value=\"fast-dorsiflex-hold\"]", T)
         .await?;
-    assert_eq!(status, 200, "{presented}");
-    let trial_id = presented["trial_id"]
+    st.client
+        .find(Locator::Css("#test-maneuver"))
+        .await?
+        .select_by_value("fast-dorsiflex-hold")
+        .await?;
+    st.wait_css("#test-next:not([disabled])", T)
+        .await?
+        .click()
+        .await?;
+    st.wait_attr("#test-progress", "data-presented", T, |v| v == "1")
+        .await?;
+    // The maneuver takes 4 s.
+    tokio::time::sleep(Duration::from_secs(5)).await;
+    st.wait_css("#test-end:not([disabled])", T)
+        .await?
+        .click()
+        .await?;
+    st.wait_attr("#test-page", "data-status", T, |v| v == "ended")
+        .await?;
+    st.close().await?;
+    let view = student.get_json(&format!("/api/v1/sessions/{sid}")).await?;
+    let trial_id = view["items"][0]["trial_id"]
         .as_str()
         .unwrap_or_default()
         .to_owned();
-    // The maneuver takes 4 s; ending the test stops the trial, and the gateway sends it.
-    tokio::time::sleep(Duration::from_secs(5)).await;
-    let (status, ended) = student
-        .post_json(&format!("/api/v1/sessions/{sid}/end"), &json!({}))
-        .await?;
-    assert_eq!(status, 200, "{ended}");
     let trial = eventually(T, "the attempt's trial stored", || {
         let api = &student;
         let path = format!("/api/v1/trials/{trial_id}");
@@ -280,6 +295,7 @@ async fn a_study_from_setup_to_its_results_in_the_browser() -> anyhow::Result<()
         }
     })
     .await?;
+    assert_eq!(trial["maneuver"], "fast-dorsiflex-hold", "{trial}");
     eprintln!("the attempt's outcome: {}", trial["outcome"]);
 
     // The results page: the chart and its tables hold the API's numbers for the same query.

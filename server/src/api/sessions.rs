@@ -421,7 +421,7 @@ pub async fn next(
     .map_err(link_err)?;
     let reply = send(Command::StartTrial {
         trial_id: Some(trial_id),
-        maneuver: req.maneuver,
+        maneuver: req.maneuver.map(|m| m.as_str().to_owned()),
     })
     .await
     .map_err(link_err)?;

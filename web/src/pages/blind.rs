@@ -6,7 +6,7 @@ use crate::api::{self, ApiError, encode_component};
 use crate::components::confusion::{ConfusionMatrix, confusion};
 use crate::components::errors_fallback;
 use crate::pages::history::short_time;
-use crate::pages::live::send_command;
+use crate::pages::live::{maneuver_label, send_command};
 use leptos::prelude::*;
 use leptos::task::spawn_local;
 use leptos_router::components::A;
@@ -15,7 +15,7 @@ use protocol::api::{
     JudgmentRequest, NextRequest, Presented, SESSIONS_PATH, Session, SessionView, TRIALS_PATH,
     TrialView,
 };
-use protocol::{Command, ConditionId, TestProtocol, TrainerKind};
+use protocol::{Command, ConditionId, Maneuver, TestProtocol, TrainerKind};
 use std::time::Duration;
 
 /// The answers a test protocol accepts, in the order the form offers them.
@@ -129,6 +129,9 @@ fn TestSession(id: String) -> impl IntoView {
     let action_error = RwSignal::new(None::<ApiError>);
     let busy = RwSignal::new(false);
     let choice = RwSignal::new(String::new());
+    // Clonus induction on a simulated ankle: what its virtual trainee does in the next
+    // attempt (empty: a person performs it on hardware).
+    let maneuver = RwSignal::new(String::new());
     let base = StoredValue::new(format!("{SESSIONS_PATH}/{}", encode_component(&id)));
 
     let refresh = move || {
@@ -146,6 +149,7 @@ fn TestSession(id: String) -> impl IntoView {
         busy.set(true);
         action_error.set(None);
         let path = format!("{}/{what}", base.get_value());
+        let next_maneuver = maneuver.get_untracked().parse::<Maneuver>().ok();
         let current = session.get_untracked();
         let device = current
             .as_ref()
@@ -167,7 +171,11 @@ fn TestSession(id: String) -> impl IntoView {
                 let _ = send_command(site, device, &Command::StopTrial).await;
             }
             let r = if what == "next" {
-                api::post::<_, Presented>(&path, &NextRequest::default())
+                let req = NextRequest {
+                    maneuver: next_maneuver,
+                    ..NextRequest::default()
+                };
+                api::post::<_, Presented>(&path, &req)
                     .await
                     .map(|_| ())
             } else {
@@ -265,6 +273,21 @@ fn TestSession(id: String) -> impl IntoView {
                                 "Waiting for the next trial to be presented."
                             </p>
                         }.into_any(),
+                    })}
+                    {(open && s.session.protocol == Some(TestProtocol::ClonusInduction)).then(|| {
+                        let options = Maneuver::for_trainer(TrainerKind::Ankle).map(|m| view! {
+                            <option value=m.as_str()>{maneuver_label(m)}</option>
+                        }).collect_view();
+                        view! {
+                            <div class="card">
+                                <label for="test-maneuver">"On a simulated ankle, the virtual trainee's next attempt"</label>
+                                <select id="test-maneuver" prop:value=move || maneuver.get()
+                                    on:change=move |ev| maneuver.set(event_target_value(&ev))>
+                                    <option value="">"None: a person performs it"</option>
+                                    {options}
+                                </select>
+                            </div>
+                        }
                     })}
                     {open.then(|| view! {
                         <div class="row" id="test-controls">

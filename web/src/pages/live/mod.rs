@@ -18,6 +18,7 @@ mod socket;
 mod trial_result;
 
 pub(crate) use estop::{EStop, send_command};
+pub(crate) use practice::maneuver_label;
 pub(crate) use trial_result::TrialResult;
 
 use crate::api::{self, ApiError};

@@ -12,7 +12,7 @@ use protocol::{Command, Maneuver, SessionMode, TrainerKind};
 use std::time::Duration;
 
 /// How a maneuver of the virtual trainee reads in the list.
-fn maneuver_label(m: Maneuver) -> &'static str {
+pub(crate) fn maneuver_label(m: Maneuver) -> &'static str {
     match m {
         Maneuver::PassiveStretch => "Passive stretch (1 s through the range and back)",
         Maneuver::SlowStretch => "Slow stretch (< 30 °/s)",
