@@ -459,10 +459,10 @@ async fn a_clonus_attempt_passes_its_maneuver_to_the_device() {
             Some((
                 _,
                 Command::StartTrial {
-                    maneuver: Some(protocol::Maneuver::FastDorsiflexHold),
+                    maneuver: Some(m),
                     ..
                 }
-            ))
+            )) if m == "fast-dorsiflex-hold"
         ),
         "{sent:?}"
     );
