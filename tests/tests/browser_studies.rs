@@ -358,6 +358,8 @@ async fn a_study_from_setup_to_its_results_in_the_browser() -> anyhow::Result<()
         .unwrap_or_default();
     assert!(csv.starts_with("data:text/csv"), "{csv}");
     shots(&r, "#clonus-results", "study-results").await?;
+    r.wait_css("#likert-results select#likert-instrument", T).await?;
+    shots(&r, "#likert-results", "study-results-likert").await?;
 
     // The breakdown by job title, kept in the address, is the API's breakdown.
     r.client

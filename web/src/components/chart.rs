@@ -338,7 +338,7 @@ pub fn BarChart(data: ChartData, #[prop(optional)] csv_name: Option<String>) -> 
                 {legend}
             </svg>
             <table class="chart-table" id=format!("{id}-table")>
-                <caption>{format!("{} (mean ± SD)", data.title)}</caption>
+                <caption>{data.title.clone()}</caption>
                 <thead><tr>
                     <th scope="col">{data.x_label.clone()}</th>
                     <th scope="col">"Series"</th>

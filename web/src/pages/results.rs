@@ -175,6 +175,14 @@ pub fn clonus_chart(r: &ClonusReportView, breakdown: Option<BreakdownDimension>)
             )
         }
     };
+    // Attempts are whole numbers: the axis runs to a whole number, at least 5, so its ticks
+    // are whole too.
+    let top = series
+        .iter()
+        .flat_map(|s| s.bars.iter().flatten())
+        .map(|b| b.mean + b.sd.unwrap_or(0.0))
+        .fold(5.0_f64, f64::max)
+        .ceil();
     ChartData {
         id: "clonus-chart".into(),
         title: "Attempts to the first sustained clonus (mean ± SD over participants)".into(),
@@ -182,7 +190,7 @@ pub fn clonus_chart(r: &ClonusReportView, breakdown: Option<BreakdownDimension>)
         y_label,
         categories,
         series,
-        y_range: None,
+        y_range: Some((0.0, top)),
         reference: None,
         marks: Vec::new(),
     }
