@@ -36,10 +36,18 @@ async fn shots(b: &Browser, element: &str, name: &str) -> anyhow::Result<()> {
 
 /// The page's bars of `#clonus-chart`: (category, series, mean, sd, n).
 async fn page_bars(b: &Browser) -> anyhow::Result<Vec<(String, String, String, String, String)>> {
+    bars_of(b, "#clonus-chart").await
+}
+
+/// The bars of the chart `chart`: (category, series, mean, sd, n), sorted.
+async fn bars_of(
+    b: &Browser,
+    chart: &str,
+) -> anyhow::Result<Vec<(String, String, String, String, String)>> {
     let mut out = Vec::new();
     for g in b
         .client
-        .find_all(Locator::Css("#clonus-chart g.bar"))
+        .find_all(Locator::Css(&format!("{chart} g.bar")))
         .await?
     {
         let a = |k: &'static str| {
@@ -298,6 +306,44 @@ async fn a_study_from_setup_to_its_results_in_the_browser() -> anyhow::Result<()
     assert_eq!(trial["maneuver"], "fast-dorsiflex-hold", "{trial}");
     eprintln!("the attempt's outcome: {}", trial["outcome"]);
 
+    // The student answers the clonus post-test questionnaire after each of two parameter sets
+    // (the research's Day 1 and Day 2), twice each, so Welch's test has two groups of two.
+    let items = [
+        "df-velocity-threshold",
+        "sustaining-torque-threshold",
+        "oscillation-frequency",
+        "oscillation-amplitude",
+        "resistance-torque-magnitude",
+        "mean-oscillation-position",
+    ];
+    for (k, (set, score)) in [
+        ("clonus-day1@1", 5),
+        ("clonus-day1@1", 4),
+        ("clonus-day2@1", 1),
+        ("clonus-day2@1", 2),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let answers: Vec<Value> = items
+            .iter()
+            .enumerate()
+            .map(|(n, item)| {
+                // The last item differs little between the days (a test that does not reject).
+                let s = if n == 5 { 3 + (k as i64 % 2) } else { score };
+                json!({"item": item, "score": s})
+            })
+            .collect();
+        let (status, body) = student
+            .post_json(
+                "/api/v1/responses",
+                &json!({"submission_id": uuid::Uuid::now_v7().to_string(), "instrument_id": 1,
+                        "parameter_set": set, "answers": answers}),
+            )
+            .await?;
+        assert_eq!(status, 201, "{body}");
+    }
+
     // The results page: the chart and its tables hold the API's numbers for the same query.
     let report = researcher_api
         .get_json(&format!("/api/v1/analytics/clonus?study={study_id}"))
@@ -358,7 +404,68 @@ async fn a_study_from_setup_to_its_results_in_the_browser() -> anyhow::Result<()
         .unwrap_or_default();
     assert!(csv.starts_with("data:text/csv"), "{csv}");
     shots(&r, "#clonus-results", "study-results").await?;
-    r.wait_css("#likert-results select#likert-instrument", T).await?;
+    // The Likert chart and Welch's test per item, for the questionnaire chosen in the address.
+    r.open(&server, &format!("/studies/{study_id}/results?instrument=1"))
+        .await?;
+    let likert = researcher_api
+        .get_json(&format!(
+            "/api/v1/analytics/likert?study={study_id}&instrument=1&group_by=parameter_set"
+        ))
+        .await?;
+    let mut want = Vec::new();
+    for item in likert["items"].as_array().into_iter().flatten() {
+        for g in item["groups"].as_array().into_iter().flatten() {
+            want.push((
+                item["item"].as_str().unwrap_or_default().to_owned(),
+                g["group"]["parameter_set"].as_str().unwrap_or_default().to_owned(),
+                fmt(g["mean"].as_f64().unwrap_or(f64::NAN)),
+                g["sd"].as_f64().map(fmt).unwrap_or_default(),
+                g["n"].to_string(),
+            ));
+        }
+    }
+    want.sort();
+    assert_eq!(want.len(), 12, "six items × two parameter sets: {likert}");
+    let got = eventually(T, "the Likert chart's bars", || {
+        let r = &r;
+        let want = want.clone();
+        async move {
+            let got = bars_of(r, "#likert-chart").await?;
+            Ok((got == want).then_some(got))
+        }
+    })
+    .await?;
+    assert_eq!(got, want, "the Likert chart's bars are the API's");
+    for item in items {
+        let t = researcher_api
+            .get_json(&format!(
+                "/api/v1/analytics/ttest?study={study_id}&instrument=1&group_by=parameter_set&item={item}&a=clonus-day1%401&b=clonus-day2%401&alternative=greater"
+            ))
+            .await?;
+        let res = &t["result"];
+        assert_eq!(res["status"], "computed", "{t}");
+        let row = format!("#ttest-table tr.ttest-row[data-item=\"{item}\"]");
+        r.wait_css(&row, T).await?;
+        for (attr, key) in [("data-t", "t"), ("data-df", "df"), ("data-p", "p")] {
+            assert_eq!(
+                r.attr(&row, attr).await?,
+                Some(fmt(res[key].as_f64().unwrap_or(f64::NAN))),
+                "{item}: {key}"
+            );
+        }
+        assert_eq!(
+            r.attr(&row, "data-reject").await?,
+            Some(res["reject_null"].to_string())
+        );
+        let marked = r
+            .attr(
+                &format!("#likert-chart text.reject-mark[data-category=\"{item}\"]"),
+                "data-category",
+            )
+            .await?
+            .is_some();
+        assert_eq!(marked, res["reject_null"] == true, "{item}: the chart's star");
+    }
     shots(&r, "#likert-results", "study-results-likert").await?;
 
     // The breakdown by job title, kept in the address, is the API's breakdown.
