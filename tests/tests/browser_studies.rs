@@ -405,8 +405,11 @@ async fn a_study_from_setup_to_its_results_in_the_browser() -> anyhow::Result<()
     assert!(csv.starts_with("data:text/csv"), "{csv}");
     shots(&r, "#clonus-results", "study-results").await?;
     // The Likert chart and Welch's test per item, for the questionnaire chosen in the address.
-    r.open(&server, &format!("/studies/{study_id}/results?instrument=1"))
-        .await?;
+    r.open(
+        &server,
+        &format!("/studies/{study_id}/results?instrument=1"),
+    )
+    .await?;
     let likert = researcher_api
         .get_json(&format!(
             "/api/v1/analytics/likert?study={study_id}&instrument=1&group_by=parameter_set"
@@ -417,7 +420,10 @@ async fn a_study_from_setup_to_its_results_in_the_browser() -> anyhow::Result<()
         for g in item["groups"].as_array().into_iter().flatten() {
             want.push((
                 item["item"].as_str().unwrap_or_default().to_owned(),
-                g["group"]["parameter_set"].as_str().unwrap_or_default().to_owned(),
+                g["group"]["parameter_set"]
+                    .as_str()
+                    .unwrap_or_default()
+                    .to_owned(),
                 fmt(g["mean"].as_f64().unwrap_or(f64::NAN)),
                 g["sd"].as_f64().map(fmt).unwrap_or_default(),
                 g["n"].to_string(),
@@ -464,7 +470,11 @@ async fn a_study_from_setup_to_its_results_in_the_browser() -> anyhow::Result<()
             )
             .await?
             .is_some();
-        assert_eq!(marked, res["reject_null"] == true, "{item}: the chart's star");
+        assert_eq!(
+            marked,
+            res["reject_null"] == true,
+            "{item}: the chart's star"
+        );
     }
     shots(&r, "#likert-results", "study-results-likert").await?;
 

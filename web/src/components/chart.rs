@@ -144,6 +144,17 @@ pub fn layout(data: &ChartData) -> Vec<Placed> {
     out
 }
 
+/// A category's label cut to the width its band has (about 7 px a character at 12 px); the
+/// whole label is the text's title and in the table.
+pub fn fit_label(label: &str, band: f64) -> String {
+    let room = ((band / 7.0).floor() as usize).max(3);
+    if label.chars().count() <= room {
+        label.to_owned()
+    } else {
+        label.chars().take(room - 1).chain(['…']).collect()
+    }
+}
+
 fn num(v: f64) -> String {
     format!("{v:.1}")
 }
@@ -223,9 +234,12 @@ pub fn BarChart(data: ChartData, #[prop(optional)] csv_name: Option<String>) -> 
         .iter()
         .enumerate()
         .map(|(i, (_, label))| {
-            let (cx, _) = category_x(i, n_cat);
+            let (cx, band) = category_x(i, n_cat);
             view! {
-                <text x=num(cx) y=num(plot_bottom + 18.0) font-size="12" text-anchor="middle">{label.clone()}</text>
+                <text x=num(cx) y=num(plot_bottom + 18.0) font-size="12" text-anchor="middle">
+                    <title>{label.clone()}</title>
+                    {fit_label(label, band)}
+                </text>
             }
         })
         .collect_view();
@@ -427,5 +441,7 @@ mod tests {
         );
         assert_eq!(fmt(0.1234), "0.123");
         assert_eq!(fmt(2.0), "2");
+        assert_eq!(fit_label("seated", 300.0), "seated");
+        assert_eq!(fit_label("df-velocity-threshold", 70.0), "df-veloci…");
     }
 }

@@ -175,9 +175,7 @@ fn TestSession(id: String) -> impl IntoView {
                     maneuver: next_maneuver,
                     ..NextRequest::default()
                 };
-                api::post::<_, Presented>(&path, &req)
-                    .await
-                    .map(|_| ())
+                api::post::<_, Presented>(&path, &req).await.map(|_| ())
             } else {
                 // The server files a delivered trial under the device's open session, so the
                 // last trial must be stored before the test ends (bounded: ~5 s).
