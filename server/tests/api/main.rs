@@ -17,6 +17,7 @@ mod ingest;
 mod leaks;
 mod ops;
 mod pseudonyms;
+mod studies;
 mod testrun;
 mod trials;
 mod walk;
