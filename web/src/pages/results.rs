@@ -67,13 +67,19 @@ fn configuration_label(raw: &str) -> String {
 
 /// The analytics filters of the page's address, for `study`.
 pub fn filters_of(query: &ParamsMap, study: i64) -> AnalyticsQuery {
+    filters_from(|key| query.get(key), study)
+}
+
+/// [`filters_of`] over any lookup of the address's query (the router's map decodes through
+/// the browser, so the native tests hand in their own).
+fn filters_from(get: impl Fn(&str) -> Option<String>, study: i64) -> AnalyticsQuery {
     let mut q = AnalyticsQuery {
         study: Some(study),
         ..Default::default()
     };
     for key in AnalyticsQuery::KEYS {
         if key != "study"
-            && let Some(v) = query.get(key)
+            && let Some(v) = get(key)
         {
             q.set(key, &v);
         }
@@ -721,11 +727,13 @@ mod tests {
 
     #[test]
     fn the_address_holds_filters_and_choices() {
-        let mut map = ParamsMap::new();
-        map.insert("site", "demo".to_owned());
-        map.insert("exclude", "P-1".to_owned());
-        map.insert("breakdown", "degree".to_owned());
-        let f = filters_of(&map, 7);
+        let map: std::collections::HashMap<&str, &str> = [
+            ("site", "demo"),
+            ("exclude", "P-1"),
+            ("breakdown", "degree"),
+        ]
+        .into();
+        let f = filters_from(|k| map.get(k).map(|v| v.to_string()), 7);
         assert_eq!(
             (f.study, f.site.as_str(), f.exclude.as_str()),
             (Some(7), "demo", "P-1")
