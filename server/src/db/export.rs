@@ -307,6 +307,16 @@ pub async fn count(pool: &SqlitePool, e: &ExportQuery) -> Result<i64, sqlx::Erro
 
 /// The study's export secret, made (32 random bytes) on first use.
 pub async fn study_secret(pool: &SqlitePool, study_id: i64) -> Result<Vec<u8>, sqlx::Error> {
+    let mut conn = pool.acquire().await?;
+    study_secret_on(&mut conn, study_id).await
+}
+
+/// [`study_secret`] on `conn`, so that a write's own transaction can make it (the
+/// federation outbox pseudonymises in the transaction of the row it mirrors).
+pub async fn study_secret_on(
+    conn: &mut sqlx::SqliteConnection,
+    study_id: i64,
+) -> Result<Vec<u8>, sqlx::Error> {
     let fresh: [u8; 32] = rand::random();
     sqlx::query(
         "INSERT INTO study_export_keys (study_id, secret, created_at_ms) VALUES (?, ?, ?) \
@@ -315,11 +325,11 @@ pub async fn study_secret(pool: &SqlitePool, study_id: i64) -> Result<Vec<u8>, s
     .bind(study_id)
     .bind(&fresh[..])
     .bind(crate::clock::now_ms())
-    .execute(pool)
+    .execute(&mut *conn)
     .await?;
     sqlx::query_scalar("SELECT secret FROM study_export_keys WHERE study_id = ?")
         .bind(study_id)
-        .fetch_one(pool)
+        .fetch_one(&mut *conn)
         .await
 }
 

@@ -70,21 +70,7 @@ async fn pseudonym(
     study_id: i64,
     user_id: i64,
 ) -> Result<String, sqlx::Error> {
-    let fresh: [u8; 32] = rand::random();
-    sqlx::query(
-        "INSERT INTO study_export_keys (study_id, secret, created_at_ms) VALUES (?, ?, ?) \
-         ON CONFLICT (study_id) DO NOTHING",
-    )
-    .bind(study_id)
-    .bind(&fresh[..])
-    .bind(crate::clock::now_ms())
-    .execute(&mut *conn)
-    .await?;
-    let secret: Vec<u8> =
-        sqlx::query_scalar("SELECT secret FROM study_export_keys WHERE study_id = ?")
-            .bind(study_id)
-            .fetch_one(&mut *conn)
-            .await?;
+    let secret = super::export::study_secret_on(conn, study_id).await?;
     Ok(crate::export::pseudonym::participant_id(
         &secret,
         &user_id.to_string(),
