@@ -164,6 +164,21 @@ impl Drop for Proc {
     fn drop(&mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();
+        // The end of each program's log goes to the test's stderr, which the runner shows
+        // only for a failing test: a CI failure then carries the server's and gateways' view.
+        if !self.name.starts_with("chromedriver") {
+            let tail = self.log_tail();
+            let start = tail.len().saturating_sub(1500);
+            let start = (start..tail.len())
+                .find(|i| tail.is_char_boundary(*i))
+                .unwrap_or(tail.len());
+            eprintln!(
+                "--- end of {} ({}) ---\n{}",
+                self.name,
+                self.log.display(),
+                &tail[start..]
+            );
+        }
     }
 }
 
@@ -504,6 +519,20 @@ pub struct Browser {
     _profile: PathBuf,
 }
 
+impl Drop for Browser {
+    /// Chromium is chromedriver's child, not ours: killing the driver leaves it running, so
+    /// it is found by its own profile directory and killed too.
+    fn drop(&mut self) {
+        let _ = Command::new("pkill")
+            .arg("-KILL")
+            .arg("-f")
+            .arg(format!("--user-data-dir={}", self._profile.display()))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status();
+    }
+}
+
 impl Browser {
     pub async fn start() -> anyhow::Result<Browser> {
         let port = free_port();
@@ -564,6 +593,27 @@ impl Browser {
         })
     }
 
+    /// The texts of the error boxes on the page and its address, for a failed wait's message.
+    async fn page_errors(&self) -> String {
+        let url = self
+            .client
+            .current_url()
+            .await
+            .map(|u| u.to_string())
+            .unwrap_or_default();
+        let errors = self
+            .client
+            .execute(
+                "return Array.from(document.querySelectorAll('.error')).map(e => (e.getAttribute('data-code') || '') + ': ' + e.innerText.trim());",
+                vec![],
+            )
+            .await
+            .ok()
+            .and_then(|v| serde_json::from_value::<Vec<String>>(v).ok())
+            .unwrap_or_default();
+        format!("(page {url}; errors shown: {errors:?})")
+    }
+
     /// Scrolls the first element matching `css` into view (before a screenshot).
     pub async fn scroll_to(&self, css: &str) -> anyhow::Result<()> {
         self.client
@@ -595,12 +645,19 @@ impl Browser {
         css: &str,
         timeout: Duration,
     ) -> anyhow::Result<fantoccini::elements::Element> {
-        self.client
+        let found = self
+            .client
             .wait()
             .at_most(timeout)
             .for_element(fantoccini::Locator::Css(css))
-            .await
-            .map_err(|e| anyhow::anyhow!("no `{css}` on the page within {timeout:?}: {e}"))
+            .await;
+        match found {
+            Ok(el) => Ok(el),
+            Err(e) => bail!(
+                "no `{css}` on the page within {timeout:?}: {e} {}",
+                self.page_errors().await
+            ),
+        }
     }
 
     /// Logs in through the login form and waits for the role-aware menu.
@@ -639,11 +696,18 @@ impl Browser {
         ok: impl Fn(&str) -> bool,
     ) -> anyhow::Result<String> {
         let what = format!("`{name}` of `{css}`");
-        eventually(timeout, &what, || {
+        let r = eventually(timeout, &what, || {
             let ok = &ok;
             async move { Ok(self.attr(css, name).await?.filter(|v| ok(v.as_str()))) }
         })
-        .await
+        .await;
+        match r {
+            Ok(v) => Ok(v),
+            Err(e) => {
+                let last = self.attr(css, name).await.ok().flatten();
+                Err(e.context(format!("last value {last:?} {}", self.page_errors().await)))
+            }
+        }
     }
 
     /// The pixels of a canvas as a data URL (PNG), to compare two moments.
@@ -701,7 +765,7 @@ impl Browser {
     }
 
     pub async fn close(self) -> anyhow::Result<()> {
-        self.client.close().await?;
+        self.client.clone().close().await?;
         Ok(())
     }
 }

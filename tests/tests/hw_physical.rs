@@ -250,6 +250,17 @@ const RIGS: [Rig; 2] = [
     },
 ];
 
+/// Rounds of scripted trials a maneuver may take to find one that ran its compared span
+/// without a fault (`NMT_E2E_HW_ROUNDS`): a stall of the shared machine can fault every trial of
+/// a maneuver in one round, and three rounds in a row have not been seen to.
+fn rounds() -> u32 {
+    std::env::var("NMT_E2E_HW_ROUNDS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .filter(|n| *n > 0)
+        .unwrap_or(3)
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn physical_gateways_on_virtual_trainers_store_their_trials() -> anyhow::Result<()> {
     let _one = ONE_AT_A_TIME.lock().await;
@@ -259,80 +270,123 @@ async fn physical_gateways_on_virtual_trainers_store_their_trials() -> anyhow::R
     // priority each keeping a 1 kHz pace; two such pairs beside the server on 2 cores fell
     // behind (stale faults) every second or so, one pair every few seconds.
     for rig in &RIGS {
-        let (vt, file) = start_virtual_trainer(rig.trainer)?;
-        let file = file.to_string_lossy().into_owned();
-        let n = rig.trials.to_string();
-        let wait = physical_wait();
-        let gw = start_gateway(
-            &server,
-            "demo",
-            rig.device,
-            rig.trainer,
-            &[
-                "--physical",
-                &file,
-                "--condition",
-                rig.condition,
-                "--trials",
-                &n,
-                "--wait",
-                &wait,
-            ],
-        )?;
-        let want = rig.trials as usize;
-        let trials = eventually(Duration::from_secs(300), "every trial stored", || {
-            let api = &api;
-            async move {
-                let v = api.get_json("/api/v1/trials?limit=500").await?;
-                let t: Vec<_> = v
-                    .as_array()
-                    .cloned()
-                    .unwrap_or_default()
-                    .into_iter()
-                    .filter(|t| t["device"] == rig.device)
-                    .collect();
-                Ok((t.len() >= want).then_some(t))
-            }
-        })
-        .await
-        .map_err(|e| {
-            anyhow::anyhow!(
-                "{e}\n--- gateway ---\n{}\n--- virtual trainer ---\n{}",
-                gw.log_tail(),
-                vt.log_tail()
-            )
-        })?;
-        assert_eq!(
-            trials.len(),
-            want,
-            "{} delivered {} trials",
-            rig.device,
-            trials.len()
-        );
-        for t in &trials {
-            let samples = t["sample_count"].as_u64().expect("sample_count");
-            assert!(
-                samples > 500,
-                "trial {} has only {samples} samples",
-                t["id"]
+        let mut pending: Vec<&str> = rig.compared.to_vec();
+        let mut seen = std::collections::HashSet::new();
+        let mut round = 0;
+        while !pending.is_empty() {
+            round += 1;
+            let (trials, gw) = run_round(&server, &api, rig, &seen).await?;
+            seen.extend(
+                trials
+                    .iter()
+                    .filter_map(|t| t["id"].as_str().map(str::to_owned)),
             );
-            assert_eq!(t["tick_gaps"].as_u64(), Some(0), "trial {}", t["id"]);
-            assert_eq!(t["condition"], rig.condition, "trial {}", t["id"]);
+            pending = compare(&api, rig, &trials, &gw, &pending).await?;
+            if !pending.is_empty() {
+                let faults = fault_spans(&gw.log_tail_all()).len();
+                anyhow::ensure!(
+                    round < rounds(),
+                    "{} {pending:?}: in {round} rounds no trial ran its compared span without a \
+                     fault ({faults} faults in the last round); the gateway's log:\n{}",
+                    rig.condition,
+                    gw.log_tail()
+                );
+                println!(
+                    "{} {pending:?}: round {round} had no fault-free trial ({faults} faults in \
+                     the gateway's run); another round",
+                    rig.condition
+                );
+            }
         }
-        assert!(
-            gw.log_tail_all().contains("driving the physical trainer"),
-            "{} ran on the hardware path",
-            gw.name
-        );
-        // The virtual trainee was told each maneuver over the hardware file's trainee socket.
-        let begun = vt
-            .log_tail_all()
-            .matches("the virtual trainee begins")
-            .count();
-        assert_eq!(begun, want, "{}: {begun} maneuvers begun", vt.name);
-        compare(&api, rig, &trials, &gw).await?;
     }
     Ok(())
+}
+
+/// One round of a rig: a fresh virtual trainer and a `gateway run --physical` on it running the
+/// rig's scripted trials; returns them once stored (the trials in `seen` were earlier rounds'),
+/// with the gateway for its log.
+async fn run_round(
+    server: &Server,
+    api: &ApiClient,
+    rig: &Rig,
+    seen: &std::collections::HashSet<String>,
+) -> anyhow::Result<(Vec<serde_json::Value>, Proc)> {
+    let (vt, file) = start_virtual_trainer(rig.trainer)?;
+    let file = file.to_string_lossy().into_owned();
+    let n = rig.trials.to_string();
+    let wait = physical_wait();
+    let gw = start_gateway(
+        server,
+        "demo",
+        rig.device,
+        rig.trainer,
+        &[
+            "--physical",
+            &file,
+            "--condition",
+            rig.condition,
+            "--trials",
+            &n,
+            "--wait",
+            &wait,
+        ],
+    )?;
+    let want = rig.trials as usize;
+    let trials = eventually(
+        Duration::from_secs(300),
+        "every trial stored",
+        || async move {
+            let v = api.get_json("/api/v1/trials?limit=500").await?;
+            let t: Vec<_> = v
+                .as_array()
+                .cloned()
+                .unwrap_or_default()
+                .into_iter()
+                .filter(|t| {
+                    t["device"] == rig.device
+                        && t["id"].as_str().is_some_and(|id| !seen.contains(id))
+                })
+                .collect();
+            Ok((t.len() >= want).then_some(t))
+        },
+    )
+    .await
+    .map_err(|e| {
+        anyhow::anyhow!(
+            "{e}\n--- gateway ---\n{}\n--- virtual trainer ---\n{}",
+            gw.log_tail(),
+            vt.log_tail()
+        )
+    })?;
+    assert_eq!(
+        trials.len(),
+        want,
+        "{} delivered {} trials",
+        rig.device,
+        trials.len()
+    );
+    for t in &trials {
+        let samples = t["sample_count"].as_u64().expect("sample_count");
+        assert!(
+            samples > 500,
+            "trial {} has only {samples} samples",
+            t["id"]
+        );
+        assert_eq!(t["tick_gaps"].as_u64(), Some(0), "trial {}", t["id"]);
+        assert_eq!(t["condition"], rig.condition, "trial {}", t["id"]);
+    }
+    assert!(
+        gw.log_tail_all().contains("driving the physical trainer"),
+        "{} ran on the hardware path",
+        gw.name
+    );
+    // The virtual trainee was told each maneuver over the hardware file's trainee socket.
+    let begun = vt
+        .log_tail_all()
+        .matches("the virtual trainee begins")
+        .count();
+    assert_eq!(begun, want, "{}: {begun} maneuvers begun", vt.name);
+    Ok((trials, gw))
 }
 
 /// Each compared maneuver renders with SimTrainer's RMSE within 10 %: a stored trial's RMSE
@@ -341,23 +395,18 @@ async fn physical_gateways_on_virtual_trainers_store_their_trials() -> anyhow::R
 /// beside `gateway simulate`'s of the same measurement, over the same span of the same
 /// motion (the research's window for spasticity, the whole maneuver for clonus). A trial is
 /// compared only if the loop ran that span, and the settling time before it, without a fault
-/// (this shared machine can stall the loop or a virtual device for milliseconds); each
-/// maneuver should have one such trial among its several.
-async fn compare(
+/// (this shared machine can stall the loop or a virtual device for milliseconds). Returns the
+/// maneuvers of `maneuvers` that no trial of this round could be compared on.
+async fn compare<'m>(
     api: &ApiClient,
     rig: &Rig,
     trials: &[serde_json::Value],
     gw: &Proc,
-) -> anyhow::Result<()> {
+    maneuvers: &[&'m str],
+) -> anyhow::Result<Vec<&'m str>> {
     let faults = fault_spans(&gw.log_tail_all());
-    // [choice] Where no trial of a maneuver ran its span without a fault, the run says so and
-    // does not fail, unless `NMT_E2E_HW_RMSE` is set: on this 2-core virtual machine a loop
-    // that sleeps to each deadline woke late enough to fault (stale: its sensor packets ≥ 3
-    // ticks late) about once a second; the deployed `hybrid` wait (see `physical_wait`)
-    // faulted once in a run, but a shared CI machine may still stall it. Every span that is
-    // compared is held to 10 %.
-    let strict = std::env::var_os("NMT_E2E_HW_RMSE").is_some();
-    for &maneuver in rig.compared {
+    let mut uncompared = vec![];
+    for &maneuver in maneuvers {
         let (sim, window) = simulated(rig.trainer, rig.condition, maneuver)?;
         let of_maneuver: Vec<_> = trials
             .iter()
@@ -384,22 +433,7 @@ async fn compare(
             }
         }
         let Some((t, id, hw, lag, span)) = found else {
-            anyhow::ensure!(
-                !strict,
-                "{} {maneuver}: none of {} trials ran its compared span without a fault ({} \
-                 faults); the gateway's log:\n{}",
-                rig.condition,
-                of_maneuver.len(),
-                faults.len(),
-                gw.log_tail()
-            );
-            println!(
-                "{} {maneuver}: not compared on this run: none of {} trials ran its compared \
-                 span without a fault ({} faults in the gateway's run)",
-                rig.condition,
-                of_maneuver.len(),
-                faults.len()
-            );
+            uncompared.push(maneuver);
             continue;
         };
         let sim_rmse = sim.rmse_nm(span.clone());
@@ -435,7 +469,7 @@ async fn compare(
             assert_eq!(t["metrics"]["clonus_state"], want, "trial {id}");
         }
     }
-    Ok(())
+    Ok(uncompared)
 }
 
 /// How the physical gateways' loops wait for each tick (`NMT_E2E_HW_WAIT`): by default

@@ -97,6 +97,9 @@ pub fn run(args: &TestArgs) -> anyhow::Result<()> {
         .env("NMT_BIN_DIR", &bin_dir)
         .env("NMT_WEB_DIST", &dist)
         .env("NMT_PYTHON", &python)
+        // A failing end-to-end test's message and its programs' logs, not anyhow's
+        // backtrace, are what a CI excerpt has room for (panics keep theirs).
+        .env("RUST_LIB_BACKTRACE", "0")
         .args(&args.runner_args);
     run_cmd(&mut runner)?;
     say(format!(

@@ -11,6 +11,11 @@ use protocol::{ConditionId, Maneuver};
 /// Pause between two autopilot trials, in ticks.
 pub const PAUSE_TICKS: u64 = 1500;
 
+/// How long the autopilot keeps off the trainer after someone else selected a condition or
+/// started or stopped a trial, in ticks. A test's `next` stops one trial, selects and starts
+/// another: an autopilot trial started in that gap would refuse the test its condition.
+pub const OPERATOR_HOLD_TICKS: u64 = 30_000;
+
 /// What the autopilot looks at, once per tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AutopilotView {
@@ -53,6 +58,12 @@ impl Autopilot {
         }
     }
 
+    /// Someone else commands the trainer: no autopilot trial for [`OPERATOR_HOLD_TICKS`].
+    pub(super) fn yield_to_operator(&mut self, now: u64) {
+        self.running = false;
+        self.until_tick = now + OPERATOR_HOLD_TICKS;
+    }
+
     /// Called at the end of every tick, before the tick counter advances.
     pub(super) fn next_order(&mut self, v: &AutopilotView) -> Option<AutopilotOrder> {
         let now = v.tick;
@@ -75,5 +86,49 @@ impl Autopilot {
             self.until_tick = now + PAUSE_TICKS;
             None
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn view(tick: u64, trial_running: bool) -> AutopilotView {
+        AutopilotView {
+            tick,
+            condition: ConditionId::Healthy,
+            trial_running,
+            tripped: false,
+        }
+    }
+
+    #[test]
+    fn it_starts_nothing_in_the_gap_between_an_operators_stop_and_start() {
+        let mut a = Autopilot::new();
+        // An operator's trial runs past the autopilot's first start time: it waits.
+        assert_eq!(a.next_order(&view(500, true)), None);
+        // The operator stops that trial; the autopilot would be due again at 2000.
+        a.yield_to_operator(1990);
+        for t in 1990..(1990 + OPERATOR_HOLD_TICKS) {
+            assert_eq!(a.next_order(&view(t, false)), None, "tick {t}");
+        }
+        // Left alone for the whole hold, it takes the trainer back.
+        assert!(matches!(
+            a.next_order(&view(1990 + OPERATOR_HOLD_TICKS, false)),
+            Some(AutopilotOrder::Start(_))
+        ));
+    }
+
+    #[test]
+    fn an_operator_stopping_an_autopilot_trial_ends_its_run() {
+        let mut a = Autopilot::new();
+        assert!(matches!(
+            a.next_order(&view(500, false)),
+            Some(AutopilotOrder::Start(_))
+        ));
+        a.yield_to_operator(700);
+        // Its own trial is gone; it does not ask to stop the operator's next one.
+        let until = 700 + OPERATOR_HOLD_TICKS;
+        assert_eq!(a.next_order(&view(until, true)), None);
     }
 }

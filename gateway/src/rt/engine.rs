@@ -149,13 +149,27 @@ impl Engine {
             .into_uuid()
     }
 
-    /// Applies one command.
+    /// Applies one command from the async side (or a caller driving the engine): the
+    /// autopilot, if it runs, keeps off the trainer for a while after a condition, start or
+    /// stop that was not its own.
     pub fn command(
         &mut self,
         cmd: RtCommand,
         trainer: &mut dyn Trainer,
         sink: &mut impl EventSink,
     ) {
+        if matches!(
+            cmd,
+            RtCommand::SelectCondition { .. } | RtCommand::StartTrial { .. } | RtCommand::StopTrial
+        ) && let Some(a) = &mut self.autopilot
+        {
+            a.yield_to_operator(self.tick);
+        }
+        self.apply(cmd, trainer, sink);
+    }
+
+    /// Applies one command, from whichever source.
+    fn apply(&mut self, cmd: RtCommand, trainer: &mut dyn Trainer, sink: &mut impl EventSink) {
         match cmd {
             RtCommand::SelectCondition {
                 condition,
@@ -492,9 +506,9 @@ pub fn tick_once(
                 trial_id,
                 maneuver: Some(m),
             };
-            engine.command(start, trainer, sink);
+            engine.apply(start, trainer, sink);
         }
-        Some(AutopilotOrder::Stop) => engine.command(RtCommand::StopTrial, trainer, sink),
+        Some(AutopilotOrder::Stop) => engine.apply(RtCommand::StopTrial, trainer, sink),
         None => {}
     }
     engine.advance_tick();

@@ -50,7 +50,7 @@ mod thread;
 mod trial;
 
 pub use crate::os::survive_file_size_limit;
-pub use autopilot::{AutopilotOrder, AutopilotView, PAUSE_TICKS};
+pub use autopilot::{AutopilotOrder, AutopilotView, OPERATOR_HOLD_TICKS, PAUSE_TICKS};
 pub use command::{Refusal, RtCommand};
 pub use config::{RtConfig, UnknownWait, WaitStrategy};
 pub use engine::{DT_S, Engine, EngineConfig, EngineError, tick_once};

@@ -403,14 +403,13 @@ pub async fn next(
     };
     // Trainees' live views go dark before the device learns the hidden condition.
     state.live.set_under_test(&key, true);
-    // The previous item's trial runs until it is stopped: end it here, so that a client
-    // need not know to send the device a stop first (the device refuses a new condition
-    // while a trial runs). A refusal only says that no trial was running.
-    if items.iter().any(|i| i.presented_at_ms.is_some()) {
-        match send(Command::StopTrial).await {
-            Ok(_) | Err(LinkError::Refused { .. }) => {}
-            Err(e) => return Err(link_err(e)),
-        }
+    // The previous item's trial runs until it is stopped, and before the first item a
+    // practice or autopilot trial may run: end it here, so that a client need not know to
+    // send the device a stop first (the device refuses a new condition while a trial runs).
+    // A refusal only says that no trial was running.
+    match send(Command::StopTrial).await {
+        Ok(_) | Err(LinkError::Refused { .. }) => {}
+        Err(e) => return Err(link_err(e)),
     }
     send(Command::SelectCondition {
         condition,

@@ -211,8 +211,9 @@ async fn an_arm_classification_test_runs_blind_and_reveals_only_at_the_end() {
             .count(),
         15
     );
-    // `next` ends the previous item's trial itself: each presentation after the first
-    // stops the device before selecting the next condition (a client need not know to).
+    // `next` ends whatever trial runs on the device itself (the previous item's, or a
+    // practice or autopilot trial before the first): each presentation stops the device
+    // before selecting its condition, so a client need not know to.
     let kinds: Vec<&str> = sent
         .iter()
         .filter_map(|(_, c)| match c {
@@ -222,8 +223,8 @@ async fn an_arm_classification_test_runs_blind_and_reveals_only_at_the_end() {
             _ => None,
         })
         .collect();
-    let mut expected = vec!["select", "start"];
-    for _ in 1..15 {
+    let mut expected = vec![];
+    for _ in 0..15 {
         expected.extend(["stop", "select", "start"]);
     }
     assert_eq!(&kinds[..expected.len()], &expected[..]);
