@@ -1,7 +1,8 @@
 //! The Python tools the interoperability tests use (`tests/python/requirements.txt`: cbor2 and
 //! eclipse-zenoh for a client we did not write, schemathesis for the API fuzz run), installed
-//! from PyPI into a virtualenv at `target/pyenv`. Reinstalled only when the requirements
-//! change.
+//! from PyPI into a virtualenv at `target/pyenv`, and `tests/python/requirements-nodeps.txt`
+//! without their dependencies (a package carried only for a file it ships: axe-core's
+//! `axe.min.js` for the accessibility test). Reinstalled only when the requirements change.
 
 use crate::run::{output, run_cmd, which};
 use crate::say;
@@ -12,8 +13,12 @@ use std::process::Command;
 /// Makes `target/pyenv` hold the pinned requirements; returns its interpreter.
 pub fn ensure_tools(root: &Path) -> anyhow::Result<PathBuf> {
     let requirements = root.join("tests/python/requirements.txt");
-    let wanted = std::fs::read_to_string(&requirements)
-        .with_context(|| format!("failed to read {}", requirements.display()))?;
+    let nodeps = root.join("tests/python/requirements-nodeps.txt");
+    let mut wanted = String::new();
+    for file in [&requirements, &nodeps] {
+        wanted += &std::fs::read_to_string(file)
+            .with_context(|| format!("failed to read {}", file.display()))?;
+    }
     let venv = root.join("target/pyenv");
     let python = venv.join("bin/python");
     let stamp = venv.join("requirements.installed");
@@ -54,6 +59,20 @@ pub fn ensure_tools(root: &Path) -> anyhow::Result<PathBuf> {
             .arg(&requirements),
     )
     .context("pip install of the Python test tools failed (PyPI must be reachable)")?;
+    run_cmd(
+        Command::new(&python)
+            .args([
+                "-m",
+                "pip",
+                "install",
+                "--quiet",
+                "--disable-pip-version-check",
+                "--no-deps",
+                "-r",
+            ])
+            .arg(&nodeps),
+    )
+    .context("pip install of the files-only test packages failed (PyPI must be reachable)")?;
     std::fs::write(&stamp, &wanted)?;
     Ok(python)
 }
