@@ -80,6 +80,39 @@ async fn check(b: &Browser, axe: &str, page: &str) -> anyhow::Result<Vec<String>
         .collect())
 }
 
+/// At 820 px (a tablet) the page must not scroll sideways: its content fits, or scrolls inside
+/// its own box. The administration pages are also saved as screenshots at 1366 and 820 px.
+async fn at_tablet_width(b: &Browser, role: &str, page: &str) -> anyhow::Result<Option<String>> {
+    let slug = page.trim_matches('/').replace('/', "-");
+    let admin_page = role == "admin"
+        && ["users", "cohorts", "devices", "audit", "account"].contains(&slug.as_str());
+    if admin_page {
+        b.client.set_window_size(1366, 900).await?;
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let shot = b.screenshot(&format!("admin-{slug}-1366")).await?;
+        eprintln!("screenshot: {}", shot.display());
+    }
+    b.client.set_window_size(820, 1000).await?;
+    tokio::time::sleep(Duration::from_millis(400)).await;
+    let widths = b
+        .client
+        .execute(
+            "return [document.documentElement.scrollWidth, document.documentElement.clientWidth];",
+            vec![],
+        )
+        .await?;
+    if admin_page {
+        let shot = b.screenshot(&format!("admin-{slug}-820")).await?;
+        eprintln!("screenshot: {}", shot.display());
+    }
+    b.client.set_window_size(1280, 900).await?;
+    let (scroll, client) = (
+        widths[0].as_u64().unwrap_or(0),
+        widths[1].as_u64().unwrap_or(0),
+    );
+    Ok((scroll > client).then(|| format!("{role} {page}: {scroll} px of content in {client} px")))
+}
+
 /// The first link on the page whose address starts with `prefix` (and is not `prefix` alone).
 async fn first_link(b: &Browser, prefix: &str, containing: &str) -> anyhow::Result<Option<String>> {
     for a in b
@@ -122,6 +155,7 @@ async fn every_page_of_every_role_passes_axe_core() -> anyhow::Result<()> {
     .await?;
 
     let mut violations = vec![];
+    let mut overflows = vec![];
     let mut visited: Vec<String> = vec![];
     let b = Browser::start().await?;
     b.open(&server, "/login").await?;
@@ -166,6 +200,7 @@ async fn every_page_of_every_role_passes_axe_core() -> anyhow::Result<()> {
             b.open(&server, &page).await?;
             violations.extend(check(&b, &axe, &format!("{role} {page}")).await?);
             visited.push(format!("{role} {page}"));
+            overflows.extend(at_tablet_width(&b, role, &page).await?);
             // The detail pages the list pages lead to.
             let follow = match page.as_str() {
                 "/devices" => first_link(&b, "/devices/", "/live").await?,
@@ -190,6 +225,11 @@ async fn every_page_of_every_role_passes_axe_core() -> anyhow::Result<()> {
         visited.len(),
         violations.len(),
         visited.join("\n")
+    );
+    anyhow::ensure!(
+        overflows.is_empty(),
+        "pages wider than an 820 px window:\n{}",
+        overflows.join("\n")
     );
     anyhow::ensure!(
         violations.is_empty(),
