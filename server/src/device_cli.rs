@@ -30,6 +30,9 @@ pub enum ServerCommand {
     /// Accounts from the command line: `create` makes the first administrator.
     #[command(subcommand)]
     Admin(AdminCommand),
+    /// The federation outbox to central: what waits, and what central refused for good.
+    #[command(subcommand)]
+    Federation(FederationCommand),
     /// Put a backup back as the database, with the server stopped. The database it replaces is
     /// kept under `DATA_DIR/backups/`.
     Restore {
@@ -46,6 +49,33 @@ pub enum AuditCommand {
     Verify {
         #[arg(long, env = "NMT_DATA_DIR", default_value = "./data")]
         data_dir: PathBuf,
+    },
+}
+
+#[derive(Debug, Clone, Subcommand)]
+pub enum FederationCommand {
+    /// The outbox's depth and the dead letters, newest first, with central's reasons.
+    Status {
+        #[arg(long, env = "NMT_DATA_DIR", default_value = "./data")]
+        data_dir: PathBuf,
+        /// Dead letters listed, newest first.
+        #[arg(long, default_value_t = 50)]
+        limit: i64,
+        /// The admin endpoint's JSON (`GET /api/v1/federation`, without the delivery counters)
+        /// instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Put dead letters back at the end of the outbox, once what central refused is put right:
+    /// one by its record id, or `--all`. The running server offers them on its next round.
+    Retry {
+        #[arg(long, env = "NMT_DATA_DIR", default_value = "./data")]
+        data_dir: PathBuf,
+        /// The record id, as `status` lists it.
+        #[arg(long, required_unless_present = "all", conflicts_with = "all")]
+        record: Option<String>,
+        #[arg(long)]
+        all: bool,
     },
 }
 
@@ -167,6 +197,7 @@ pub async fn run(command: ServerCommand) -> anyhow::Result<()> {
             );
             return Ok(());
         }
+        ServerCommand::Federation(c) => return federation(c).await,
         ServerCommand::Admin(AdminCommand::Create {
             data_dir,
             email,
@@ -401,4 +432,93 @@ fn read_new_password() -> anyhow::Result<crate::domain::NewPassword> {
         read_line()?
     };
     crate::domain::NewPassword::parse(&raw).map_err(|e| anyhow::anyhow!("password: {}", e.0))
+}
+
+/// Opens the database of an existing data directory: a mistyped `--data-dir` must not answer
+/// from a new, empty database made on the spot.
+async fn existing_db(data_dir: &std::path::Path) -> anyhow::Result<sqlx::SqlitePool> {
+    let file = data_dir.join(crate::db::DB_FILE);
+    if !file.exists() {
+        bail!(
+            "no database at {} (is --data-dir the server's data directory?)",
+            file.display()
+        );
+    }
+    crate::db::connect(data_dir).await
+}
+
+async fn federation(c: FederationCommand) -> anyhow::Result<()> {
+    match c {
+        FederationCommand::Status {
+            data_dir,
+            limit,
+            json,
+        } => {
+            if !(1..=10_000).contains(&limit) {
+                bail!("--limit must be between 1 and 10000, not {limit}");
+            }
+            let db = existing_db(&data_dir).await?;
+            let (depth, dead, letters) = crate::db::fed::status(&db, limit).await?;
+            db.close().await;
+            if json {
+                let view = serde_json::json!({
+                    "outbox_depth": depth,
+                    "dead_letter_count": dead,
+                    "dead_letters": letters.iter().map(|d| serde_json::json!({
+                        "record_id": d.record_id,
+                        "kind": d.kind,
+                        "study_id": d.study_id,
+                        "reason": d.reason,
+                        "buried_at": crate::clock::ms_to_rfc3339(d.buried_at_ms),
+                    })).collect::<Vec<_>>(),
+                });
+                println!("{}", serde_json::to_string_pretty(&view)?);
+                return Ok(());
+            }
+            println!("{depth} records wait for central; {dead} dead letters");
+            for d in &letters {
+                println!(
+                    "{}  {:<11} study {:<5} {}  {}",
+                    d.record_id,
+                    d.kind,
+                    d.study_id,
+                    crate::clock::ms_to_rfc3339(d.buried_at_ms),
+                    d.reason
+                );
+            }
+            if dead > i64::try_from(letters.len()).unwrap_or(i64::MAX) {
+                println!("(the newest {} shown; --limit shows more)", letters.len());
+            }
+            Ok(())
+        }
+        FederationCommand::Retry {
+            data_dir,
+            record,
+            all,
+        } => {
+            let db = existing_db(&data_dir).await?;
+            let r = crate::db::fed::requeue_dead(&db, record.as_deref().filter(|_| !all), None)
+                .await
+                .context("failed to move the dead letters back")?;
+            db.close().await;
+            if let Some(id) = &record
+                && r.requeued.is_empty()
+                && r.superseded.is_empty()
+            {
+                bail!("no dead letter {id} (`server federation status` lists them)");
+            }
+            for id in &r.requeued {
+                println!("requeued {id}");
+            }
+            for id in &r.superseded {
+                println!("left {id}: the outbox holds a newer record of the same entity");
+            }
+            println!(
+                "{} back in the outbox, {} left as dead letters",
+                r.requeued.len(),
+                r.superseded.len()
+            );
+            Ok(())
+        }
+    }
 }

@@ -117,6 +117,17 @@ impl Application {
             None
         } else {
             let sites = served_sites(&settings, &db).await?;
+            // Central takes a site's records sealed as `server.{site}`, and this server holds
+            // one identity, its first site's: the others' records would wait for ever.
+            if central.is_some() && sites.len() > 1 {
+                anyhow::bail!(
+                    "--central-hub delivers one site's study records, sealed as server.{}, but this \
+                     server serves {}: give --site with the one site it federates (one server per \
+                     federated site)",
+                    sites[0],
+                    sites.join(", ")
+                );
+            }
             let scope = link::SiteScope::new(sites.clone());
             let own =
                 crate::pki::ensure_server(&settings.data_dir, &sites[0], &settings.zenoh_hosts)?;

@@ -553,6 +553,74 @@ pub async fn bury(pool: &SqlitePool, record_id: &str, reason: &str) -> Result<()
     tx.commit().await
 }
 
+/// What [`requeue_dead`] did.
+#[derive(Debug, Default, Clone, PartialEq, Eq)]
+pub struct Requeued {
+    /// Dead letters put back at the end of the outbox.
+    pub requeued: Vec<String>,
+    /// Dead letters left where they are: the outbox holds a newer record of the same entity.
+    pub superseded: Vec<String>,
+}
+
+/// Puts dead letters back at the end of the outbox, after what central refused has been put
+/// right there (a study registered late, a key rotated): `record` alone, or every one. Each
+/// move is in the audit log; `actor_id` is `None` from the command line.
+pub async fn requeue_dead(
+    pool: &SqlitePool,
+    record: Option<&str>,
+    actor_id: Option<i64>,
+) -> Result<Requeued, sqlx::Error> {
+    let mut tx = super::begin_write(pool).await?;
+    let ids: Vec<String> = match record {
+        Some(id) => {
+            sqlx::query_scalar("SELECT record_id FROM fed_dead_letters WHERE record_id = ?")
+                .bind(id)
+                .fetch_all(&mut *tx)
+                .await?
+        }
+        None => {
+            sqlx::query_scalar(
+                "SELECT record_id FROM fed_dead_letters ORDER BY created_at_ms, record_id",
+            )
+            .fetch_all(&mut *tx)
+            .await?
+        }
+    };
+    let mut out = Requeued::default();
+    for id in ids {
+        let moved = sqlx::query(
+            "INSERT INTO fed_outbox (record_id, study_id, site, kind, entity, payload, created_at_ms) \
+             SELECT record_id, study_id, site, kind, entity, payload, created_at_ms FROM fed_dead_letters \
+             WHERE record_id = ? ON CONFLICT DO NOTHING",
+        )
+        .bind(&id)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        if moved == 0 {
+            out.superseded.push(id);
+            continue;
+        }
+        sqlx::query("DELETE FROM fed_dead_letters WHERE record_id = ?")
+            .bind(&id)
+            .execute(&mut *tx)
+            .await?;
+        super::audit::record(
+            &mut tx,
+            actor_id,
+            "requeue",
+            "fed_record",
+            &id,
+            super::audit::NONE,
+            Some(&serde_json::json!({"record_id": id})),
+        )
+        .await?;
+        out.requeued.push(id);
+    }
+    tx.commit().await?;
+    Ok(out)
+}
+
 /// An offer that failed, for the record's row.
 pub async fn record_attempt(
     pool: &SqlitePool,

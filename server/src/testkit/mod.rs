@@ -53,7 +53,7 @@ pub mod db {
         pub use crate::db::instruments::{NewItem, NewResponse, create, insert_response};
     }
     pub mod fed {
-        pub use crate::db::fed::pending;
+        pub use crate::db::fed::{bury, pending};
     }
     pub mod sessions {
         pub use crate::db::sessions::{NewSession, create, end, mark_presented, record_judgment};

@@ -403,3 +403,117 @@ async fn a_rolled_back_write_leaves_no_outbox_row() {
     assert_eq!(r.answers[0].score, 4);
     queued[1].check().unwrap();
 }
+
+/// `server federation status|retry` against the running server's own database file.
+fn federation_cli(app: &TestApp, args: &[&str]) -> (bool, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_server"))
+        .arg("federation")
+        .args(args)
+        .arg("--data-dir")
+        .arg(app._dir.path().join("data"))
+        .output()
+        .expect("the server binary runs");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (out.status.success(), text)
+}
+
+#[tokio::test]
+async fn a_dead_letter_is_listed_and_put_back_in_the_outbox_from_the_command_line() {
+    let app = spawn_app().await;
+    let global = Uuid::now_v7();
+    let study = federated_study(&app, global).await;
+    let student = app.login_demo(STUDENT).await;
+    consent(&student, study).await;
+    let queued: Vec<String> = sqlx::query_scalar("SELECT record_id FROM fed_outbox")
+        .fetch_all(&app.db)
+        .await
+        .unwrap();
+    assert_eq!(queued.len(), 1, "the consent is queued");
+    let id = &queued[0];
+    db::fed::bury(
+        &app.db,
+        id,
+        "permanent: the study is not registered at central",
+    )
+    .await
+    .unwrap();
+
+    let (ok, text) = federation_cli(&app, &["status"]);
+    assert!(ok, "{text}");
+    // A data directory with no database is refused, not answered from a new empty one.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_server"))
+        .args(["federation", "status", "--data-dir"])
+        .arg(app._dir.path().join("no-such-dir"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no database at"));
+    assert!(!app._dir.path().join("no-such-dir").exists());
+    assert!(
+        text.contains("0 records wait for central; 1 dead letters"),
+        "{text}"
+    );
+    assert!(
+        text.contains(id) && text.contains("not registered at central"),
+        "{text}"
+    );
+    let (ok, text) = federation_cli(&app, &["status", "--json"]);
+    assert!(ok, "{text}");
+    let v: Value = serde_json::from_str(&text).expect("status --json is JSON");
+    assert_eq!(v["dead_letter_count"], 1);
+    assert_eq!(v["dead_letters"][0]["record_id"], id.as_str());
+    assert_eq!(v["dead_letters"][0]["kind"], "participant");
+
+    // An unknown record is refused in words; nothing moves.
+    let (ok, text) = federation_cli(&app, &["retry", "--record", "no-such-record"]);
+    assert!(
+        !ok && text.contains("no dead letter no-such-record"),
+        "{text}"
+    );
+    let (ok, text) = federation_cli(&app, &["retry"]);
+    assert!(
+        !ok && text.contains("--record"),
+        "retry needs a record or --all: {text}"
+    );
+
+    let (ok, text) = federation_cli(&app, &["retry", "--record", id]);
+    assert!(ok, "{text}");
+    assert!(text.contains("1 back in the outbox, 0 left"), "{text}");
+    assert_eq!(kinds(&outbox(&app).await), ["participant"]);
+    let dead: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM fed_dead_letters")
+        .fetch_one(&app.db)
+        .await
+        .unwrap();
+    assert_eq!(dead, 0);
+    let audited: i64 = sqlx::query_scalar(
+        "SELECT COUNT(*) FROM audit_log WHERE action = 'requeue' AND entity = 'fed_record' AND entity_id = ?",
+    )
+    .bind(id)
+    .fetch_one(&app.db)
+    .await
+    .unwrap();
+    assert_eq!(audited, 1, "the move is in the audit log");
+    // The audit chain still holds after a write from another process.
+    let v = db::audit::verify(&app.db).await.unwrap();
+    assert!(v.broken.is_none(), "{v:?}");
+
+    // A dead letter whose entity has a newer record queued stays where it is.
+    db::fed::bury(&app.db, id, "permanent: again")
+        .await
+        .unwrap();
+    sqlx::query(
+        "INSERT INTO fed_outbox (record_id, study_id, site, kind, entity, payload, created_at_ms) \
+         SELECT 'newer', study_id, site, kind, entity, payload, created_at_ms FROM fed_dead_letters WHERE record_id = ?",
+    )
+    .bind(id)
+    .execute(&app.db)
+    .await
+    .unwrap();
+    let (ok, text) = federation_cli(&app, &["retry", "--all"]);
+    assert!(ok, "{text}");
+    assert!(text.contains("0 back in the outbox, 1 left"), "{text}");
+}
