@@ -46,33 +46,25 @@ pub fn ensure_tools(root: &Path) -> anyhow::Result<PathBuf> {
     ));
     std::fs::create_dir_all(root.join("target"))?;
     run_cmd(Command::new(&system).arg("-m").arg("venv").arg(&venv))?;
-    run_cmd(
-        Command::new(&python)
-            .args([
-                "-m",
-                "pip",
-                "install",
-                "--quiet",
-                "--disable-pip-version-check",
-                "-r",
-            ])
-            .arg(&requirements),
-    )
-    .context("pip install of the Python test tools failed (PyPI must be reachable)")?;
-    run_cmd(
-        Command::new(&python)
-            .args([
-                "-m",
-                "pip",
-                "install",
-                "--quiet",
-                "--disable-pip-version-check",
-                "--no-deps",
-                "-r",
-            ])
-            .arg(&nodeps),
-    )
-    .context("pip install of the files-only test packages failed (PyPI must be reachable)")?;
+    for (file, flags, what) in [
+        (&requirements, &[][..], "the Python test tools"),
+        (&nodeps, &["--no-deps"][..], "the files-only test packages"),
+    ] {
+        run_cmd(
+            Command::new(&python)
+                .args([
+                    "-m",
+                    "pip",
+                    "install",
+                    "--quiet",
+                    "--disable-pip-version-check",
+                ])
+                .args(flags)
+                .arg("-r")
+                .arg(file),
+        )
+        .with_context(|| format!("pip install of {what} failed (PyPI must be reachable)"))?;
+    }
     std::fs::write(&stamp, &wanted)?;
     Ok(python)
 }
