@@ -8,6 +8,9 @@ use std::collections::BTreeMap;
 pub const ANALYTICS_CLONUS_PATH: &str = "/api/v1/analytics/clonus";
 pub const ANALYTICS_LIKERT_PATH: &str = "/api/v1/analytics/likert";
 pub const ANALYTICS_TTEST_PATH: &str = "/api/v1/analytics/ttest";
+pub const ANALYTICS_CLASSIFICATION_PATH: &str = "/api/v1/analytics/classification";
+pub const ANALYTICS_REFLEX_PATH: &str = "/api/v1/analytics/reflex";
+pub const ANALYTICS_LEARNING_CURVES_PATH: &str = "/api/v1/analytics/learning-curves";
 
 /// The filters the analytics endpoints share, as the query string carries them (every value
 /// text, as the server parses it). Empty values are left out of the query.
@@ -228,6 +231,118 @@ pub struct TTestReportView {
     pub a: String,
     pub b: String,
     pub result: WelchOutcomeView,
+}
+
+/// A confusion matrix: true label by row, judged label by column, the last column
+/// `none_or_other` (no answer, or an answer outside the trainer's conditions).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MatrixView {
+    /// The true condition (or behaviour) of each row.
+    pub rows: Vec<String>,
+    /// The judged condition (or behaviour) of each column: the rows' labels, then
+    /// `none_or_other`.
+    pub columns: Vec<String>,
+    /// `counts[i][j]`: items of true `rows[i]` judged `columns[j]`.
+    pub counts: Vec<Vec<u64>>,
+}
+
+/// One behaviour of the arm classification tests.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BehaviorResultView {
+    pub behavior: String,
+    pub items: u64,
+    /// Items judged with the right behaviour, severity aside.
+    pub classified: u64,
+    pub classified_pct: Option<f64>,
+    /// Of the classified items, those with the exact severity too.
+    pub severity_agreed: u64,
+    pub severity_agreement_pct: Option<f64>,
+}
+
+/// `GET /api/v1/analytics/classification`: the ended arm classification tests.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ClassificationReportView {
+    pub participants: u64,
+    pub excluded: Vec<String>,
+    pub items: u64,
+    pub classified: u64,
+    pub classified_pct: Option<f64>,
+    /// Items with the exact condition (behaviour and severity).
+    pub exact: u64,
+    pub exact_pct: Option<f64>,
+    /// 15 × 15 (+ `none_or_other`): condition × judgment.
+    pub conditions: MatrixView,
+    /// 5 × 5 (+ `none_or_other`): behaviour × judged behaviour.
+    pub behaviors: MatrixView,
+    pub per_behavior: Vec<BehaviorResultView>,
+    /// Per participant's % classified: mean ± SD over participants.
+    pub classified_pct_over_participants: SummaryView,
+}
+
+/// Agreement at one DTR level (`dtr-2`, `dtr-3`, `dtr-4`) or `overall`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LevelAgreementView {
+    pub level: String,
+    pub items: u64,
+    pub agreed: u64,
+    /// Pooled over items: `agreed / items` in percent.
+    pub agreement_pct: Option<f64>,
+    /// Each participant's agreement % at this level: mean ± SD over participants.
+    pub over_participants: SummaryView,
+}
+
+/// `GET /api/v1/analytics/reflex`: the ended DTR blind tests.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ReflexReportView {
+    pub participants: u64,
+    pub excluded: Vec<String>,
+    pub levels: Vec<LevelAgreementView>,
+    /// 3 × 3 (+ `none_or_other`): DTR level × judgment.
+    pub matrix: MatrixView,
+}
+
+/// One session of one trainee's learning curve.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CurvePointView {
+    /// 1-based: the trainee's n-th session.
+    pub session_index: u64,
+    pub session_id: String,
+    /// RFC 3339.
+    pub started_at: String,
+    pub mode: String,
+    pub protocol: Option<String>,
+    /// Trials in the session.
+    pub attempts: u64,
+    pub judged: u64,
+    pub correct: u64,
+    /// `correct / judged` in percent; null when nothing was judged.
+    pub accuracy_pct: Option<f64>,
+    /// Trials with sustained clonus.
+    pub sustained: u64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TraineeCurveView {
+    /// User id or study pseudonym, as the reader may know them.
+    pub participant: String,
+    pub sessions: Vec<CurvePointView>,
+}
+
+/// The cohort at one session index: mean ± SD over the trainees who had that session.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CohortPointView {
+    pub session_index: u64,
+    pub trainees: u64,
+    pub attempts: SummaryView,
+    pub accuracy_pct: SummaryView,
+}
+
+/// `GET /api/v1/analytics/learning-curves`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LearningCurvesView {
+    pub trainees: u64,
+    pub per_trainee: Vec<TraineeCurveView>,
+    pub cohort: Vec<CohortPointView>,
 }
 
 #[cfg(test)]

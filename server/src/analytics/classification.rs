@@ -426,4 +426,20 @@ mod tests {
         assert_eq!(only_a.levels[3].agreement_pct, Some(100.0));
         assert_eq!(only_a.levels[3].over_participants.sd, None, "n = 1: no SD");
     }
+
+    #[test]
+    fn the_webs_views_read_both_reports() {
+        // The web reads these answers through `protocol`'s views: a renamed field fails here.
+        let r = classification(&seed_like(), &BTreeSet::new());
+        let v: protocol::api::ClassificationReportView =
+            serde_json::from_value(serde_json::to_value(&r).unwrap()).unwrap();
+        assert_eq!(v.conditions.counts, r.conditions.counts);
+        assert_eq!(v.behaviors.columns.last().map(String::as_str), Some(OTHER));
+        let d = ConditionId::Dtr;
+        let r = reflex(&[item("a", d(2), d(3))], &BTreeSet::new());
+        let v: protocol::api::ReflexReportView =
+            serde_json::from_value(serde_json::to_value(&r).unwrap()).unwrap();
+        assert_eq!(v.levels.len(), 4);
+        assert_eq!(v.levels[0].agreement_pct, Some(0.0));
+    }
 }

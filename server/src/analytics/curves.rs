@@ -152,5 +152,10 @@ mod tests {
         assert_eq!(c.cohort[0].accuracy_pct.n, 1);
         assert_eq!(c.cohort[1].trainees, 1);
         assert!(curves(vec![], false).cohort.is_empty());
+        // The web reads the answer through `protocol`'s view: a renamed field fails here.
+        let v: protocol::api::LearningCurvesView =
+            serde_json::from_value(serde_json::to_value(&c).unwrap()).unwrap();
+        assert_eq!(v.per_trainee[0].sessions[1].accuracy_pct, Some(80.0));
+        assert_eq!(v.cohort[0].attempts.mean, Some(15.0));
     }
 }
