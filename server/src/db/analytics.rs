@@ -404,11 +404,17 @@ pub async fn session_counts(
 ) -> Result<Vec<SessionCounts>, sqlx::Error> {
     let mut q = QueryBuilder::<Sqlite>::new("SELECT ");
     push_participant_expr(&mut q, scope, "ps.trainee_id");
+    // A test's judgment is its item's: the trial of an item is usually stored after it was
+    // judged (the device delivers it when the next item stops it), so the trial row missed the
+    // judgment. Only an ended test's items are read, so nothing moves while it is open.
     q.push(
         " AS participant, ps.id AS session_id, ps.started_at_ms, ps.mode, ps.protocol, COUNT(t.id) AS attempts, \
-         COALESCE(SUM(t.judgment IS NOT NULL), 0) AS judged, COALESCE(SUM(t.judgment = t.condition), 0) AS correct, \
+         COALESCE(SUM(COALESCE(i.judgment, t.judgment) IS NOT NULL), 0) AS judged, \
+         COALESCE(SUM(COALESCE(i.judgment, t.judgment) = COALESCE(i.condition, t.condition)), 0) AS correct, \
          COALESCE(SUM(t.outcome = 'sustained'), 0) AS sustained \
-         FROM practice_sessions ps JOIN trials t ON t.session_id = ps.id WHERE 1 = 1",
+         FROM practice_sessions ps JOIN trials t ON t.session_id = ps.id \
+         LEFT JOIN test_items i ON i.session_id = ps.id AND i.trial_id = t.id AND ps.status = 'ended' \
+         WHERE 1 = 1",
     );
     if let Some(tr) = trainee {
         q.push(" AND participant = ").push_bind(tr.to_owned());
