@@ -170,17 +170,20 @@ fn opt(v: Option<f64>) -> String {
     v.map(fmt).unwrap_or_else(|| "—".into())
 }
 
+/// One CSV cell of text, quoted; a cell a spreadsheet would read as a formula is written as
+/// text.
+pub fn csv_cell(s: &str) -> String {
+    let s = if s.starts_with(['=', '+', '-', '@', '\t', '\r']) && s.parse::<f64>().is_err() {
+        format!("'{s}")
+    } else {
+        s.to_owned()
+    };
+    format!("\"{}\"", s.replace('"', "\"\""))
+}
+
 /// The chart's numbers as CSV rows: category, series, n, mean, sd.
 pub fn csv(data: &ChartData) -> String {
-    let quote = |s: &str| {
-        // A cell a spreadsheet would read as a formula is written as text.
-        let s = if s.starts_with(['=', '+', '-', '@', '\t', '\r']) && s.parse::<f64>().is_err() {
-            format!("'{s}")
-        } else {
-            s.to_owned()
-        };
-        format!("\"{}\"", s.replace('"', "\"\""))
-    };
+    let quote = |s: &str| csv_cell(s);
     let mut out = format!("{},{},n,mean,sd\n", quote(&data.x_label), quote("series"));
     for (ci, (_, label)) in data.categories.iter().enumerate() {
         for s in &data.series {

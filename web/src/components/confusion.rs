@@ -54,7 +54,7 @@ pub fn confusion<'a>(
 }
 
 /// Short column heading for a condition (`LR 2`, `MAS 3 biceps`, ...).
-fn short(c: ConditionId) -> String {
+pub fn short(c: ConditionId) -> String {
     match c {
         ConditionId::Healthy => "Healthy".into(),
         ConditionId::LeadPipe(s) => format!("LR {s}"),

@@ -4,7 +4,9 @@ pub mod chart;
 pub mod confusion;
 pub mod errors;
 pub mod guard;
+pub mod heatmap;
 pub mod likert;
+pub mod line_chart;
 pub mod nav;
 
 pub use errors::{ErrorMessage, FieldError, FormError, errors_fallback, names_field};

@@ -3,11 +3,17 @@
 //! (job title, experience, assessments per month, degree); the Likert items' means with SD
 //! bars per group, the "about right" line, and the Welch test between two groups (t, df, p and
 //! a star where it rejects). Each chart is SVG with its numbers as a table and a CSV link
-//! (`components/chart.rs`). Every filter and choice lives in the address's query, so a view
+//! (`components/chart.rs`). Below them, the arm classification tests' confusion matrices (15
+//! conditions and 5 behaviours) as heat maps (`components/heatmap.rs`), the DTR blind tests'
+//! agreement per level as bars, and the learning curves, accuracy session by session for the
+//! cohort and each trainee (`components/line_chart.rs`). Every filter and choice lives in the address's query, so a view
 //! can be shared: the page reads it, and changing a choice navigates to the new address.
 
 use crate::api::{self, ApiError};
 use crate::components::chart::{Bar, BarChart, ChartData, Series, fmt};
+use crate::components::confusion::short;
+use crate::components::heatmap::{HeatData, HeatMap};
+use crate::components::line_chart::{LineChart, LineData, LineSeries, Point};
 use crate::components::{ErrorMessage, errors_fallback};
 use leptos::ev::SubmitEvent;
 use leptos::prelude::*;
@@ -15,9 +21,12 @@ use leptos_router::NavigateOptions;
 use leptos_router::components::A;
 use leptos_router::hooks::{use_navigate, use_params_map, use_query_map};
 use leptos_router::params::ParamsMap;
+use protocol::ConditionId;
 use protocol::api::{
-    ANALYTICS_CLONUS_PATH, ANALYTICS_LIKERT_PATH, ANALYTICS_TTEST_PATH, AnalyticsQuery,
-    BreakdownDimension, ClonusReportView, INSTRUMENTS_PATH, InstrumentRow, LikertReportView,
+    ANALYTICS_CLASSIFICATION_PATH, ANALYTICS_CLONUS_PATH, ANALYTICS_LEARNING_CURVES_PATH,
+    ANALYTICS_LIKERT_PATH, ANALYTICS_REFLEX_PATH, ANALYTICS_TTEST_PATH, AnalyticsQuery,
+    BreakdownDimension, ClassificationReportView, ClonusReportView, INSTRUMENTS_PATH,
+    InstrumentRow, LearningCurvesView, LikertReportView, MatrixView, ReflexReportView,
     STUDIES_PATH, StudyView, SummaryView, TTestReportView, WelchOutcomeView,
 };
 
@@ -319,6 +328,9 @@ pub fn StudyResults() -> impl IntoView {
                             <FilterForm study_id=id filters/>
                             <ClonusSection study_id=id filters/>
                             <LikertSection study_id=id filters/>
+                            <ClassificationSection study_id=id filters/>
+                            <ReflexSection study_id=id filters/>
+                            <CurvesSection study_id=id filters/>
                         }
                     }))}
                 </ErrorBoundary>
@@ -661,6 +673,270 @@ fn TTestTable(tests: Vec<(String, TTestReportView)>) -> impl IntoView {
     .into_any()
 }
 
+/// A matrix label as a person reads it: an arm condition with its severity (`lr-2` →
+/// `Lead-pipe 2`), a behaviour (`lead_pipe` → `Lead-pipe`), or the no-answer column.
+pub fn matrix_label(key: &str) -> String {
+    if key == "none_or_other" {
+        return "None / other".into();
+    }
+    match key.parse::<ConditionId>() {
+        Ok(ConditionId::Healthy) => "Healthy".into(),
+        Ok(ConditionId::LeadPipe(s)) => format!("Lead-pipe {s}"),
+        Ok(ConditionId::Cogwheel(s)) => format!("Cogwheel {s}"),
+        Ok(ConditionId::SpBiceps(s)) => format!("Biceps sp. {s}"),
+        Ok(ConditionId::SpTriceps(s)) => format!("Triceps sp. {s}"),
+        Ok(c) => short(c),
+        Err(_) => match key {
+            "lead_pipe" => "Lead-pipe".into(),
+            _ => configuration_label(&group_label(key)),
+        },
+    }
+}
+
+/// A confusion matrix of the API as a heat map's data.
+pub fn heat_of(m: &MatrixView, id: &str, title: &str, what: &str) -> HeatData {
+    let labelled = |keys: &[String]| keys.iter().map(|k| (k.clone(), matrix_label(k))).collect();
+    HeatData {
+        id: id.into(),
+        title: title.into(),
+        row_label: format!("True {what}"),
+        col_label: format!("Judged {what}"),
+        rows: labelled(&m.rows),
+        cols: labelled(&m.columns),
+        counts: m.counts.clone(),
+    }
+}
+
+fn level_label(level: &str) -> String {
+    match level.parse::<ConditionId>() {
+        Ok(ConditionId::Dtr(s)) => format!("DTR {s}"),
+        _ => configuration_label(level),
+    }
+}
+
+/// The reflex chart: agreement per DTR level and overall, pooled over items and as mean ± SD
+/// over participants (the research's "77 % ± 18 %").
+pub fn reflex_chart(r: &ReflexReportView) -> ChartData {
+    ChartData {
+        id: "reflex-chart".into(),
+        title: "DTR blind tests: agreement with the level rendered".into(),
+        x_label: "DTR level rendered".into(),
+        y_label: "Agreement (% of items)".into(),
+        categories: r
+            .levels
+            .iter()
+            .map(|l| (l.level.clone(), level_label(&l.level)))
+            .collect(),
+        series: vec![
+            Series {
+                key: "pooled".into(),
+                label: "Pooled over items".into(),
+                bars: r
+                    .levels
+                    .iter()
+                    .map(|l| {
+                        l.agreement_pct.map(|mean| Bar {
+                            mean,
+                            sd: None,
+                            n: l.items,
+                        })
+                    })
+                    .collect(),
+            },
+            Series {
+                key: "participants".into(),
+                label: "Mean ± SD over participants".into(),
+                bars: r
+                    .levels
+                    .iter()
+                    .map(|l| bar_of(&l.over_participants))
+                    .collect(),
+            },
+        ],
+        y_range: Some((0.0, 100.0)),
+        reference: None,
+        marks: Vec::new(),
+    }
+}
+
+/// The learning curves: accuracy (% of judged items) at each session index, the cohort's mean
+/// ± SD over trainees, then one line per trainee; sessions without judgments have no point.
+pub fn curves_chart(c: &LearningCurvesView) -> LineData {
+    let mut series = vec![LineSeries {
+        key: "cohort".into(),
+        label: "Cohort (mean ± SD)".into(),
+        points: c
+            .cohort
+            .iter()
+            .filter_map(|p| {
+                Some(Point {
+                    x: p.session_index as f64,
+                    y: p.accuracy_pct.mean?,
+                    sd: p.accuracy_pct.sd,
+                    n: p.accuracy_pct.n,
+                })
+            })
+            .collect(),
+        emphasised: true,
+    }];
+    series.extend(c.per_trainee.iter().map(|t| {
+        LineSeries {
+            key: t.participant.clone(),
+            label: t.participant.clone(),
+            points: t
+                .sessions
+                .iter()
+                .filter_map(|s| {
+                    Some(Point {
+                        x: s.session_index as f64,
+                        y: s.accuracy_pct?,
+                        sd: None,
+                        n: s.judged,
+                    })
+                })
+                .collect(),
+            emphasised: false,
+        }
+    }));
+    series.retain(|s| !s.points.is_empty());
+    LineData {
+        id: "curves-chart".into(),
+        title: "Learning curves: accuracy session by session".into(),
+        x_label: "Session (n-th of each trainee)".into(),
+        y_label: "Accuracy (% of judged items)".into(),
+        y_range: (0.0, 100.0),
+        series,
+    }
+}
+
+fn pct(v: Option<f64>) -> String {
+    v.map(|v| format!("{} %", fmt(v)))
+        .unwrap_or_else(|| "—".into())
+}
+
+#[component]
+fn ClassificationSection(study_id: i64, filters: Memo<AnalyticsQuery>) -> impl IntoView {
+    let report = LocalResource::new(move || {
+        let q = filters.get();
+        api::get::<ClassificationReportView>(format!(
+            "{ANALYTICS_CLASSIFICATION_PATH}?{}",
+            q.to_query(&[])
+        ))
+    });
+    view! {
+        <div class="card" id="classification-results">
+            <h2>"Arm classification tests"</h2>
+            <Suspense fallback=|| view! { <p class="loading" aria-busy="true">"Loading…"</p> }>
+                {move || report.get().map(|r| match r {
+                    Err(error) => view! { <ErrorMessage error/> }.into_any(),
+                    Ok(r) if r.items == 0 => view! {
+                        <p id="no-classification">"No classification test has ended in this study yet."</p>
+                    }.into_any(),
+                    Ok(r) => {
+                        let conditions = heat_of(&r.conditions, "confusion-15",
+                            "Condition rendered × condition judged (items)", "condition");
+                        let behaviors = heat_of(&r.behaviors, "confusion-5",
+                            "Behaviour rendered × behaviour judged (items)", "behaviour");
+                        let rows = r.per_behavior.iter().map(|b| view! {
+                            <tr class="behavior-row" data-behavior=b.behavior.clone()>
+                                <th scope="row">{matrix_label(&b.behavior)}</th>
+                                <td class="num">{b.items}</td>
+                                <td class="num">{pct(b.classified_pct)}</td>
+                                <td class="num">{pct(b.severity_agreement_pct)}</td>
+                            </tr>
+                        }).collect_view();
+                        let over = r.classified_pct_over_participants;
+                        view! {
+                            <div id="classification-report" data-items=r.items.to_string()
+                                data-participants=r.participants.to_string()>
+                                <p>
+                                    {format!("{} item(s) of {} participant(s): behaviour classified right in {} ({}), exact condition in {} ({}). Per participant: {} ± {}.",
+                                        r.items, r.participants, r.classified, pct(r.classified_pct), r.exact, pct(r.exact_pct),
+                                        pct(over.mean), pct(over.sd))}
+                                </p>
+                                <p class="muted">"Severity: UPDRS for rigidity (lead-pipe, cogwheel), MAS for spasticity. Shade: the cell's share of its row; outlined: the diagonal (right)."</p>
+                                <HeatMap data=conditions csv_name=format!("study-{study_id}-confusion-15.csv")/>
+                                <HeatMap data=behaviors csv_name=format!("study-{study_id}-confusion-5.csv")/>
+                                <table id="per-behavior">
+                                    <caption>"Per behaviour"</caption>
+                                    <thead><tr>
+                                        <th scope="col">"Behaviour"</th><th scope="col">"Items"</th>
+                                        <th scope="col">"Classified"</th><th scope="col">"Severity agreed (of classified)"</th>
+                                    </tr></thead>
+                                    <tbody>{rows}</tbody>
+                                </table>
+                            </div>
+                        }.into_any()
+                    }
+                })}
+            </Suspense>
+        </div>
+    }
+}
+
+#[component]
+fn ReflexSection(study_id: i64, filters: Memo<AnalyticsQuery>) -> impl IntoView {
+    let report = LocalResource::new(move || {
+        let q = filters.get();
+        api::get::<ReflexReportView>(format!("{ANALYTICS_REFLEX_PATH}?{}", q.to_query(&[])))
+    });
+    view! {
+        <div class="card" id="reflex-results">
+            <h2>"Tendon reflex (DTR) blind tests"</h2>
+            <Suspense fallback=|| view! { <p class="loading" aria-busy="true">"Loading…"</p> }>
+                {move || report.get().map(|r| match r {
+                    Err(error) => view! { <ErrorMessage error/> }.into_any(),
+                    Ok(r) if r.levels.iter().all(|l| l.items == 0) => view! {
+                        <p id="no-reflex">"No DTR blind test has ended in this study yet."</p>
+                    }.into_any(),
+                    Ok(r) => {
+                        let data = reflex_chart(&r);
+                        view! {
+                            <div id="reflex-report" data-participants=r.participants.to_string()>
+                                <BarChart data csv_name=format!("study-{study_id}-reflex.csv")/>
+                            </div>
+                        }.into_any()
+                    }
+                })}
+            </Suspense>
+        </div>
+    }
+}
+
+#[component]
+fn CurvesSection(study_id: i64, filters: Memo<AnalyticsQuery>) -> impl IntoView {
+    let report = LocalResource::new(move || {
+        let q = filters.get();
+        api::get::<LearningCurvesView>(format!(
+            "{ANALYTICS_LEARNING_CURVES_PATH}?{}",
+            q.to_query(&[])
+        ))
+    });
+    view! {
+        <div class="card" id="curves-results">
+            <h2>"Learning curves"</h2>
+            <Suspense fallback=|| view! { <p class="loading" aria-busy="true">"Loading…"</p> }>
+                {move || report.get().map(|r| match r {
+                    Err(error) => view! { <ErrorMessage error/> }.into_any(),
+                    Ok(r) => {
+                        let data = curves_chart(&r);
+                        if data.series.is_empty() {
+                            return view! {
+                                <p id="no-curves">"No session with judged items in this study yet."</p>
+                            }.into_any();
+                        }
+                        view! {
+                            <div id="curves-report" data-trainees=r.trainees.to_string()>
+                                <LineChart data csv_name=format!("study-{study_id}-learning-curves.csv")/>
+                            </div>
+                        }.into_any()
+                    }
+                })}
+            </Suspense>
+        </div>
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -752,6 +1028,97 @@ mod tests {
         assert_eq!(
             results_href(7, &AnalyticsQuery::default(), &[]),
             "/studies/7/results"
+        );
+    }
+
+    #[test]
+    fn matrices_reflex_and_curves_become_charts() {
+        assert_eq!(matrix_label("lr-2"), "Lead-pipe 2");
+        assert_eq!(matrix_label("sp-triceps-1"), "Triceps sp. 1");
+        assert_eq!(matrix_label("biceps_spasticity"), "Biceps spasticity");
+        assert_eq!(matrix_label("lead_pipe"), "Lead-pipe");
+        assert_eq!(matrix_label("none_or_other"), "None / other");
+        let m = MatrixView {
+            rows: vec!["healthy".into()],
+            columns: vec!["healthy".into(), "none_or_other".into()],
+            counts: vec![vec![2, 1]],
+        };
+        let h = heat_of(&m, "confusion-15", "T", "condition");
+        assert_eq!(h.cols[1], ("none_or_other".into(), "None / other".into()));
+        assert_eq!(
+            (h.row_label.as_str(), h.col_label.as_str()),
+            ("True condition", "Judged condition")
+        );
+
+        let level = |name: &str, items: u64, pct: Option<f64>, over: SummaryView| {
+            protocol::api::LevelAgreementView {
+                level: name.into(),
+                items,
+                agreed: 0,
+                agreement_pct: pct,
+                over_participants: over,
+            }
+        };
+        let r = ReflexReportView {
+            participants: 1,
+            excluded: vec![],
+            levels: vec![
+                level("dtr-2", 3, Some(66.667), summary(1, Some(66.667), None)),
+                level("dtr-3", 0, None, summary(0, None, None)),
+            ],
+            matrix: m.clone(),
+        };
+        let c = reflex_chart(&r);
+        assert_eq!(c.categories[0].1, "DTR 2");
+        assert_eq!(
+            c.series[0].bars[0].map(|b| (b.mean, b.n)),
+            Some((66.667, 3))
+        );
+        assert_eq!(c.series[1].bars[1], None, "no items at a level: no bar");
+
+        let point = |i: u64, acc: Option<f64>| protocol::api::CurvePointView {
+            session_index: i,
+            session_id: format!("s{i}"),
+            started_at: String::new(),
+            mode: "classification".into(),
+            protocol: None,
+            attempts: 15,
+            judged: if acc.is_some() { 15 } else { 0 },
+            correct: 0,
+            accuracy_pct: acc,
+            sustained: 0,
+        };
+        let curves = LearningCurvesView {
+            trainees: 1,
+            per_trainee: vec![protocol::api::TraineeCurveView {
+                participant: "P-1".into(),
+                sessions: vec![point(1, None), point(2, Some(40.0))],
+            }],
+            cohort: vec![
+                protocol::api::CohortPointView {
+                    session_index: 1,
+                    trainees: 1,
+                    attempts: summary(1, Some(15.0), None),
+                    accuracy_pct: summary(0, None, None),
+                },
+                protocol::api::CohortPointView {
+                    session_index: 2,
+                    trainees: 1,
+                    attempts: summary(1, Some(15.0), None),
+                    accuracy_pct: summary(1, Some(40.0), None),
+                },
+            ],
+        };
+        let l = curves_chart(&curves);
+        let pts: Vec<(&str, f64, f64)> = l
+            .series
+            .iter()
+            .flat_map(|s| s.points.iter().map(move |p| (s.key.as_str(), p.x, p.y)))
+            .collect();
+        assert_eq!(
+            pts,
+            [("cohort", 2.0, 40.0), ("P-1", 2.0, 40.0)],
+            "a session without judgments has no point"
         );
     }
 }

@@ -1,0 +1,335 @@
+//! Issue 21: a study's results page reproduces the research's figures from its tests. The demo
+//! student, enrolled in a study with consent, takes a 15-item arm classification test on the
+//! real simulated arm and a 9-item DTR blind test on the real simulated ankle, both through
+//! the API; the researcher's `/studies/:id/results`, in real Chromium, then shows the 15 × 15
+//! and 5 × 5 confusion matrices as heat maps whose cells are the counts of
+//! `/analytics/classification?study=…`, the reflex bars of `/analytics/reflex` and the
+//! learning-curve points of `/analytics/learning-curves`, each read here with the researcher's
+//! own session. Before any test has ended, each section says so. Screenshots at 1366 and
+//! 820 px wide go to `target/e2e/`, and at 820 px the page itself never scrolls sideways.
+
+use e2e::{ApiClient, Browser, Server, eventually, start_gateway};
+use fantoccini::Locator;
+use serde_json::{Value, json};
+use std::time::Duration;
+
+const T: Duration = Duration::from_secs(30);
+/// The student's classification answers, cycled: a mix of right and wrong.
+const ARM_ANSWERS: [&str; 6] = [
+    "healthy",
+    "lr-2",
+    "cr-1",
+    "sp-biceps-3",
+    "sp-triceps-2",
+    "lr-3",
+];
+const DTR_ANSWERS: [&str; 4] = ["dtr-2", "dtr-3", "dtr-4", "dtr-3"];
+
+/// A number as the page's charts write it (`components/chart.rs`'s `fmt`).
+fn fmt(v: f64) -> String {
+    let s = format!("{v:.3}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    s.to_owned()
+}
+
+/// Screenshots of the page at laptop and tablet width, `element` scrolled into view; at each
+/// width the page is no wider than the window.
+async fn shots(b: &Browser, element: &str, name: &str) -> anyhow::Result<()> {
+    for width in [1366u32, 820] {
+        b.client.set_window_size(width, 1000).await?;
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        b.scroll_to(element).await?;
+        let shot = b.screenshot(&format!("{name}-{width}")).await?;
+        eprintln!("screenshot: {}", shot.display());
+        let sideways = b
+            .client
+            .execute(
+                "return document.documentElement.scrollWidth - document.documentElement.clientWidth;",
+                vec![],
+            )
+            .await?;
+        assert!(
+            sideways.as_i64().unwrap_or(1) <= 0,
+            "the page scrolls sideways by {sideways} px at {width} px"
+        );
+    }
+    b.client.set_window_size(1366, 1000).await?;
+    Ok(())
+}
+
+/// Every element matching `css`, as the values of `attrs`, sorted.
+async fn rows_of(b: &Browser, css: &str, attrs: &[&str]) -> anyhow::Result<Vec<Vec<String>>> {
+    let mut out = Vec::new();
+    for e in b.client.find_all(Locator::Css(css)).await? {
+        let mut row = Vec::new();
+        for a in attrs {
+            row.push(e.attr(a).await?.unwrap_or_default());
+        }
+        out.push(row);
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// The cells of an API matrix: (row, column, count), sorted.
+fn api_cells(m: &Value) -> Vec<Vec<String>> {
+    let labels = |k: &str| -> Vec<String> {
+        m[k].as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(|v| v.as_str().map(str::to_owned))
+            .collect()
+    };
+    let (rows, cols) = (labels("rows"), labels("columns"));
+    let mut out = Vec::new();
+    for (i, r) in rows.iter().enumerate() {
+        for (j, c) in cols.iter().enumerate() {
+            out.push(vec![
+                r.clone(),
+                c.clone(),
+                m["counts"][i][j].as_u64().unwrap_or(u64::MAX).to_string(),
+            ]);
+        }
+    }
+    out.sort();
+    out
+}
+
+async fn wait_online(api: &ApiClient, device: &str) -> anyhow::Result<()> {
+    eventually(T, &format!("{device} online over HTTP"), || async move {
+        let d = api.get_json("/api/v1/devices").await?;
+        Ok(d.as_array()
+            .is_some_and(|a| a.iter().any(|d| d["id"] == device && d["online"] == true))
+            .then_some(()))
+    })
+    .await
+}
+
+/// A test run to its end through the API: each item presented on the real device, then
+/// judged with `answers` cycled.
+async fn run_test(
+    student: &ApiClient,
+    device: &str,
+    mode: &str,
+    protocol: &str,
+    answers: &[&str],
+) -> anyhow::Result<String> {
+    let (status, session) = student
+        .post_json(
+            "/api/v1/sessions",
+            &json!({"device": device, "mode": mode, "protocol": protocol}),
+        )
+        .await?;
+    assert_eq!(status, 201, "{session}");
+    let sid = session["id"].as_str().unwrap_or_default().to_owned();
+    let total = session["items"].as_array().map(Vec::len).unwrap_or(0);
+    assert!(total > 0, "{session}");
+    for k in 0..total {
+        let (status, body) = student
+            .post_json(&format!("/api/v1/sessions/{sid}/next"), &json!({}))
+            .await?;
+        assert_eq!(status, 200, "next {k}: {body}");
+        let (status, body) = student
+            .post_json(
+                &format!("/api/v1/sessions/{sid}/judgments"),
+                &json!({"position": k + 1, "judgment": answers[k % answers.len()]}),
+            )
+            .await?;
+        assert_eq!(status, 204, "judgment {k}: {body}");
+    }
+    let (status, body) = student
+        .post_json(&format!("/api/v1/sessions/{sid}/end"), &json!({}))
+        .await?;
+    assert_eq!(status, 200, "end: {body}");
+    Ok(sid)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_studys_results_page_shows_its_tests_as_the_researchs_figures() -> anyhow::Result<()> {
+    let server = Server::start(true).await?;
+    let _arm = start_gateway(&server, "demo", "arm-1", "arm", &[])?;
+    let _ankle = start_gateway(&server, "demo", "ankle-1", "ankle", &[])?;
+    let student = ApiClient::login(&server, "student@demo.local", "demo").await?;
+    let student_id = student.my_id().await?;
+    let instructor = ApiClient::login(&server, "instructor@demo.local", "demo").await?;
+    let researcher = ApiClient::login(&server, "researcher@demo.local", "demo").await?;
+
+    // The study, with the student enrolled and consenting.
+    let (status, study) = researcher
+        .post_json(
+            "/api/v1/studies",
+            &json!({"code": "figures-e2e", "title": "The research's figures"}),
+        )
+        .await?;
+    assert_eq!(status, 201, "{study}");
+    let study_id = study["id"].as_i64().unwrap_or_default();
+    let (status, body) = instructor
+        .post_json(
+            &format!("/api/v1/studies/{study_id}/participants"),
+            &json!({"user_id": student_id, "consent_version": "v1"}),
+        )
+        .await?;
+    assert_eq!(status, 201, "{body}");
+
+    // Before any test has ended, each section says so.
+    let r = Browser::start().await?;
+    r.login(&server, "researcher@demo.local", "demo").await?;
+    r.open(&server, &format!("/studies/{study_id}/results"))
+        .await?;
+    r.wait_css("#no-classification", T).await?;
+    r.wait_css("#no-reflex", T).await?;
+    r.wait_css("#no-curves", T).await?;
+
+    wait_online(&student, "arm-1").await?;
+    wait_online(&student, "ankle-1").await?;
+    run_test(
+        &student,
+        "arm-1",
+        "classification",
+        "arm-classification",
+        &ARM_ANSWERS,
+    )
+    .await?;
+    run_test(&student, "ankle-1", "blind", "dtr-blind", &DTR_ANSWERS).await?;
+
+    let q = format!("study={study_id}");
+    let classification = researcher
+        .get_json(&format!("/api/v1/analytics/classification?{q}"))
+        .await?;
+    assert_eq!(classification["items"], 15, "{classification}");
+    let reflex = researcher
+        .get_json(&format!("/api/v1/analytics/reflex?{q}"))
+        .await?;
+    assert_eq!(reflex["levels"][3]["items"], 9, "{reflex}");
+    let curves = researcher
+        .get_json(&format!("/api/v1/analytics/learning-curves?{q}"))
+        .await?;
+
+    r.open(&server, &format!("/studies/{study_id}/results"))
+        .await?;
+    r.wait_attr("#classification-report", "data-items", T, |v| v == "15")
+        .await?;
+
+    // The heat maps' cells are the API's matrices, cell for cell.
+    for (id, key, rows) in [
+        ("#confusion-15", "conditions", 15),
+        ("#confusion-5", "behaviors", 5),
+    ] {
+        let want = api_cells(&classification[key]);
+        assert_eq!(
+            want.len(),
+            rows * (rows + 1),
+            "{key}, and none/other: {}",
+            classification[key]
+        );
+        let got = rows_of(
+            &r,
+            &format!("{id} g.cell"),
+            &["data-row", "data-col", "data-count"],
+        )
+        .await?;
+        assert_eq!(got, want, "{id}: the heat map's cells are the API's counts");
+        assert_eq!(r.attr(id, "data-total").await?, Some("15".into()));
+        // A non-empty cell writes its count; the table repeats it.
+        let written = r
+            .client
+            .find_all(Locator::Css(&format!("{id} g.cell text")))
+            .await?
+            .len();
+        let non_empty = want.iter().filter(|c| c[2] != "0").count();
+        assert_eq!(written, non_empty, "{id}: a count in each non-empty cell");
+        let csv = r
+            .attr(&format!("{id}-csv"), "href")
+            .await?
+            .unwrap_or_default();
+        assert!(csv.starts_with("data:text/csv"), "{csv}");
+        let table = rows_of(&r, &format!("{id}-table tbody tr"), &["data-row"]).await?;
+        assert_eq!(table.len(), rows, "{id}: a table row per true label");
+    }
+    shots(&r, "#confusion-15", "study-results-confusion-15").await?;
+    shots(&r, "#confusion-5", "study-results-confusion-5").await?;
+
+    // The reflex bars: per level and overall, pooled and over participants.
+    let mut want = Vec::new();
+    for l in reflex["levels"].as_array().into_iter().flatten() {
+        let level = l["level"].as_str().unwrap_or_default().to_owned();
+        if let Some(p) = l["agreement_pct"].as_f64() {
+            want.push(vec![
+                level.clone(),
+                "pooled".into(),
+                fmt(p),
+                String::new(),
+                l["items"].to_string(),
+            ]);
+        }
+        let o = &l["over_participants"];
+        if let Some(m) = o["mean"].as_f64() {
+            want.push(vec![
+                level,
+                "participants".into(),
+                fmt(m),
+                o["sd"].as_f64().map(fmt).unwrap_or_default(),
+                o["n"].to_string(),
+            ]);
+        }
+    }
+    want.sort();
+    assert_eq!(want.len(), 8, "four levels × two series: {reflex}");
+    let got = rows_of(
+        &r,
+        "#reflex-chart g.bar",
+        &[
+            "data-category",
+            "data-series",
+            "data-mean",
+            "data-sd",
+            "data-n",
+        ],
+    )
+    .await?;
+    assert_eq!(got, want, "the reflex bars are the API's");
+    shots(&r, "#reflex-results", "study-results-reflex").await?;
+
+    // The learning curves: the cohort's mean accuracy and the trainee's, session by session.
+    let mut want = Vec::new();
+    for p in curves["cohort"].as_array().into_iter().flatten() {
+        let a = &p["accuracy_pct"];
+        if let Some(m) = a["mean"].as_f64() {
+            want.push(vec![
+                "cohort".to_owned(),
+                p["session_index"].to_string(),
+                fmt(m),
+                a["sd"].as_f64().map(fmt).unwrap_or_default(),
+            ]);
+        }
+    }
+    for t in curves["per_trainee"].as_array().into_iter().flatten() {
+        let who = t["participant"].as_str().unwrap_or_default();
+        assert!(who.starts_with("P-"), "a pseudonym: {who}");
+        for s in t["sessions"].as_array().into_iter().flatten() {
+            if let Some(a) = s["accuracy_pct"].as_f64() {
+                want.push(vec![
+                    who.to_owned(),
+                    s["session_index"].to_string(),
+                    fmt(a),
+                    String::new(),
+                ]);
+            }
+        }
+    }
+    want.sort();
+    assert!(
+        want.len() >= 4,
+        "two judged sessions, cohort and trainee: {curves}"
+    );
+    let got = rows_of(
+        &r,
+        "#curves-chart circle.point",
+        &["data-series", "data-x", "data-y", "data-sd"],
+    )
+    .await?;
+    assert_eq!(got, want, "the learning curves' points are the API's");
+    shots(&r, "#curves-results", "study-results-curves").await?;
+    r.close().await?;
+    Ok(())
+}
