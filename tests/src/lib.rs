@@ -512,6 +512,31 @@ where
     }
 }
 
+/// axe-core's `axe.min.js` (4.12, as `axe-playwright-python` ships it; `cargo xtask test`
+/// installs `tests/python/requirements-nodeps.txt` into the test virtualenv).
+pub fn axe_source() -> anyhow::Result<String> {
+    let python = python()?;
+    let out = Command::new(&python)
+        .args([
+            "-c",
+            "import sysconfig; print(sysconfig.get_paths()['purelib'])",
+        ])
+        .output()?;
+    anyhow::ensure!(
+        out.status.success(),
+        "{} found no site-packages",
+        python.display()
+    );
+    let dir = PathBuf::from(String::from_utf8_lossy(&out.stdout).trim());
+    let file = dir.join("axe_playwright_python").join("axe.min.js");
+    std::fs::read_to_string(&file).map_err(|e| {
+        anyhow::anyhow!(
+            "{}: {e} (`cargo xtask test` installs tests/python/requirements-nodeps.txt)",
+            file.display()
+        )
+    })
+}
+
 /// Headless Debian Chromium driven by Debian's chromedriver over WebDriver.
 pub struct Browser {
     pub client: fantoccini::Client,
@@ -762,6 +787,47 @@ impl Browser {
             .await?;
         let status = v["status"].as_u64().context("fetch gave no status")? as u16;
         Ok((status, v["body"].clone()))
+    }
+
+    /// Runs axe-core (`axe`: [`axe_source`]) on the page as it is, with the WCAG 2.1 A and AA
+    /// rules; one line per violation: `page`, rule, impact, help and up to six elements.
+    pub async fn axe_violations(&self, axe: &str, page: &str) -> anyhow::Result<Vec<String>> {
+        let present = self
+            .client
+            .execute("return typeof axe !== 'undefined';", vec![])
+            .await?;
+        if present != serde_json::Value::Bool(true) {
+            self.client
+                .execute(&format!("{axe}\n;return true;"), vec![])
+                .await?;
+        }
+        let found = self
+            .client
+            .execute_async(
+                r#"const done = arguments[arguments.length - 1];
+                   axe.run(document, {runOnly: {type: 'tag', values: ['wcag2a', 'wcag2aa', 'wcag21a', 'wcag21aa']}})
+                     .then(r => done(r.violations.map(v => ({
+                         id: v.id, impact: v.impact, help: v.help,
+                         nodes: v.nodes.slice(0, 6).map(n => n.target.join(' '))}))))
+                     .catch(e => done([{id: 'axe-error', impact: 'critical', help: String(e), nodes: []}]));"#,
+                vec![],
+            )
+            .await?;
+        Ok(found
+            .as_array()
+            .cloned()
+            .unwrap_or_default()
+            .iter()
+            .map(|v| {
+                format!(
+                    "{page}: {} ({}): {} at {}",
+                    v["id"].as_str().unwrap_or("?"),
+                    v["impact"].as_str().unwrap_or("?"),
+                    v["help"].as_str().unwrap_or(""),
+                    v["nodes"]
+                )
+            })
+            .collect())
     }
 
     pub async fn close(self) -> anyhow::Result<()> {

@@ -5,79 +5,21 @@
 //! by `cargo xtask test` into the test virtualenv) runs the WCAG 2.1 A and AA rules; the test
 //! fails on any violation, listing every one with the page, rule, impact and elements.
 
-use e2e::{Browser, Server, start_gateway};
+use e2e::{Browser, Server, axe_source, start_gateway};
 use fantoccini::Locator;
 use std::collections::BTreeSet;
-use std::path::PathBuf;
 use std::time::Duration;
 
 const ROLES: [&str; 4] = ["student", "instructor", "researcher", "admin"];
 
-/// `axe.min.js` in the test virtualenv's site-packages.
-fn axe_source() -> anyhow::Result<String> {
-    let python = e2e::python()?;
-    let out = std::process::Command::new(&python)
-        .args([
-            "-c",
-            "import sysconfig; print(sysconfig.get_paths()['purelib'])",
-        ])
-        .output()?;
-    anyhow::ensure!(
-        out.status.success(),
-        "{} found no site-packages",
-        python.display()
-    );
-    let dir = PathBuf::from(String::from_utf8_lossy(&out.stdout).trim());
-    let file = dir.join("axe_playwright_python").join("axe.min.js");
-    std::fs::read_to_string(&file).map_err(|e| {
-        anyhow::anyhow!(
-            "{}: {e} (`cargo xtask test` installs tests/python/requirements-nodeps.txt)",
-            file.display()
-        )
-    })
-}
-
-/// Waits for the page's heading and its first data to arrive, then runs axe on it.
+/// Waits for the page's heading and its first data, then runs axe-core on it.
 async fn check(b: &Browser, axe: &str, page: &str) -> anyhow::Result<Vec<String>> {
     b.wait_css("main h1, main h2", Duration::from_secs(20))
         .await
         .map_err(|e| anyhow::anyhow!("{page}: {e}"))?;
     // Resources load after the heading; the pages poll every second or so.
     tokio::time::sleep(Duration::from_millis(800)).await;
-    let present = b
-        .client
-        .execute("return typeof axe !== 'undefined';", vec![])
-        .await?;
-    if present != serde_json::Value::Bool(true) {
-        b.client
-            .execute(&format!("{axe}\n;return true;"), vec![])
-            .await?;
-    }
-    let found = b
-        .client
-        .execute_async(
-            r#"const done = arguments[arguments.length - 1];
-               axe.run(document, {runOnly: {type: 'tag', values: ['wcag2a', 'wcag2aa', 'wcag21a', 'wcag21aa']}})
-                 .then(r => done(r.violations.map(v => ({
-                     id: v.id, impact: v.impact, help: v.help,
-                     nodes: v.nodes.slice(0, 6).map(n => n.target.join(' '))}))))
-                 .catch(e => done([{id: 'axe-error', impact: 'critical', help: String(e), nodes: []}]));"#,
-            vec![],
-        )
-        .await?;
-    let list = found.as_array().cloned().unwrap_or_default();
-    Ok(list
-        .iter()
-        .map(|v| {
-            format!(
-                "{page}: {} ({}): {} at {}",
-                v["id"].as_str().unwrap_or("?"),
-                v["impact"].as_str().unwrap_or("?"),
-                v["help"].as_str().unwrap_or(""),
-                v["nodes"]
-            )
-        })
-        .collect())
+    b.axe_violations(axe, page).await
 }
 
 /// At 820 px (a tablet) the page must not scroll sideways: its content fits, or scrolls inside

@@ -35,6 +35,15 @@ fn fmt(v: f64) -> String {
 /// Screenshots of the page at laptop and tablet width, `element` scrolled into view; at each
 /// width the page is no wider than the window.
 async fn shots(b: &Browser, element: &str, name: &str) -> anyhow::Result<()> {
+    // The charts drawn with data pass axe-core too (browser_a11y walks every page, but its
+    // study has no results to draw).
+    let axe = e2e::axe_source()?;
+    let violations = b.axe_violations(&axe, name).await?;
+    assert!(
+        violations.is_empty(),
+        "accessibility violations:\n{}",
+        violations.join("\n")
+    );
     for width in [1366u32, 820] {
         b.client.set_window_size(width, 1000).await?;
         tokio::time::sleep(Duration::from_millis(300)).await;
