@@ -91,6 +91,7 @@ struct Window {
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() -> anyhow::Result<()> {
+    e2e::quiet_log_tails();
     let n = env_u64("NMT_BENCH_GATEWAYS", 50);
     let seconds = env_u64("NMT_BENCH_SECONDS", 60);
     // `both` (the default) measures the durable ack and the one without it side by side, one

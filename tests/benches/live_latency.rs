@@ -20,6 +20,7 @@ use std::time::{Duration, Instant};
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() -> anyhow::Result<()> {
+    e2e::quiet_log_tails();
     let seconds: u64 = std::env::var("NMT_BENCH_SECONDS")
         .ok()
         .and_then(|s| s.parse().ok())

@@ -14,6 +14,7 @@ pub use pgtest;
 use anyhow::{Context, bail};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 /// The workspace root.
@@ -160,13 +161,21 @@ impl Proc {
     }
 }
 
+static QUIET_LOG_TAILS: AtomicBool = AtomicBool::new(false);
+
+/// Programs stopped from now on keep their logs to themselves: a benchmark prints figures, not
+/// fifty gateways' last lines.
+pub fn quiet_log_tails() {
+    QUIET_LOG_TAILS.store(true, Ordering::Relaxed);
+}
+
 impl Drop for Proc {
     fn drop(&mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();
         // The end of each program's log goes to the test's stderr, which the runner shows
         // only for a failing test: a CI failure then carries the server's and gateways' view.
-        if !self.name.starts_with("chromedriver") {
+        if !self.name.starts_with("chromedriver") && !QUIET_LOG_TAILS.load(Ordering::Relaxed) {
             let tail = self.log_tail();
             let start = tail.len().saturating_sub(1500);
             let start = (start..tail.len())
