@@ -155,8 +155,27 @@ pub fn fit_label(label: &str, band: f64) -> String {
     }
 }
 
-fn num(v: f64) -> String {
+/// An SVG coordinate, to a tenth of a pixel.
+pub(crate) fn num(v: f64) -> String {
     format!("{v:.1}")
+}
+
+/// The frame every chart here draws: the y axis at `left`, the x axis at `bottom` from `left`
+/// to `right`, and their labels (the y label turned, centred on the plot's height).
+pub(crate) fn axes_frame(
+    (left, right, top, bottom): (f64, f64, f64, f64),
+    x_label: String,
+    y_label: String,
+) -> impl IntoView {
+    let y_mid = (top + bottom) / 2.0;
+    view! {
+        <line x1=num(left) x2=num(left) y1=num(top) y2=num(bottom) stroke="#333"/>
+        <line x1=num(left) x2=num(right) y1=num(bottom) y2=num(bottom) stroke="#333"/>
+        <text class="axis-label" x=num((left + right) / 2.0) y=num(bottom + 38.0)
+            font-size="13" text-anchor="middle">{x_label}</text>
+        <text class="axis-label" x="16" y=num(y_mid) font-size="13" text-anchor="middle"
+            transform=format!("rotate(-90 16 {y_mid:.1})")>{y_label}</text>
+    }
 }
 
 /// A number as the table and the CSV show it: up to 3 decimals, no trailing zeros.
@@ -335,23 +354,17 @@ pub fn BarChart(data: ChartData, #[prop(optional)] csv_name: Option<String>) -> 
             }
         })
         .collect_view();
-    let y_mid = (TOP + plot_bottom) / 2.0;
     view! {
         <figure class="chart" id=id.clone() aria-labelledby=format!("{id}-title")>
             <figcaption id=format!("{id}-title")>{data.title.clone()}</figcaption>
             <svg viewBox=format!("0 0 {WIDTH} {HEIGHT}") width="100%" role="img"
                 aria-label=format!("{}: bar chart of means with ±SD whiskers; the numbers are in the table below", data.title)>
                 {y_ticks}
-                <line x1=num(LEFT) x2=num(LEFT) y1=num(TOP) y2=num(plot_bottom) stroke="#333"/>
-                <line x1=num(LEFT) x2=num(WIDTH - RIGHT) y1=num(plot_bottom) y2=num(plot_bottom) stroke="#333"/>
                 {bars}
                 {reference}
                 {marks}
                 {x_labels}
-                <text class="axis-label" x=num((LEFT + WIDTH - RIGHT) / 2.0) y=num(plot_bottom + 38.0)
-                    font-size="13" text-anchor="middle">{data.x_label.clone()}</text>
-                <text class="axis-label" x="16" y=num(y_mid) font-size="13" text-anchor="middle"
-                    transform=format!("rotate(-90 16 {y_mid:.1})")>{data.y_label.clone()}</text>
+                {axes_frame((LEFT, WIDTH - RIGHT, TOP, plot_bottom), data.x_label.clone(), data.y_label.clone())}
                 {legend}
             </svg>
             <table class="chart-table" id=format!("{id}-table")>

@@ -3,7 +3,7 @@
 //! numbers are also a table and a CSV file. The layout is pure (`x_px`, `y_px`, `layout`), so
 //! its arithmetic is tested without a browser.
 
-use super::chart::{csv_cell, csv_href, fmt, ticks};
+use super::chart::{axes_frame, csv_cell, csv_href, fmt, num as px, ticks};
 use leptos::prelude::*;
 
 /// One point: x, y and, when it summarises several values, their SD and count.
@@ -134,10 +134,6 @@ pub fn csv(data: &LineData) -> String {
     out
 }
 
-fn px(v: f64) -> String {
-    format!("{v:.1}")
-}
-
 #[component]
 pub fn LineChart(data: LineData, #[prop(optional)] csv_name: Option<String>) -> impl IntoView {
     let xr = x_range(&data);
@@ -252,21 +248,15 @@ pub fn LineChart(data: LineData, #[prop(optional)] csv_name: Option<String>) -> 
             }
         })
         .collect_view();
-    let y_mid = (TOP_PX + plot_bottom) / 2.0;
     view! {
         <figure class="chart" id=id.clone() aria-labelledby=format!("{id}-title")>
             <figcaption id=format!("{id}-title")>{data.title.clone()}</figcaption>
             <svg viewBox=format!("0 0 {WIDTH_PX} {HEIGHT_PX}") width="100%" role="img"
                 aria-label=format!("{}: line chart; the numbers are in the table below", data.title)>
                 {y_ticks}
-                <line x1=px(LEFT_PX) x2=px(LEFT_PX) y1=px(TOP_PX) y2=px(plot_bottom) stroke="#333"/>
-                <line x1=px(LEFT_PX) x2=px(WIDTH_PX - RIGHT_PX) y1=px(plot_bottom) y2=px(plot_bottom) stroke="#333"/>
                 {x_ticks}
                 {lines}
-                <text class="axis-label" x=px((LEFT_PX + WIDTH_PX - RIGHT_PX) / 2.0) y=px(plot_bottom + 38.0)
-                    font-size="13" text-anchor="middle">{data.x_label.clone()}</text>
-                <text class="axis-label" x="16" y=px(y_mid) font-size="13" text-anchor="middle"
-                    transform=format!("rotate(-90 16 {y_mid:.1})")>{data.y_label.clone()}</text>
+                {axes_frame((LEFT_PX, WIDTH_PX - RIGHT_PX, TOP_PX, plot_bottom), data.x_label.clone(), data.y_label.clone())}
                 {legend}
             </svg>
             <table class="chart-table" id=format!("{id}-table")>
