@@ -185,6 +185,10 @@ pub struct CreateSession {
     pub protocol: Option<TestProtocol>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub study_id: Option<i64>,
+    /// The behaviour set the session's trials run on, `name` or `name@version` (e.g.
+    /// `ankle-day1@1`, the research's Day 1 clonus set); default: the trainer's own.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub parameter_set: Option<String>,
 }
 
 /// Whether a session still runs.
@@ -217,6 +221,9 @@ pub struct Session {
     pub mode: SessionMode,
     pub configuration: Option<Configuration>,
     pub protocol: Option<TestProtocol>,
+    /// The behaviour set asked for at creation; null: the trainer's default.
+    #[serde(default)]
+    pub parameter_set: Option<String>,
     pub status: SessionStatus,
     pub started_at_ms: i64,
     pub ended_at_ms: Option<i64>,
@@ -316,6 +323,10 @@ pub struct StudyView {
     pub title: String,
     pub sites: i64,
     pub participants: i64,
+    /// Sample data, made at a demo's first start by simulated trainees on the simulated
+    /// trainers: no real person took part.
+    #[serde(default)]
+    pub sample: bool,
 }
 
 /// `GET /api/v1/federation` (admins): the site's outbox to central.

@@ -4,6 +4,7 @@
 //! The binaries are found in `NMT_BIN_DIR` (set by `cargo xtask test`) or next to the test
 //! executable's `target/<profile>/`; the web bundle in `NMT_WEB_DIST` or `web/dist`.
 
+pub mod charts;
 pub mod live;
 pub mod offer;
 
@@ -53,7 +54,7 @@ pub fn binary(name: &str) -> anyhow::Result<PathBuf> {
     let p = bin_dir().join(name);
     if !p.is_file() {
         bail!(
-            "{} not found: build it first (`cargo build -p server -p gateway -p router`; `cargo xtask test` does)",
+            "{} not found: build it first (`cargo build -p server -p gateway -p router -p sample`; `cargo xtask test` does)",
             p.display()
         );
     }

@@ -8,9 +8,10 @@
 //! own session. Before any test has ended, each section says so. Screenshots at 1366 and
 //! 820 px wide go to `target/e2e/`, and at 820 px the page itself never scrolls sideways.
 
+use e2e::charts::{POINT_ATTRS, api_cells, api_curve_points, api_reflex_bars, bars_of, rows_of};
 use e2e::{ApiClient, Browser, Server, eventually, start_gateway};
 use fantoccini::Locator;
-use serde_json::{Value, json};
+use serde_json::json;
 use std::time::Duration;
 
 const T: Duration = Duration::from_secs(30);
@@ -24,13 +25,6 @@ const ARM_ANSWERS: [&str; 6] = [
     "lr-3",
 ];
 const DTR_ANSWERS: [&str; 4] = ["dtr-2", "dtr-3", "dtr-4", "dtr-3"];
-
-/// A number as the page's charts write it (`components/chart.rs`'s `fmt`).
-fn fmt(v: f64) -> String {
-    let s = format!("{v:.3}");
-    let s = s.trim_end_matches('0').trim_end_matches('.');
-    s.to_owned()
-}
 
 /// Screenshots of the page at laptop and tablet width, `element` scrolled into view; at each
 /// width the page is no wider than the window.
@@ -64,44 +58,6 @@ async fn shots(b: &Browser, element: &str, name: &str) -> anyhow::Result<()> {
     }
     b.client.set_window_size(1366, 1000).await?;
     Ok(())
-}
-
-/// Every element matching `css`, as the values of `attrs`, sorted.
-async fn rows_of(b: &Browser, css: &str, attrs: &[&str]) -> anyhow::Result<Vec<Vec<String>>> {
-    let mut out = Vec::new();
-    for e in b.client.find_all(Locator::Css(css)).await? {
-        let mut row = Vec::new();
-        for a in attrs {
-            row.push(e.attr(a).await?.unwrap_or_default());
-        }
-        out.push(row);
-    }
-    out.sort();
-    Ok(out)
-}
-
-/// The cells of an API matrix: (row, column, count), sorted.
-fn api_cells(m: &Value) -> Vec<Vec<String>> {
-    let labels = |k: &str| -> Vec<String> {
-        m[k].as_array()
-            .into_iter()
-            .flatten()
-            .filter_map(|v| v.as_str().map(str::to_owned))
-            .collect()
-    };
-    let (rows, cols) = (labels("rows"), labels("columns"));
-    let mut out = Vec::new();
-    for (i, r) in rows.iter().enumerate() {
-        for (j, c) in cols.iter().enumerate() {
-            out.push(vec![
-                r.clone(),
-                c.clone(),
-                m["counts"][i][j].as_u64().unwrap_or(u64::MAX).to_string(),
-            ]);
-        }
-    }
-    out.sort();
-    out
 }
 
 async fn wait_online(api: &ApiClient, device: &str) -> anyhow::Result<()> {
@@ -259,84 +215,25 @@ async fn a_studys_results_page_shows_its_tests_as_the_researchs_figures() -> any
     shots(&r, "#confusion-5", "study-results-confusion-5").await?;
 
     // The reflex bars: per level and overall, pooled and over participants.
-    let mut want = Vec::new();
-    for l in reflex["levels"].as_array().into_iter().flatten() {
-        let level = l["level"].as_str().unwrap_or_default().to_owned();
-        if let Some(p) = l["agreement_pct"].as_f64() {
-            want.push(vec![
-                level.clone(),
-                "pooled".into(),
-                fmt(p),
-                String::new(),
-                l["items"].to_string(),
-            ]);
-        }
-        let o = &l["over_participants"];
-        if let Some(m) = o["mean"].as_f64() {
-            want.push(vec![
-                level,
-                "participants".into(),
-                fmt(m),
-                o["sd"].as_f64().map(fmt).unwrap_or_default(),
-                o["n"].to_string(),
-            ]);
-        }
-    }
-    want.sort();
+    let want = api_reflex_bars(&reflex);
     assert_eq!(want.len(), 8, "four levels × two series: {reflex}");
-    let got = rows_of(
-        &r,
-        "#reflex-chart g.bar",
-        &[
-            "data-category",
-            "data-series",
-            "data-mean",
-            "data-sd",
-            "data-n",
-        ],
-    )
-    .await?;
+    let got = bars_of(&r, "#reflex-chart").await?;
     assert_eq!(got, want, "the reflex bars are the API's");
     shots(&r, "#reflex-results", "study-results-reflex").await?;
 
     // The learning curves: the cohort's mean accuracy and the trainee's, session by session.
-    let mut want = Vec::new();
-    for p in curves["cohort"].as_array().into_iter().flatten() {
-        let a = &p["accuracy_pct"];
-        if let Some(m) = a["mean"].as_f64() {
-            want.push(vec![
-                "cohort".to_owned(),
-                p["session_index"].to_string(),
-                fmt(m),
-                a["sd"].as_f64().map(fmt).unwrap_or_default(),
-            ]);
-        }
+    let want = api_curve_points(&curves);
+    for p in &want {
+        assert!(
+            p[0] == "cohort" || p[0].starts_with("P-"),
+            "a pseudonym: {p:?}"
+        );
     }
-    for t in curves["per_trainee"].as_array().into_iter().flatten() {
-        let who = t["participant"].as_str().unwrap_or_default();
-        assert!(who.starts_with("P-"), "a pseudonym: {who}");
-        for s in t["sessions"].as_array().into_iter().flatten() {
-            if let Some(a) = s["accuracy_pct"].as_f64() {
-                want.push(vec![
-                    who.to_owned(),
-                    s["session_index"].to_string(),
-                    fmt(a),
-                    String::new(),
-                ]);
-            }
-        }
-    }
-    want.sort();
     assert!(
         want.len() >= 4,
         "two judged sessions, cohort and trainee: {curves}"
     );
-    let got = rows_of(
-        &r,
-        "#curves-chart circle.point",
-        &["data-series", "data-x", "data-y", "data-sd"],
-    )
-    .await?;
+    let got = rows_of(&r, "#curves-chart circle.point", &POINT_ATTRS).await?;
     assert_eq!(got, want, "the learning curves' points are the API's");
     shots(&r, "#curves-results", "study-results-curves").await?;
     r.close().await?;

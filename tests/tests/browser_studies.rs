@@ -7,19 +7,13 @@
 //! read here with the researcher's own session. Screenshots of the setup and results pages at
 //! 1366 and 820 px wide go to `target/e2e/`.
 
+use e2e::charts::{api_breakdown_bars, api_clonus_bars, api_likert_bars, bars_of, fmt};
 use e2e::{ApiClient, Browser, Server, eventually, start_gateway};
 use fantoccini::Locator;
 use serde_json::{Value, json};
 use std::time::Duration;
 
 const T: Duration = Duration::from_secs(30);
-
-/// A number as the page's chart writes it (`components/chart.rs`'s `fmt`).
-fn fmt(v: f64) -> String {
-    let s = format!("{v:.3}");
-    let s = s.trim_end_matches('0').trim_end_matches('.');
-    s.to_owned()
-}
 
 /// Screenshots of the page at laptop and tablet width, `element` scrolled into view.
 async fn shots(b: &Browser, element: &str, name: &str) -> anyhow::Result<()> {
@@ -35,88 +29,8 @@ async fn shots(b: &Browser, element: &str, name: &str) -> anyhow::Result<()> {
 }
 
 /// The page's bars of `#clonus-chart`: (category, series, mean, sd, n).
-async fn page_bars(b: &Browser) -> anyhow::Result<Vec<(String, String, String, String, String)>> {
+async fn page_bars(b: &Browser) -> anyhow::Result<Vec<Vec<String>>> {
     bars_of(b, "#clonus-chart").await
-}
-
-/// The bars of the chart `chart`: (category, series, mean, sd, n), sorted.
-async fn bars_of(
-    b: &Browser,
-    chart: &str,
-) -> anyhow::Result<Vec<(String, String, String, String, String)>> {
-    let mut out = Vec::new();
-    for g in b
-        .client
-        .find_all(Locator::Css(&format!("{chart} g.bar")))
-        .await?
-    {
-        let a = |k: &'static str| {
-            let g = g.clone();
-            async move { Ok::<_, anyhow::Error>(g.attr(k).await?.unwrap_or_default()) }
-        };
-        out.push((
-            a("data-category").await?,
-            a("data-series").await?,
-            a("data-mean").await?,
-            a("data-sd").await?,
-            a("data-n").await?,
-        ));
-    }
-    out.sort();
-    Ok(out)
-}
-
-/// The bars the API's clonus report makes, overall (one per configuration with a mean).
-fn api_bars(report: &Value) -> Vec<(String, String, String, String, String)> {
-    let mut out: Vec<_> = report["configurations"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .filter_map(|c| {
-            let s = &c["attempts_to_first_sustained"];
-            Some((
-                c["configuration"].as_str()?.to_owned(),
-                "all".to_owned(),
-                fmt(s["mean"].as_f64()?),
-                s["sd"].as_f64().map(fmt).unwrap_or_default(),
-                s["n"].as_u64()?.to_string(),
-            ))
-        })
-        .collect();
-    out.sort();
-    out
-}
-
-/// The bars of the API's breakdown along `dimension`: one per group and configuration.
-fn api_breakdown_bars(
-    report: &Value,
-    dimension: &str,
-) -> Vec<(String, String, String, String, String)> {
-    let mut out = Vec::new();
-    for c in report["configurations"].as_array().into_iter().flatten() {
-        let cfg = c["configuration"].as_str().unwrap_or_default();
-        for b in c["breakdown"].as_array().into_iter().flatten() {
-            if b["dimension"] != dimension {
-                continue;
-            }
-            for g in b["groups"].as_array().into_iter().flatten() {
-                let s = &g["summary"];
-                if let (Some(group), Some(mean), Some(n)) =
-                    (g["group"].as_str(), s["mean"].as_f64(), s["n"].as_u64())
-                {
-                    out.push((
-                        group.to_owned(),
-                        cfg.to_owned(),
-                        fmt(mean),
-                        s["sd"].as_f64().map(fmt).unwrap_or_default(),
-                        n.to_string(),
-                    ));
-                }
-            }
-        }
-    }
-    out.sort();
-    out
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -368,23 +282,24 @@ async fn a_study_from_setup_to_its_results_in_the_browser() -> anyhow::Result<()
         Some(cfg["never_sustained"].to_string())
     );
     assert_eq!(cfg["participants"], 1, "{cfg}");
-    let want = api_bars(&report);
+    let want = api_clonus_bars(&report);
     assert_eq!(page_bars(&r).await?, want, "the chart's bars are the API's");
     if trial["outcome"] == "sustained" {
         assert_eq!(
             want,
-            [(
+            [vec![
                 "seated".to_owned(),
                 "all".to_owned(),
                 "1".to_owned(),
                 String::new(),
                 "1".to_owned()
-            )],
+            ]],
             "sustained at the first attempt"
         );
     }
     // The table repeats each bar's numbers.
-    for (category, series, mean, _, n) in &want {
+    for bar in &want {
+        let (category, series, mean, n) = (&bar[0], &bar[1], &bar[2], &bar[4]);
         let text = r
             .client
             .find(Locator::Css(&format!(
@@ -415,22 +330,7 @@ async fn a_study_from_setup_to_its_results_in_the_browser() -> anyhow::Result<()
             "/api/v1/analytics/likert?study={study_id}&instrument=1&group_by=parameter_set"
         ))
         .await?;
-    let mut want = Vec::new();
-    for item in likert["items"].as_array().into_iter().flatten() {
-        for g in item["groups"].as_array().into_iter().flatten() {
-            want.push((
-                item["item"].as_str().unwrap_or_default().to_owned(),
-                g["group"]["parameter_set"]
-                    .as_str()
-                    .unwrap_or_default()
-                    .to_owned(),
-                fmt(g["mean"].as_f64().unwrap_or(f64::NAN)),
-                g["sd"].as_f64().map(fmt).unwrap_or_default(),
-                g["n"].to_string(),
-            ));
-        }
-    }
-    want.sort();
+    let want = api_likert_bars(&likert);
     assert_eq!(want.len(), 12, "six items × two parameter sets: {likert}");
     let got = eventually(T, "the Likert chart's bars", || {
         let r = &r;

@@ -1,7 +1,10 @@
 //! `cargo xtask demo`: the whole system on one machine with its embedded defaults — the server
 //! on 127.0.0.1 with SQLite in the data dir, a simulated ankle trainer and a simulated arm
-//! trainer connected to it over zenoh on loopback, the web UI, and the demo logins. Ctrl-C
-//! stops the trainers (each finishes its trial and flushes), then the server.
+//! trainer connected to it over zenoh on loopback, the web UI, and the demo logins. Once the
+//! trainers are online, the `sample` program makes the sample study in the background (first
+//! start only: simulated trainees practise and take the research's tests on the trainers
+//! through the API, so every page has real content). Ctrl-C stops the trainers (each finishes
+//! its trial and flushes), then the server.
 
 use crate::run::{cargo, run_cmd};
 use crate::{say, target_dir, web, workspace_root};
@@ -28,6 +31,15 @@ pub struct DemoArgs {
     /// Use debug builds (faster to compile, slower to run).
     #[arg(long)]
     pub debug: bool,
+    /// Do not make the sample study (simulated trainees and their tests) on first start.
+    #[arg(long)]
+    pub no_sample: bool,
+    /// Simulated trainees in the sample study.
+    #[arg(long, default_value_t = 4)]
+    pub sample_trainees: u16,
+    /// Days of practice and tests each sample trainee has.
+    #[arg(long, default_value_t = 2)]
+    pub sample_days: u32,
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -42,11 +54,13 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     web::build(&web::WebArgs { no_opt: false })?;
 
     let profile = if args.debug { "debug" } else { "release" };
-    say(format!("building the server and the gateway ({profile})"));
+    say(format!(
+        "building the server, the gateway and the sample program ({profile})"
+    ));
     let mut build = cargo();
     build
         .current_dir(&root)
-        .args(["build", "-p", "server", "-p", "gateway"]);
+        .args(["build", "-p", "server", "-p", "gateway", "-p", "sample"]);
     if !args.debug {
         build.arg("--release");
     }
@@ -133,13 +147,52 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
             children.push(("gateway", child));
         }
         print_banner(args.port);
+        // The sample study: its program stops at once when the site has one already.
+        let mut sample = if args.no_sample {
+            None
+        } else {
+            say(format!(
+                "making the sample study in the background: {} simulated trainees, {} day(s) \
+                 each, on the trainers (a few minutes; pages fill as they go)",
+                args.sample_trainees, args.sample_days
+            ));
+            Some(
+                Command::new(bin.join("sample"))
+                    .arg("--url")
+                    .arg(format!("http://127.0.0.1:{}", args.port))
+                    .arg("--trainees")
+                    .arg(args.sample_trainees.to_string())
+                    .arg("--days")
+                    .arg(args.sample_days.to_string())
+                    .process_group(0)
+                    .spawn()
+                    .context("failed to start the sample program")?,
+            )
+        };
         while !STOP.load(Ordering::SeqCst) {
             for (name, child) in children.iter_mut() {
                 if let Some(status) = child.try_wait()? {
                     bail!("{name} exited unexpectedly ({status})");
                 }
             }
+            if let Some(status) = sample.as_mut().map(Child::try_wait).transpose()?.flatten() {
+                if status.success() {
+                    say(
+                        "the sample study is ready: log in as researcher@demo.local, Studies → sample → Results",
+                    );
+                } else {
+                    say(format!(
+                        "the sample program failed ({status}); the demo goes on without a complete sample study"
+                    ));
+                }
+                sample = None;
+            }
             std::thread::sleep(Duration::from_millis(200));
+        }
+        if let Some(mut s) = sample {
+            say("stopping the sample program (its study stays as far as it got)");
+            let _ = s.kill();
+            let _ = s.wait();
         }
         say("Ctrl-C: stopping the trainers, then the server");
         Ok(())

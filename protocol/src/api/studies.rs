@@ -31,6 +31,9 @@ pub struct CreateStudyRequest {
     /// The protocol's code (unique), e.g. `clonus-2026`.
     pub code: String,
     pub title: String,
+    /// Sample data (the demo's simulated trainees): labelled in the web app, never federated.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub sample: bool,
 }
 
 /// `POST /api/v1/studies/{id}/sites`.

@@ -193,7 +193,10 @@ async fn send_command(
 /// A `SelectCondition` naming a set the server made (from a dataset) carries that set's text
 /// to the gateway, which has no built-in file for it, and names it by its full label; any
 /// text a client put there is replaced, so a device only ever loads a set the server stores.
-async fn with_set_text(state: &AppState, cmd: protocol::Command) -> ApiResult<protocol::Command> {
+pub(super) async fn with_set_text(
+    state: &AppState,
+    cmd: protocol::Command,
+) -> ApiResult<protocol::Command> {
     let protocol::Command::SelectCondition {
         condition,
         parameter_set,

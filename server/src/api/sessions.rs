@@ -37,6 +37,29 @@ fn word<T: ParseWord>(column: &str, raw: &str) -> ApiResult<T> {
     T::parse(raw).map_err(|e| ApiError::internal(anyhow::anyhow!("{column}: {}", e.0)))
 }
 
+/// A behaviour set's label as sessions name it: `name` or `name@version`, the name in
+/// lower-case letters, digits and `-` (the gateway's own naming), at most 64 bytes. Whether
+/// the device has such a set is the device's to say, at the first item.
+fn check_set_label(set: &str) -> ApiResult<()> {
+    let (name, version) = match set.split_once('@') {
+        Some((n, v)) => (n, Some(v)),
+        None => (set, None),
+    };
+    let name_ok = !name.is_empty()
+        && name
+            .bytes()
+            .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-');
+    let version_ok = version
+        .is_none_or(|v| !v.is_empty() && v.len() <= 9 && v.bytes().all(|b| b.is_ascii_digit()));
+    if set.len() > 64 || !name_ok || !version_ok {
+        return Err(ApiError::invalid(
+            "parameter_set",
+            "expected a set's name or name@version, e.g. ankle-day1@1",
+        ));
+    }
+    Ok(())
+}
+
 /// The session as the API shows it.
 /// Researchers read the trainee's pseudonym, never their user id.
 fn session_body(row: SessionRow, scope: &Scope) -> ApiResult<Session> {
@@ -61,6 +84,7 @@ fn session_body(row: SessionRow, scope: &Scope) -> ApiResult<Session> {
             .as_deref()
             .map(|p| word("practice_sessions.protocol", p))
             .transpose()?,
+        parameter_set: row.parameter_set,
         status,
         id: row.id,
         site_id: row.site_id,
@@ -200,6 +224,9 @@ pub async fn create(
             ));
         }
     }
+    if let Some(set) = req.parameter_set.as_deref() {
+        check_set_label(set)?;
+    }
     let trainee_id = req.trainee_id.unwrap_or(actor.user_id);
     let trainee_site = db::users::site_of(&state.db, trainee_id).await?;
     // Someone the actor cannot see is "not found", not "forbidden".
@@ -260,6 +287,7 @@ pub async fn create(
         mode: req.mode,
         configuration: req.configuration,
         protocol,
+        parameter_set: req.parameter_set.as_deref(),
         sequence: &sequence,
     };
     let row = db::sessions::create(&mut tx, &new, actor.user_id).await?;
@@ -411,13 +439,17 @@ pub async fn next(
         Ok(_) | Err(LinkError::Refused { .. }) => {}
         Err(e) => return Err(link_err(e)),
     }
-    send(Command::SelectCondition {
-        condition,
-        parameter_set: None,
-        parameter_set_toml: None,
-    })
-    .await
-    .map_err(link_err)?;
+    // A set made on this server travels with its text (the device loads nothing else).
+    let select = super::devices::with_set_text(
+        &state,
+        Command::SelectCondition {
+            condition,
+            parameter_set: s.parameter_set.clone(),
+            parameter_set_toml: None,
+        },
+    )
+    .await?;
+    send(select).await.map_err(link_err)?;
     let reply = send(Command::StartTrial {
         trial_id: Some(trial_id),
         maneuver: req.maneuver.map(|m| m.as_str().to_owned()),

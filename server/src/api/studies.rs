@@ -53,6 +53,10 @@ pub struct CreateStudy {
     /// (default: true when `global_id` is given, false otherwise).
     #[serde(default)]
     pub federated: Option<bool>,
+    /// Sample data (made by the demo's simulated trainees): labelled in the web app and never
+    /// federated. Default false.
+    #[serde(default)]
+    pub sample: bool,
 }
 
 #[utoipa::path(post, path = "/api/v1/studies", tag = "studies", request_body = CreateStudy,
@@ -63,6 +67,13 @@ pub async fn create(
     ApiJson(req): ApiJson<CreateStudy>,
 ) -> ApiResult<(StatusCode, Json<Study>)> {
     authorize(&actor, Action::CreateStudy)?;
+    let federated = req.federated.unwrap_or(req.global_id.is_some());
+    if req.sample && federated {
+        return Err(ApiError::invalid(
+            "sample",
+            "a sample study stays at its site: it cannot be federated",
+        ));
+    }
     let mut tx = db::begin_write(&state.db).await?;
     let id = match db::studies::create(
         &mut tx,
@@ -70,7 +81,8 @@ pub async fn create(
         req.title.as_str(),
         db::studies::Federation {
             global_id: req.global_id.unwrap_or_else(uuid::Uuid::now_v7),
-            federated: req.federated.unwrap_or(req.global_id.is_some()),
+            federated,
+            sample: req.sample,
         },
         actor.site_id,
         actor.user_id,

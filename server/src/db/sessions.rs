@@ -22,6 +22,9 @@ pub struct SessionRow {
     pub mode: String,
     pub configuration: Option<String>,
     pub protocol: Option<String>,
+    /// The behaviour set its trials run on (`name` or `name@version`); null: the trainer's
+    /// default.
+    pub parameter_set: Option<String>,
     pub status: String,
     pub started_at_ms: i64,
     pub ended_at_ms: Option<i64>,
@@ -42,7 +45,7 @@ impl SessionRow {
 }
 
 const COLUMNS: &str = "SELECT ps.id, ps.site_id, s.code AS site, ps.trainee_id, ps.instructor_id, ps.device_id, \
-     d.code AS device, ps.study_id, ps.mode, ps.configuration, ps.protocol, ps.status, ps.started_at_ms, ps.ended_at_ms, ";
+     d.code AS device, ps.study_id, ps.mode, ps.configuration, ps.protocol, ps.parameter_set, ps.status, ps.started_at_ms, ps.ended_at_ms, ";
 const FROM: &str = " AS participant FROM practice_sessions ps JOIN sites s ON s.id = ps.site_id \
      LEFT JOIN devices d ON d.id = ps.device_id WHERE ";
 
@@ -65,6 +68,7 @@ pub struct NewSession<'a> {
     pub mode: SessionMode,
     pub configuration: Option<Configuration>,
     pub protocol: Option<TestProtocol>,
+    pub parameter_set: Option<&'a str>,
     pub sequence: &'a [ConditionId],
 }
 
@@ -76,7 +80,7 @@ pub async fn create(
     let now = crate::clock::now_ms();
     sqlx::query(
         "INSERT INTO practice_sessions (id, site_id, trainee_id, instructor_id, device_id, study_id, mode, configuration, \
-         protocol, status, started_at_ms) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, 'open', ?)",
+         protocol, parameter_set, status, started_at_ms) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 'open', ?)",
     )
     .bind(s.id)
     .bind(s.site_id)
@@ -87,6 +91,7 @@ pub async fn create(
     .bind(s.mode.as_str())
     .bind(s.configuration.map(|c| c.as_str()))
     .bind(s.protocol.map(|p| p.as_str()))
+    .bind(s.parameter_set)
     .bind(now)
     .execute(&mut *conn)
     .await?;

@@ -20,9 +20,12 @@ pub struct Study {
     pub lead_site_id: i64,
     pub sites: i64,
     pub participants: i64,
+    /// Sample data, made at a demo's first start by simulated trainees (the web app labels
+    /// it; it is never federated).
+    pub sample: bool,
 }
 
-const SELECT: &str = "SELECT st.id, st.global_id, st.federated, st.code, st.title, st.lead_site_id, \
+const SELECT: &str = "SELECT st.id, st.global_id, st.federated, st.code, st.title, st.lead_site_id, st.sample, \
      (SELECT COUNT(*) FROM study_sites ss WHERE ss.study_id = st.id) AS sites, \
      (SELECT COUNT(*) FROM study_participants sp WHERE sp.study_id = st.id AND sp.withdrawn_at_ms IS NULL) AS participants \
      FROM studies st WHERE ";
@@ -52,6 +55,9 @@ pub async fn get(pool: &SqlitePool, scope: &Scope, id: i64) -> Result<Option<Stu
 pub struct Federation {
     pub global_id: uuid::Uuid,
     pub federated: bool,
+    /// Sample data stays at its site: a sample study is never federated (the caller refuses
+    /// both together).
+    pub sample: bool,
 }
 
 pub async fn create(
@@ -63,11 +69,12 @@ pub async fn create(
     actor_id: i64,
     creator_is_researcher: bool,
 ) -> Result<i64, sqlx::Error> {
-    let id: i64 = sqlx::query_scalar("INSERT INTO studies (code, title, global_id, federated, lead_site_id, created_by, created_at_ms) VALUES (?, ?, ?, ?, ?, ?, ?) RETURNING id")
+    let id: i64 = sqlx::query_scalar("INSERT INTO studies (code, title, global_id, federated, sample, lead_site_id, created_by, created_at_ms) VALUES (?, ?, ?, ?, ?, ?, ?, ?) RETURNING id")
         .bind(code)
         .bind(title)
         .bind(federation.global_id.to_string())
         .bind(federation.federated)
+        .bind(federation.sample)
         .bind(site_id)
         .bind(actor_id)
         .bind(crate::clock::now_ms())
@@ -86,7 +93,8 @@ pub async fn create(
             .await?;
     }
     let after = serde_json::json!({"code": code, "title": title, "lead_site_id": site_id,
-        "global_id": federation.global_id, "federated": federation.federated});
+        "global_id": federation.global_id, "federated": federation.federated,
+        "sample": federation.sample});
     super::audit::record(
         conn,
         Some(actor_id),

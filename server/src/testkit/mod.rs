@@ -77,6 +77,7 @@ pub mod db {
                 Federation {
                     global_id: uuid::Uuid::now_v7(),
                     federated: false,
+                    sample: false,
                 },
                 site_id,
                 actor_id,

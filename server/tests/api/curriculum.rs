@@ -385,3 +385,31 @@ async fn a_stored_id_offered_again_with_other_content_keeps_the_first() {
         .unwrap();
     assert_eq!(condition, first.condition.to_string(), "the first is kept");
 }
+
+/// Issue 21: the preloaded questionnaires and modules cite the research by name; none of
+/// their texts, as a student reads them, says "seed".
+#[tokio::test]
+async fn preloaded_texts_cite_the_research_not_the_seed() {
+    let app = spawn_app().await;
+    let student = app.login_demo(STUDENT).await;
+    let mut texts = Vec::new();
+    for id in 1..=4 {
+        let r = student.get(&format!("/api/v1/instruments/{id}")).await;
+        assert_eq!(r.status(), 200);
+        texts.push(r.text().await.unwrap());
+    }
+    let r = student.get("/api/v1/curriculum").await;
+    assert_eq!(r.status(), 200);
+    texts.push(r.text().await.unwrap());
+    let r = student.get("/api/v1/curriculum/progress").await;
+    assert_eq!(r.status(), 200);
+    texts.push(r.text().await.unwrap());
+    for t in &texts {
+        assert!(!t.to_lowercase().contains("seed"), "{t}");
+    }
+    assert!(
+        texts[0].contains("Development and Validation of Lower- and Upper-Extremity"),
+        "{}",
+        texts[0]
+    );
+}

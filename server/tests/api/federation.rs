@@ -214,6 +214,7 @@ async fn a_tests_trials_and_judgments_wait_for_its_end() {
             mode: SessionMode::Blind,
             configuration: None,
             protocol: Some(protocol::TestProtocol::DtrBlind),
+            parameter_set: None,
             sequence: &sequence,
         },
         student_id,

@@ -130,6 +130,7 @@ pub async fn session(app: &TestApp, site: i64, trainee: i64, device: &str) -> St
         mode: SessionMode::Practice,
         configuration: None,
         protocol: None,
+        parameter_set: None,
         sequence: &[],
     };
     db::sessions::create(&mut tx, &new, trainee).await.unwrap();

@@ -174,3 +174,44 @@ async fn a_study_one_cannot_see_has_no_sites_or_participants() {
     let (_, field) = error_of(r, reqwest::StatusCode::UNPROCESSABLE_ENTITY).await;
     assert_eq!(field.as_deref(), Some("limit"));
 }
+
+#[tokio::test]
+async fn a_sample_study_is_marked_as_such_and_never_federated() {
+    let app = spawn_app().await;
+    let researcher = app.login_demo(RESEARCHER).await;
+    let real = created(
+        researcher
+            .post(
+                "/api/v1/studies",
+                &json!({"code": "real-1", "title": "A real one"}),
+            )
+            .await,
+    )
+    .await;
+    assert_eq!(real["sample"], false, "{real}");
+    let r = researcher
+        .post(
+            "/api/v1/studies",
+            &json!({"code": "sample-x", "title": "Sample", "sample": true, "federated": true}),
+        )
+        .await;
+    let (_, field) = error_of(r, reqwest::StatusCode::UNPROCESSABLE_ENTITY).await;
+    assert_eq!(field.as_deref(), Some("sample"));
+    let sample = created(
+        researcher
+            .post(
+                "/api/v1/studies",
+                &json!({"code": "sample", "title": "Sample", "sample": true}),
+            )
+            .await,
+    )
+    .await;
+    assert_eq!(sample["sample"], true, "{sample}");
+    assert_eq!(sample["federated"], false, "{sample}");
+    let all: Vec<protocol::api::StudyView> = list(&researcher, "/api/v1/studies").await;
+    let flags: Vec<(String, bool)> = all.into_iter().map(|s| (s.code, s.sample)).collect();
+    assert_eq!(
+        flags,
+        vec![("real-1".to_owned(), false), ("sample".to_owned(), true)]
+    );
+}

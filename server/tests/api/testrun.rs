@@ -594,3 +594,84 @@ async fn a_test_trial_that_arrives_after_the_test_ended_is_filed_under_its_test(
         .unwrap();
     assert_eq!(stored["session_id"], practice_id.as_str(), "{stored}");
 }
+
+#[tokio::test]
+async fn a_session_on_a_named_parameter_set_selects_that_set_for_each_item() {
+    let (app, student, _) = setup().await;
+    // A label that is not a set's name is refused before anything is stored.
+    for bad in [
+        "Ankle Day1",
+        "ankle-day1@",
+        "ankle-day1@x",
+        "@1",
+        &"a".repeat(65),
+    ] {
+        let r = student
+            .post(
+                "/api/v1/sessions",
+                &json!({"device": "ankle-1", "mode": "practice", "protocol": "clonus-induction",
+                        "parameter_set": bad}),
+            )
+            .await;
+        let (_, field) = error_of(r, reqwest::StatusCode::UNPROCESSABLE_ENTITY).await;
+        assert_eq!(field.as_deref(), Some("parameter_set"), "{bad}");
+    }
+    let r = student
+        .post(
+            "/api/v1/sessions",
+            &json!({"device": "ankle-1", "mode": "practice", "protocol": "clonus-induction",
+                    "parameter_set": "ankle-day1@1"}),
+        )
+        .await;
+    assert_eq!(r.status(), 201);
+    let session = r.json::<Value>().await.unwrap();
+    assert_eq!(session["parameter_set"], "ankle-day1@1", "{session}");
+    let sid = session["id"].as_str().unwrap().to_owned();
+    for _ in 0..2 {
+        let r = student
+            .post(&format!("/api/v1/sessions/{sid}/next"), &json!({}))
+            .await;
+        assert_eq!(r.status(), 200);
+        let sent = app.link.sent();
+        let select = sent
+            .iter()
+            .rev()
+            .find_map(|(_, c)| match c {
+                Command::SelectCondition { parameter_set, .. } => Some(parameter_set.clone()),
+                _ => None,
+            })
+            .expect("a select was sent");
+        assert_eq!(select.as_deref(), Some("ankle-day1@1"), "{sent:?}");
+    }
+    // A session without one leaves the trainer on its default, as before.
+    let r = student
+        .post(&format!("/api/v1/sessions/{sid}/end"), &json!({}))
+        .await;
+    assert_eq!(r.status(), 200);
+    let r = student
+        .post(
+            "/api/v1/sessions",
+            &json!({"device": "ankle-1", "mode": "practice", "protocol": "clonus-induction"}),
+        )
+        .await;
+    assert_eq!(r.status(), 201);
+    let sid = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let r = student
+        .post(&format!("/api/v1/sessions/{sid}/next"), &json!({}))
+        .await;
+    assert_eq!(r.status(), 200);
+    let sent = app.link.sent();
+    assert!(
+        sent.iter().rev().any(|(_, c)| matches!(
+            c,
+            Command::SelectCondition {
+                parameter_set: None,
+                ..
+            }
+        )),
+        "{sent:?}"
+    );
+}

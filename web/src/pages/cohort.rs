@@ -485,6 +485,7 @@ mod tests {
                 mode: SessionMode::Classification,
                 configuration: None,
                 protocol: Some(protocol),
+                parameter_set: None,
                 status: SessionStatus::Ended,
                 started_at_ms: 0,
                 ended_at_ms: Some(1),

@@ -226,6 +226,7 @@ fn StartTest(device: DeviceInfo) -> impl IntoView {
             configuration: None,
             protocol: Some(protocol),
             study_id: None,
+            parameter_set: None,
         };
         let navigate = navigate.clone();
         spawn_local(async move {

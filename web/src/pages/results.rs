@@ -320,6 +320,7 @@ pub fn StudyResults() -> impl IntoView {
                         let filters = Memo::new(move |_| filters_of(&query.read(), id));
                         view! {
                             <h1 id="results-title">{format!("Results · {}", s.title)}</h1>
+                            {s.sample.then(|| view! { <crate::pages::studies::SampleNotice/> })}
                             <p class="muted">
                                 {format!("Study {} · {} site(s) · {} consenting participant(s). ", s.code, s.sites, s.participants)}
                                 "Only consenting participants, by pseudonym; figures as in “" {crate::pages::RESEARCH_TITLE} "”."

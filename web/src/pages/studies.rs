@@ -103,10 +103,10 @@ fn StudyList(
             let link_text = s.code.clone();
             let withdraw_code = s.code.clone();
             view! {
-                <tr class="study" data-study=id data-code=s.code.clone()
+                <tr class="study" data-study=id data-code=s.code.clone() data-sample=s.sample.to_string()
                     data-consent=own.as_ref().map(|p| if p.consenting() { "current" } else { "withdrawn" }).unwrap_or("none")>
                     <td><A href=format!("/studies/{id}")>{link_text}</A></td>
-                    <td>{s.title.clone()}</td>
+                    <td>{s.title.clone()}{s.sample.then(|| view! { " " <SampleBadge/> })}</td>
                     <td class="num">{s.sites}</td>
                     <td class="num">{s.participants}</td>
                     <td>{consent}</td>
@@ -130,6 +130,25 @@ fn StudyList(
         </table>
     }
     .into_any()
+}
+
+/// The mark of a sample study, wherever its name is shown.
+#[component]
+pub fn SampleBadge() -> impl IntoView {
+    view! { <span class="badge sample" title="Made by simulated trainees on the simulated trainers; no real person took part">"Sample data"</span> }
+}
+
+/// The notice above a sample study's pages.
+#[component]
+pub fn SampleNotice() -> impl IntoView {
+    view! {
+        <p class="notice sample" id="sample-notice" role="note">
+            <strong>"Sample data. "</strong>
+            "This study was made when the demo first started: simulated trainees ran real trials on the simulated trainers, "
+            "took the test protocols and answered the questionnaires. No real person took part. "
+            "Delete the demo's data directory to start without it."
+        </p>
+    }
 }
 
 /// The participant's withdrawal, confirmed inline first.
@@ -209,6 +228,7 @@ fn CreateStudy(site_id: i64) -> impl IntoView {
         let body = CreateStudyRequest {
             code: code.get_untracked().trim().to_owned(),
             title: title.get_untracked().trim().to_owned(),
+            sample: false,
         };
         // The study's lead site is the creator's, which the server adds itself.
         let extra_sites: Vec<i64> = chosen
@@ -376,6 +396,7 @@ pub fn StudyPage() -> impl IntoView {
                         let sid = d.study.id;
                         view! {
                             <h1 id="study-title">{format!("{} · {}", d.study.code, d.study.title)}</h1>
+                            {d.study.sample.then(|| view! { <SampleNotice/> })}
                             <p>
                                 <A href="/studies" attr:class="button secondary">"← All studies"</A>
                                 " "

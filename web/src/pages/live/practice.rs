@@ -75,6 +75,7 @@ pub(super) fn PracticeControls(
                                 configuration: None,
                                 protocol: None,
                                 study_id: None,
+                                parameter_set: None,
                             },
                         )
                         .await?;
