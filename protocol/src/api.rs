@@ -786,6 +786,7 @@ mod tests {
                 mode: SessionMode::Practice,
                 configuration: Some(Configuration::Seated),
                 protocol: Some(TestProtocol::ClonusInduction),
+                parameter_set: Some("ankle-day1@1".into()),
                 status: SessionStatus::Open,
                 started_at_ms: 0,
                 ended_at_ms: None,
