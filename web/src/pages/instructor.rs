@@ -201,6 +201,9 @@ fn StartTest(device: DeviceInfo) -> impl IntoView {
     let protocols = protocols_for(device.trainer);
     let protocol = RwSignal::new(protocols[0].0);
     let mode = RwSignal::new(SessionMode::Classification);
+    let parameter_set = RwSignal::new(String::new());
+    let sets = LocalResource::new(|| api::get::<Vec<ParameterSetView>>(PARAMETER_SETS_PATH));
+    let trainer = device.trainer;
     let error = RwSignal::new(None::<ApiError>);
     let code = StoredValue::new(device.id.clone());
 
@@ -226,7 +229,7 @@ fn StartTest(device: DeviceInfo) -> impl IntoView {
             configuration: None,
             protocol: Some(protocol),
             study_id: None,
-            parameter_set: None,
+            parameter_set: Some(parameter_set.get_untracked()).filter(|s| !s.is_empty()),
         };
         let navigate = navigate.clone();
         spawn_local(async move {
@@ -270,6 +273,18 @@ fn StartTest(device: DeviceInfo) -> impl IntoView {
                         on:change=move |ev| if let Ok(m) = event_target_value(&ev).parse() { mode.set(m) }>
                         <option value=SessionMode::Classification.as_str()>"Classification"</option>
                         <option value=SessionMode::Blind.as_str()>"Blind"</option>
+                    </select>
+                </div>
+                <div>
+                    // The research compares parameter sets this way (Day 1 against Day 2).
+                    <label for="test-parameter-set">"Parameter set"</label>
+                    <select id="test-parameter-set" prop:value=move || parameter_set.get()
+                        on:change=move |ev| parameter_set.set(event_target_value(&ev))>
+                        <option value="">"The device's default"</option>
+                        {move || sets.get().and_then(|r| r.ok()).unwrap_or_default().into_iter()
+                            .filter(|s| s.trainer == trainer)
+                            .map(|s| view! { <option value=s.label.clone()>{s.label.clone()}</option> })
+                            .collect_view()}
                     </select>
                 </div>
                 <button id="test-start" type="button" on:click=start>"Start test"</button>
