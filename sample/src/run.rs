@@ -323,6 +323,16 @@ fn maneuver_time(m: Maneuver) -> Duration {
     })
 }
 
+async fn end_session(d: &Day<'_>, sid: &str) -> anyhow::Result<SessionView> {
+    d.client
+        .post(
+            &format!("/api/v1/sessions/{sid}/end"),
+            &serde_json::json!({}),
+            200,
+        )
+        .await
+}
+
 async fn create_session(d: &Day<'_>, body: &CreateSession) -> anyhow::Result<SessionView> {
     d.client.post("/api/v1/sessions", body, 201).await
 }
@@ -402,14 +412,7 @@ async fn ankle_day(
         count.responses +=
             answer_questionnaire(d, &sid, configuration, set, questionnaire, rng).await?;
     }
-    let _: SessionView = d
-        .client
-        .post(
-            &format!("/api/v1/sessions/{sid}/end"),
-            &serde_json::json!({}),
-            200,
-        )
-        .await?;
+    end_session(d, &sid).await?;
     count.tests += 1;
     count.clonus_summary = summary.join(", ");
     let dtr = test(d, device, TestProtocol::DtrBlind, Maneuver::Tap, rng).await?;
@@ -534,14 +537,7 @@ async fn test(
             )
             .await?;
     }
-    let _: SessionView = d
-        .client
-        .post(
-            &format!("/api/v1/sessions/{sid}/end"),
-            &serde_json::json!({}),
-            200,
-        )
-        .await?;
+    end_session(d, &sid).await?;
     count.tests = 1;
     Ok(count)
 }

@@ -649,6 +649,39 @@ impl Browser {
         format!("(page {url}; errors shown: {errors:?})")
     }
 
+    /// The page as a person sees it at laptop and tablet width: axe-core finds no violation,
+    /// then at 1366 and at 820 px the page never scrolls sideways and a screenshot with `element`
+    /// in view goes to `target/e2e/{name}-{width}.png`. The window is left at 1366 px.
+    pub async fn checked_shots(&self, element: &str, name: &str) -> anyhow::Result<()> {
+        let axe = axe_source()?;
+        let violations = self.axe_violations(&axe, name).await?;
+        anyhow::ensure!(
+            violations.is_empty(),
+            "accessibility violations on {name}:\n{}",
+            violations.join("\n")
+        );
+        for width in [1366u32, 820] {
+            self.client.set_window_size(width, 1000).await?;
+            tokio::time::sleep(Duration::from_millis(300)).await;
+            self.scroll_to(element).await?;
+            let shot = self.screenshot(&format!("{name}-{width}")).await?;
+            eprintln!("screenshot: {}", shot.display());
+            let sideways = self
+                .client
+                .execute(
+                    "return document.documentElement.scrollWidth - document.documentElement.clientWidth;",
+                    vec![],
+                )
+                .await?;
+            anyhow::ensure!(
+                sideways.as_i64().unwrap_or(1) <= 0,
+                "{name}: the page scrolls sideways by {sideways} px at {width} px"
+            );
+        }
+        self.client.set_window_size(1366, 1000).await?;
+        Ok(())
+    }
+
     /// Scrolls the first element matching `css` into view (before a screenshot).
     pub async fn scroll_to(&self, css: &str) -> anyhow::Result<()> {
         self.client

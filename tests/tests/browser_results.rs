@@ -26,40 +26,6 @@ const ARM_ANSWERS: [&str; 6] = [
 ];
 const DTR_ANSWERS: [&str; 4] = ["dtr-2", "dtr-3", "dtr-4", "dtr-3"];
 
-/// Screenshots of the page at laptop and tablet width, `element` scrolled into view; at each
-/// width the page is no wider than the window.
-async fn shots(b: &Browser, element: &str, name: &str) -> anyhow::Result<()> {
-    // The charts drawn with data pass axe-core too (browser_a11y walks every page, but its
-    // study has no results to draw).
-    let axe = e2e::axe_source()?;
-    let violations = b.axe_violations(&axe, name).await?;
-    assert!(
-        violations.is_empty(),
-        "accessibility violations:\n{}",
-        violations.join("\n")
-    );
-    for width in [1366u32, 820] {
-        b.client.set_window_size(width, 1000).await?;
-        tokio::time::sleep(Duration::from_millis(300)).await;
-        b.scroll_to(element).await?;
-        let shot = b.screenshot(&format!("{name}-{width}")).await?;
-        eprintln!("screenshot: {}", shot.display());
-        let sideways = b
-            .client
-            .execute(
-                "return document.documentElement.scrollWidth - document.documentElement.clientWidth;",
-                vec![],
-            )
-            .await?;
-        assert!(
-            sideways.as_i64().unwrap_or(1) <= 0,
-            "the page scrolls sideways by {sideways} px at {width} px"
-        );
-    }
-    b.client.set_window_size(1366, 1000).await?;
-    Ok(())
-}
-
 async fn wait_online(api: &ApiClient, device: &str) -> anyhow::Result<()> {
     eventually(T, &format!("{device} online over HTTP"), || async move {
         let d = api.get_json("/api/v1/devices").await?;
@@ -211,15 +177,18 @@ async fn a_studys_results_page_shows_its_tests_as_the_researchs_figures() -> any
         let table = rows_of(&r, &format!("{id}-table tbody tr"), &["data-row"]).await?;
         assert_eq!(table.len(), rows, "{id}: a table row per true label");
     }
-    shots(&r, "#confusion-15", "study-results-confusion-15").await?;
-    shots(&r, "#confusion-5", "study-results-confusion-5").await?;
+    r.checked_shots("#confusion-15", "study-results-confusion-15")
+        .await?;
+    r.checked_shots("#confusion-5", "study-results-confusion-5")
+        .await?;
 
     // The reflex bars: per level and overall, pooled and over participants.
     let want = api_reflex_bars(&reflex);
     assert_eq!(want.len(), 8, "four levels × two series: {reflex}");
     let got = bars_of(&r, "#reflex-chart").await?;
     assert_eq!(got, want, "the reflex bars are the API's");
-    shots(&r, "#reflex-results", "study-results-reflex").await?;
+    r.checked_shots("#reflex-results", "study-results-reflex")
+        .await?;
 
     // The learning curves: the cohort's mean accuracy and the trainee's, session by session.
     let want = api_curve_points(&curves);
@@ -235,7 +204,8 @@ async fn a_studys_results_page_shows_its_tests_as_the_researchs_figures() -> any
     );
     let got = rows_of(&r, "#curves-chart circle.point", &POINT_ATTRS).await?;
     assert_eq!(got, want, "the learning curves' points are the API's");
-    shots(&r, "#curves-results", "study-results-curves").await?;
+    r.checked_shots("#curves-results", "study-results-curves")
+        .await?;
     r.close().await?;
     Ok(())
 }

@@ -40,38 +40,6 @@ fn run_sample(server: &Server) -> anyhow::Result<String> {
     Ok(said)
 }
 
-/// The page is labelled, passes axe-core, and never scrolls sideways; screenshots at laptop
-/// and tablet width with `element` in view.
-async fn shots(b: &Browser, element: &str, name: &str) -> anyhow::Result<()> {
-    let axe = e2e::axe_source()?;
-    let violations = b.axe_violations(&axe, name).await?;
-    assert!(
-        violations.is_empty(),
-        "accessibility violations:\n{}",
-        violations.join("\n")
-    );
-    for width in [1366u32, 820] {
-        b.client.set_window_size(width, 1000).await?;
-        tokio::time::sleep(Duration::from_millis(300)).await;
-        b.scroll_to(element).await?;
-        let shot = b.screenshot(&format!("{name}-{width}")).await?;
-        eprintln!("screenshot: {}", shot.display());
-        let sideways = b
-            .client
-            .execute(
-                "return document.documentElement.scrollWidth - document.documentElement.clientWidth;",
-                vec![],
-            )
-            .await?;
-        assert!(
-            sideways.as_i64().unwrap_or(1) <= 0,
-            "the page scrolls sideways by {sideways} px at {width} px"
-        );
-    }
-    b.client.set_window_size(1366, 1000).await?;
-    Ok(())
-}
-
 /// Waits until the rows the page shows for `css` are `want`, then returns them.
 async fn page_shows(
     r: &Browser,
@@ -182,7 +150,8 @@ async fn the_sample_study_made_on_the_trainers_fills_every_chart_of_its_results_
     .await?;
     let got = bars_of(&r, "#clonus-chart").await?;
     assert_eq!(got, clonus_bars, "the clonus chart's bars are the API's");
-    shots(&r, "#clonus-results", "sample-results-clonus").await?;
+    r.checked_shots("#clonus-results", "sample-results-clonus")
+        .await?;
 
     page_shows(
         &r,
@@ -222,7 +191,8 @@ async fn the_sample_study_made_on_the_trainers_fills_every_chart_of_its_results_
         }
     }
     assert!(computed >= 3, "Welch's test computed for most items");
-    shots(&r, "#likert-results", "sample-results-likert").await?;
+    r.checked_shots("#likert-results", "sample-results-likert")
+        .await?;
 
     r.wait_attr("#classification-report", "data-items", T, |v| {
         v == (15 * TRAINEES * DAYS).to_string()
@@ -241,7 +211,8 @@ async fn the_sample_study_made_on_the_trainers_fills_every_chart_of_its_results_
         )
         .await?;
     }
-    shots(&r, "#classification-results", "sample-results-confusion").await?;
+    r.checked_shots("#classification-results", "sample-results-confusion")
+        .await?;
 
     page_shows(
         &r,
@@ -250,10 +221,12 @@ async fn the_sample_study_made_on_the_trainers_fills_every_chart_of_its_results_
         &reflex_bars,
     )
     .await?;
-    shots(&r, "#reflex-results", "sample-results-reflex").await?;
+    r.checked_shots("#reflex-results", "sample-results-reflex")
+        .await?;
 
     page_shows(&r, "#curves-chart circle.point", &POINT_ATTRS, &points).await?;
-    shots(&r, "#curves-results", "sample-results-curves").await?;
+    r.checked_shots("#curves-results", "sample-results-curves")
+        .await?;
     r.close().await?;
     Ok(())
 }

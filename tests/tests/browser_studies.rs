@@ -15,19 +15,6 @@ use std::time::Duration;
 
 const T: Duration = Duration::from_secs(30);
 
-/// Screenshots of the page at laptop and tablet width, `element` scrolled into view.
-async fn shots(b: &Browser, element: &str, name: &str) -> anyhow::Result<()> {
-    for width in [1366u32, 820] {
-        b.client.set_window_size(width, 1000).await?;
-        tokio::time::sleep(Duration::from_millis(300)).await;
-        b.scroll_to(element).await?;
-        let shot = b.screenshot(&format!("{name}-{width}")).await?;
-        eprintln!("screenshot: {}", shot.display());
-    }
-    b.client.set_window_size(1366, 1000).await?;
-    Ok(())
-}
-
 /// The page's bars of `#clonus-chart`: (category, series, mean, sd, n).
 async fn page_bars(b: &Browser) -> anyhow::Result<Vec<Vec<String>>> {
     bars_of(b, "#clonus-chart").await
@@ -149,7 +136,8 @@ async fn a_study_from_setup_to_its_results_in_the_browser() -> anyhow::Result<()
         !row.contains("Demo Student"),
         "a researcher reads a pseudonym only: {row}"
     );
-    shots(&r, "#study-participants", "study-setup").await?;
+    r.checked_shots("#study-participants", "study-setup")
+        .await?;
 
     // The student's clonus-induction attempt on the simulated ankle, for the study.
     eventually(T, "ankle-1 online over HTTP", || {
@@ -318,7 +306,7 @@ async fn a_study_from_setup_to_its_results_in_the_browser() -> anyhow::Result<()
         .await?
         .unwrap_or_default();
     assert!(csv.starts_with("data:text/csv"), "{csv}");
-    shots(&r, "#clonus-results", "study-results").await?;
+    r.checked_shots("#clonus-results", "study-results").await?;
     // The Likert chart and Welch's test per item, for the questionnaire chosen in the address.
     r.open(
         &server,
@@ -376,7 +364,8 @@ async fn a_study_from_setup_to_its_results_in_the_browser() -> anyhow::Result<()
             "{item}: the chart's star"
         );
     }
-    shots(&r, "#likert-results", "study-results-likert").await?;
+    r.checked_shots("#likert-results", "study-results-likert")
+        .await?;
 
     // The breakdown by job title, kept in the address, is the API's breakdown.
     r.client

@@ -77,7 +77,6 @@ fn DevicePanel(device: DeviceInfo) -> impl IntoView {
     let jitter = RwSignal::new("0".to_string());
     let outcome = RwSignal::new(None::<Result<String, ApiError>>);
     let busy = RwSignal::new(false);
-    let sets = LocalResource::new(|| api::get::<Vec<ParameterSetView>>(PARAMETER_SETS_PATH));
 
     let run = move |commands: Vec<Command>, done: &'static str| {
         if busy.get_untracked() {
@@ -153,17 +152,7 @@ fn DevicePanel(device: DeviceInfo) -> impl IntoView {
                         {conditions}
                     </select>
                 </div>
-                <div>
-                    <label for="panel-parameter-set">"Parameter set"</label>
-                    <select id="panel-parameter-set" prop:value=move || parameter_set.get()
-                        on:change=move |ev| parameter_set.set(event_target_value(&ev))>
-                        <option value="">"The device's default"</option>
-                        {move || sets.get().and_then(|r| r.ok()).unwrap_or_default().into_iter()
-                            .filter(|s| s.trainer == trainer)
-                            .map(|s| view! { <option value=s.label.clone()>{s.label.clone()}</option> })
-                            .collect_view()}
-                    </select>
-                </div>
+                <ParameterSetSelect id="panel-parameter-set" trainer chosen=parameter_set/>
                 <div>
                     <label for="panel-jitter">"Jitter (%)"</label>
                     <input id="panel-jitter" type="number" min="0" max="50" step="1" bind:value=jitter/>
@@ -191,6 +180,30 @@ fn DevicePanel(device: DeviceInfo) -> impl IntoView {
     }
 }
 
+/// A choice among the site's parameter sets for `trainer`, or none (the device's default);
+/// `chosen` holds the label, empty for none.
+#[component]
+fn ParameterSetSelect(
+    id: &'static str,
+    trainer: TrainerKind,
+    chosen: RwSignal<String>,
+) -> impl IntoView {
+    let sets = LocalResource::new(|| api::get::<Vec<ParameterSetView>>(PARAMETER_SETS_PATH));
+    view! {
+        <div>
+            <label for=id>"Parameter set"</label>
+            <select id=id prop:value=move || chosen.get()
+                on:change=move |ev| chosen.set(event_target_value(&ev))>
+                <option value="">"The device's default"</option>
+                {move || sets.get().and_then(|r| r.ok()).unwrap_or_default().into_iter()
+                    .filter(|s| s.trainer == trainer)
+                    .map(|s| view! { <option value=s.label.clone()>{s.label.clone()}</option> })
+                    .collect_view()}
+            </select>
+        </div>
+    }
+}
+
 #[component]
 fn StartTest(device: DeviceInfo) -> impl IntoView {
     let navigate = use_navigate();
@@ -202,7 +215,6 @@ fn StartTest(device: DeviceInfo) -> impl IntoView {
     let protocol = RwSignal::new(protocols[0].0);
     let mode = RwSignal::new(SessionMode::Classification);
     let parameter_set = RwSignal::new(String::new());
-    let sets = LocalResource::new(|| api::get::<Vec<ParameterSetView>>(PARAMETER_SETS_PATH));
     let trainer = device.trainer;
     let error = RwSignal::new(None::<ApiError>);
     let code = StoredValue::new(device.id.clone());
@@ -275,18 +287,8 @@ fn StartTest(device: DeviceInfo) -> impl IntoView {
                         <option value=SessionMode::Blind.as_str()>"Blind"</option>
                     </select>
                 </div>
-                <div>
-                    // The research compares parameter sets this way (Day 1 against Day 2).
-                    <label for="test-parameter-set">"Parameter set"</label>
-                    <select id="test-parameter-set" prop:value=move || parameter_set.get()
-                        on:change=move |ev| parameter_set.set(event_target_value(&ev))>
-                        <option value="">"The device's default"</option>
-                        {move || sets.get().and_then(|r| r.ok()).unwrap_or_default().into_iter()
-                            .filter(|s| s.trainer == trainer)
-                            .map(|s| view! { <option value=s.label.clone()>{s.label.clone()}</option> })
-                            .collect_view()}
-                    </select>
-                </div>
+                // The research compares parameter sets this way (Day 1 against Day 2).
+                <ParameterSetSelect id="test-parameter-set" trainer chosen=parameter_set/>
                 <button id="test-start" type="button" on:click=start>"Start test"</button>
             </div>
             <ErrorBoundary fallback=errors_fallback>
