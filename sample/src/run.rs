@@ -85,7 +85,7 @@ pub async fn run(opts: &Options, progress: &(dyn Fn(String) + Sync)) -> anyhow::
     let mut people = Vec::new();
     for t in &cohort {
         let email = format!("{}@{domain}", t.email_local);
-        let client = sign_up(&opts.url, &admin, t, &email, &mut rng).await?;
+        let client = sign_up(&opts.url, &admin, t, &email).await?;
         people.push((t.clone(), client));
     }
     let c: Cohort = admin
@@ -198,14 +198,9 @@ pub async fn run(opts: &Options, progress: &(dyn Fn(String) + Sync)) -> anyhow::
 
 /// A trainee's account: invited by the administrator (or, when an earlier run stopped half
 /// way, given a password reset), the invitation accepted with a random password this program
-/// forgets, their profile filled in, and signed in.
-async fn sign_up(
-    url: &str,
-    admin: &Client,
-    t: &Trainee,
-    email: &str,
-    rng: &mut StdRng,
-) -> anyhow::Result<Client> {
+/// forgets, their profile filled in, and signed in. Nobody can sign in as a sample trainee
+/// afterwards; an administrator's password reset gives the account to a person.
+async fn sign_up(url: &str, admin: &Client, t: &Trainee, email: &str) -> anyhow::Result<Client> {
     let invite = admin
         .send(
             reqwest::Method::POST,
@@ -238,9 +233,14 @@ async fn sign_up(
             String::from_utf8_lossy(&invite.body)
         ),
     };
-    let password: String = (0..24)
-        .map(|_| char::from(rng.sample(rand::distributions::Alphanumeric)))
-        .collect();
+    // From the operating system's entropy, not the cohort's seed: a seed is no secret (the
+    // default is in `--help`), and a password drawn from it could be reproduced.
+    let password: String = {
+        let mut os = rand::thread_rng();
+        (0..24)
+            .map(|_| char::from(os.sample(rand::distributions::Alphanumeric)))
+            .collect()
+    };
     let anonymous = Client::login_free(url)?;
     anonymous
         .post_unit(
