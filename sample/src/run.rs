@@ -270,16 +270,11 @@ async fn sign_up(url: &str, admin: &Client, t: &Trainee, email: &str) -> anyhow:
 async fn wait_online(api: &Client, devices: &[&str], within: Duration) -> anyhow::Result<()> {
     let deadline = Instant::now() + within;
     loop {
-        let list: serde_json::Value = api.get("/api/v1/devices").await?;
+        let list: Vec<protocol::DeviceInfo> = api.get(protocol::api::DEVICES_PATH).await?;
         let missing: Vec<&str> = devices
             .iter()
             .copied()
-            .filter(|d| {
-                !list.as_array().is_some_and(|a| {
-                    a.iter()
-                        .any(|x| x["id"] == *d && x["online"] == serde_json::Value::Bool(true))
-                })
-            })
+            .filter(|d| !list.iter().any(|x| x.id == *d && x.online))
             .collect();
         if missing.is_empty() {
             return Ok(());

@@ -21,6 +21,21 @@ async fn setup() -> (TestApp, TestClient, TestClient) {
     (app, student, instructor)
 }
 
+/// A new clonus-induction session of the trainee on ankle-1, on the trainer's default set.
+async fn clonus_session(student: &TestClient) -> String {
+    let r = student
+        .post(
+            "/api/v1/sessions",
+            &json!({"device": "ankle-1", "mode": "practice", "protocol": "clonus-induction"}),
+        )
+        .await;
+    assert_eq!(r.status(), 201);
+    r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_owned()
+}
+
 /// Everything a trainee can read about the test, as text.
 async fn trainee_reads(s: &TestClient, session_id: &str) -> Vec<String> {
     let mut out = Vec::new();
@@ -358,17 +373,7 @@ async fn a_dtr_blind_test_has_nine_trials_three_per_level_and_dtr_answers_only()
 #[tokio::test]
 async fn clonus_induction_counts_sustained_attempts_per_configuration() {
     let (app, student, _) = setup().await;
-    let r = student
-        .post(
-            "/api/v1/sessions",
-            &json!({"device": "ankle-1", "mode": "practice", "protocol": "clonus-induction"}),
-        )
-        .await;
-    assert_eq!(r.status(), 201);
-    let sid = r.json::<Value>().await.unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_owned();
+    let sid = clonus_session(&student).await;
     let outcomes = [
         ("seated", "no_clonus"),
         ("seated", "sustained"),
@@ -425,17 +430,7 @@ async fn clonus_induction_counts_sustained_attempts_per_configuration() {
 #[tokio::test]
 async fn a_clonus_attempt_passes_its_maneuver_to_the_device() {
     let (app, student, _) = setup().await;
-    let r = student
-        .post(
-            "/api/v1/sessions",
-            &json!({"device": "ankle-1", "mode": "practice", "protocol": "clonus-induction"}),
-        )
-        .await;
-    assert_eq!(r.status(), 201);
-    let sid = r.json::<Value>().await.unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_owned();
+    let sid = clonus_session(&student).await;
     let before = app.link.sent().len();
     let r = student
         .post(
@@ -648,17 +643,7 @@ async fn a_session_on_a_named_parameter_set_selects_that_set_for_each_item() {
         .post(&format!("/api/v1/sessions/{sid}/end"), &json!({}))
         .await;
     assert_eq!(r.status(), 200);
-    let r = student
-        .post(
-            "/api/v1/sessions",
-            &json!({"device": "ankle-1", "mode": "practice", "protocol": "clonus-induction"}),
-        )
-        .await;
-    assert_eq!(r.status(), 201);
-    let sid = r.json::<Value>().await.unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_owned();
+    let sid = clonus_session(&student).await;
     let r = student
         .post(&format!("/api/v1/sessions/{sid}/next"), &json!({}))
         .await;
