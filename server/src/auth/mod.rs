@@ -1,14 +1,13 @@
 //! Authentication (passwords, server-side sessions, CSRF, login rate limiting) and the one
-//! place authorization is decided (`policy`).
+//! place authorization is decided (`policy`). Hashing, tokens and the login limiter are the
+//! `webauth` crate's, shared with central.
 
 pub mod actor;
 pub mod cache;
-pub mod limiter;
-pub mod password;
 pub mod policy;
-pub mod token;
 
 pub use actor::Actor;
+pub use webauth::{limiter, password, token};
 
 /// Name of the session cookie (HttpOnly, SameSite=Strict, Path=/).
 pub const SESSION_COOKIE: &str = "nmt_session";

@@ -10,10 +10,10 @@
 
 use serde::Serialize;
 use statrs::distribution::{ContinuousCDF, StudentsT};
-use utoipa::ToSchema;
 
 /// n, mean, sample SD (ddof = 1) and standard error of the mean (SD / √n).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Summary {
     pub n: u64,
     /// Null when `n = 0`.
@@ -93,7 +93,8 @@ impl Summary {
 }
 
 /// Which way the t-test looks (SciPy's `alternative`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "kebab-case")]
 pub enum Alternative {
     /// H1: mean(a) ≠ mean(b).
@@ -116,7 +117,8 @@ impl Alternative {
 }
 
 /// Why a t-test could not be computed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum InsufficientReason {
     /// A group has no values.
@@ -128,7 +130,8 @@ pub enum InsufficientReason {
 }
 
 /// A computed Welch test.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct WelchTest {
     pub a: Summary,
     pub b: Summary,
@@ -145,7 +148,8 @@ pub struct WelchTest {
 }
 
 /// The answer of a t-test: a result, or why there is none.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(tag = "status", rename_all = "snake_case")]
 pub enum WelchOutcome {
     Computed(WelchTest),

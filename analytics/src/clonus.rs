@@ -5,7 +5,6 @@
 use super::breakdown::{Demographics, Dimension, GroupSummary, by_group};
 use super::stats::Summary;
 use serde::Serialize;
-use utoipa::ToSchema;
 
 /// One participant's first clonus-induction test.
 #[derive(Debug, Clone, PartialEq)]
@@ -23,13 +22,17 @@ pub struct ConfigurationAttempts {
     pub first_sustained: Option<u64>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
+
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct DimensionBreakdown {
     pub dimension: Dimension,
     pub groups: Vec<GroupSummary>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
+
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ConfigurationReport {
     /// `seated` or `supine`.
     pub configuration: String,
@@ -42,7 +45,9 @@ pub struct ConfigurationReport {
     pub breakdown: Vec<DimensionBreakdown>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
+
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ClonusReport {
     pub participants: u64,
     pub configurations: Vec<ConfigurationReport>,

@@ -8,7 +8,6 @@ use super::breakdown::{assessments_bin, experience_bin};
 use super::stats::Summary;
 use serde::Serialize;
 use std::collections::BTreeMap;
-use utoipa::ToSchema;
 
 /// Additive sums of one item's answers in one group.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -55,10 +54,11 @@ impl Sums {
 }
 
 /// One item in one group.
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ItemStats {
     /// The group's values per `group_by` dimension (empty without `group_by`).
-    #[schema(value_type = Object)]
+    #[cfg_attr(feature = "openapi", schema(value_type = Object))]
     pub group: BTreeMap<String, String>,
     #[serde(flatten)]
     pub summary: Summary,
@@ -83,14 +83,18 @@ impl ItemStats {
     }
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
+
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ItemReport {
     pub item: String,
     pub item_group: Option<String>,
     pub groups: Vec<ItemStats>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
+
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct LikertReport {
     pub instrument: i64,
     /// The "about right" score the distances are measured from.

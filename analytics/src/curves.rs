@@ -5,7 +5,6 @@
 use super::stats::{Summary, percent};
 use serde::Serialize;
 use std::collections::BTreeMap;
-use utoipa::ToSchema;
 
 /// One session of one trainee, as SQL counts it.
 #[derive(Debug, Clone, PartialEq)]
@@ -24,7 +23,9 @@ pub struct SessionPoint {
     pub sustained: u64,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
+
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct CurvePoint {
     /// 1-based: the trainee's n-th session.
     pub session_index: u64,
@@ -40,13 +41,17 @@ pub struct CurvePoint {
     pub sustained: u64,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
+
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct TraineeCurve {
     pub participant: String,
     pub sessions: Vec<CurvePoint>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
+
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct CohortPoint {
     pub session_index: u64,
     /// Trainees with an n-th session.
@@ -56,7 +61,9 @@ pub struct CohortPoint {
     pub accuracy_pct: Summary,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
+
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct LearningCurves {
     pub trainees: u64,
     /// Empty with `per_trainee=false`.

@@ -10,7 +10,6 @@
 use super::stats::Summary;
 use serde::Serialize;
 use std::collections::BTreeMap;
-use utoipa::ToSchema;
 
 /// What the breakdown needs of a participant's research profile.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -22,7 +21,8 @@ pub struct Demographics {
 }
 
 /// The dimensions results are broken down by.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Dimension {
     JobTitle,
@@ -80,7 +80,8 @@ pub fn assessments_bin(per_month: f64) -> &'static str {
 }
 
 /// One group of one dimension with the summary of a value over its participants.
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct GroupSummary {
     pub group: String,
     /// Participants in the group (also those with no value to summarise).

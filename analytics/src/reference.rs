@@ -6,7 +6,7 @@ use super::likert::Sums;
 use super::stats::{Alternative, InsufficientReason, Summary, WelchOutcome, welch_t_test};
 use serde_json::Value;
 
-const FIXTURE: &str = include_str!("../../../tests/reference/stats_fixture.json");
+const FIXTURE: &str = include_str!("../../tests/reference/stats_fixture.json");
 const TOL: f64 = 1e-9;
 
 fn fixture() -> Value {

@@ -7,7 +7,6 @@ use super::stats::{Summary, percent};
 use protocol::{Behavior, ConditionId, TrainerKind};
 use serde::Serialize;
 use std::collections::{BTreeMap, BTreeSet};
-use utoipa::ToSchema;
 
 /// One judged (or unanswered) item of a finished test.
 #[derive(Debug, Clone, PartialEq)]
@@ -30,7 +29,8 @@ impl JudgedItem {
 pub const OTHER: &str = "none_or_other";
 
 /// A square confusion matrix plus the `none_or_other` column.
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Matrix {
     /// Row labels (the true condition or behaviour).
     pub rows: Vec<String>,
@@ -62,7 +62,8 @@ pub fn behavior_name(b: Behavior) -> &'static str {
 }
 
 /// Per behaviour of the classification test.
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct BehaviorResult {
     pub behavior: String,
     pub items: u64,
@@ -76,7 +77,9 @@ pub struct BehaviorResult {
     pub severity_agreement_pct: Option<f64>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
+
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ClassificationReport {
     pub participants: u64,
     /// Participants left out on request (`exclude=`), as given.
@@ -207,7 +210,8 @@ pub fn classification(items: &[JudgedItem], exclude: &BTreeSet<String>) -> Class
 }
 
 /// Agreement at one DTR level, or overall.
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct LevelAgreement {
     /// `dtr-2`, `dtr-3`, `dtr-4`, or `overall`.
     pub level: String,
@@ -220,7 +224,9 @@ pub struct LevelAgreement {
     pub over_participants: Summary,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
+
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ReflexReport {
     pub participants: u64,
     pub excluded: Vec<String>,
