@@ -78,7 +78,6 @@ pub struct BehaviorResult {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
-
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ClassificationReport {
     pub participants: u64,
@@ -225,7 +224,6 @@ pub struct LevelAgreement {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
-
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ReflexReport {
     pub participants: u64,

@@ -23,7 +23,6 @@ pub struct ConfigurationAttempts {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
-
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct DimensionBreakdown {
     pub dimension: Dimension,
@@ -31,7 +30,6 @@ pub struct DimensionBreakdown {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
-
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ConfigurationReport {
     /// `seated` or `supine`.
@@ -46,7 +44,6 @@ pub struct ConfigurationReport {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
-
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ClonusReport {
     pub participants: u64,

@@ -24,7 +24,6 @@ pub struct SessionPoint {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
-
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct CurvePoint {
     /// 1-based: the trainee's n-th session.
@@ -42,7 +41,6 @@ pub struct CurvePoint {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
-
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct TraineeCurve {
     pub participant: String,
@@ -50,7 +48,6 @@ pub struct TraineeCurve {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
-
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct CohortPoint {
     pub session_index: u64,
@@ -62,7 +59,6 @@ pub struct CohortPoint {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
-
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct LearningCurves {
     pub trainees: u64,

@@ -84,7 +84,6 @@ impl ItemStats {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
-
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ItemReport {
     pub item: String,
@@ -93,7 +92,6 @@ pub struct ItemReport {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
-
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct LikertReport {
     pub instrument: i64,

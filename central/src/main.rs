@@ -4,7 +4,9 @@
 //! ```text
 //! central site add --database-url URL --site S --name NAME --server-key HEX
 //! central study add --database-url URL --id UUID --code C --title T --sites a,b [--on-withdrawal delete|exclude]
-//! central serve --database-url URL --credentials DIR [--zenoh-listen tls/HOST:PORT] [--zenoh-connect …]
+//! central serve --database-url URL --credentials DIR [--zenoh-listen tls/HOST:PORT] [--zenoh-connect …] [--http ADDR] [--public-url URL]
+//! central person add --database-url URL --email E --name N --role researcher|admin [--password-file F]
+//! central study researcher --database-url URL --study UUID --email E
 //! central credentials --pki DIR --hub HUB --out DIR [--hosts name,…]
 //! ```
 //! Every flag is also an `NMT_CENTRAL_…` environment variable.
@@ -54,6 +56,19 @@ enum Command {
         /// Allow plain `tcp/` endpoints on 127.0.0.0/8.
         #[arg(long, env = "NMT_CENTRAL_INSECURE_LOOPBACK")]
         insecure_loopback: bool,
+        /// Where researchers' HTTP listens (behind the hospital's TLS proxy in production);
+        /// port 0 takes a free one, which is printed.
+        #[arg(long, env = "NMT_CENTRAL_HTTP", default_value = "127.0.0.1:8090")]
+        http: std::net::SocketAddr,
+        /// The address researchers reach central by; an `https://` one marks the session
+        /// cookie Secure. Default: `http://` and `--http`.
+        #[arg(long, env = "NMT_CENTRAL_PUBLIC_URL")]
+        public_url: Option<String>,
+    },
+    /// Central's own accounts: researchers (who read their studies) and admins (every study).
+    Person {
+        #[command(subcommand)]
+        command: PersonCommand,
     },
     /// Issues central's credentials from the federation's authority (made in `--pki`, key
     /// 0600, on first use): the certificate `central.HUB` and the key central seals acks with.
@@ -102,6 +117,22 @@ enum SiteCommand {
 }
 
 #[derive(Debug, Subcommand)]
+enum PersonCommand {
+    /// Adds a person. The password is read from `--password-file`, or from
+    /// `NMT_CENTRAL_PASSWORD`; never from the command line, where `ps` would show it.
+    Add {
+        #[arg(long)]
+        email: String,
+        #[arg(long)]
+        name: String,
+        #[arg(long, value_parser = ["researcher", "admin"])]
+        role: String,
+        #[arg(long)]
+        password_file: Option<PathBuf>,
+    },
+}
+
+#[derive(Debug, Subcommand)]
 enum StudyCommand {
     /// Registers a study under its global id, with the sites that take part.
     Add {
@@ -116,6 +147,13 @@ enum StudyCommand {
         /// What a participant's withdrawal does to their records here.
         #[arg(long, default_value = "delete", value_parser = ["delete", "exclude"])]
         on_withdrawal: String,
+    },
+    /// Lets a person read a study's pooled records.
+    Researcher {
+        #[arg(long)]
+        study: uuid::Uuid,
+        #[arg(long)]
+        email: String,
     },
 }
 
@@ -185,12 +223,54 @@ async fn main() -> anyhow::Result<()> {
             store::add_study(&pool, id, &code, &title, w, &sites, &operator).await?;
             println!("study {code} ({id}) registered");
         }
+        Command::Person {
+            command:
+                PersonCommand::Add {
+                    email,
+                    name,
+                    role,
+                    password_file,
+                },
+        } => {
+            let role = central::people::Role::parse(&role).context("invalid --role")?;
+            let password = match password_file {
+                Some(f) => std::fs::read_to_string(&f)
+                    .with_context(|| format!("failed to read {}", f.display()))?
+                    .trim_end_matches(['\r', '\n'])
+                    .to_owned(),
+                None => std::env::var("NMT_CENTRAL_PASSWORD")
+                    .context("give --password-file, or the password in NMT_CENTRAL_PASSWORD")?,
+            };
+            if password.len() < 12 || password.len() > 1024 {
+                anyhow::bail!("a password is 12 to 1024 bytes");
+            }
+            let email = email.trim().to_lowercase();
+            if !email.contains('@') || email.len() > 254 {
+                anyhow::bail!("--email is not an e-mail address");
+            }
+            let state = central::http::HttpState::new(pool.clone(), String::new());
+            let hash = webauth::password::hash(password, state.hash).await?;
+            let id = central::people::add(&pool, &email, &name, role, &hash, &operator)
+                .await
+                .context("failed to add the person (is the e-mail address taken?)")?;
+            println!("person {id} ({email}, {}) added", role.as_str());
+        }
+        Command::Study {
+            command: StudyCommand::Researcher { study, email },
+        } => {
+            if !central::people::add_researcher(&pool, study, &email, &operator).await? {
+                anyhow::bail!("no person {email}, or no study {study}");
+            }
+            println!("{email} reads study {study}");
+        }
         Command::Serve {
             credentials,
             connect,
             listen,
             trust_bundle,
             insecure_loopback,
+            http,
+            public_url,
         } => {
             let creds = identity::Credentials::load(&credentials)
                 .context("failed to read central's credentials")?;
@@ -211,11 +291,26 @@ async fn main() -> anyhow::Result<()> {
                 signer: creds.signer().clone(),
             };
             let counters = Arc::new(Counters::default());
+            let listener = tokio::net::TcpListener::bind(http)
+                .await
+                .with_context(|| format!("failed to listen on {http}"))?;
+            let bound = listener
+                .local_addr()
+                .context("failed to read the HTTP address")?;
+            let public_url = public_url.unwrap_or_else(|| format!("http://{bound}"));
+            let web = central::http::HttpState::new(pool.clone(), public_url.clone());
             tracing::info!(sites = sites.len(), "central is receiving study records");
+            println!("central: researchers' HTTP at {public_url} (listening on {bound})");
+            let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+            let web = tokio::spawn(central::http::serve(listener, web, async move {
+                let _ = stop_rx.await;
+            }));
             tokio::select! {
                 r = ingest::run(session, sites, trust, pool, counters) => r?,
+                r = web => r.context("the HTTP task failed")?.context("the HTTP server failed")?,
                 _ = shutdown() => tracing::info!("stopping"),
             }
+            let _ = stop_tx.send(());
         }
     }
     Ok(())

@@ -456,6 +456,16 @@ async fn no_column_can_hold_a_name_or_an_email() {
     .fetch_all(&f.pool)
     .await
     .unwrap();
-    // `sites.name` is the hospital's name, not a person's.
-    assert_eq!(columns, ["sites.name"]);
+    // `sites.name` is the hospital's name; `people` are central's own accounts (researchers
+    // and admins, made by an operator), and no table links them to a participant.
+    let mut columns = columns;
+    columns.sort();
+    assert_eq!(columns, ["people.email", "people.name", "sites.name"]);
+    let linked: i64 = sqlx::query_scalar(
+        "SELECT COUNT(*) FROM information_schema.referential_constraints rc          JOIN information_schema.key_column_usage k ON k.constraint_name = rc.constraint_name          JOIN information_schema.constraint_column_usage u ON u.constraint_name = rc.constraint_name          WHERE u.table_name = 'people' AND k.table_name NOT IN ('study_researchers', 'web_sessions')",
+    )
+    .fetch_one(&f.pool)
+    .await
+    .unwrap();
+    assert_eq!(linked, 0, "only the accounts' own tables refer to people");
 }

@@ -87,7 +87,14 @@ async fn central_serves_a_registered_site_and_stops_on_sigterm() {
     let log = std::fs::File::create(dir.path().join("central.log")).unwrap();
     let mut serving = Serving(
         central()
-            .args(["serve", "--database-url", &db, "--credentials"])
+            .args([
+                "serve",
+                "--http",
+                "127.0.0.1:0",
+                "--database-url",
+                &db,
+                "--credentials",
+            ])
             .arg(&creds_dir)
             .args(["--zenoh-listen", &endpoint, "--trust-bundle"])
             .arg(&bundle)

@@ -6,6 +6,7 @@
 //! password) arrives here as a string and is parsed by the server right after.
 
 pub mod analytics;
+pub mod central;
 pub mod studies;
 
 pub use analytics::*;

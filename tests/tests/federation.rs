@@ -30,19 +30,47 @@ async fn start_central(
     creds: &Path,
     endpoint: &str,
     bundle: &Path,
+    http: &str,
 ) -> anyhow::Result<Proc> {
     let mut cmd = Command::new(binary("central")?);
-    cmd.args(["serve", "--database-url", db, "--credentials"])
-        .arg(creds)
-        .args(["--zenoh-listen", endpoint, "--trust-bundle"])
-        .arg(bundle)
-        .env("RUST_LOG", "info,zenoh=warn");
+    cmd.args([
+        "serve",
+        "--http",
+        http,
+        "--database-url",
+        db,
+        "--credentials",
+    ])
+    .arg(creds)
+    .args(["--zenoh-listen", endpoint, "--trust-bundle"])
+    .arg(bundle)
+    .env("RUST_LOG", "info,zenoh=warn");
     let mut central = Proc::spawn(&format!("central-{}", free_port()), &mut cmd)?;
     tokio::time::sleep(Duration::from_millis(500)).await;
     if let Some(st) = central.child.try_wait()? {
         anyhow::bail!("central exited ({st}):\n{}", central.log_tail());
     }
     Ok(central)
+}
+
+/// The demo student withdraws their consent to the site's first study.
+async fn student_after_restart(server: &Server) -> anyhow::Result<(u16, String)> {
+    let student = ApiClient::login(server, "student@demo.local", "demo").await?;
+    let studies = student.get_json("/api/v1/studies").await?;
+    let id = studies
+        .as_array()
+        .and_then(|a| a.first())
+        .and_then(|s| s["id"].as_i64())
+        .ok_or_else(|| anyhow::anyhow!("the student sees no study: {studies}"))?;
+    let r = student
+        .send(
+            reqwest::Method::DELETE,
+            &protocol::api::studies::study_withdraw_path(id),
+            None,
+        )
+        .await;
+    let status = r.status().as_u16();
+    Ok((status, r.text().await.unwrap_or_default()))
 }
 
 /// The trials a site stored for `trainee`, from its database file.
@@ -154,7 +182,15 @@ async fn a_sites_consenting_trials_reach_central_exactly_once_across_restarts() 
         &db,
     ])?;
     let central_endpoint = format!("tls/127.0.0.1:{}", free_port());
-    let mut central = start_central(&db, &central_creds, &central_endpoint, &bundle).await?;
+    let central_http = format!("127.0.0.1:{}", free_port());
+    let mut central = start_central(
+        &db,
+        &central_creds,
+        &central_endpoint,
+        &bundle,
+        &central_http,
+    )
+    .await?;
     let pool = PgPoolOptions::new().max_connections(2).connect(&db).await?;
 
     let extra: Vec<String> = [
@@ -240,7 +276,14 @@ async fn a_sites_consenting_trials_reach_central_exactly_once_across_restarts() 
     // The site server is SIGKILLed with a full outbox and started again; central comes back.
     let port = server.port;
     let stopped = server.kill_and_hold();
-    let central = start_central(&db, &central_creds, &central_endpoint, &bundle).await?;
+    let central = start_central(
+        &db,
+        &central_creds,
+        &central_endpoint,
+        &bundle,
+        &central_http,
+    )
+    .await?;
     let server = stopped.start_again(port).await?;
     let admin = ApiClient::login(&server, "admin@demo.local", "demo").await?;
     eventually(Duration::from_secs(120), "the outbox drained", || {
@@ -294,6 +337,101 @@ async fn a_sites_consenting_trials_reach_central_exactly_once_across_restarts() 
     println!(
         "{} trials delivered exactly once ({before_kill} before central died); after the restart: {view}",
         at_site.len()
+    );
+
+    // A researcher at central reads the study pooled; the student withdraws at the site, and
+    // central's reads leave them out as soon as the withdrawal arrives.
+    let out = Command::new(binary("central")?)
+        .args([
+            "person",
+            "add",
+            "--email",
+            "researcher@central.test",
+            "--name",
+            "Researcher",
+        ])
+        .args(["--role", "researcher", "--database-url", &db])
+        .env("NMT_CENTRAL_PASSWORD", "a long researcher password")
+        .output()?;
+    anyhow::ensure!(
+        out.status.success(),
+        "person add: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    central_cli(&[
+        "study",
+        "researcher",
+        "--study",
+        &global.to_string(),
+        "--email",
+        "researcher@central.test",
+        "--database-url",
+        &db,
+    ])?;
+    let researcher = reqwest::Client::builder().cookie_store(true).build()?;
+    let base = format!("http://{central_http}/api/v1");
+    let r = researcher
+        .post(format!("{base}/auth/login"))
+        .json(
+            &json!({"email": "researcher@central.test", "password": "a long researcher password"}),
+        )
+        .send()
+        .await?;
+    anyhow::ensure!(r.status() == 200, "login at central: {}", r.text().await?);
+    let counts = |v: &Value| {
+        (
+            v["sites"][0]["participants"].clone(),
+            v["sites"][0]["withdrawn"].clone(),
+            v["sites"][0]["trials"].clone(),
+        )
+    };
+    let before: Value = researcher
+        .get(format!("{base}/studies/{global}"))
+        .send()
+        .await?
+        .json()
+        .await?;
+    assert_eq!(
+        counts(&before),
+        (json!(1), json!(0), json!(at_site.len())),
+        "{before}"
+    );
+    let (status, body) = student_after_restart(&server).await?;
+    assert_eq!(status, 204, "the student withdraws at the site: {body}");
+    let withdrawn_at = std::time::Instant::now();
+    let after = eventually(
+        Duration::from_secs(60),
+        "central's reads leave the withdrawn participant out",
+        || {
+            let (researcher, base) = (&researcher, &base);
+            async move {
+                let v: Value = researcher
+                    .get(format!("{base}/studies/{global}"))
+                    .send()
+                    .await?
+                    .json()
+                    .await?;
+                Ok((v["sites"][0]["withdrawn"] == 1).then_some(v))
+            }
+        },
+    )
+    .await?;
+    let took = withdrawn_at.elapsed();
+    assert_eq!(counts(&after), (json!(0), json!(1), json!(0)), "{after}");
+    let csv = researcher
+        .get(format!("{base}/studies/{global}/export/trials.csv"))
+        .send()
+        .await?
+        .text()
+        .await?;
+    assert_eq!(
+        csv.lines().count(),
+        1,
+        "the pooled export is the header only: {csv}"
+    );
+    println!(
+        "a withdrawal at the site reached central's reads {:.2} s after the site answered",
+        took.as_secs_f64()
     );
     drop(central);
     drop(server);

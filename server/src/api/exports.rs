@@ -378,8 +378,11 @@ pub async fn xapi(
                     let session: Option<String> = r.try_get(10).unwrap_or(None);
                     let facts = AnswerFacts {
                         participant: &participant,
-                        response_id: r.try_get(1).unwrap_or(0),
-                        item_id: r.try_get(2).unwrap_or(0),
+                        answer_key: format!(
+                            "{}:{}",
+                            r.try_get::<i64, _>(1).unwrap_or(0),
+                            r.try_get::<i64, _>(2).unwrap_or(0)
+                        ),
                         instrument: &instrument,
                         version: r.try_get(4).unwrap_or(1),
                         item: &item,

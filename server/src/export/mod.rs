@@ -10,4 +10,4 @@
 pub mod pseudonym;
 pub mod stream;
 pub mod trace;
-pub mod xapi;
+pub use export_format::xapi;

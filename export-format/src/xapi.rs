@@ -14,6 +14,16 @@
 use protocol::ConditionId;
 use serde_json::{Value, json};
 use sha2::{Digest, Sha256};
+use time::OffsetDateTime;
+use time::format_description::well_known::Rfc3339;
+
+/// RFC 3339 of a time in milliseconds since the Unix epoch (the number itself if out of range).
+pub fn ms_to_rfc3339(ms: i64) -> String {
+    OffsetDateTime::from_unix_timestamp_nanos(i128::from(ms) * 1_000_000)
+        .ok()
+        .and_then(|t| t.format(&Rfc3339).ok())
+        .unwrap_or_else(|| ms.to_string())
+}
 
 pub const ADL_VERBS: &str = "http://adlnet.gov/expapi/verbs/";
 
@@ -120,7 +130,7 @@ pub fn trial_statement(home: &str, t: &TrialFacts<'_>) -> Value {
             }
         },
         "context": registration(t.session_id),
-        "timestamp": crate::clock::ms_to_rfc3339(t.started_at_ms),
+        "timestamp": ms_to_rfc3339(t.started_at_ms),
     });
     if !result.is_empty() {
         s["result"] = Value::Object(result);
@@ -131,8 +141,9 @@ pub fn trial_statement(home: &str, t: &TrialFacts<'_>) -> Value {
 /// A questionnaire answer as the xAPI export reads it.
 pub struct AnswerFacts<'a> {
     pub participant: &'a str,
-    pub response_id: i64,
-    pub item_id: i64,
+    /// What names this answer for good, for the statement id: a site's `{response}:{item}`
+    /// ids, central's `{site}:{submission}:{item}`.
+    pub answer_key: String,
     pub instrument: &'a str,
     pub version: i64,
     pub item: &'a str,
@@ -147,7 +158,7 @@ pub struct AnswerFacts<'a> {
 pub fn answer_statement(home: &str, a: &AnswerFacts<'_>) -> Value {
     let span = (a.scale_max - a.scale_min).max(1) as f64;
     json!({
-        "id": derived_id(&format!("answer:{}:{}", a.response_id, a.item_id)),
+        "id": derived_id(&format!("answer:{}", a.answer_key)),
         "actor": actor(home, a.participant),
         "verb": verb("answered"),
         "object": {
@@ -164,7 +175,7 @@ pub fn answer_statement(home: &str, a: &AnswerFacts<'_>) -> Value {
                       "scaled": ((a.score - a.scale_min) as f64 / span).clamp(0.0, 1.0)}
         },
         "context": registration(a.session_id),
-        "timestamp": crate::clock::ms_to_rfc3339(a.submitted_at_ms),
+        "timestamp": ms_to_rfc3339(a.submitted_at_ms),
     })
 }
 
