@@ -52,15 +52,29 @@ pub enum AccessPolicy {
     /// A site's router: each enrolled device by name, as the server admits them, and the
     /// site's server. The router checks what it can see, the device's certificate name; the
     /// seals are checked end to end by the server and the devices.
+    ///
+    /// With `uplink` (a hub's id), the router also carries the site server's study records
+    /// to the study's aggregator router (`router.{hub}`), on the site's own federation key
+    /// only: nothing of the device key space crosses the uplink.
     Router {
         site: String,
         devices: Vec<(String, String)>,
+        uplink: Option<String>,
     },
+    /// A multi-site study's aggregator router (`router.{hub}`, certified by the federation's
+    /// authority): each site's server, or the site's router, may offer records on that site's
+    /// own `nmt/fed/v1/{site}/record` only, and central (`central.{hub}`) may answer them. No
+    /// other key is admitted, so no device traffic can cross it.
+    Aggregator { hub: String, sites: Vec<String> },
     /// The coordinating centre of multi-site studies: each registered site's server, and the
     /// site's router that carries it, may offer records on that site's own
     /// `nmt/fed/v1/{site}/record` and hear central's answers there, and nothing else. The device
     /// key space is not admitted at all.
-    Central { sites: Vec<String> },
+    ///
+    /// The study's aggregator router (`router.{hub}`), carrying every site, is admitted on
+    /// each registered site's key too; the seal under the site's registered key is what
+    /// central believes, whichever link carried it.
+    Central { hub: String, sites: Vec<String> },
 }
 
 /// The coordinating centre a site server offers its records to.
@@ -162,66 +176,69 @@ impl Acl {
 }
 
 impl Acl {
-    /// `name` may offer records on `site`'s federation key and hear the answers.
-    fn federated_site(&mut self, name: &str, site: &str) {
-        let key = format!("{}/{site}/{}", protocol::fed::PREFIX, protocol::fed::RECORD);
-        let offers = format!("{name} offers records");
-        let hears = format!("{name} hears central");
-        self.rules.push(json!({
-            "id": offers,
-            "permission": "allow",
-            "flows": ["ingress"],
-            "messages": ["query"],
-            "key_exprs": [key],
-        }));
-        self.rules.push(json!({
-            "id": hears,
-            "permission": "allow",
-            "flows": ["egress"],
-            "messages": ["declare_queryable", "reply"],
-            "key_exprs": [key],
-        }));
-        self.subjects
-            .push(json!({ "id": name, "cert_common_names": [name] }));
-        self.policies
-            .push(json!({ "id": name, "rules": [offers, hears], "subjects": [name] }));
-    }
-}
-
-impl Acl {
-    /// The site's server may offer records to `name` on its own federation key and hear the
-    /// answers: the mirror of [`Acl::federated_site`], on the site's side.
-    fn offers_to(&mut self, name: &str, site: &str) {
-        let key = format!("{}/{site}/{}", protocol::fed::PREFIX, protocol::fed::RECORD);
-        let offers = format!("{name} takes records");
-        let answers = format!("{name} answers records");
-        self.rules.push(json!({
-            "id": offers,
-            "permission": "allow",
-            "flows": ["egress"],
-            "messages": ["query"],
-            "key_exprs": [key],
-        }));
-        self.rules.push(json!({
-            "id": answers,
-            "permission": "allow",
-            "flows": ["ingress"],
-            "messages": ["declare_queryable", "reply"],
-            "key_exprs": [key],
-        }));
-        let rules = vec![offers, answers];
-        // A router's subject exists already when it carries the site's devices: the rules
-        // join its policy.
+    /// Gives `name` the rules `ids`: joins its policy when it has one already (a router that
+    /// carries devices and federation both), or makes its subject and policy.
+    fn grant(&mut self, name: &str, ids: Vec<String>) {
         if let Some(p) = self.policies.iter_mut().find(|p| p["id"] == json!(name)) {
             if let Some(r) = p["rules"].as_array_mut() {
-                r.extend(rules.into_iter().map(Value::from));
+                r.extend(ids.into_iter().map(Value::from));
             }
             return;
         }
         self.subjects
             .push(json!({ "id": name, "cert_common_names": [name] }));
         self.policies
-            .push(json!({ "id": name, "rules": rules, "subjects": [name] }));
+            .push(json!({ "id": name, "rules": ids, "subjects": [name] }));
+    }
+
+    fn rule(&mut self, id: String, flow: &str, messages: &[&str], key: String) -> String {
+        self.rules.push(json!({
+            "id": id,
+            "permission": "allow",
+            "flows": [flow],
+            "messages": messages,
+            "key_exprs": [key],
+        }));
+        id
+    }
+
+    /// `name` may offer records on `site`'s federation key and hear the answers (the side
+    /// towards central sees `name` as one of the site's, or the router that carries them).
+    fn federated_site(&mut self, name: &str, site: &str) {
+        let key = format!("{}/{site}/{}", protocol::fed::PREFIX, protocol::fed::RECORD);
+        let offers = self.rule(
+            format!("{name} offers {site}'s records"),
+            "ingress",
+            &["query"],
+            key.clone(),
+        );
+        let hears = self.rule(
+            format!("{name} hears central for {site}"),
+            "egress",
+            &["declare_queryable", "reply"],
+            key,
+        );
+        self.grant(name, vec![offers, hears]);
+    }
+
+    /// `site`'s records may be offered to `name` on the site's federation key, and its answers
+    /// heard: the mirror of [`Acl::federated_site`], on the site's side (`name` is central, or
+    /// the router towards it).
+    fn offers_to(&mut self, name: &str, site: &str) {
+        let key = format!("{}/{site}/{}", protocol::fed::PREFIX, protocol::fed::RECORD);
+        let takes = self.rule(
+            format!("{name} takes {site}'s records"),
+            "egress",
+            &["query"],
+            key.clone(),
+        );
+        let answers = self.rule(
+            format!("{name} answers {site}'s records"),
+            "ingress",
+            &["declare_queryable", "reply"],
+            key,
+        );
+        self.grant(name, vec![takes, answers]);
     }
 }
 
@@ -242,6 +259,8 @@ impl AccessPolicy {
                 if let Some(c) = central {
                     acl.offers_to(&protocol::sealed::central_name(&c.hub), &c.site);
                     acl.offers_to(&router_name(&c.site), &c.site);
+                    // The study's aggregator router, when the site reaches it directly.
+                    acl.offers_to(&router_name(&c.hub), &c.site);
                 }
             }
             AccessPolicy::Device { site, device } => {
@@ -251,16 +270,32 @@ impl AccessPolicy {
                 acl.whole_site(&server_name(site), site, "reaches the device");
                 acl.whole_site(&router_name(site), site, "carries the server's messages");
             }
-            AccessPolicy::Router { site, devices } => {
+            AccessPolicy::Router {
+                site,
+                devices,
+                uplink,
+            } => {
                 for (s, device) in devices.iter().filter(|(s, _)| s == site) {
                     acl.device(s, device);
                 }
                 acl.whole_site(&server_name(site), site, "serves the site");
+                if let Some(hub) = uplink {
+                    acl.federated_site(&server_name(site), site);
+                    acl.offers_to(&router_name(hub), site);
+                }
             }
-            AccessPolicy::Central { sites } => {
+            AccessPolicy::Aggregator { hub, sites } => {
                 for site in sites {
                     acl.federated_site(&server_name(site), site);
                     acl.federated_site(&router_name(site), site);
+                    acl.offers_to(&protocol::sealed::central_name(hub), site);
+                }
+            }
+            AccessPolicy::Central { hub, sites } => {
+                for site in sites {
+                    acl.federated_site(&server_name(site), site);
+                    acl.federated_site(&router_name(site), site);
+                    acl.federated_site(&router_name(hub), site);
                 }
             }
         }
@@ -309,6 +344,7 @@ mod tests {
                 ("demo".into(), "arm-1".into()),
                 ("other".into(), "arm-9".into()),
             ],
+            uplink: None,
         };
         let v: Value = serde_json::from_str(&p.to_json()).unwrap();
         let names: Vec<&str> = v["subjects"]
@@ -351,7 +387,10 @@ mod tests {
             .map(|s| s["cert_common_names"][0].as_str().unwrap())
             .collect();
         // The router's subject is not repeated: its federation rules join its policy.
-        assert_eq!(names, ["site-a/arm-1", "router.site-a", "central.hub"]);
+        assert_eq!(
+            names,
+            ["site-a/arm-1", "router.site-a", "central.hub", "router.hub"]
+        );
         let rules = v["rules"].as_array().unwrap();
         let central: Vec<&Value> = rules
             .iter()
@@ -375,6 +414,7 @@ mod tests {
     #[test]
     fn central_admits_each_site_on_its_own_federation_key_only() {
         let p = AccessPolicy::Central {
+            hub: "hub".into(),
             sites: vec!["site-a".into(), "site-b".into()],
         };
         let v: Value = serde_json::from_str(&p.to_json()).unwrap();
@@ -390,10 +430,19 @@ mod tests {
             [
                 "server.site-a",
                 "router.site-a",
+                "router.hub",
                 "server.site-b",
                 "router.site-b"
             ]
         );
+        // The aggregator's one policy holds both sites' rules.
+        let agg = v["policies"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["id"] == "router.hub")
+            .unwrap();
+        assert_eq!(agg["rules"].as_array().unwrap().len(), 4);
         for rule in v["rules"].as_array().unwrap() {
             let keys = rule["key_exprs"].as_array().unwrap();
             assert_eq!(keys.len(), 1);
@@ -401,6 +450,83 @@ mod tests {
             assert!(key.starts_with("nmt/fed/v1/site-"), "{key}");
             assert!(!key.contains('*'), "{key}");
         }
+        let mut c = zenoh::Config::default();
+        c.insert_json5("access_control", &p.to_json()).unwrap();
+    }
+
+    /// Every key a policy's rules name.
+    fn keys(p: &AccessPolicy) -> Vec<String> {
+        let v: Value = serde_json::from_str(&p.to_json()).unwrap();
+        v["rules"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|r| r["key_exprs"].as_array().unwrap().clone())
+            .map(|k| k.as_str().unwrap().to_owned())
+            .collect()
+    }
+
+    #[test]
+    fn a_site_routers_uplink_carries_its_sites_records_and_nothing_else() {
+        let p = AccessPolicy::Router {
+            site: "site-a".into(),
+            devices: vec![("site-a".into(), "arm-1".into())],
+            uplink: Some("hub".into()),
+        };
+        let v: Value = serde_json::from_str(&p.to_json()).unwrap();
+        let uplink: Vec<&Value> = v["rules"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|r| r["id"].as_str().unwrap().starts_with("router.hub"))
+            .collect();
+        assert_eq!(uplink.len(), 2);
+        for r in uplink {
+            assert_eq!(r["key_exprs"], json!(["nmt/fed/v1/site-a/record"]));
+        }
+        // The server keeps one subject, with its site's keys and its federation key.
+        let server = v["policies"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["id"] == "server.site-a")
+            .unwrap();
+        assert_eq!(server["rules"].as_array().unwrap().len(), 3);
+        let mut c = zenoh::Config::default();
+        c.insert_json5("access_control", &p.to_json()).unwrap();
+    }
+
+    #[test]
+    fn an_aggregator_admits_each_site_on_its_own_key_and_central_on_all() {
+        let p = AccessPolicy::Aggregator {
+            hub: "hub".into(),
+            sites: vec!["site-a".into(), "site-b".into(), "site-c".into()],
+        };
+        let v: Value = serde_json::from_str(&p.to_json()).unwrap();
+        assert_eq!(v["default_permission"], "deny");
+        for k in keys(&p) {
+            assert!(
+                k.starts_with("nmt/fed/v1/site-") && k.ends_with("/record") && !k.contains('*'),
+                "{k}"
+            );
+        }
+        let policy = |name: &str| -> Vec<String> {
+            let pol = v["policies"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|p| p["id"] == json!(name))
+                .unwrap();
+            pol["rules"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|r| r.as_str().unwrap().to_owned())
+                .collect()
+        };
+        assert!(policy("server.site-b").iter().all(|r| r.contains("site-b")));
+        assert!(policy("router.site-a").iter().all(|r| r.contains("site-a")));
+        assert_eq!(policy("central.hub").len(), 6);
         let mut c = zenoh::Config::default();
         c.insert_json5("access_control", &p.to_json()).unwrap();
     }

@@ -420,6 +420,7 @@ mod tests {
         let policy = access::AccessPolicy::Router {
             site: "demo".into(),
             devices: vec![("demo".into(), "arm-1".into())],
+            uplink: None,
         };
         let f = dir.join("router.json5");
         let text = router_json5(

@@ -8,6 +8,8 @@
 //! central person add --database-url URL --email E --name N --role researcher|admin [--password-file F]
 //! central study researcher --database-url URL --study UUID --email E
 //! central credentials --pki DIR --hub HUB --out DIR [--hosts name,…]
+//! central router credentials --pki DIR --hub HUB --out DIR [--hosts name,…]
+//! central router config --credentials DIR --sites a,b --trust-bundle FILE --listen tls/… [--connect …] --out FILE
 //! ```
 //! Every flag is also an `NMT_CENTRAL_…` environment variable.
 
@@ -65,6 +67,11 @@ enum Command {
         #[arg(long, env = "NMT_CENTRAL_PUBLIC_URL")]
         public_url: Option<String>,
     },
+    /// The study's aggregator router, which joins the sites' links and central.
+    Router {
+        #[command(subcommand)]
+        command: RouterCommand,
+    },
     /// Central's own accounts: researchers (who read their studies) and admins (every study).
     Person {
         #[command(subcommand)]
@@ -113,6 +120,45 @@ enum SiteCommand {
     Revoke {
         #[arg(long)]
         site: String,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum RouterCommand {
+    /// Issues the aggregator router's credentials (`router.HUB`) from the federation's
+    /// authority.
+    Credentials {
+        #[arg(long)]
+        pki: PathBuf,
+        #[arg(long)]
+        hub: String,
+        #[arg(long)]
+        out: PathBuf,
+        /// Names and addresses the site routers, site servers and central reach it by.
+        #[arg(long, value_delimiter = ',')]
+        hosts: Vec<String>,
+    },
+    /// Writes the aggregator router's json5 (for `router --config` or `zenohd -c`): mutual TLS
+    /// with its credentials, and access rules that let each site offer records on its own
+    /// federation key only and central answer them. Write it again, and restart the router,
+    /// when a site joins.
+    Config {
+        /// The directory `central router credentials` wrote.
+        #[arg(long)]
+        credentials: PathBuf,
+        /// The participating sites' codes.
+        #[arg(long, value_delimiter = ',', required = true)]
+        sites: Vec<String>,
+        /// One PEM file with every CA the router trusts: the federation's authority and each
+        /// site's CA (their servers and routers connect with certificates of their site).
+        #[arg(long)]
+        trust_bundle: PathBuf,
+        #[arg(long, required = true)]
+        listen: Vec<String>,
+        #[arg(long)]
+        connect: Vec<String>,
+        #[arg(long)]
+        out: PathBuf,
     },
 }
 
@@ -175,13 +221,16 @@ async fn main() -> anyhow::Result<()> {
     {
         return issue_credentials(pki, hub, out, hosts);
     }
+    if let Command::Router { command } = &cli.command {
+        return router(command);
+    }
     let url = cli
         .database_url
         .context("--database-url (or NMT_CENTRAL_DATABASE_URL) is required")?;
     let pool = store::connect(&url).await?;
     let operator = format!("operator:{}", whoami());
     match cli.command {
-        Command::Credentials { .. } => unreachable!("handled above"),
+        Command::Credentials { .. } | Command::Router { .. } => unreachable!("handled above"),
         Command::Site {
             command:
                 SiteCommand::Add {
@@ -352,6 +401,96 @@ fn issue_credentials(
         pub_path.display(),
         key_hex
     );
+    Ok(())
+}
+
+fn router(command: &RouterCommand) -> anyhow::Result<()> {
+    use identity::{Credentials, Holder, Role, SiteCa};
+    match command {
+        RouterCommand::Credentials {
+            pki,
+            hub,
+            out,
+            hosts,
+        } => {
+            protocol::fed::record_key(hub).context("invalid --hub")?;
+            let ca = SiteCa::open_or_create(pki, hub)
+                .context("failed to open the federation's authority")?;
+            let issued = ca.issue(&Holder::Router {
+                site: hub.clone(),
+                hosts: hosts.clone(),
+            })?;
+            let role = Role::Router { site: hub.clone() };
+            // A router signs nothing; every credentials directory has a key all the same.
+            let signer = identity::Signer::generate(role.name());
+            Credentials::write(out, &role, &issued, ca.cert_pem(), &signer, None)
+                .with_context(|| format!("failed to write the credentials to {}", out.display()))?;
+            println!(
+                "the aggregator router's credentials ({}) written to {}",
+                role.name(),
+                out.display()
+            );
+        }
+        RouterCommand::Config {
+            credentials,
+            sites,
+            trust_bundle,
+            listen,
+            connect,
+            out,
+        } => {
+            let creds = Credentials::load(credentials).with_context(|| {
+                format!("cannot use the credentials in {}", credentials.display())
+            })?;
+            let Role::Router { site: hub } = &creds.role else {
+                anyhow::bail!(
+                    "{} holds {}'s credentials, not an aggregator router's",
+                    credentials.display(),
+                    creds.role.name()
+                );
+            };
+            for s in sites {
+                protocol::fed::record_key(s).with_context(|| format!("invalid site `{s}`"))?;
+            }
+            let trust = std::fs::canonicalize(trust_bundle)
+                .with_context(|| format!("cannot read {}", trust_bundle.display()))?;
+            let text = bus::router_json5(
+                &format!(
+                    "The aggregator router of hub {hub}, written by `central router config`.\n\
+                     Sites {}: each may offer records on its own nmt/fed/v1/SITE/record only;\n\
+                     central.{hub} answers them. Nothing else is admitted.\n\
+                     Run with `router --config FILE` or the stock `zenohd -c FILE`.",
+                    sites.join(", ")
+                ),
+                listen,
+                connect,
+                &bus::Tls {
+                    ca: trust,
+                    cert: creds.cert_path(),
+                    key: creds.key_path(),
+                },
+                &bus::access::AccessPolicy::Aggregator {
+                    hub: hub.clone(),
+                    sites: sites.clone(),
+                },
+            );
+            // What is written must be what a router accepts: checked beside it, then moved in.
+            let draft = out.with_extension("draft.json5");
+            std::fs::write(&draft, text)
+                .with_context(|| format!("failed to write {}", draft.display()))?;
+            if let Err(e) = bus::router_config(&draft, false) {
+                let _ = std::fs::remove_file(&draft);
+                return Err(e).context("these settings do not make a router");
+            }
+            std::fs::rename(&draft, out)
+                .with_context(|| format!("failed to write {}", out.display()))?;
+            println!(
+                "wrote {}: the aggregator router of hub {hub}, sites {}",
+                out.display(),
+                sites.join(", ")
+            );
+        }
+    }
     Ok(())
 }
 

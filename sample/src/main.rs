@@ -40,6 +40,13 @@ struct Args {
     /// Seconds to wait for both trainers to come online.
     #[arg(long, default_value_t = 120)]
     online_within_s: u64,
+    /// Make a multi-site study with this global id (as registered at central) instead of the
+    /// site's sample study: federated, so its consenting participants' records go to central.
+    #[arg(long)]
+    federated: Option<uuid::Uuid>,
+    /// The last N trainees are never enrolled (no consent): their records stay at the site.
+    #[arg(long, default_value_t = 0)]
+    holdouts: usize,
 }
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
@@ -67,6 +74,8 @@ async fn run(a: Args) -> anyhow::Result<()> {
         days: a.days,
         seed: a.seed,
         online_within: Duration::from_secs(a.online_within_s),
+        federated: a.federated,
+        holdouts: a.holdouts,
     };
     let say = |line: String| eprintln!("sample: {line}");
     match sample::run(&opts, &say).await? {

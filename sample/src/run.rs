@@ -41,6 +41,20 @@ pub struct Options {
     pub seed: u64,
     /// How long to wait for both trainers to come online.
     pub online_within: Duration,
+    /// Make the study a multi-site study central knows by this global id (federated, and so
+    /// not marked sample: its records leave the site for central).
+    pub federated: Option<uuid::Uuid>,
+    /// The last this many trainees practise and take the tests but are never enrolled: no
+    /// consent, so nothing of theirs may leave the site.
+    pub holdouts: usize,
+}
+
+/// The study a run makes: the site's sample study, or the multi-site study `global`.
+pub fn study_code(federated: Option<uuid::Uuid>) -> String {
+    match federated {
+        None => SAMPLE_STUDY_CODE.to_owned(),
+        Some(g) => format!("fed-{}", &g.simple().to_string()[..12]),
+    }
 }
 
 /// What a run did.
@@ -65,7 +79,15 @@ pub async fn run(opts: &Options, progress: &(dyn Fn(String) + Sync)) -> anyhow::
     let instructor = Client::login(&opts.url, &opts.instructor.0, &opts.instructor.1).await?;
     let researcher = Client::login(&opts.url, &opts.researcher.0, &opts.researcher.1).await?;
     let studies: Vec<StudyView> = researcher.get("/api/v1/studies?limit=500").await?;
-    if let Some(s) = studies.iter().find(|s| s.code == SAMPLE_STUDY_CODE) {
+    let code = study_code(opts.federated);
+    if opts.holdouts >= opts.trainees {
+        bail!(
+            "at least one trainee must be enrolled ({} holdouts of {})",
+            opts.holdouts,
+            opts.trainees
+        );
+    }
+    if let Some(s) = studies.iter().find(|s| s.code == code) {
         return Ok(Outcome::AlreadyThere(s.id));
     }
     wait_online(&instructor, &[&opts.ankle, &opts.arm], opts.online_within).await?;
@@ -111,14 +133,25 @@ pub async fn run(opts: &Options, progress: &(dyn Fn(String) + Sync)) -> anyhow::
         .post(
             "/api/v1/studies",
             &CreateStudyRequest {
-                code: SAMPLE_STUDY_CODE.into(),
-                title: "Sample study: the research's protocols, taken by simulated trainees".into(),
-                sample: true,
+                code: code.clone(),
+                title: match opts.federated {
+                    None => {
+                        "Sample study: the research's protocols, taken by simulated trainees".into()
+                    }
+                    Some(_) => {
+                        "Multi-site study: the research's protocols, taken by simulated trainees"
+                            .into()
+                    }
+                },
+                sample: opts.federated.is_none(),
+                global_id: opts.federated,
+                federated: opts.federated.map(|_| true),
             },
             201,
         )
         .await?;
-    for (_, p) in &people {
+    let enrolled = people.len() - opts.holdouts;
+    for (_, p) in people.iter().take(enrolled) {
         let _: EnrolmentView = instructor
             .post(
                 &format!("/api/v1/studies/{}/participants", study.id),
@@ -131,8 +164,8 @@ pub async fn run(opts: &Options, progress: &(dyn Fn(String) + Sync)) -> anyhow::
             .await?;
     }
     progress(format!(
-        "sample study {} made (id {}); running {} day(s) of practice and tests",
-        SAMPLE_STUDY_CODE, study.id, opts.days
+        "study {code} made (id {}); running {} day(s) of practice and tests",
+        study.id, opts.days
     ));
     let questionnaire: Instrument = instructor
         .get(&format!("/api/v1/instruments/{CLONUS_QUESTIONNAIRE}"))
@@ -140,7 +173,7 @@ pub async fn run(opts: &Options, progress: &(dyn Fn(String) + Sync)) -> anyhow::
 
     let mut totals = (0usize, 0usize, 0usize);
     for day in 1..=opts.days {
-        for (t, p) in &people {
+        for (k, (t, p)) in people.iter().enumerate() {
             let started = Instant::now();
             // Each trainee's day draws from its own stream, so the ankle's and the arm's work
             // can run side by side and still be one seed's.
@@ -150,7 +183,7 @@ pub async fn run(opts: &Options, progress: &(dyn Fn(String) + Sync)) -> anyhow::
                 trainee: t,
                 client: p,
                 instructor: &instructor,
-                study_id: study.id,
+                study_id: (k < enrolled).then_some(study.id),
                 days_before: day - 1,
             };
             // The clonus session starts first, so that every trainee's sessions come in one
@@ -294,7 +327,8 @@ struct Day<'a> {
     trainee: &'a Trainee,
     client: &'a Client,
     instructor: &'a Client,
-    study_id: i64,
+    /// The study the day's sessions belong to (none for a holdout).
+    study_id: Option<i64>,
     days_before: u32,
 }
 
@@ -342,7 +376,7 @@ async fn start_clonus(d: &Day<'_>, device: &str) -> anyhow::Result<SessionView> 
             mode: SessionMode::Practice,
             configuration: None,
             protocol: Some(TestProtocol::ClonusInduction),
-            study_id: Some(d.study_id),
+            study_id: d.study_id,
             parameter_set: Some(plan::set_of_day(d.days_before + 1).to_owned()),
         },
     )
@@ -491,7 +525,7 @@ async fn test(
             mode,
             configuration: None,
             protocol: Some(protocol),
-            study_id: Some(d.study_id),
+            study_id: d.study_id,
             parameter_set: None,
         },
     )

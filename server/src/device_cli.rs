@@ -138,6 +138,15 @@ pub enum RouterCommand {
         connect: Vec<String>,
         #[arg(long)]
         out: PathBuf,
+        /// Carry the site server's study records to this hub's aggregator router
+        /// (`router.HUB`, reached through a `--connect` endpoint), on the site's own federation
+        /// key only.
+        #[arg(long, requires = "uplink_ca")]
+        uplink_hub: Option<String>,
+        /// The federation authority's CA certificate (central's `ca.pem`), trusted beside the
+        /// site CA for the uplink; written with it into `OUT.trust.pem`.
+        #[arg(long, requires = "uplink_hub")]
+        uplink_ca: Option<PathBuf>,
     },
 }
 
@@ -335,7 +344,12 @@ async fn router(command: RouterCommand) -> anyhow::Result<()> {
             listen,
             connect,
             out,
+            uplink_hub,
+            uplink_ca,
         } => {
+            if let Some(h) = &uplink_hub {
+                protocol::fed::record_key(h).context("invalid --uplink-hub")?;
+            }
             let creds = identity::Credentials::load(&credentials).with_context(|| {
                 format!("cannot use the credentials in {}", credentials.display())
             })?;
@@ -355,6 +369,24 @@ async fn router(command: RouterCommand) -> anyhow::Result<()> {
                 .map(|r| (r.site_code, r.device_code))
                 .collect();
             let n = devices.len();
+            // With an uplink the router trusts the federation's authority too (zenoh reads
+            // every certificate of the root file).
+            let trust = match &uplink_ca {
+                None => creds.ca_path(),
+                Some(ca) => {
+                    let bundle = out.with_extension("trust.pem");
+                    let text = format!(
+                        "{}\n{}",
+                        std::fs::read_to_string(creds.ca_path())
+                            .context("failed to read the site CA")?,
+                        std::fs::read_to_string(ca)
+                            .with_context(|| format!("failed to read {}", ca.display()))?
+                    );
+                    std::fs::write(&bundle, text)
+                        .with_context(|| format!("failed to write {}", bundle.display()))?;
+                    std::fs::canonicalize(&bundle)?
+                }
+            };
             let text = bus::router_json5(
                 &format!(
                     "Site {site}'s zenoh router, written by `server router config` at {}.\n\
@@ -368,13 +400,14 @@ async fn router(command: RouterCommand) -> anyhow::Result<()> {
                 &listen,
                 &connect,
                 &bus::Tls {
-                    ca: creds.ca_path(),
+                    ca: trust.clone(),
                     cert: creds.cert_path(),
                     key: creds.key_path(),
                 },
                 &bus::access::AccessPolicy::Router {
                     site: site.clone(),
                     devices,
+                    uplink: uplink_hub.clone(),
                 },
             );
             // What is written must be what a router accepts: checked beside it, then moved in.
@@ -389,8 +422,12 @@ async fn router(command: RouterCommand) -> anyhow::Result<()> {
             std::fs::rename(&draft, &out)
                 .with_context(|| format!("failed to write {}", out.display()))?;
             println!(
-                "wrote {}: site {site}'s router, {n} enrolled device(s)",
-                out.display()
+                "wrote {}: site {site}'s router, {n} enrolled device(s){}",
+                out.display(),
+                uplink_hub
+                    .as_deref()
+                    .map(|h| format!(", uplink to router.{h} for the study records"))
+                    .unwrap_or_default()
             );
         }
     }

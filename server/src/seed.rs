@@ -1,4 +1,5 @@
-//! `--seed-demo`: the demo site and its four users (password `demo`). Idempotent: users that
+//! `--seed-demo`: the demo site (`demo`, or `--demo-site CODE`) and its four users (password
+//! `demo`). Idempotent: users that
 //! exist are left as they are.
 
 use crate::auth::password::{self, HashParams};
@@ -18,15 +19,22 @@ pub const DEMO_USERS: &[(&str, &str, Role)] = &[
     ("admin@demo.local", "Demo Admin", Role::Admin),
 ];
 
-pub async fn seed_demo(pool: &SqlitePool, params: HashParams) -> anyhow::Result<()> {
+pub async fn seed_demo(pool: &SqlitePool, params: HashParams, site: &str) -> anyhow::Result<()> {
+    protocol::fed::record_key(site)
+        .map_err(|e| anyhow::anyhow!("--demo-site `{site}` is not a site code: {e}"))?;
     let hash = password::hash(DEMO_PASSWORD.to_owned(), params).await?;
     let mut tx = db::begin_write(pool)
         .await
         .context("failed to begin the seeding transaction")?;
-    let site_id = db::sites::ensure(&mut tx, DEMO_SITE, None)
+    let site_id = db::sites::ensure(&mut tx, site, None)
         .await
         .context("failed to seed the demo site")?;
-    db::sites::name_if_unnamed(&mut tx, site_id, "Demo site")
+    let name = if site == DEMO_SITE {
+        "Demo site".to_owned()
+    } else {
+        format!("Demo site {site}")
+    };
+    db::sites::name_if_unnamed(&mut tx, site_id, &name)
         .await
         .context("failed to name the demo site")?;
     let mut ids = Vec::new();
@@ -73,7 +81,7 @@ pub async fn seed_demo(pool: &SqlitePool, params: HashParams) -> anyhow::Result<
         .await
         .context("failed to commit the demo seed")?;
     tracing::info!(
-        site = DEMO_SITE,
+        site,
         users = DEMO_USERS.len(),
         "demo site seeded (password `demo`)"
     );

@@ -70,6 +70,10 @@ pub struct Settings {
     #[arg(long, env = "NMT_SEED_DEMO")]
     pub seed_demo: bool,
 
+    /// The site code `--seed-demo` seeds (a multi-site demo runs one server per site).
+    #[arg(long, env = "NMT_DEMO_SITE", default_value = crate::seed::DEMO_SITE)]
+    pub demo_site: String,
+
     /// Allow `--seed-demo` on a server reachable from other machines (a demo on a network,
     /// with the well-known password `demo`).
     #[arg(long, env = "NMT_I_KNOW_THIS_IS_A_DEMO")]
@@ -220,6 +224,7 @@ impl Settings {
             zenoh_connect: Vec::new(),
             no_zenoh: false,
             seed_demo: false,
+            demo_site: crate::seed::DEMO_SITE.into(),
             i_know_this_is_a_demo: false,
             session_ttl_hours: 12,
             session_idle_minutes: 30,

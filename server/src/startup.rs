@@ -85,7 +85,7 @@ impl Application {
             iterations: settings.argon2_iterations,
         };
         if settings.seed_demo {
-            crate::seed::seed_demo(&db, hash_params)
+            crate::seed::seed_demo(&db, hash_params, &settings.demo_site)
                 .await
                 .context("failed to seed the demo data")?;
         }

@@ -249,7 +249,7 @@ impl Server {
             .arg(&zenoh_endpoint)
             .arg("--web-dir")
             .arg(web_dist()?)
-            .env("RUST_LOG", "info,zenoh=warn");
+            .env("RUST_LOG", log_filter());
         if seed_demo {
             cmd.arg("--seed-demo");
         }
@@ -388,6 +388,12 @@ pub fn server_device(data_dir: &Path, args: &[&str]) -> anyhow::Result<String> {
     Ok(String::from_utf8_lossy(&out.stdout).into_owned())
 }
 
+/// The log filter of the programs a test starts: `NMT_E2E_RUST_LOG` when set (to see zenoh's
+/// access-control decisions, say), else info with zenoh's warnings.
+pub fn log_filter() -> String {
+    std::env::var("NMT_E2E_RUST_LOG").unwrap_or_else(|_| "info,zenoh=warn".into())
+}
+
 /// A killed server's address and data, to start it again.
 pub struct StoppedServer {
     pub zenoh_endpoint: String,
@@ -413,7 +419,7 @@ pub async fn start_router(config: &Path) -> anyhow::Result<Proc> {
     let mut cmd = Command::new(binary("router")?);
     cmd.arg("--config")
         .arg(config)
-        .env("RUST_LOG", "info,zenoh=warn");
+        .env("RUST_LOG", log_filter());
     let mut router = Proc::spawn(&format!("router-{}", free_port()), &mut cmd)?;
     let deadline = Instant::now() + Duration::from_secs(30);
     loop {
@@ -469,7 +475,7 @@ pub fn start_gateway_to(
     cmd.arg("--spool")
         .arg(data_dir.join(format!("{device}.spool.sqlite")))
         .args(extra.iter().filter(|a| **a != "--no-credentials"))
-        .env("RUST_LOG", "info,zenoh=warn");
+        .env("RUST_LOG", log_filter());
     Proc::spawn(&format!("gateway-{device}-{}", free_port()), &mut cmd)
 }
 

@@ -34,6 +34,14 @@ pub struct CreateStudyRequest {
     /// Sample data (the demo's simulated trainees): labelled in the web app, never federated.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub sample: bool,
+    /// The study's global id when central knows it already (a multi-site study); the site
+    /// makes one otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub global_id: Option<uuid::Uuid>,
+    /// Whether the site sends its consenting participants' records to central (default:
+    /// whether `global_id` is given).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub federated: Option<bool>,
 }
 
 /// `POST /api/v1/studies/{id}/sites`.

@@ -229,6 +229,8 @@ fn CreateStudy(site_id: i64) -> impl IntoView {
             code: code.get_untracked().trim().to_owned(),
             title: title.get_untracked().trim().to_owned(),
             sample: false,
+            global_id: None,
+            federated: None,
         };
         // The study's lead site is the creator's, which the server adds itself.
         let extra_sites: Vec<i64> = chosen
