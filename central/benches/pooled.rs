@@ -16,12 +16,28 @@ use std::time::{Duration, Instant};
 use uuid::Uuid;
 
 fn env(name: &str, default: usize) -> usize {
-    std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
 }
 
 const ARM: [&str; 15] = [
-    "healthy", "lr-1", "lr-2", "lr-3", "cr-1", "cr-2", "cr-3", "sp-biceps-1", "sp-biceps-2",
-    "sp-biceps-3", "sp-biceps-4", "sp-triceps-1", "sp-triceps-2", "sp-triceps-3", "sp-triceps-4",
+    "healthy",
+    "lr-1",
+    "lr-2",
+    "lr-3",
+    "cr-1",
+    "cr-2",
+    "cr-3",
+    "sp-biceps-1",
+    "sp-biceps-2",
+    "sp-biceps-3",
+    "sp-biceps-4",
+    "sp-triceps-1",
+    "sp-triceps-2",
+    "sp-triceps-3",
+    "sp-triceps-4",
 ];
 const DTR: [&str; 4] = ["dtr-1", "dtr-2", "dtr-3", "dtr-4"];
 
@@ -130,7 +146,10 @@ async fn load(pool: &sqlx::PgPool, study: Uuid, sites: usize, trials: usize) -> 
         .execute(&mut *tx)
         .await?;
         tx.commit().await?;
-        eprintln!("pooled: site {site} loaded ({trials} trials) in {:.1} s", t0.elapsed().as_secs_f64());
+        eprintln!(
+            "pooled: site {site} loaded ({trials} trials) in {:.1} s",
+            t0.elapsed().as_secs_f64()
+        );
     }
     sqlx::query("ANALYZE").execute(pool).await?;
     Ok(())
@@ -149,19 +168,50 @@ async fn main() -> anyhow::Result<()> {
     }
     let study = Uuid::now_v7();
     let refs: Vec<&str> = names.iter().map(String::as_str).collect();
-    store::add_study(&pool, study, "bench", "Bench", OnWithdrawal::Exclude, &refs, "bench").await?;
+    store::add_study(
+        &pool,
+        study,
+        "bench",
+        "Bench",
+        OnWithdrawal::Exclude,
+        &refs,
+        "bench",
+    )
+    .await?;
     let t0 = Instant::now();
     load(&pool, study, sites, trials).await?;
-    eprintln!("pooled: {} trials loaded in {:.1} s", sites * trials, t0.elapsed().as_secs_f64());
-    let params = webauth::password::HashParams { memory_kib: 19_456, iterations: 2 };
+    eprintln!(
+        "pooled: {} trials loaded in {:.1} s",
+        sites * trials,
+        t0.elapsed().as_secs_f64()
+    );
+    let params = webauth::password::HashParams {
+        memory_kib: 19_456,
+        iterations: 2,
+    };
     let hash = webauth::password::hash("bench password".into(), params).await?;
-    people::add(&pool, "bench@central.test", "Bench", Role::Researcher, &hash, "bench").await?;
+    people::add(
+        &pool,
+        "bench@central.test",
+        "Bench",
+        Role::Researcher,
+        &hash,
+        "bench",
+    )
+    .await?;
     people::add_researcher(&pool, study, "bench@central.test", "bench").await?;
 
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
     let url = format!("http://{}", listener.local_addr()?);
-    tokio::spawn(central::http::serve(listener, central::http::HttpState::new(pool.clone(), url.clone()), std::future::pending()));
-    let http = reqwest::Client::builder().cookie_store(true).timeout(Duration::from_secs(600)).build()?;
+    tokio::spawn(central::http::serve(
+        listener,
+        central::http::HttpState::new(pool.clone(), url.clone()),
+        std::future::pending(),
+    ));
+    let http = reqwest::Client::builder()
+        .cookie_store(true)
+        .timeout(Duration::from_secs(600))
+        .build()?;
     http.post(format!("{url}/api/v1/auth/login"))
         .json(&serde_json::json!({"email": "bench@central.test", "password": "bench password"}))
         .send()
@@ -177,7 +227,9 @@ async fn main() -> anyhow::Result<()> {
         "likert?instrument=clonus-post&group_by=parameter_set,job_title",
         "ttest?instrument=clonus-post&group_by=parameter_set&item=threshold&a=ankle-day1@1&b=ankle-day2@1",
     ];
-    println!("central pooled analytics, {sites} sites × {trials} trials, {rounds} rounds each (ms):");
+    println!(
+        "central pooled analytics, {sites} sites × {trials} trials, {rounds} rounds each (ms):"
+    );
     println!("{:<90} {:>8} {:>8}", "endpoint", "p50", "max");
     for e in endpoints {
         let mut ms = Vec::new();
@@ -189,7 +241,12 @@ async fn main() -> anyhow::Result<()> {
             ms.push(t.elapsed().as_secs_f64() * 1e3);
         }
         ms.sort_by(f64::total_cmp);
-        println!("{:<90} {:>8.1} {:>8.1}", e, ms[ms.len() / 2], ms[ms.len() - 1]);
+        println!(
+            "{:<90} {:>8.1} {:>8.1}",
+            e,
+            ms[ms.len() / 2],
+            ms[ms.len() - 1]
+        );
     }
     Ok(())
 }

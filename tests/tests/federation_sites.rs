@@ -538,10 +538,40 @@ async fn three_sites_feed_central_through_routers_exactly_once_and_pool_to_the_s
             });
         }
         if site.code == "site-a" {
-            // Every trial at site-a that its study export leaves out is the holdout's.
+            // The holdout: the sample trainee the study's participants do not list.
+            let enrolled: BTreeSet<i64> = admin
+                .get_json(&protocol::api::studies::study_participants_path(id))
+                .await?
+                .as_array()
+                .into_iter()
+                .flatten()
+                .filter_map(|p| p["user_id"].as_i64())
+                .collect();
+            let users = admin.get_json("/api/v1/users?limit=500").await?;
+            let holdouts: BTreeSet<i64> = users
+                .as_array()
+                .into_iter()
+                .flatten()
+                .filter(|u| {
+                    u["email"]
+                        .as_str()
+                        .is_some_and(|e| e.starts_with("sample-trainee-"))
+                })
+                .filter_map(|u| u["id"].as_i64())
+                .filter(|u| !enrolled.contains(u))
+                .collect();
+            assert_eq!(
+                holdouts.len(),
+                1,
+                "one trainee at site-a never consented: {users}"
+            );
             let all = admin.get_json("/api/v1/trials?limit=500").await?;
             for t in all.as_array().into_iter().flatten() {
-                if let Some(tid) = t["id"].as_str().and_then(|s| s.parse::<Uuid>().ok()) {
+                if t["trainee_id"]
+                    .as_i64()
+                    .is_some_and(|u| holdouts.contains(&u))
+                    && let Some(tid) = t["id"].as_str().and_then(|s| s.parse::<Uuid>().ok())
+                {
                     holdout_trials.insert(tid);
                 }
             }

@@ -63,7 +63,9 @@ pub fn run(args: &TestArgs) -> anyhow::Result<()> {
     say("step 4/6: the web bundle the browser tests load");
     web::build(&web::WebArgs { no_opt: false })?;
 
-    say("step 5/6: the server, gateway, router, central and sample binaries the end-to-end tests start");
+    say(
+        "step 5/6: the server, gateway, router, central and sample binaries the end-to-end tests start",
+    );
     run_cmd(cargo().current_dir(&root).args([
         "build", "-p", "server", "-p", "gateway", "-p", "router", "-p", "central", "-p", "sample",
     ]))?;
