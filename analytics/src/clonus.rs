@@ -22,6 +22,47 @@ pub struct ConfigurationAttempts {
     pub first_sustained: Option<u64>,
 }
 
+/// One participant's first test in one configuration, as a store reads it (one row per
+/// participant and configuration, a participant's rows together).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConfigurationRow {
+    pub participant: String,
+    pub demographics: Demographics,
+    /// `seated` or `supine` (anything else is left out).
+    pub configuration: String,
+    pub attempts: i64,
+    pub attempts_to_first_sustained: Option<i64>,
+}
+
+/// The participants of `rows`, both configurations each: what [`report`] takes. The site
+/// server and central read their rows differently and gather them here alike.
+pub fn participants(rows: impl IntoIterator<Item = ConfigurationRow>) -> Vec<ParticipantClonus> {
+    let mut people: Vec<ParticipantClonus> = Vec::new();
+    for r in rows {
+        if people.last().is_none_or(|p| p.participant != r.participant) {
+            people.push(ParticipantClonus {
+                participant: r.participant.clone(),
+                demographics: r.demographics.clone(),
+                seated: None,
+                supine: None,
+            });
+        }
+        let Some(p) = people.last_mut() else { continue };
+        let attempts = ConfigurationAttempts {
+            attempts: u64::try_from(r.attempts).unwrap_or(0),
+            first_sustained: r
+                .attempts_to_first_sustained
+                .and_then(|v| u64::try_from(v).ok()),
+        };
+        match r.configuration.as_str() {
+            "seated" => p.seated = Some(attempts),
+            "supine" => p.supine = Some(attempts),
+            _ => {}
+        }
+    }
+    people
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct DimensionBreakdown {

@@ -53,12 +53,12 @@ async fn load(pool: &sqlx::PgPool, study: Uuid, sites: usize, trials: usize) -> 
         let site = format!("site-{s:02}");
         let t0 = Instant::now();
         let mut tx = pool.begin().await?;
-        sqlx::query(&format!(
+        sqlx::query(
             "INSERT INTO participants (study_id, pseudonym, site, consent_version, consent_given_at, job_title, experience_years) \
              SELECT $1, 'S-' || substr(md5($2 || '-' || p), 1, 24), $2, 'v1', now(), \
                (ARRAY['physician','resident','physical_therapist'])[1 + p % 3], p % 25 \
-             FROM generate_series(0, 49) p"
-        ))
+             FROM generate_series(0, 49) p",
+        )
         .bind(study)
         .bind(&site)
         .execute(&mut *tx)

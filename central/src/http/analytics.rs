@@ -11,7 +11,7 @@ use crate::people;
 use crate::reads::{self, Pool};
 use analytics::breakdown::Demographics;
 use analytics::classification::{self, JudgedItem};
-use analytics::clonus::{self, ConfigurationAttempts, ParticipantClonus};
+use analytics::clonus::{self, ParticipantClonus};
 use analytics::likert::{self, RawRow, Sums};
 use analytics::stats::{Alternative, Summary, WelchOutcome, welch_from_summaries};
 use axum::Json;
@@ -138,35 +138,18 @@ fn judged(rows: Vec<reads::ItemRow>) -> Vec<JudgedItem> {
 
 /// The clonus rows as the analysis takes them: one participant, both configurations.
 pub fn clonus_people(rows: Vec<reads::ClonusRow>) -> Vec<ParticipantClonus> {
-    let mut people: Vec<ParticipantClonus> = Vec::new();
-    for r in rows {
-        if people.last().is_none_or(|p| p.participant != r.participant) {
-            people.push(ParticipantClonus {
-                participant: r.participant.clone(),
-                demographics: Demographics {
-                    job_title: r.job_title.clone(),
-                    degree: r.degree.clone(),
-                    experience_years: r.experience_years,
-                    assessments_per_month: r.assessments_per_month,
-                },
-                seated: None,
-                supine: None,
-            });
-        }
-        let Some(p) = people.last_mut() else { continue };
-        let attempts = ConfigurationAttempts {
-            attempts: u64::try_from(r.attempts).unwrap_or(0),
-            first_sustained: r
-                .attempts_to_first_sustained
-                .and_then(|v| u64::try_from(v).ok()),
-        };
-        match r.configuration.as_str() {
-            "seated" => p.seated = Some(attempts),
-            "supine" => p.supine = Some(attempts),
-            _ => {}
-        }
-    }
-    people
+    clonus::participants(rows.into_iter().map(|r| clonus::ConfigurationRow {
+        participant: r.participant,
+        demographics: Demographics {
+            job_title: r.job_title,
+            degree: r.degree,
+            experience_years: r.experience_years,
+            assessments_per_month: r.assessments_per_month,
+        },
+        configuration: r.configuration,
+        attempts: r.attempts,
+        attempts_to_first_sustained: r.attempts_to_first_sustained,
+    }))
 }
 
 fn group_by(p: &Params) -> ApiResult<Vec<&'static str>> {

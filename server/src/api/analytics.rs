@@ -5,7 +5,7 @@
 
 use crate::analytics::breakdown::Demographics;
 use crate::analytics::classification::{self, ClassificationReport, JudgedItem, ReflexReport};
-use crate::analytics::clonus::{self, ClonusReport, ConfigurationAttempts, ParticipantClonus};
+use crate::analytics::clonus::{self, ClonusReport};
 use crate::analytics::curves::{self, LearningCurves, SessionPoint};
 use crate::analytics::filter::{AnalyticsParams, Filter, flag, parse_query};
 use crate::analytics::likert::{self, LikertReport, RawRow, Sums};
@@ -127,34 +127,18 @@ pub async fn clonus(
 ) -> ApiResult<Json<ClonusReport>> {
     let (_, f, scope) = prepare(&state.db, &actor, raw).await?;
     let rows = db::analytics::clonus(&state.db, &scope, &f).await?;
-    let mut people: Vec<ParticipantClonus> = Vec::new();
-    for r in rows {
-        if people.last().is_none_or(|p| p.participant != r.participant) {
-            people.push(ParticipantClonus {
-                participant: r.participant.clone(),
-                demographics: Demographics {
-                    job_title: r.job_title.clone(),
-                    degree: r.degree.clone(),
-                    experience_years: r.experience_years,
-                    assessments_per_month: r.assessments_per_month,
-                },
-                seated: None,
-                supine: None,
-            });
-        }
-        let Some(p) = people.last_mut() else { continue };
-        let attempts = ConfigurationAttempts {
-            attempts: u64::try_from(r.attempts).unwrap_or(0),
-            first_sustained: r
-                .attempts_to_first_sustained
-                .and_then(|v| u64::try_from(v).ok()),
-        };
-        match r.configuration.as_str() {
-            "seated" => p.seated = Some(attempts),
-            "supine" => p.supine = Some(attempts),
-            _ => {}
-        }
-    }
+    let people = clonus::participants(rows.into_iter().map(|r| clonus::ConfigurationRow {
+        participant: r.participant,
+        demographics: Demographics {
+            job_title: r.job_title,
+            degree: r.degree,
+            experience_years: r.experience_years,
+            assessments_per_month: r.assessments_per_month,
+        },
+        configuration: r.configuration,
+        attempts: r.attempts,
+        attempts_to_first_sustained: r.attempts_to_first_sustained,
+    }));
     Ok(Json(clonus::report(&people)))
 }
 
