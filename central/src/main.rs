@@ -297,8 +297,7 @@ async fn main() -> anyhow::Result<()> {
             if !email.contains('@') || email.len() > 254 {
                 anyhow::bail!("--email is not an e-mail address");
             }
-            let state = central::http::HttpState::new(pool.clone(), String::new());
-            let hash = webauth::password::hash(password, state.hash).await?;
+            let hash = webauth::password::hash(password, central::http::HASH_PARAMS).await?;
             let id = central::people::add(&pool, &email, &name, role, &hash, &operator)
                 .await
                 .context("failed to add the person (is the e-mail address taken?)")?;

@@ -634,14 +634,13 @@ async fn three_sites_feed_central_through_routers_exactly_once_and_pool_to_the_s
                 "a site user's e-mail in central's {t}: {row}"
             );
             let v: Value = serde_json::from_str(&row)?;
-            for (col, cell) in v.as_object().into_iter().flatten() {
+            for col in v.as_object().into_iter().flat_map(|o| o.keys()) {
                 assert!(
                     !(col.contains("user")
                         || col.contains("trainee")
                         || col.contains("respondent")),
                     "a user column in central's {t}: {col}"
                 );
-                let _ = cell;
             }
         }
     }

@@ -41,16 +41,20 @@ pub struct HttpState {
     pub public_url: String,
 }
 
+/// Argon2id's cost at central: the site server's defaults (`server --argon2-memory-kib 19456
+/// --argon2-iterations 2`). A stored hash carries its own parameters, so raising these later
+/// still verifies the old ones.
+pub const HASH_PARAMS: HashParams = HashParams {
+    memory_kib: 19_456,
+    iterations: 2,
+};
+
 impl HttpState {
     pub fn new(pool: PgPool, public_url: String) -> Self {
         let secure_cookie = public_url.starts_with("https://");
         HttpState {
             pool,
-            // The site server's defaults (`server --argon2-memory-kib 19456 --argon2-iterations 2`).
-            hash: HashParams {
-                memory_kib: 19_456,
-                iterations: 2,
-            },
+            hash: HASH_PARAMS,
             limiter: Arc::new(LoginLimiter::new(5, Duration::from_secs(15 * 60))),
             secure_cookie,
             public_url,
