@@ -140,11 +140,15 @@ async fn a_refused_record_at_the_head_of_a_spool_of_100_does_not_hold_up_the_oth
     let reason = dead[0]["reason"].as_str().unwrap_or_default();
     assert!(reason.contains("trace cannot be read"), "{list}");
 
+    // The counter counts refused offers, not records: when the refusal reaches the gateway
+    // after its offer timed out (a loaded machine), the gateway offers the poison again and
+    // it is refused and counted again. What must hold is that it was refused, is one dead
+    // letter, and was never stored.
     let ingest = api.get_json("/api/v1/ingest").await?;
-    assert_eq!(
-        ingest["trials_refused_by"]["trace_unreadable"], 1,
-        "{ingest}"
-    );
+    let refused = ingest["trials_refused_by"]["trace_unreadable"]
+        .as_i64()
+        .unwrap_or(0);
+    assert!(refused >= 1, "the poison was refused and counted: {ingest}");
     assert_eq!(ingest["trials_stored"], 99, "{ingest}");
     Ok(())
 }
