@@ -16,6 +16,10 @@ pub struct JudgedItem {
     pub truth: ConditionId,
     /// The answer as given (a condition id, or anything else the trainee typed).
     pub judgment: Option<String>,
+    /// How many such items this one stands for: 1 for an item read one by one, more when a
+    /// store has counted identical `(participant, truth, judgment)` items (central's pooled
+    /// reads count millions of items in SQL rather than ship them).
+    pub count: u64,
 }
 
 impl JudgedItem {
@@ -102,18 +106,18 @@ pub struct ClassificationReport {
 fn matrix<K: Ord + Copy>(
     labels: &[K],
     name: impl Fn(K) -> String,
-    cells: impl Iterator<Item = (K, Option<K>)>,
+    cells: impl Iterator<Item = (K, Option<K>, u64)>,
 ) -> Matrix {
     let index: BTreeMap<K, usize> = labels.iter().enumerate().map(|(i, k)| (*k, i)).collect();
     let mut counts = vec![vec![0_u64; labels.len() + 1]; labels.len()];
-    for (truth, answer) in cells {
+    for (truth, answer, count) in cells {
         let Some(&row) = index.get(&truth) else {
             continue;
         };
         let col = answer
             .and_then(|a| index.get(&a).copied())
             .unwrap_or(labels.len());
-        counts[row][col] += 1;
+        counts[row][col] = counts[row][col].saturating_add(count);
     }
     let rows: Vec<String> = labels.iter().map(|k| name(*k)).collect();
     let mut columns = rows.clone();
@@ -125,11 +129,17 @@ fn matrix<K: Ord + Copy>(
     }
 }
 
+/// The number of items that counted items stand for (saturating: a count is never wrapped).
+fn weight(counts: impl Iterator<Item = u64>) -> u64 {
+    counts.fold(0, u64::saturating_add)
+}
+
 /// An item with its answer parsed once (`None`: no answer, or not an arm condition).
 struct Scoring<'a> {
     participant: &'a str,
     truth: ConditionId,
     answer: Option<ConditionId>,
+    count: u64,
 }
 
 impl Scoring<'_> {
@@ -150,49 +160,51 @@ pub fn classification(items: &[JudgedItem], exclude: &BTreeSet<String>) -> Class
             participant: &i.participant,
             truth: i.truth,
             answer: i.answer().filter(|a| a.trainer() == TrainerKind::Arm),
+            count: i.count,
         })
         .collect();
     let conditions = TrainerKind::Arm.conditions();
     let cond_matrix = matrix(
         &conditions,
         |c| c.to_string(),
-        kept.iter().map(|i| (i.truth, i.answer)),
+        kept.iter().map(|i| (i.truth, i.answer, i.count)),
     );
     let beh_matrix = matrix(
         &ARM_BEHAVIORS,
         |b| behavior_name(b).to_owned(),
         kept.iter()
-            .map(|i| (i.truth.behavior(), i.answer.map(|a| a.behavior()))),
+            .map(|i| (i.truth.behavior(), i.answer.map(|a| a.behavior()), i.count)),
     );
     let mut per_behavior = Vec::new();
     for b in ARM_BEHAVIORS {
         let mine: Vec<&Scoring> = kept.iter().filter(|i| i.truth.behavior() == b).collect();
-        let classified = mine.iter().filter(|i| i.classified()).count() as u64;
-        let agreed = mine.iter().filter(|i| i.exact()).count() as u64;
+        let items = weight(mine.iter().map(|i| i.count));
+        let classified = weight(mine.iter().filter(|i| i.classified()).map(|i| i.count));
+        let agreed = weight(mine.iter().filter(|i| i.exact()).map(|i| i.count));
         per_behavior.push(BehaviorResult {
             behavior: behavior_name(b).to_owned(),
-            items: mine.len() as u64,
+            items,
             classified,
-            classified_pct: percent(classified, mine.len() as u64),
+            classified_pct: percent(classified, items),
             severity_agreed: agreed,
             severity_agreement_pct: percent(agreed, classified),
         });
     }
-    let classified = kept.iter().filter(|i| i.classified()).count() as u64;
-    let exact = kept.iter().filter(|i| i.exact()).count() as u64;
+    let classified = weight(kept.iter().filter(|i| i.classified()).map(|i| i.count));
+    let exact = weight(kept.iter().filter(|i| i.exact()).map(|i| i.count));
     let mut by_participant: BTreeMap<&str, (u64, u64)> = BTreeMap::new();
     for i in &kept {
         let e = by_participant.entry(i.participant).or_default();
-        e.1 += 1;
+        e.1 = e.1.saturating_add(i.count);
         if i.classified() {
-            e.0 += 1;
+            e.0 = e.0.saturating_add(i.count);
         }
     }
     let per_participant: Vec<f64> = by_participant
         .values()
         .filter_map(|(ok, n)| percent(*ok, *n))
         .collect();
-    let total = kept.len() as u64;
+    let total = weight(kept.iter().map(|i| i.count));
     ClassificationReport {
         participants: by_participant.len() as u64,
         excluded: exclude.iter().cloned().collect(),
@@ -243,21 +255,26 @@ pub fn reflex(items: &[JudgedItem], exclude: &BTreeSet<String>) -> ReflexReport 
     let dtr_answer = |i: &JudgedItem| i.answer().filter(|a| matches!(a, ConditionId::Dtr(_)));
     let level = |name: String, filter: &dyn Fn(&JudgedItem) -> bool| {
         let mine: Vec<&&JudgedItem> = kept.iter().filter(|i| filter(i)).collect();
-        let agreed = mine.iter().filter(|i| i.answer() == Some(i.truth)).count() as u64;
+        let items = weight(mine.iter().map(|i| i.count));
+        let agreed = weight(
+            mine.iter()
+                .filter(|i| i.answer() == Some(i.truth))
+                .map(|i| i.count),
+        );
         let mut per: BTreeMap<&str, (u64, u64)> = BTreeMap::new();
         for i in &mine {
             let e = per.entry(&i.participant).or_default();
-            e.1 += 1;
+            e.1 = e.1.saturating_add(i.count);
             if i.answer() == Some(i.truth) {
-                e.0 += 1;
+                e.0 = e.0.saturating_add(i.count);
             }
         }
         let pcts: Vec<f64> = per.values().filter_map(|(a, n)| percent(*a, *n)).collect();
         LevelAgreement {
             level: name,
-            items: mine.len() as u64,
+            items,
             agreed,
-            agreement_pct: percent(agreed, mine.len() as u64),
+            agreement_pct: percent(agreed, items),
             over_participants: Summary::of(&pcts),
         }
     };
@@ -274,7 +291,7 @@ pub fn reflex(items: &[JudgedItem], exclude: &BTreeSet<String>) -> ReflexReport 
         matrix: matrix(
             &levels,
             |c| c.to_string(),
-            kept.iter().map(|i| (i.truth, dtr_answer(i))),
+            kept.iter().map(|i| (i.truth, dtr_answer(i), i.count)),
         ),
     }
 }
@@ -288,6 +305,7 @@ mod tests {
             participant: p.into(),
             truth,
             judgment: Some(judgment.to_string()),
+            count: 1,
         }
     }
 
@@ -378,11 +396,13 @@ mod tests {
                 participant: "a".into(),
                 truth: ConditionId::Cogwheel(1),
                 judgment: None,
+                count: 1,
             },
             JudgedItem {
                 participant: "a".into(),
                 truth: ConditionId::Cogwheel(2),
                 judgment: Some("banana".into()),
+                count: 1,
             },
         ];
         let r = classification(&items, &BTreeSet::new());
@@ -429,6 +449,53 @@ mod tests {
         let only_a = reflex(&items, &["b".to_owned()].into());
         assert_eq!(only_a.levels[3].agreement_pct, Some(100.0));
         assert_eq!(only_a.levels[3].over_participants.sd, None, "n = 1: no SD");
+    }
+
+    /// Counts `(participant, truth, judgment)` the way central's SQL does.
+    fn counted(items: &[JudgedItem]) -> Vec<JudgedItem> {
+        let mut n: BTreeMap<(String, String, Option<String>), u64> = BTreeMap::new();
+        for i in items {
+            *n.entry((
+                i.participant.clone(),
+                i.truth.to_string(),
+                i.judgment.clone(),
+            ))
+            .or_default() += i.count;
+        }
+        n.into_iter()
+            .map(|((participant, truth, judgment), count)| JudgedItem {
+                participant,
+                truth: truth.parse().unwrap(),
+                judgment,
+                count,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn counted_items_score_as_the_items_one_by_one() {
+        let mut items = seed_like();
+        // Repeat every subject's test a few times, so that identical items exist to count.
+        for round in 0..3 {
+            items.extend(seed_like().into_iter().take(40 + round * 20));
+        }
+        let d = ConditionId::Dtr;
+        for (p, t, j) in [
+            ("a", 2, 2),
+            ("a", 2, 2),
+            ("a", 3, 2),
+            ("b", 4, 4),
+            ("b", 4, 3),
+        ] {
+            items.push(item(p, d(t), d(j)));
+        }
+        let c = counted(&items);
+        assert!(c.len() < items.len(), "the fixture has repeats to count");
+        let none = BTreeSet::new();
+        assert_eq!(classification(&c, &none), classification(&items, &none));
+        assert_eq!(reflex(&c, &none), reflex(&items, &none));
+        let out: BTreeSet<String> = ["s4".to_owned()].into();
+        assert_eq!(classification(&c, &out), classification(&items, &out));
     }
 
     #[test]

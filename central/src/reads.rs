@@ -119,23 +119,26 @@ pub async fn study_sites(pool: &PgPool, study: Uuid) -> Result<Vec<String>, sqlx
     Ok(rows.into_iter().map(|(s,)| s).collect())
 }
 
-/// One judged (or unanswered) test item.
+/// Identical judged (or unanswered) test items of one participant at one site, counted.
 #[derive(Debug, Clone, sqlx::FromRow)]
 pub struct ItemRow {
     pub site: String,
     pub participant: String,
     pub condition: String,
     pub judgment: Option<String>,
+    pub items: i64,
 }
 
-/// The items of the study's tests of `protocol` (tests reach central only once ended).
+/// The items of the study's tests of `protocol` (tests reach central only once ended),
+/// counted per `(site, participant, condition, judgment)`: the scores need nothing else, and
+/// a pooled study holds millions of items where the counts are a few thousand rows.
 pub async fn test_items(
     pool: &PgPool,
     f: &Pool,
     protocol: &str,
 ) -> Result<Vec<ItemRow>, sqlx::Error> {
     let mut q = QueryBuilder::<Postgres>::new(
-        "SELECT ti.site, ti.pseudonym AS participant, ti.condition, ti.judgment FROM test_items ti \
+        "SELECT ti.site, ti.pseudonym AS participant, ti.condition, ti.judgment, COUNT(*) AS items FROM test_items ti \
          JOIN participants p ON p.study_id = ti.study_id AND p.pseudonym = ti.pseudonym \
          LEFT JOIN trials t ON t.trial_id = ti.trial_id \
          WHERE p.withdrawn_at IS NULL AND ti.study_id = ",
@@ -144,7 +147,7 @@ pub async fn test_items(
         .push(" AND ti.protocol = ")
         .push_bind(protocol.to_owned());
     f.push(&mut q, "ti.site", "ti.pseudonym", Some("t.parameter_set"));
-    q.push(" ORDER BY ti.site, ti.session_id, ti.position");
+    q.push(" GROUP BY ti.site, ti.pseudonym, ti.condition, ti.judgment");
     q.build_query_as().fetch_all(pool).await
 }
 

@@ -172,41 +172,46 @@ async fn start() -> (Central, Sent) {
                 protocol::JobTitle::PhysicalTherapist
             };
             put(&pool, study, site, &p, consent(job)).await;
-            let session = Uuid::now_v7();
-            for (pos, truth) in conditions.iter().enumerate() {
-                // Right most of the time; otherwise the next condition, or no answer.
-                let k = (pos + n as usize + si) % 7;
-                let judgment = match k {
-                    0 => None,
-                    1 => Some(conditions[(pos + 1) % conditions.len()]),
-                    _ => Some(*truth),
-                };
-                put(
-                    &pool,
-                    study,
-                    site,
-                    &p,
-                    FedBody::Judgment(FedJudgment {
-                        session_id: session,
-                        protocol: Some(TestProtocol::ArmClassification),
-                        position: pos as u32 + 1,
-                        condition: *truth,
-                        judgment,
-                        configuration: None,
-                        trial_id: None,
-                        presented_at_unix_ms: Some(1_800_000_000_000 + pos as i64),
-                        judged_at_unix_ms: Some(1_800_000_000_500 + pos as i64),
-                    }),
-                )
-                .await;
-                sent.items.push((
-                    site.to_owned(),
-                    JudgedItem {
-                        participant: p.clone(),
-                        truth: *truth,
-                        judgment: judgment.map(|j| j.to_string()),
-                    },
-                ));
+            // Each takes the test twice, answering alike: central counts identical items in
+            // SQL, and the counts must score as the items one by one.
+            for _round in 0..2 {
+                let session = Uuid::now_v7();
+                for (pos, truth) in conditions.iter().enumerate() {
+                    // Right most of the time; otherwise the next condition, or no answer.
+                    let k = (pos + n as usize + si) % 7;
+                    let judgment = match k {
+                        0 => None,
+                        1 => Some(conditions[(pos + 1) % conditions.len()]),
+                        _ => Some(*truth),
+                    };
+                    put(
+                        &pool,
+                        study,
+                        site,
+                        &p,
+                        FedBody::Judgment(FedJudgment {
+                            session_id: session,
+                            protocol: Some(TestProtocol::ArmClassification),
+                            position: pos as u32 + 1,
+                            condition: *truth,
+                            judgment,
+                            configuration: None,
+                            trial_id: None,
+                            presented_at_unix_ms: Some(1_800_000_000_000 + pos as i64),
+                            judged_at_unix_ms: Some(1_800_000_000_500 + pos as i64),
+                        }),
+                    )
+                    .await;
+                    sent.items.push((
+                        site.to_owned(),
+                        JudgedItem {
+                            participant: p.clone(),
+                            truth: *truth,
+                            judgment: judgment.map(|j| j.to_string()),
+                            count: 1,
+                        },
+                    ));
+                }
             }
             let answers: Vec<FedAnswer> = ["amplitude", "threshold"]
                 .iter()
@@ -439,7 +444,7 @@ async fn a_researcher_reads_only_their_studies() {
     let sites = &list[0]["sites"];
     assert_eq!(sites[0]["site"], "site-a");
     assert_eq!(sites[0]["participants"], 3);
-    assert_eq!(sites[0]["judgments"], 45);
+    assert_eq!(sites[0]["judgments"], 90);
     assert_eq!(sites[2]["participants"], 0);
     for path in ["", "/analytics/classification", "/export/judgments.csv"] {
         let (s, body) = get(
@@ -632,13 +637,13 @@ async fn pooled_reports_are_the_analyses_of_every_sites_records_and_withdrawal_t
         "participant,site,session_id,protocol,position,condition,judgment,configuration,trial_id,parameter_set,outcome,presented_at,judged_at"
     );
     let rows: Vec<&str> = lines.collect();
-    assert_eq!(rows.len(), 5 * 15);
+    assert_eq!(rows.len(), 5 * 2 * 15);
     assert!(rows.iter().all(|l| !l.starts_with(&gone)));
     let per_site: BTreeMap<&str, usize> = rows.iter().fold(BTreeMap::new(), |mut m, l| {
         *m.entry(l.split(',').nth(1).unwrap()).or_default() += 1;
         m
     });
-    assert_eq!(per_site, BTreeMap::from([("site-a", 30), ("site-b", 45)]));
+    assert_eq!(per_site, BTreeMap::from([("site-a", 60), ("site-b", 90)]));
     let x: Value = res
         .get(format!(
             "{}/api/v1/studies/{}/export/xapi.json",

@@ -5,6 +5,7 @@
 //! executable's `target/<profile>/`; the web bundle in `NMT_WEB_DIST` or `web/dist`.
 
 pub mod charts;
+pub mod federation;
 pub mod live;
 pub mod offer;
 

@@ -4,7 +4,8 @@
 //! central dies mid-stream and the site server is SIGKILLed with records still in its outbox
 //! and started again.
 
-use e2e::{ApiClient, Proc, Server, binary, eventually, free_port, start_gateway};
+use e2e::federation::start_central;
+use e2e::{ApiClient, Server, binary, eventually, free_port, start_gateway};
 use serde_json::{Value, json};
 use sqlx::postgres::PgPoolOptions;
 use sqlx::sqlite::{SqliteConnectOptions, SqlitePoolOptions};
@@ -22,35 +23,6 @@ fn central_cli(args: &[&str]) -> anyhow::Result<String> {
         String::from_utf8_lossy(&out.stderr)
     );
     Ok(String::from_utf8_lossy(&out.stdout).into_owned())
-}
-
-/// `central serve` on `endpoint`, once its queryables are declared.
-async fn start_central(
-    db: &str,
-    creds: &Path,
-    endpoint: &str,
-    bundle: &Path,
-    http: &str,
-) -> anyhow::Result<Proc> {
-    let mut cmd = Command::new(binary("central")?);
-    cmd.args([
-        "serve",
-        "--http",
-        http,
-        "--database-url",
-        db,
-        "--credentials",
-    ])
-    .arg(creds)
-    .args(["--zenoh-listen", endpoint, "--trust-bundle"])
-    .arg(bundle)
-    .env("RUST_LOG", "info,zenoh=warn");
-    let mut central = Proc::spawn(&format!("central-{}", free_port()), &mut cmd)?;
-    tokio::time::sleep(Duration::from_millis(500)).await;
-    if let Some(st) = central.child.try_wait()? {
-        anyhow::bail!("central exited ({st}):\n{}", central.log_tail());
-    }
-    Ok(central)
 }
 
 /// The demo student withdraws their consent to the site's first study.
@@ -183,14 +155,14 @@ async fn a_sites_consenting_trials_reach_central_exactly_once_across_restarts() 
     ])?;
     let central_endpoint = format!("tls/127.0.0.1:{}", free_port());
     let central_http = format!("127.0.0.1:{}", free_port());
-    let mut central = start_central(
-        &db,
-        &central_creds,
-        &central_endpoint,
-        &bundle,
-        &central_http,
-    )
-    .await?;
+    let bundle_s = bundle.to_string_lossy().into_owned();
+    let zenoh_flags = [
+        "--zenoh-listen",
+        central_endpoint.as_str(),
+        "--trust-bundle",
+        bundle_s.as_str(),
+    ];
+    let mut central = start_central(&db, &central_creds, &zenoh_flags, &central_http).await?;
     let pool = PgPoolOptions::new().max_connections(2).connect(&db).await?;
 
     let extra: Vec<String> = [
@@ -276,14 +248,7 @@ async fn a_sites_consenting_trials_reach_central_exactly_once_across_restarts() 
     // The site server is SIGKILLed with a full outbox and started again; central comes back.
     let port = server.port;
     let stopped = server.kill_and_hold();
-    let central = start_central(
-        &db,
-        &central_creds,
-        &central_endpoint,
-        &bundle,
-        &central_http,
-    )
-    .await?;
+    let central = start_central(&db, &central_creds, &zenoh_flags, &central_http).await?;
     let server = stopped.start_again(port).await?;
     let admin = ApiClient::login(&server, "admin@demo.local", "demo").await?;
     eventually(Duration::from_secs(120), "the outbox drained", || {

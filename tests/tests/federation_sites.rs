@@ -13,75 +13,17 @@
 
 use analytics::classification::{self, JudgedItem};
 use analytics::likert::{self, RawRow, Sums};
-use e2e::{ApiClient, Proc, Server, binary, eventually, free_port, start_gateway, start_router};
+use e2e::federation::{self, Plan, Topology};
+use e2e::{ApiClient, eventually, free_port, start_router};
 use serde_json::{Value, json};
 use sqlx::postgres::PgPoolOptions;
 use std::collections::{BTreeMap, BTreeSet};
-use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::time::{Duration, Instant};
 use uuid::Uuid;
 
 const SITES: [&str; 3] = ["site-a", "site-b", "site-c"];
 const HUB: &str = "hub";
 const RESEARCHER: (&str, &str) = ("researcher@central.test", "a long researcher password");
-
-fn run(program: &str, args: &[&str]) -> anyhow::Result<String> {
-    let out = Command::new(binary(program)?)
-        .args(args)
-        .env("NMT_CENTRAL_PASSWORD", RESEARCHER.1)
-        .output()?;
-    anyhow::ensure!(
-        out.status.success(),
-        "{program} {args:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    Ok(String::from_utf8_lossy(&out.stdout).into_owned())
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap_or_default()
-}
-
-/// One participating site: its data dir, and once started its server and trainers.
-struct Site {
-    code: &'static str,
-    dir: PathBuf,
-    server: Option<Server>,
-    trainers: Vec<Proc>,
-}
-
-async fn start_central(db: &str, creds: &Path, connect: &str, http: &str) -> anyhow::Result<Proc> {
-    let mut cmd = Command::new(binary("central")?);
-    cmd.args([
-        "serve",
-        "--http",
-        http,
-        "--database-url",
-        db,
-        "--credentials",
-    ])
-    .arg(creds)
-    .args(["--zenoh-connect", connect])
-    .env("RUST_LOG", e2e::log_filter());
-    let mut central = Proc::spawn(&format!("central-{}", free_port()), &mut cmd)?;
-    eventually(Duration::from_secs(30), "central's HTTP answers", || {
-        let url = format!("http://{http}/api/v1/health");
-        async move {
-            Ok(reqwest::get(url)
-                .await
-                .ok()
-                .filter(|r| r.status() == 200)
-                .map(|_| ()))
-        }
-    })
-    .await
-    .map_err(|e| anyhow::anyhow!("{e:#}\n{}", central.log_tail()))?;
-    if let Some(st) = central.child.try_wait()? {
-        anyhow::bail!("central exited ({st}):\n{}", central.log_tail());
-    }
-    Ok(central)
-}
 
 /// A site's study export (`participants.csv`, `trials.csv`, …) as rows of named cells.
 async fn export(
@@ -138,274 +80,41 @@ async fn three_sites_feed_central_through_routers_exactly_once_and_pool_to_the_s
     let pg = pgtest::PgServer::start()?;
     let db = pg.url();
     let dir = e2e::artifacts_dir().join(format!("fed3-{}-{}", std::process::id(), free_port()));
-    std::fs::create_dir_all(&dir)?;
-
-    // The federation's authority issues central's and the aggregator router's certificates.
-    let pki = dir.join("pki-hub");
-    let central_creds = dir.join("central");
-    let agg_creds = dir.join("aggregator");
-    run(
-        "central",
-        &[
-            "credentials",
-            "--pki",
-            s(&pki),
-            "--hub",
-            HUB,
-            "--out",
-            s(&central_creds),
-            "--hosts",
-            "127.0.0.1",
-        ],
-    )?;
-    run(
-        "central",
-        &[
-            "router",
-            "credentials",
-            "--pki",
-            s(&pki),
-            "--hub",
-            HUB,
-            "--out",
-            s(&agg_creds),
-            "--hosts",
-            "127.0.0.1",
-        ],
-    )?;
-    let fed_ca = central_creds.join("ca.pem");
-
-    // Each site: its devices enrolled at its own CA, its server registered at central.
-    let mut sites: Vec<Site> = Vec::new();
-    let mut agg_trust = std::fs::read_to_string(&fed_ca)?;
-    for code in SITES {
-        let sdir = dir.join(code);
-        std::fs::create_dir_all(&sdir)?;
-        run(
-            "server",
-            &[
-                "device",
-                "enroll",
-                "--site",
-                code,
-                "--device",
-                "arm-1",
-                "--device",
-                "ankle-1",
-                "--data-dir",
-                s(&sdir),
-                "--out",
-                s(&sdir.join("credentials")),
-            ],
-        )?;
-        let creds = identity::Credentials::load(&sdir.join(format!("pki/{code}/server")))?;
-        let key = identity::public_key_hex(&creds.signer().verifying_key());
-        run(
-            "central",
-            &[
-                "site",
-                "add",
-                "--site",
-                code,
-                "--name",
-                code,
-                "--server-key",
-                &key,
-                "--database-url",
-                &db,
-            ],
-        )?;
-        agg_trust.push('\n');
-        agg_trust.push_str(&std::fs::read_to_string(creds.ca_path())?);
-        sites.push(Site {
-            code,
-            dir: sdir,
-            server: None,
-            trainers: Vec::new(),
-        });
-    }
-    let global = Uuid::now_v7();
-    run(
-        "central",
-        &[
-            "study",
-            "add",
-            "--id",
-            &global.to_string(),
-            "--code",
-            "fed3",
-            "--title",
-            "Three sites",
-            "--sites",
-            &SITES.join(","),
-            "--database-url",
-            &db,
-        ],
-    )?;
-    run(
-        "central",
-        &[
-            "person",
-            "add",
-            "--email",
-            RESEARCHER.0,
-            "--name",
-            "Researcher",
-            "--role",
-            "researcher",
-            "--database-url",
-            &db,
-        ],
-    )?;
-    run(
-        "central",
-        &[
-            "study",
-            "researcher",
-            "--study",
-            &global.to_string(),
-            "--email",
-            RESEARCHER.0,
-            "--database-url",
-            &db,
-        ],
-    )?;
-
-    // The aggregator router, and central hanging off it.
-    let agg_trust_file = dir.join("aggregator-trust.pem");
-    std::fs::write(&agg_trust_file, agg_trust)?;
-    let agg_endpoint = format!("tls/127.0.0.1:{}", free_port());
-    let agg_config = dir.join("aggregator.json5");
-    run(
-        "central",
-        &[
-            "router",
-            "config",
-            "--credentials",
-            s(&agg_creds),
-            "--sites",
-            &SITES.join(","),
-            "--trust-bundle",
-            s(&agg_trust_file),
-            "--listen",
-            &agg_endpoint,
-            "--out",
-            s(&agg_config),
-        ],
-    )?;
-    let mut aggregator = start_router(&agg_config).await?;
     let central_http = format!("127.0.0.1:{}", free_port());
-    let central = start_central(&db, &central_creds, &agg_endpoint, &central_http).await?;
-
-    // Site-a's own router, with its uplink to the aggregator.
+    let plan = Plan {
+        sites: SITES.map(str::to_owned).to_vec(),
+        routed: vec!["site-a".to_owned()],
+        hub: HUB.to_owned(),
+        researcher: (RESEARCHER.0.to_owned(), RESEARCHER.1.to_owned()),
+        central_http: central_http.clone(),
+        study_code: "fed3".to_owned(),
+        study_title: "Three sites".to_owned(),
+    };
+    let Topology {
+        sites,
+        site_routers: _site_routers,
+        central,
+        mut aggregator,
+        aggregator_config: agg_config,
+        aggregator_endpoint: _,
+        global,
+        central_credentials: central_creds,
+        federation_ca: fed_ca,
+    } = federation::start(&dir, &db, &plan).await?;
     let a_dir = sites[0].dir.clone();
-    let a_router_creds = a_dir.join("router-creds");
-    run(
-        "server",
-        &[
-            "router",
-            "enroll",
-            "--data-dir",
-            s(&a_dir),
-            "--site",
-            "site-a",
-            "--out",
-            s(&a_router_creds),
-        ],
-    )?;
-    let a_router_endpoint = format!("tls/127.0.0.1:{}", free_port());
-    let a_router_config = a_dir.join("router.json5");
-    let wrote = run(
-        "server",
-        &[
-            "router",
-            "config",
-            "--data-dir",
-            s(&a_dir),
-            "--site",
-            "site-a",
-            "--credentials",
-            s(&a_router_creds),
-            "--listen",
-            &a_router_endpoint,
-            "--connect",
-            &agg_endpoint,
-            "--uplink-hub",
-            HUB,
-            "--uplink-ca",
-            s(&fed_ca),
-            "--out",
-            s(&a_router_config),
-        ],
-    )?;
-    assert!(wrote.contains("uplink to router.hub"), "{wrote}");
-    let _a_router = start_router(&a_router_config).await?;
-
-    // The three site servers, federated, with their trainers on autopilot as in the demo.
-    let central_key = central_creds.join("central.pub");
-    for site in &mut sites {
-        let uplink = if site.code == "site-a" {
-            &a_router_endpoint
-        } else {
-            &agg_endpoint
-        };
-        let extra: Vec<String> = [
-            "--demo-site",
-            site.code,
-            "--central-hub",
-            HUB,
-            "--central-key",
-            s(&central_key),
-            "--central-ca",
-            s(&fed_ca),
-            "--zenoh-connect",
-            uplink,
-        ]
-        .map(str::to_owned)
-        .to_vec();
-        let server = Server::start_with(&site.dir, true, &extra).await?;
-        site.trainers.push(start_gateway(
-            &server,
-            site.code,
-            "arm-1",
-            "arm",
-            &["--autopilot"],
-        )?);
-        site.trainers.push(start_gateway(
-            &server,
-            site.code,
-            "ankle-1",
-            "ankle",
-            &["--autopilot"],
-        )?);
-        site.server = Some(server);
-    }
+    let a_router_endpoint = sites[0].uplink.clone();
 
     // The simulated trainees of each site, at once; site-a's last one never consents.
     let mut runs = Vec::new();
     for (k, site) in sites.iter().enumerate() {
         let url = site.server.as_ref().map(|s| s.url("")).unwrap_or_default();
-        let holdouts = if site.code == "site-a" { "1" } else { "0" };
-        let trainees = if site.code == "site-a" { "2" } else { "1" };
-        let mut cmd = tokio::process::Command::new(binary("sample")?);
-        cmd.args([
-            "--url",
-            &url,
-            "--trainees",
-            trainees,
-            "--holdouts",
-            holdouts,
-            "--days",
-            "1",
-        ])
-        .args([
-            "--federated",
-            &global.to_string(),
-            "--seed",
-            &(11 + k).to_string(),
-        ])
-        .kill_on_drop(true);
-        runs.push((site.code, cmd.output()));
+        let (trainees, holdouts) = if site.code == "site-a" {
+            (2, 1)
+        } else {
+            (1, 0)
+        };
+        let mut cmd = federation::sample(&url, global, trainees, holdouts, 11 + k as u64)?;
+        runs.push((site.code.as_str(), cmd.output()));
     }
     // The WAN cut: 20 s into the work, the aggregator dies for 30 s.
     let cut = async {
@@ -514,6 +223,7 @@ async fn three_sites_feed_central_through_routers_exactly_once_and_pool_to_the_s
                     .parse()
                     .map_err(|e| anyhow::anyhow!("{e:?}"))?,
                 judgment: Some(j["judgment"].clone()).filter(|s| !s.is_empty()),
+                count: 1,
             };
             match j["protocol"].as_str() {
                 "arm-classification" => items_classification.push(item),

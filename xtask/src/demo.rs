@@ -40,6 +40,13 @@ pub struct DemoArgs {
     /// Days of practice and tests each sample trainee has.
     #[arg(long, default_value_t = 2)]
     pub sample_days: u32,
+    /// Run a multi-site study instead: this many site servers (2–9) feeding central on a
+    /// PostgreSQL of its own through two zenoh routers (the `federation-demo` program).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=9))]
+    pub sites: u8,
+    /// Central's HTTP port, with `--sites`.
+    #[arg(long, default_value_t = 8090)]
+    pub central_port: u16,
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -52,6 +59,9 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     let root = workspace_root();
     say("building the web bundle");
     web::build(&web::WebArgs { no_opt: false })?;
+    if args.sites > 1 {
+        return sites(args);
+    }
 
     let profile = if args.debug { "debug" } else { "release" };
     say(format!(
@@ -200,6 +210,70 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
 
     shutdown(&mut children);
     result
+}
+
+/// `--sites N`: the multi-site study, run by `federation-demo` (the e2e crate's topology, the
+/// one the three-site test starts). It finds the programs in `NMT_BIN_DIR` and the web bundle
+/// in `NMT_WEB_DIST`, and stops everything on Ctrl-C.
+fn sites(args: &DemoArgs) -> anyhow::Result<()> {
+    let root = workspace_root();
+    crate::test::ensure_postgres()?;
+    let profile = if args.debug { "debug" } else { "release" };
+    say(format!(
+        "building the site server, the gateway, the sample program, central, the router and \
+         federation-demo ({profile})"
+    ));
+    let mut build = cargo();
+    build.current_dir(&root).args([
+        "build",
+        "-p",
+        "server",
+        "-p",
+        "gateway",
+        "-p",
+        "sample",
+        "-p",
+        "central",
+        "-p",
+        "router",
+        "-p",
+        "e2e",
+        "--bin",
+        "federation-demo",
+        "--bin",
+        "server",
+        "--bin",
+        "gateway",
+        "--bin",
+        "sample",
+        "--bin",
+        "central",
+        "--bin",
+        "router",
+    ]);
+    if !args.debug {
+        build.arg("--release");
+    }
+    run_cmd(&mut build)?;
+    let bin = target_dir().join(profile);
+    install_signal_handlers();
+    let mut demo = Command::new(bin.join("federation-demo"));
+    demo.current_dir(&root)
+        .args(["--sites", &args.sites.to_string()])
+        .args(["--central-port", &args.central_port.to_string()])
+        .args(["--trainees", &args.sample_trainees.clamp(1, 20).to_string()])
+        .env("NMT_BIN_DIR", &bin)
+        .env("NMT_WEB_DIST", root.join("web/dist"));
+    if args.no_sample {
+        demo.arg("--no-sample");
+    }
+    say("starting federation-demo");
+    // It shares our process group, so Ctrl-C reaches it too; we wait for it to stop.
+    let status = demo.status().context("failed to start federation-demo")?;
+    if !status.success() && !STOP.load(Ordering::SeqCst) {
+        bail!("federation-demo failed ({status})");
+    }
+    Ok(())
 }
 
 fn install_signal_handlers() {

@@ -181,7 +181,7 @@ fn have_postgres() -> bool {
 
 /// PostgreSQL from Debian's package, installed with apt-get when missing: the central store's
 /// tests `initdb` servers of their own (as an unprivileged user when run as root).
-fn ensure_postgres() -> anyhow::Result<()> {
+pub fn ensure_postgres() -> anyhow::Result<()> {
     if have_postgres() {
         return Ok(());
     }

@@ -131,6 +131,7 @@ fn judged(rows: Vec<reads::ItemRow>) -> Vec<JudgedItem> {
                 participant: r.participant,
                 truth: r.condition.parse::<ConditionId>().ok()?,
                 judgment: r.judgment,
+                count: u64::try_from(r.items).unwrap_or(0),
             })
         })
         .collect()

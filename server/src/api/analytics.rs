@@ -77,6 +77,7 @@ fn judged_items(rows: Vec<db::analytics::TestItemRow>) -> Vec<JudgedItem> {
                 participant: r.participant,
                 truth: r.condition.parse::<ConditionId>().ok()?,
                 judgment: r.judgment,
+                count: 1,
             })
         })
         .collect()
