@@ -155,6 +155,35 @@ async fn load(pool: &sqlx::PgPool, study: Uuid, sites: usize, trials: usize) -> 
     Ok(())
 }
 
+async fn measure(
+    http: &reqwest::Client,
+    base: &str,
+    endpoints: &[&str],
+    rounds: usize,
+    when: &str,
+) -> anyhow::Result<()> {
+    println!("{when}:");
+    println!("{:<90} {:>8} {:>8}", "endpoint", "p50", "max");
+    for e in endpoints {
+        let mut ms = Vec::new();
+        for _ in 0..rounds {
+            let t = Instant::now();
+            let r = http.get(format!("{base}/{e}")).send().await?;
+            anyhow::ensure!(r.status() == 200, "{e}: {}", r.text().await?);
+            let _ = r.bytes().await?;
+            ms.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        ms.sort_by(f64::total_cmp);
+        println!(
+            "{:<90} {:>8.1} {:>8.1}",
+            e,
+            ms[ms.len() / 2],
+            ms[ms.len() - 1]
+        );
+    }
+    Ok(())
+}
+
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     let sites = env("NMT_BENCH_SITES", 20);
@@ -230,23 +259,32 @@ async fn main() -> anyhow::Result<()> {
     println!(
         "central pooled analytics, {sites} sites × {trials} trials, {rounds} rounds each (ms):"
     );
-    println!("{:<90} {:>8} {:>8}", "endpoint", "p50", "max");
-    for e in endpoints {
-        let mut ms = Vec::new();
-        for _ in 0..rounds {
-            let t = Instant::now();
-            let r = http.get(format!("{base}/{e}")).send().await?;
-            anyhow::ensure!(r.status() == 200, "{e}: {}", r.text().await?);
-            let _ = r.bytes().await?;
-            ms.push(t.elapsed().as_secs_f64() * 1e3);
-        }
-        ms.sort_by(f64::total_cmp);
-        println!(
-            "{:<90} {:>8.1} {:>8.1}",
-            e,
-            ms[ms.len() / 2],
-            ms[ms.len() - 1]
+    measure(&http, &base, &endpoints, rounds, "right after the load").await?;
+    // Autovacuum visits a table after this many inserts (autovacuum_vacuum_insert_threshold)
+    // and sets the visibility map that index-only scans need; a site's catch-up or a night
+    // later, the store reads as it does after this.
+    let t = Instant::now();
+    sqlx::query("VACUUM (ANALYZE) test_items, trials, participants, responses, response_answers")
+        .execute(&pool)
+        .await?;
+    eprintln!(
+        "pooled: VACUUM (ANALYZE) took {:.1} s",
+        t.elapsed().as_secs_f64()
+    );
+    measure(
+        &http,
+        &base,
+        &endpoints,
+        rounds,
+        "after VACUUM (ANALYZE), as autovacuum leaves it",
+    )
+    .await?;
+    if std::env::var_os("NMT_BENCH_HOLD").is_some() {
+        eprintln!(
+            "pooled: holding the store for a look: {} (Ctrl-C ends)",
+            pg.url()
         );
+        tokio::signal::ctrl_c().await?;
     }
     Ok(())
 }

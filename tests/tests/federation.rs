@@ -25,6 +25,56 @@ fn central_cli(args: &[&str]) -> anyhow::Result<String> {
     Ok(String::from_utf8_lossy(&out.stdout).into_owned())
 }
 
+async fn login_form(b: &e2e::Browser, email: &str, password: &str) -> anyhow::Result<()> {
+    let t = Duration::from_secs(20);
+    for (css, v) in [("#email", email), ("#password", password)] {
+        let f = b.wait_css(css, t).await?;
+        f.clear().await?;
+        f.send_keys(v).await?;
+    }
+    b.wait_css("form#login button[type=submit]", t)
+        .await?
+        .click()
+        .await?;
+    Ok(())
+}
+
+/// Central's page in real Chromium: a wrong password is told, the researcher logs in and sees
+/// the study with site `demo`'s trial count, the pooled reports and the export links, and
+/// axe-core finds no WCAG 2.1 A/AA violation on it.
+async fn central_page(http: &str, login: (&str, &str), trials: usize) -> anyhow::Result<()> {
+    let b = e2e::Browser::start().await?;
+    let t = Duration::from_secs(20);
+    b.client.goto(&format!("http://{http}/")).await?;
+    login_form(&b, login.0, "not the password at all").await?;
+    let said = eventually(t, "the wrong password is told", || {
+        let b = &b;
+        async move {
+            let e = b.wait_css("#login-error", t).await?.text().await?;
+            Ok((!e.is_empty()).then_some(e))
+        }
+    })
+    .await?;
+    anyhow::ensure!(said.contains("password"), "the login error: {said}");
+    login_form(&b, login.0, login.1).await?;
+    let row = b
+        .wait_css("article.study tbody tr[data-site=demo] td:nth-child(5)", t)
+        .await?;
+    assert_eq!(row.text().await?, trials.to_string(), "the site's trials");
+    b.wait_css("article.study .classification table", t).await?;
+    b.wait_css("article.study .reflex table", t).await?;
+    let href = b
+        .attr("article.study .exports a[data-file='trials.csv']", "href")
+        .await?
+        .unwrap_or_default();
+    assert!(href.ends_with("/export/trials.csv"), "{href}");
+    eprintln!("screenshot: {}", b.screenshot("central-page").await?.display());
+    let axe = e2e::axe_source()?;
+    let violations = b.axe_violations(&axe, "central").await?;
+    assert!(violations.is_empty(), "central's page: {violations:#?}");
+    b.close().await
+}
+
 /// The demo student withdraws their consent to the site's first study.
 async fn student_after_restart(server: &Server) -> anyhow::Result<(u16, String)> {
     let student = ApiClient::login(server, "student@demo.local", "demo").await?;
@@ -361,6 +411,12 @@ async fn a_sites_consenting_trials_reach_central_exactly_once_across_restarts() 
         (json!(1), json!(0), json!(at_site.len())),
         "{before}"
     );
+    central_page(
+        &central_http,
+        ("researcher@central.test", "a long researcher password"),
+        at_site.len(),
+    )
+    .await?;
     let (status, body) = student_after_restart(&server).await?;
     assert_eq!(status, 204, "the student withdraws at the site: {body}");
     let withdrawn_at = std::time::Instant::now();

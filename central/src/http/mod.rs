@@ -3,6 +3,7 @@
 //! cookie holds, a CSRF token on every write, failed logins limited per address and client),
 //! and the pooled reads of the studies the reader belongs to.
 //!
+//! - `GET /` (with `/central.js` and `/central.css`): the researchers' page (`page`)
 //! - `GET /api/v1/health`
 //! - `POST /api/v1/auth/login`, `POST /api/v1/auth/logout`, `GET /api/v1/auth/me`
 //! - `GET /api/v1/studies`, `GET /api/v1/studies/{id}`
@@ -17,6 +18,7 @@ mod analytics;
 mod auth;
 mod error;
 mod exports;
+mod page;
 mod query;
 
 use axum::Router;
@@ -91,6 +93,7 @@ pub fn router(state: HttpState) -> Router {
             axum::http::HeaderValue::from_static("nosniff"),
         ));
     Router::new()
+        .merge(page::routes())
         .nest("/api/v1", api)
         .fallback(|| async { ApiError::not_found("page") })
         .with_state(state)

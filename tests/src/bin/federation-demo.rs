@@ -36,6 +36,8 @@ fn say(msg: impl std::fmt::Display) {
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     let args = Args::parse();
+    // A demo prints its banner, not every program's last log lines when it stops.
+    e2e::quiet_log_tails();
     let codes: Vec<String> = (0..args.sites)
         .map(|k| format!("site-{}", char::from(b'a' + k)))
         .collect();
