@@ -130,24 +130,44 @@ pub struct ItemRow {
 }
 
 /// The items of the study's tests of `protocol` (tests reach central only once ended),
-/// counted per `(site, participant, condition, judgment)`: the scores need nothing else, and
-/// a pooled study holds millions of items where the counts are a few thousand rows.
+/// counted per `(site, participant, condition, judgment)`: the scores need nothing else. They
+/// come from `item_counts`, which triggers keep beside `test_items`, tens of thousands of rows
+/// where the items are millions; a parameter-set filter needs each item's trial, so it counts
+/// the items themselves.
 pub async fn test_items(
     pool: &PgPool,
     f: &Pool,
     protocol: &str,
 ) -> Result<Vec<ItemRow>, sqlx::Error> {
-    let mut q = QueryBuilder::<Postgres>::new(
-        "SELECT ti.site, ti.pseudonym AS participant, ti.condition, ti.judgment, COUNT(*) AS items FROM test_items ti \
-         JOIN participants p ON p.study_id = ti.study_id AND p.pseudonym = ti.pseudonym \
-         LEFT JOIN trials t ON t.trial_id = ti.trial_id \
-         WHERE p.withdrawn_at IS NULL AND ti.study_id = ",
-    );
+    let mut q = if f.parameter_set.is_none() {
+        QueryBuilder::<Postgres>::new(
+            "SELECT c.site, c.pseudonym AS participant, c.condition, NULLIF(c.judgment, '') AS judgment, \
+             c.n AS items FROM item_counts c \
+             JOIN participants p ON p.study_id = c.study_id AND p.pseudonym = c.pseudonym \
+             WHERE p.withdrawn_at IS NULL AND c.n > 0 AND c.study_id = ",
+        )
+    } else {
+        QueryBuilder::<Postgres>::new(
+            "SELECT ti.site, ti.pseudonym AS participant, ti.condition, ti.judgment, COUNT(*) AS items \
+             FROM test_items ti \
+             JOIN participants p ON p.study_id = ti.study_id AND p.pseudonym = ti.pseudonym \
+             LEFT JOIN trials t ON t.trial_id = ti.trial_id \
+             WHERE p.withdrawn_at IS NULL AND ti.study_id = ",
+        )
+    };
+    let t = if f.parameter_set.is_none() { "c" } else { "ti" };
     q.push_bind(f.study)
-        .push(" AND ti.protocol = ")
+        .push(format!(" AND {t}.protocol = "))
         .push_bind(protocol.to_owned());
-    f.push(&mut q, "ti.site", "ti.pseudonym", Some("t.parameter_set"));
-    q.push(" GROUP BY ti.site, ti.pseudonym, ti.condition, ti.judgment");
+    f.push(
+        &mut q,
+        &format!("{t}.site"),
+        &format!("{t}.pseudonym"),
+        Some("t.parameter_set"),
+    );
+    if f.parameter_set.is_some() {
+        q.push(" GROUP BY ti.site, ti.pseudonym, ti.condition, ti.judgment");
+    }
     q.build_query_as().fetch_all(pool).await
 }
 

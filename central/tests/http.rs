@@ -619,6 +619,16 @@ async fn pooled_reports_are_the_analyses_of_every_sites_records_and_withdrawal_t
         json(&classification::classification(&items(None, &both), &asked))
     );
 
+    // A parameter-set filter reads each item's trial: these items came from no trial, so
+    // none is of the set, and the counts' fast path is not taken.
+    let (s, r4) = get(
+        &res,
+        format!("{base}/classification?parameter_set=arm-day1@1"),
+    )
+    .await;
+    assert_eq!(s, StatusCode::OK, "{r4}");
+    assert_eq!(r4["pooled"]["items"], 0, "{r4}");
+
     // The pooled export has every site's rows, none of the withdrawn, and the same columns.
     let csv = res
         .get(format!(

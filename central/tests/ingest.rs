@@ -4,8 +4,8 @@
 use central::{Counters, OnWithdrawal, SiteKeys, Trust, ingest, store};
 use identity::{Signer, open};
 use protocol::fed::{
-    FedAck, FedBody, FedParticipant, FedRecord, FedTrial, FedWithdrawal, MAX_OFFER_BYTES,
-    record_key,
+    FedAck, FedBody, FedJudgment, FedParticipant, FedRecord, FedTrial, FedWithdrawal,
+    MAX_OFFER_BYTES, record_key,
 };
 use protocol::{ConditionId, SCHEMA_VERSION, Sealed, TraceColumns, TrainerKind, TrialSummary};
 use sqlx::PgPool;
@@ -417,6 +417,92 @@ async fn a_withdrawal_deletes_the_records_and_refuses_new_ones() {
     .await
     .unwrap();
     assert_eq!(audited, 1);
+}
+
+type CountRow = (String, String, String, String, String, i64);
+
+/// `item_counts`, and the same counts made from `test_items` here.
+async fn counts_and_items(pool: &PgPool) -> (Vec<CountRow>, Vec<CountRow>) {
+    let kept = sqlx::query_as(
+        "SELECT protocol, site, pseudonym, condition, judgment, n FROM item_counts ORDER BY 1, 2, 3, 4, 5",
+    )
+    .fetch_all(pool)
+    .await
+    .unwrap();
+    let made = sqlx::query_as(
+        "SELECT protocol, site, pseudonym, condition, COALESCE(judgment, ''), COUNT(*) FROM test_items \
+         WHERE protocol IS NOT NULL GROUP BY 1, 2, 3, 4, 5 ORDER BY 1, 2, 3, 4, 5",
+    )
+    .fetch_all(pool)
+    .await
+    .unwrap();
+    (kept, made)
+}
+
+#[tokio::test]
+async fn item_counts_agree_with_the_items_through_inserts_an_update_and_a_withdrawal() {
+    let f = fixture(OnWithdrawal::Delete).await;
+    let consent = with_body(
+        &f,
+        FedBody::Participant(FedParticipant {
+            consent_version: "v1".into(),
+            consent_given_at_unix_ms: 1_799_000_000_000,
+            job_title: None,
+            degree: None,
+            experience_years: None,
+            assessments_per_month: None,
+        }),
+    );
+    assert!(offer(&f, &f.site_a, &key("site-a"), &consent).await.stored);
+    let arm = TrainerKind::Arm.conditions();
+    // The same test twice, answered alike, with an unanswered item: counts of 2, and ''.
+    for _ in 0..2 {
+        let session = Uuid::now_v7();
+        for (k, truth) in arm.iter().take(5).enumerate() {
+            let j = with_body(
+                &f,
+                FedBody::Judgment(FedJudgment {
+                    session_id: session,
+                    protocol: Some(protocol::TestProtocol::ArmClassification),
+                    position: k as u32 + 1,
+                    condition: *truth,
+                    judgment: (k != 4).then_some(*truth),
+                    configuration: None,
+                    trial_id: None,
+                    presented_at_unix_ms: Some(1_800_000_000_000),
+                    judged_at_unix_ms: Some(1_800_000_000_500),
+                }),
+            );
+            assert!(offer(&f, &f.site_a, &key("site-a"), &j).await.stored);
+            // Offered again (a lost ack): stored once, counted once.
+            assert!(offer(&f, &f.site_a, &key("site-a"), &j).await.stored);
+        }
+    }
+    let (kept, made) = counts_and_items(&f.pool).await;
+    assert_eq!(kept, made);
+    assert_eq!(kept.len(), 5);
+    assert!(kept.iter().all(|r| r.5 == 2), "{kept:?}");
+    assert!(kept.iter().any(|r| r.4.is_empty()), "the unanswered item");
+
+    // An operator's correction of one item moves one count.
+    sqlx::query("UPDATE test_items SET judgment = 'healthy' WHERE position = 2 AND session_id = (SELECT session_id FROM test_items ORDER BY session_id LIMIT 1)")
+        .execute(&f.pool)
+        .await
+        .unwrap();
+    let (kept, made) = counts_and_items(&f.pool).await;
+    assert_eq!(kept, made);
+    assert_eq!(kept.len(), 6);
+
+    // A withdrawal that deletes the records takes the counts with them.
+    let w = with_body(
+        &f,
+        FedBody::Withdrawal(FedWithdrawal {
+            withdrawn_at_unix_ms: 1_800_000_100_000,
+        }),
+    );
+    assert!(offer(&f, &f.site_a, &key("site-a"), &w).await.stored);
+    let (kept, made) = counts_and_items(&f.pool).await;
+    assert_eq!((kept.len(), made.len()), (0, 0));
 }
 
 #[tokio::test]

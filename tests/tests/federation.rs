@@ -68,7 +68,10 @@ async fn central_page(http: &str, login: (&str, &str), trials: usize) -> anyhow:
         .await?
         .unwrap_or_default();
     assert!(href.ends_with("/export/trials.csv"), "{href}");
-    eprintln!("screenshot: {}", b.screenshot("central-page").await?.display());
+    eprintln!(
+        "screenshot: {}",
+        b.screenshot("central-page").await?.display()
+    );
     let axe = e2e::axe_source()?;
     let violations = b.axe_violations(&axe, "central").await?;
     assert!(violations.is_empty(), "central's page: {violations:#?}");

@@ -84,9 +84,9 @@ async fn main() -> anyhow::Result<()> {
             let code = site.code.clone();
             runs.spawn(async move { (code, cmd.output().await) });
         }
-        say(format!(
-            "the simulated trainees are practising and taking the tests at every site (a few minutes; central fills as they go)"
-        ));
+        say(
+            "the simulated trainees are practising and taking the tests at every site (a few minutes; central fills as they go)",
+        );
     }
     let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
     loop {
