@@ -2,7 +2,7 @@
 //! with `NMT_BENCH_TRIALS` trials each (100 000), every trial an item of a finished test (six
 //! in ten of the arm's classification test, three in ten of the DTR blind test, one in ten of
 //! a clonus induction), 50 participants and 10 questionnaire responses of 6 items per
-//! participant and site. The rows are generated in PostgreSQL itself (a real server from
+//! participant and site, and each session's own record. The rows are generated in PostgreSQL itself (a real server from
 //! `pgtest`), then each endpoint is asked `NMT_BENCH_ROUNDS` (10) times through central's real
 //! HTTP edge, logged in as the study's researcher; p50 and max are printed. A figure, not an
 //! assertion.
@@ -95,6 +95,25 @@ async fn load(pool: &sqlx::PgPool, study: Uuid, sites: usize, trials: usize) -> 
         .bind(trials as i64)
         .execute(&mut *tx)
         .await?;
+        // Each session's own record, as a site sends it: the clonus report orders a
+        // participant's sessions by their start.
+        for sql in [
+            "INSERT INTO fed_records (record_id, site, study_id, pseudonym, kind, content_sha256) \
+             SELECT md5(t.session_id::text || '-sess')::uuid, $2, $1, MIN(t.pseudonym), 'session', \
+               decode(md5(t.session_id::text) || md5('s' || t.session_id::text), 'hex') \
+             FROM trials t WHERE t.site = $2 AND t.study_id = $1 GROUP BY t.session_id",
+            "INSERT INTO sessions (session_id, record_id, study_id, site, pseudonym, device, mode, protocol, started_at, ended_at) \
+             SELECT t.session_id, md5(t.session_id::text || '-sess')::uuid, $1, $2, MIN(t.pseudonym), MIN(t.device), MIN(t.mode), \
+               CASE MIN(t.mode) WHEN 'classification' THEN 'arm-classification' WHEN 'blind' THEN 'dtr-blind' ELSE 'clonus-induction' END, \
+               MIN(t.started_at), MAX(t.ended_at) \
+             FROM trials t WHERE t.site = $2 AND t.study_id = $1 GROUP BY t.session_id",
+        ] {
+            sqlx::query(sql)
+                .bind(study)
+                .bind(&site)
+                .execute(&mut *tx)
+                .await?;
+        }
         sqlx::query(
             "INSERT INTO fed_records (record_id, site, study_id, pseudonym, kind, content_sha256) \
              SELECT md5(t.trial_id::text || '-j')::uuid, $2, $1, t.pseudonym, 'judgment', \

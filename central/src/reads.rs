@@ -186,26 +186,35 @@ pub struct ClonusRow {
     pub assessments_per_month: Option<f64>,
 }
 
-/// The same query as a site's (`server::db::analytics::clonus`), over the pooled items.
+/// The site's query (`server::db::analytics::clonus`) over the pooled items, in two steps so
+/// that only the first sessions' trials are read: first each participant's sessions per
+/// configuration with their attempts, the first of each kept; then, for those alone, the
+/// attempt (by position) of the first sustained clonus. The site reads every attempt's trial
+/// outcome before choosing, which at 20 sites × 100 000 trials is 200 000 lookups for 200 rows.
 pub async fn clonus(pool: &PgPool, f: &Pool) -> Result<Vec<ClonusRow>, sqlx::Error> {
-    let mut q = QueryBuilder::<Postgres>::new(
-        "WITH a AS (SELECT ti.site, ti.pseudonym, ti.session_id AS sid, \
-           COALESCE(s.started_at, ti.presented_at) AS started, ti.configuration AS cfg, t.outcome, \
-           ROW_NUMBER() OVER (PARTITION BY ti.session_id, ti.configuration ORDER BY ti.position) AS attempt \
-         FROM test_items ti JOIN participants p ON p.study_id = ti.study_id AND p.pseudonym = ti.pseudonym \
+    const ITEMS: &str = "FROM test_items ti JOIN participants p ON p.study_id = ti.study_id AND p.pseudonym = ti.pseudonym \
          LEFT JOIN trials t ON t.trial_id = ti.trial_id LEFT JOIN sessions s ON s.session_id = ti.session_id \
          WHERE p.withdrawn_at IS NULL AND ti.protocol = 'clonus-induction' AND ti.configuration IS NOT NULL \
-           AND ti.trial_id IS NOT NULL AND ti.study_id = ",
-    );
+           AND ti.trial_id IS NOT NULL AND ti.study_id = ";
+    let mut q = QueryBuilder::<Postgres>::new(format!(
+        "WITH per_session AS (SELECT ti.site, ti.pseudonym, ti.session_id AS sid, \
+           COALESCE(s.started_at, ti.presented_at) AS started, ti.configuration AS cfg, COUNT(*) AS attempts {ITEMS}"
+    ));
+    q.push_bind(f.study);
+    f.push(&mut q, "ti.site", "ti.pseudonym", Some("t.parameter_set"));
+    q.push(format!(
+        " GROUP BY 1, 2, 3, 4, 5), \
+         firsts AS (SELECT *, ROW_NUMBER() OVER (PARTITION BY pseudonym, cfg ORDER BY started, sid) AS k FROM per_session) \
+         SELECT f.site, f.pseudonym AS participant, f.cfg AS configuration, f.attempts, \
+           (SELECT MIN(n.attempt) FROM (SELECT t.outcome, COALESCE(s.started_at, ti.presented_at) AS started, \
+              ROW_NUMBER() OVER (ORDER BY ti.position) AS attempt {ITEMS}"
+    ));
     q.push_bind(f.study);
     f.push(&mut q, "ti.site", "ti.pseudonym", Some("t.parameter_set"));
     q.push(
-        "), per_session AS (SELECT site, pseudonym, sid, started, cfg, COUNT(*) AS attempts, \
-           MIN(CASE WHEN outcome = 'sustained' THEN attempt END) AS first_sustained \
-           FROM a GROUP BY site, pseudonym, sid, started, cfg), \
-         firsts AS (SELECT *, ROW_NUMBER() OVER (PARTITION BY pseudonym, cfg ORDER BY started, sid) AS k FROM per_session) \
-         SELECT f.site, f.pseudonym AS participant, f.cfg AS configuration, f.attempts, \
-           f.first_sustained AS attempts_to_first_sustained, p.job_title, p.degree, \
+        " AND ti.session_id = f.sid AND ti.configuration = f.cfg) n \
+              WHERE n.outcome = 'sustained' AND n.started IS NOT DISTINCT FROM f.started) AS attempts_to_first_sustained, \
+           p.job_title, p.degree, \
            p.experience_years::float8 AS experience_years, p.assessments_per_month::float8 AS assessments_per_month \
          FROM firsts f JOIN participants p ON p.study_id = ",
     );

@@ -685,3 +685,144 @@ async fn pooled_reports_are_the_analyses_of_every_sites_records_and_withdrawal_t
     assert_eq!(s, StatusCode::NOT_FOUND);
     assert_eq!(e["error"]["field"], "file");
 }
+
+/// One clonus-induction attempt: its trial (with the outcome the site's detector gave) and
+/// its test item.
+async fn attempt(
+    c: &Central,
+    who: (&str, &str),
+    session: Uuid,
+    configuration: protocol::Configuration,
+    position: u32,
+    outcome: protocol::ClonusState,
+) {
+    let (site, p) = who;
+    let trial_id = Uuid::now_v7();
+    let summary = protocol::TrialSummary {
+        clonus_state: Some(outcome),
+        ..Default::default()
+    };
+    put(
+        &c.pool,
+        c.study,
+        site,
+        p,
+        FedBody::Trial(Box::new(protocol::fed::FedTrial {
+            trial_id,
+            device: "ankle-1".into(),
+            trainer: protocol::TrainerKind::Ankle,
+            session_id: Some(session),
+            mode: Some(protocol::SessionMode::Practice),
+            condition: ConditionId::Clonus,
+            parameter_set: "ankle-day1@1".into(),
+            jitter_pct: 0.0,
+            jitter: Default::default(),
+            attempt: Some(position),
+            configuration: Some(configuration),
+            maneuver: None,
+            started_at_unix_ms: 1_800_000_000_000 + i64::from(position),
+            ended_at_unix_ms: Some(1_800_000_001_000 + i64::from(position)),
+            sample_count: 1,
+            tick_gaps: 0,
+            summary,
+            trace_zstd: Vec::new(),
+        })),
+    )
+    .await;
+    put(
+        &c.pool,
+        c.study,
+        site,
+        p,
+        FedBody::Judgment(FedJudgment {
+            session_id: session,
+            protocol: Some(TestProtocol::ClonusInduction),
+            position,
+            condition: ConditionId::Clonus,
+            judgment: None,
+            configuration: Some(configuration),
+            trial_id: Some(trial_id),
+            presented_at_unix_ms: Some(1_800_000_000_000 + i64::from(position)),
+            judged_at_unix_ms: None,
+        }),
+    )
+    .await;
+}
+
+#[tokio::test]
+async fn the_pooled_clonus_report_reads_each_participants_first_session_per_configuration() {
+    use analytics::breakdown::Demographics;
+    use analytics::clonus::{self, ConfigurationRow};
+    use protocol::{ClonusState as S, Configuration as C};
+    let (c, _) = start().await;
+    let (res, _) = login(&c, "res@central.test").await;
+    let mut rows = Vec::new();
+    for (si, site) in ["site-a", "site-b"].into_iter().enumerate() {
+        let p = pseudonym(site, 1);
+        for (ci, cfg) in [C::Seated, C::Supine].into_iter().enumerate() {
+            // The first session: sustained at attempt 2 + si + ci of 5 (seated at site-b: never).
+            let first = Uuid::now_v7();
+            let sustained_at = (si, ci) != (1, 0);
+            for pos in 1..=5u32 {
+                let hit = sustained_at && pos == 2 + si as u32 + ci as u32;
+                let o = if hit { S::Sustained } else { S::Unsustained };
+                attempt(&c, (site, &p), first, cfg, pos, o).await;
+            }
+            put(
+                &c.pool,
+                c.study,
+                site,
+                &p,
+                FedBody::Session(protocol::fed::FedSession {
+                    session_id: first,
+                    device: Some("ankle-1".into()),
+                    mode: protocol::SessionMode::Practice,
+                    protocol: Some(TestProtocol::ClonusInduction),
+                    configuration: Some(cfg),
+                    started_at_unix_ms: 1_700_000_000_000,
+                    ended_at_unix_ms: Some(1_700_000_100_000),
+                }),
+            )
+            .await;
+            // A later session, sustained at once: not the first, so not read.
+            let later = Uuid::now_v7();
+            attempt(&c, (site, &p), later, cfg, 1, S::Sustained).await;
+            put(
+                &c.pool,
+                c.study,
+                site,
+                &p,
+                FedBody::Session(protocol::fed::FedSession {
+                    session_id: later,
+                    device: Some("ankle-1".into()),
+                    mode: protocol::SessionMode::Practice,
+                    protocol: Some(TestProtocol::ClonusInduction),
+                    configuration: Some(cfg),
+                    started_at_unix_ms: 1_700_500_000_000,
+                    ended_at_unix_ms: Some(1_700_500_100_000),
+                }),
+            )
+            .await;
+            rows.push(ConfigurationRow {
+                participant: p.clone(),
+                demographics: Demographics {
+                    job_title: Some("physical_therapist".into()),
+                    degree: None,
+                    experience_years: Some(4.0),
+                    assessments_per_month: Some(6.0),
+                },
+                configuration: cfg.to_string(),
+                attempts: 5,
+                attempts_to_first_sustained: sustained_at.then_some(2 + si as i64 + ci as i64),
+            });
+        }
+    }
+    let expected = clonus::report(&clonus::participants(rows));
+    let base = format!("{}/api/v1/studies/{}/analytics", c.url, c.study);
+    let (s, r) = get(&res, format!("{base}/clonus")).await;
+    assert_eq!(s, StatusCode::OK, "{r}");
+    assert_eq!(r["pooled"], json(&expected), "{r}");
+    // With a parameter-set filter that every attempt is of, the same.
+    let (_, r) = get(&res, format!("{base}/clonus?parameter_set=ankle-day1@1")).await;
+    assert_eq!(r["pooled"], json(&expected), "{r}");
+}

@@ -202,54 +202,41 @@ pub async fn start(dir: &Path, db: &str, plan: &Plan) -> anyhow::Result<Topology
     }
     let global = Uuid::now_v7();
     let global_s = global.to_string();
-    run(
-        "central",
-        &[
-            "study",
-            "add",
-            "--id",
-            &global_s,
-            "--code",
-            &plan.study_code,
-            "--title",
-            &plan.study_title,
-            "--sites",
-            &site_list,
-            "--database-url",
-            db,
-        ],
-        pw,
-    )?;
-    run(
-        "central",
-        &[
-            "person",
-            "add",
-            "--email",
-            &plan.researcher.0,
-            "--name",
-            "Researcher",
-            "--role",
-            "researcher",
-            "--database-url",
-            db,
-        ],
-        pw,
-    )?;
-    run(
-        "central",
-        &[
-            "study",
-            "researcher",
-            "--study",
-            &global_s,
-            "--email",
-            &plan.researcher.0,
-            "--database-url",
-            db,
-        ],
-        pw,
-    )?;
+    let study_add = [
+        "study",
+        "add",
+        "--id",
+        &global_s,
+        "--code",
+        &plan.study_code,
+        "--title",
+        &plan.study_title,
+        "--sites",
+        &site_list,
+    ];
+    let person_add = [
+        "person",
+        "add",
+        "--email",
+        &plan.researcher.0,
+        "--name",
+        "Researcher",
+        "--role",
+        "researcher",
+    ];
+    let researcher = [
+        "study",
+        "researcher",
+        "--study",
+        &global_s,
+        "--email",
+        &plan.researcher.0,
+    ];
+    for args in [&study_add[..], &person_add, &researcher] {
+        let mut args = args.to_vec();
+        args.extend(["--database-url", db]);
+        run("central", &args, pw)?;
+    }
 
     // The aggregator router, and central hanging off it.
     let agg_trust_file = dir.join("aggregator-trust.pem");
