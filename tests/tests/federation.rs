@@ -61,6 +61,11 @@ async fn central_page(http: &str, login: (&str, &str), trials: usize) -> anyhow:
         .wait_css("article.study tbody tr[data-site=demo] td:nth-child(5)", t)
         .await?;
     assert_eq!(row.text().await?, trials.to_string(), "the site's trials");
+    let form = b.wait_css("form#login", t).await?;
+    assert!(
+        !form.is_displayed().await?,
+        "the login form goes once logged in"
+    );
     b.wait_css("article.study .classification table", t).await?;
     b.wait_css("article.study .reflex table", t).await?;
     let href = b
