@@ -749,6 +749,26 @@ async fn attempt(
     .await;
 }
 
+/// A clonus-induction session's own record, started at `started_unix_ms`.
+async fn session(
+    c: &Central,
+    who: (&str, &str),
+    session_id: Uuid,
+    configuration: protocol::Configuration,
+    started_unix_ms: i64,
+) {
+    let body = FedBody::Session(protocol::fed::FedSession {
+        session_id,
+        device: Some("ankle-1".into()),
+        mode: protocol::SessionMode::Practice,
+        protocol: Some(TestProtocol::ClonusInduction),
+        configuration: Some(configuration),
+        started_at_unix_ms: started_unix_ms,
+        ended_at_unix_ms: Some(started_unix_ms + 100_000),
+    });
+    put(&c.pool, c.study, who.0, who.1, body).await;
+}
+
 #[tokio::test]
 async fn the_pooled_clonus_report_reads_each_participants_first_session_per_configuration() {
     use analytics::breakdown::Demographics;
@@ -768,41 +788,11 @@ async fn the_pooled_clonus_report_reads_each_participants_first_session_per_conf
                 let o = if hit { S::Sustained } else { S::Unsustained };
                 attempt(&c, (site, &p), first, cfg, pos, o).await;
             }
-            put(
-                &c.pool,
-                c.study,
-                site,
-                &p,
-                FedBody::Session(protocol::fed::FedSession {
-                    session_id: first,
-                    device: Some("ankle-1".into()),
-                    mode: protocol::SessionMode::Practice,
-                    protocol: Some(TestProtocol::ClonusInduction),
-                    configuration: Some(cfg),
-                    started_at_unix_ms: 1_700_000_000_000,
-                    ended_at_unix_ms: Some(1_700_000_100_000),
-                }),
-            )
-            .await;
+            session(&c, (site, &p), first, cfg, 1_700_000_000_000).await;
             // A later session, sustained at once: not the first, so not read.
             let later = Uuid::now_v7();
             attempt(&c, (site, &p), later, cfg, 1, S::Sustained).await;
-            put(
-                &c.pool,
-                c.study,
-                site,
-                &p,
-                FedBody::Session(protocol::fed::FedSession {
-                    session_id: later,
-                    device: Some("ankle-1".into()),
-                    mode: protocol::SessionMode::Practice,
-                    protocol: Some(TestProtocol::ClonusInduction),
-                    configuration: Some(cfg),
-                    started_at_unix_ms: 1_700_500_000_000,
-                    ended_at_unix_ms: Some(1_700_500_100_000),
-                }),
-            )
-            .await;
+            session(&c, (site, &p), later, cfg, 1_700_500_000_000).await;
             rows.push(ConfigurationRow {
                 participant: p.clone(),
                 demographics: Demographics {
