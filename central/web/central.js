@@ -47,7 +47,7 @@ async function showStudies(me) {
   $("no-studies").hidden = studies.length > 0;
   $("studies").hidden = false;
   for (const s of studies) list.append(studyCard(s));
-  status(studies.length ? "" : "");
+  status("");
 }
 
 function cell(row, value, numeric) {
