@@ -84,7 +84,7 @@ async fn load(pool: &sqlx::PgPool, study: Uuid, sites: usize, trials: usize) -> 
                CASE WHEN kind < 6 THEN 'arm-1' ELSE 'ankle-1' END, CASE WHEN kind < 6 THEN 'arm' ELSE 'ankle' END, \
                md5($2 || '-s-' || sess)::uuid, CASE WHEN kind < 6 THEN 'classification' WHEN kind < 9 THEN 'blind' ELSE 'practice' END, \
                CASE WHEN kind < 6 THEN ({arm})[1 + i % 15] WHEN kind < 9 THEN ({dtr})[1 + i % 4] ELSE 'clonus' END, \
-               CASE WHEN kind < 6 THEN 'arm-default@3' ELSE 'ankle-day1@1' END, 0, '{{}}'::jsonb, \
+               CASE WHEN kind < 6 THEN 'arm-default@4' ELSE 'ankle-day1@1' END, 0, '{{}}'::jsonb, \
                CASE WHEN kind = 9 THEN 1 + i % 15 END, CASE WHEN kind = 9 THEN (ARRAY['seated','supine'])[1 + (i % 15) / 8] END, \
                CASE WHEN kind = 9 THEN (CASE WHEN i % 4 = 0 THEN 'sustained' ELSE 'unsustained' END) END, \
                jsonb_build_object('rmse_nm', 0.1), now() - (i || ' seconds')::interval, now() - (i || ' seconds')::interval + interval '5 seconds', \

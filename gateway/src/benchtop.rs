@@ -59,6 +59,11 @@ impl BenchRow {
     pub fn meets(&self) -> bool {
         self.estimated <= self.seed
     }
+
+    /// Our figure against the simulation's truth is at or below the seed's.
+    pub fn truth_meets(&self) -> bool {
+        self.truth <= self.seed
+    }
 }
 
 /// The plant, the estimator and the controller without a behaviour model or a trainee: the
@@ -255,7 +260,7 @@ fn dtr(level: u8) -> Result<(BenchRow, f64), SimError> {
     let spec = SimSpec::new(
         ConditionId::Dtr(level),
         Maneuver::Tap,
-        ControllerKind::FbFfDobHg,
+        ControllerKind::research(TrainerKind::Ankle),
     )?;
     let hw = spec.hw;
     let run = sim::run(&spec)?;
@@ -427,12 +432,12 @@ pub fn benchtop() -> Result<Vec<BenchRow>, SimError> {
 /// The rows as a table: ours (estimate, truth) beside the seed's.
 pub fn benchtop_table(rows: &[BenchRow]) -> String {
     let mut out = String::from(
-        "test                  | estimate  | truth     | seed       | meets\n\
-         ----------------------+-----------+-----------+------------+------\n",
+        "test                  | estimate  | truth     | seed       | meets (estimate / truth)\n\
+         ----------------------+-----------+-----------+------------+-------------------------\n",
     );
     for r in rows {
         out.push_str(&format!(
-            "{:<22}| {:>7.3} {:<2}| {:>7.3} {:<2}| {}{:>6.3} {:<2} | {}\n",
+            "{:<22}| {:>7.3} {:<2}| {:>7.3} {:<2}| {}{:>6.3} {:<2} | {} / {}\n",
             r.test,
             r.estimated,
             r.unit,
@@ -441,12 +446,14 @@ pub fn benchtop_table(rows: &[BenchRow]) -> String {
             if r.seed_is_bound { "< " } else { "  " },
             r.seed,
             r.unit,
-            if r.meets() { "yes" } else { "no" }
+            if r.meets() { "yes" } else { "no" },
+            if r.truth_meets() { "yes" } else { "no" }
         ));
     }
     out.push_str(
         "(estimate: against the trainer's own torque estimate, the seed's measure; truth: \
-         against the felt torque on the arm, the true spring torque on the ankle)\n",
+         against the felt torque on the arm, the true spring torque on the ankle, and on the \
+         DTR rows the torque the hand holding the foot feels less the foot's own weight)\n",
     );
     out
 }

@@ -134,6 +134,9 @@ struct AblationArgs {
     /// An arm hardware set file instead of the built-in `sim-arm`.
     #[arg(long)]
     hardware: Option<std::path::PathBuf>,
+    /// An arm behaviour parameter set (a built-in name or a file) instead of `arm-default`.
+    #[arg(long)]
+    params: Option<String>,
     /// Switch the plant's friction, backlash, quantisation and noise off (diagnosis only)
     #[arg(long)]
     ideal: bool,
@@ -272,7 +275,11 @@ fn ablation(a: AblationArgs) -> anyhow::Result<()> {
         },
         None => None,
     };
-    let rows = sim::ablation_with(a.trials, None, hw, !a.ideal)?;
+    let behavior = match &a.params {
+        Some(p) => Some(load_params(p, TrainerKind::Arm)?),
+        None => None,
+    };
+    let rows = sim::ablation_with(a.trials, None, hw, behavior.as_ref(), !a.ideal)?;
     match a.format {
         Format::Json => println!("{}", serde_json::to_string_pretty(&rows)?),
         _ => print!("{}", sim::ablation_table(&rows)),

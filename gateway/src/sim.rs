@@ -289,15 +289,17 @@ pub fn ablation(
     trials: u32,
     conditions: Option<&[ConditionId]>,
 ) -> Result<Vec<AblationRow>, SimError> {
-    ablation_with(trials, conditions, None, true)
+    ablation_with(trials, conditions, None, None, true)
 }
 
-/// [`ablation`] on a given arm hardware set (`None`: the built-in `sim-arm`); `imperfect`
-/// false switches the plant's friction, backlash, quantisation and noise off (diagnosis).
+/// [`ablation`] on a given arm hardware set (`None`: the built-in `sim-arm`) and behaviour set
+/// (`None`: the built-in `arm-default`); `imperfect` false switches the plant's friction,
+/// backlash, quantisation and noise off (diagnosis).
 pub fn ablation_with(
     trials: u32,
     conditions: Option<&[ConditionId]>,
     hw: Option<HwParams>,
+    behavior: Option<&ParamSet>,
     imperfect: bool,
 ) -> Result<Vec<AblationRow>, SimError> {
     let mut rows = vec![];
@@ -313,6 +315,9 @@ pub fn ablation_with(
                 spec.imperfect = imperfect;
                 if let Some(h) = hw {
                     spec.hw = h;
+                }
+                if let Some(b) = behavior {
+                    spec.params = b.clone();
                 }
                 let r = run(&spec)?;
                 felt.push(tracking_rmse_nm(condition, &r.samples));

@@ -1,16 +1,18 @@
 //! `gateway benchtop`: the seed's bench results on the simulated trainers. Each figure we meet
-//! is held at or below the seed's; the ones we do not meet (DTR 4, the no-tap test, the
-//! spasticity percent errors with (4.5)'s step catch) are reported by
-//! the command and listed here so that meeting them later shows up as a change.
+//! is held at or below the seed's, against the trainer's own estimate (the seed's measure) and,
+//! separately, against the simulation's truth (the felt torque); the ones we do not meet are
+//! reported by the command and listed here, so that meeting them later shows up as a change.
 
 use gateway::benchtop::{BenchRow, benchtop};
 
-const MET: [&str; 12] = [
+/// Met against the estimate.
+const MET: [&str; 13] = [
     "chirp",
     "estimation-ankle",
     "estimation-arm",
     "dtr-2",
     "dtr-3",
+    "dtr-4",
     "actuation-lag",
     "percent-lr-1",
     "percent-lr-2",
@@ -20,13 +22,28 @@ const MET: [&str; 12] = [
     "percent-cr-3",
 ];
 
-const NOT_MET: [&str; 6] = [
-    "dtr-4",
+/// Not met against the estimate: the no-tap test (0.26 Nm against 0.18) and the spasticity
+/// percent errors (the catch inside 3°, which the spring cannot follow).
+const NOT_MET: [&str; 5] = [
     "no-tap",
     "percent-sp-biceps-1",
     "percent-sp-biceps-2",
     "percent-sp-biceps-3",
     "percent-sp-biceps-4",
+];
+
+/// Met against the truth as well; the rest of MET is not (DTR 4 felt by the holding hand,
+/// 0.34 Nm; the cogwheel's felt percent errors, 3.7–4.5 %).
+const TRUTH_MET: [&str; 9] = [
+    "chirp",
+    "estimation-ankle",
+    "estimation-arm",
+    "dtr-2",
+    "dtr-3",
+    "actuation-lag",
+    "percent-lr-1",
+    "percent-lr-2",
+    "percent-lr-3",
 ];
 
 #[test]
@@ -50,6 +67,16 @@ fn the_benchtop_meets_the_seed_where_it_says_it_does() {
         assert!(
             !r.meets(),
             "{name} now meets the seed: move it to MET ({r:?})"
+        );
+    }
+    for r in &rows {
+        assert_eq!(
+            r.truth_meets(),
+            TRUTH_MET.contains(&r.test.as_str()),
+            "{}: truth {} against the seed's {}: TRUTH_MET needs updating",
+            r.test,
+            r.truth,
+            r.seed
         );
     }
 }

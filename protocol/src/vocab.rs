@@ -183,6 +183,9 @@ wire_enum!(
         PostCatch => "post_catch",
         Reset => "reset",
         Fault => "fault",
+        // Appended, so that stored codes keep their meaning: the spasticity catch's torque on
+        // its way up (arm-default v4's onset over the stretch); `catch` from where it arrived.
+        CatchOnset => "catch_onset",
     }
 );
 

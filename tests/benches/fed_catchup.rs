@@ -96,7 +96,7 @@ async fn fill_outbox(
                 session_id: None,
                 mode: None,
                 condition: ConditionId::Healthy,
-                parameter_set: "arm-default@3".into(),
+                parameter_set: "arm-default@4".into(),
                 jitter_pct: 0.0,
                 jitter: Default::default(),
                 attempt: None,

@@ -67,6 +67,7 @@ impl ArmModel {
                 time_rate = m.time_rate_at_nm_s(i.t_s + i.rate_lead_s);
                 let phase = match m.phase() {
                     SpPhase::PreCatch => Phase::PreCatch,
+                    SpPhase::CatchOnset => Phase::CatchOnset,
                     SpPhase::Catch => Phase::Catch,
                     SpPhase::PostCatch => Phase::PostCatch,
                     SpPhase::Reset => Phase::Reset,

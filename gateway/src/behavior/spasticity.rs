@@ -17,6 +17,13 @@
 
 use crate::params::SpasticityParams;
 
+/// **[choice]** A release driven by the stretch also runs on by time, over this many times the
+/// catch onset's own duration (`onset_deg` at the onset's speed: ~90 ms at 166 °/s, of the
+/// order of a muscle's relaxation), so a limb held still after ΔTcatch is released too. At 1×
+/// the release outran the limb it lets go (sp-biceps-2, high gain, felt: 0.61 Nm against 0.49
+/// at 4× and 0.49 with no time course at all).
+const RELEASE_TIME_FACTOR: f64 = 4.0;
+
 /// Which muscle is spastic.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum Muscle {
@@ -54,6 +61,8 @@ enum State {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum SpPhase {
     PreCatch,
+    /// The catch's torque on its way up, before it has reached 90 % (its reported angle).
+    CatchOnset,
     Catch,
     PostCatch,
     Reset,
@@ -78,6 +87,12 @@ pub(super) struct Spasticity {
     /// A step (4.5) the torque took this tick that nobody could see coming (the catch): its
     /// size, given to `C_FF` as this tick's rate (Nm / dt).
     step_now_nm: f64,
+    /// With `onset_deg` > 0, the stretch (stretch coordinates) where the edge under way
+    /// started and the furthest stretch since: the edge's progress is their difference.
+    edge_start_deg: f64,
+    edge_far_deg: f64,
+    /// The stretch speed at the catch's onset (°/s), for the release's time course.
+    edge_speed_dps: f64,
 }
 
 /// A catch this tick: the clinical angle and stretch speed at its onset.
@@ -102,7 +117,31 @@ impl Spasticity {
             peak_deg: f64::MIN,
             catch_reported: false,
             step_now_nm: 0.0,
+            edge_start_deg: 0.0,
+            edge_far_deg: 0.0,
+            edge_speed_dps: 0.0,
         }
+    }
+
+    /// The edges are driven by the stretch (`onset_deg` > 0), not by time.
+    fn angle_driven(&self) -> bool {
+        self.p.onset_deg[self.level] > 0.0
+    }
+
+    /// The edge `ramp` driven by the stretch: a raised cosine over `onset_deg` of stretch past
+    /// where it started, on the furthest stretch reached (a limb that yields back a little does
+    /// not undo a reflex under way). With `t_s` (the release), the edge also runs on by time,
+    /// at the catch's onset speed, whichever is further: a release is an inhibition, and a
+    /// limb held still at the end of ΔTcatch is released too.
+    fn angle_ramp_at(&self, ramp: (f64, f64, f64), t_s: Option<f64>) -> f64 {
+        let (from, to, t0) = ramp;
+        let onset = self.p.onset_deg[self.level];
+        let by_angle = (self.edge_far_deg - self.edge_start_deg) / onset;
+        let by_time = t_s.map_or(0.0, |t| {
+            (t - t0) * self.edge_speed_dps / (RELEASE_TIME_FACTOR * onset)
+        });
+        let x = by_angle.max(by_time).clamp(0.0, 1.0);
+        from + (to - from) * 0.5 * (1.0 - (std::f64::consts::PI * x).cos())
     }
 
     /// The rate at time `t_s` (now or ahead) of the part of the torque that is driven by time,
@@ -115,6 +154,8 @@ impl Spasticity {
         let rate = unforeseen
             + match self.state {
                 State::Rest | State::Pre { .. } => 0.0,
+                // Edges driven by the stretch move with the limb: nothing to foresee.
+                State::Catch { .. } | State::Post { .. } if self.angle_driven() => 0.0,
                 State::Catch {
                     start_s,
                     duration_s,
@@ -184,6 +225,7 @@ impl Spasticity {
     pub(super) fn phase(&self) -> SpPhase {
         match self.state {
             State::Rest | State::Pre { .. } => SpPhase::PreCatch,
+            State::Catch { .. } if !self.catch_reported => SpPhase::CatchOnset,
             State::Catch { .. } => SpPhase::Catch,
             State::Post { .. } => SpPhase::PostCatch,
             State::Reset { .. } => SpPhase::Reset,
@@ -263,7 +305,15 @@ impl Spasticity {
                 amplitude_nm,
             } if t_s - start_s >= duration_s => State::Post {
                 start_deg: s,
-                catch_end_nm: pre_end_nm + p.q[i] * amplitude_nm,
+                // Q of the catch as it was reached: all of it, unless a catch driven by the
+                // stretch met a limb that stopped inside its onset.
+                catch_end_nm: pre_end_nm
+                    + p.q[i]
+                        * if self.angle_driven() {
+                            self.edge_nm
+                        } else {
+                            amplitude_nm
+                        },
             },
             State::Reset { .. } if v > p.motion_start_dps => State::Pre {
                 start_s: t_s,
@@ -287,11 +337,19 @@ impl Spasticity {
             } => {
                 if entered {
                     self.ramp = (0.0, amplitude_nm, t_s - self.dt_s);
-                    if p.edge_ms[i] <= 0.0 {
+                    self.edge_start_deg = p.catch_angle_deg[i];
+                    self.edge_far_deg = s;
+                    self.edge_speed_dps = v.max(0.0);
+                    if p.edge_ms[i] <= 0.0 && !self.angle_driven() {
                         self.step_now_nm = amplitude_nm;
                     }
                 }
-                self.edge_nm = self.ramp_at(self.ramp, t_s);
+                self.edge_far_deg = self.edge_far_deg.max(s);
+                self.edge_nm = if self.angle_driven() {
+                    self.angle_ramp_at(self.ramp, None)
+                } else {
+                    self.ramp_at(self.ramp, t_s)
+                };
                 // The catch as rendered: reported where its torque has reached 90 %.
                 if !self.catch_reported && self.edge_nm >= 0.9 * amplitude_nm {
                     self.catch_reported = true;
@@ -308,9 +366,21 @@ impl Spasticity {
             } => {
                 // (4.5) δ = Q, then (4.6); the edge smooths the release.
                 if entered {
-                    self.ramp = (self.edge_nm, catch_end_nm, t_s - self.dt_s);
+                    // From the torque the catch had (τpre_end + its edge) to the release.
+                    let from = match prev_state {
+                        State::Catch { pre_end_nm, .. } => pre_end_nm + self.edge_nm,
+                        _ => self.edge_nm,
+                    };
+                    self.ramp = (from, catch_end_nm, t_s - self.dt_s);
+                    self.edge_start_deg = s;
+                    self.edge_far_deg = s;
                 }
-                self.edge_nm = self.ramp_at(self.ramp, t_s);
+                self.edge_far_deg = self.edge_far_deg.max(s);
+                self.edge_nm = if self.angle_driven() {
+                    self.angle_ramp_at(self.ramp, Some(t_s))
+                } else {
+                    self.ramp_at(self.ramp, t_s)
+                };
                 p.k_post_nm_per_deg[i] * (s - start_deg) + p.b_post_nm_per_dps * v + self.edge_nm
             }
             State::Reset {
@@ -430,14 +500,16 @@ mod tests {
     /// Issue 19: (4.5) as the seed defines it. At the seed's stretch speeds (150 °/s, the
     /// protocol's 1 s stretch) the rendered torque has 90 % of the catch `H θ̇` within 3° past
     /// θcatch, drops within 3° of stretch after ΔTcatch = D / θ̇avg to within 10 % of the
-    /// release `Q H θ̇`, and the catch is reported at the angle its torque arrived.
+    /// release `Q H θ̇`, and the catch is reported at the angle its torque arrived — at the
+    /// seed's speeds, slow and fast (the onset is a function of the stretch, so its angle
+    /// does not depend on the speed).
     #[test]
-    fn the_catch_and_release_are_the_seeds_steps() {
+    fn the_catch_and_release_arrive_within_3_degrees() {
         let p = params();
-        for mas in 1..=4u8 {
+        for (mas, speed_dps) in (1..=4u8).flat_map(|m| [(m, 100.0), (m, 150.0), (m, 250.0)]) {
             let i = usize::from(mas - 1);
             for muscle in [Muscle::Biceps, Muscle::Triceps] {
-                let speed_dps: f64 = 150.0;
+                let speed_dps: f64 = speed_dps;
                 let mut m = Spasticity::new(p, muscle, mas, DT);
                 let sign = if muscle == Muscle::Biceps { 1.0 } else { -1.0 };
                 let (mut onset, mut catch_t, mut at_3deg, mut after_release) =
@@ -463,7 +535,9 @@ mod tests {
                     if let Some(o) = o {
                         onset = Some(o.angle_deg);
                     }
-                    if catch_t.is_none() && m.phase() == SpPhase::Catch {
+                    if catch_t.is_none()
+                        && matches!(m.phase(), SpPhase::CatchOnset | SpPhase::Catch)
+                    {
                         catch_t = Some(t);
                     }
                     if at_3deg.is_none() && s >= catch_deg + 3.0 {
@@ -489,7 +563,7 @@ mod tests {
                     let after = after_release.expect("released inside the ROM");
                     assert!(
                         (after - want).abs() <= 0.1 * (amplitude - p.q[i] * amplitude),
-                        "MAS {mas} {muscle:?}: {after} Nm 3° after ΔT, release {want}"
+                        "MAS {mas} {muscle:?} at {speed_dps} °/s: {after} Nm 3° after ΔT, release {want}"
                     );
                 }
                 let onset = onset.expect("a catch");
@@ -503,6 +577,79 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// The onset follows the stretch: a limb stopped 1° past θcatch holds a partial catch
+    /// (the reflex grows with the stretch past its threshold); a limb held still after
+    /// ΔTcatch is released all the same, within RELEASE_TIME_FACTOR times the onset's
+    /// duration; with `onset_deg` 0 the set's edges are (4.5)'s steps in time again.
+    #[test]
+    fn the_onset_follows_the_stretch_and_a_held_limb_is_released() {
+        let p = params();
+        let mas = 3u8;
+        let i = usize::from(mas - 1);
+        let speed_dps = 150.0;
+        let catch_deg = p.catch_angle_deg[i];
+        let amplitude = p.h_nm_per_rad_s[i] * f64::to_radians(speed_dps);
+        let pre_end = p.pre_damping_nm_per_dps * speed_dps;
+        // Stretch at 150 °/s to θcatch + 1°, then hold still.
+        let run = |p: SpasticityParams| {
+            let mut m = Spasticity::new(p, Muscle::Biceps, mas, DT);
+            let stop_deg = catch_deg + 1.0;
+            let mut trace = vec![];
+            for k in 0..3000 {
+                let t = k as f64 * DT;
+                let s = (45.0 + speed_dps * t).min(stop_deg);
+                let v = if s < stop_deg { speed_dps } else { 0.0 };
+                trace.push((t, m.step(t, s, v).0, m.phase()));
+            }
+            trace
+        };
+        let trace = run(p);
+        let caught = trace
+            .iter()
+            .find(|(_, _, ph)| matches!(ph, SpPhase::CatchOnset | SpPhase::Catch))
+            .unwrap()
+            .0;
+        // 1° of the 3.7° onset: 0.5 (1 − cos(π / 3.7)) of the catch.
+        let x = 1.0 / p.onset_deg[i];
+        let edge = amplitude * 0.5 * (1.0 - (std::f64::consts::PI * x).cos());
+        let partial = pre_end + edge;
+        let held = trace
+            .iter()
+            .find(|(t, _, _)| *t > caught + 0.05)
+            .map(|(_, tau, _)| *tau)
+            .unwrap();
+        assert!(
+            (held - partial).abs() < 0.05 * amplitude,
+            "held 1° past θcatch: {held} Nm, expected the partial catch {partial} Nm"
+        );
+        // ΔT = D / mean speed after the catch; then the release runs on by time.
+        let duration_s = p.d_deg[i] / speed_dps;
+        let onset_s = p.onset_deg[i] / speed_dps;
+        let released_by = caught + duration_s + RELEASE_TIME_FACTOR * onset_s + 0.01;
+        let (_, after, phase) = *trace.iter().find(|(t, _, _)| *t >= released_by).unwrap();
+        assert_eq!(phase, SpPhase::PostCatch);
+        // Released to Q of the catch it reached.
+        let release = pre_end + p.q[i] * edge;
+        assert!(
+            (after - release).abs() < 0.05 * amplitude,
+            "a held limb {after} Nm at {released_by:.3} s, release {release} Nm"
+        );
+        // onset_deg 0: the step of v3.
+        let mut steps = p;
+        steps.onset_deg = [0.0; 4];
+        let trace = run(steps);
+        let first = trace
+            .iter()
+            .find(|(_, _, ph)| matches!(ph, SpPhase::CatchOnset | SpPhase::Catch))
+            .unwrap()
+            .1
+            - pre_end;
+        assert!(
+            (first - amplitude).abs() < 0.05 * amplitude,
+            "a step: {first} Nm on the catch's first tick, catch {amplitude} Nm"
+        );
     }
 
     #[test]
@@ -544,7 +691,9 @@ mod tests {
     /// the release step; in the reset, the rate ahead is the decay (4.7) that much further on.
     #[test]
     fn the_time_driven_rate_is_known_ahead() {
-        let p = params();
+        // The time-driven edges (v3's steps): `onset_deg` 0.
+        let mut p = params();
+        p.onset_deg = [0.0; 4];
         let secs = 1.0;
         let mut m = Spasticity::new(p, Muscle::Biceps, 3, DT);
         let (mut catch_rise, mut amplitude) = (0.0, None);

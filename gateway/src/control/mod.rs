@@ -99,18 +99,20 @@ pub struct Estimate {
     pub interaction_torque_nm: f64,
 }
 
-/// A steady-state Kalman filter on the link side of the SEA: state `[θ, θ̇, τh]` with
+/// A steady-state Kalman filter on the link side of the SEA: state `[θ, θ̇, τh, τ̇h]` with
 /// `IT θ̈ = τs + τg + τh` ((4.17) rearranged: the spring torque τs measured, the gravity τg of
-/// the nominal link, τh the hand's torque on the link as a random walk), measured by the joint
-/// encoder. Its `−τh` is the interaction torque (4.18) without double-differencing the
-/// encoder; the gain is solved once at construction (Riccati iteration), so a tick is a few
-/// multiply-adds.
+/// the nominal link, τh the hand's torque on the link), measured by the joint encoder. The
+/// hand's torque is a random walk (`walk`), or, with `rate_walk` > 0, a torque whose *rate*
+/// walks too (an integrated random walk): a hand that leans on the limb changes its torque
+/// smoothly, and a filter that knows so follows a ramp without the lag of a plain walk. Its
+/// `−τh` is the interaction torque (4.18) without double-differencing the encoder; the gain is
+/// solved once at construction (Riccati iteration), so a tick is a few multiply-adds.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LinkObserver {
     dt_s: f64,
     inertia: f64,
-    gain: [f64; 3],
-    x: [f64; 3],
+    gain: [f64; 4],
+    x: [f64; 4],
     started: bool,
 }
 
@@ -118,40 +120,52 @@ impl LinkObserver {
     pub fn new(
         inertia_kgm2: f64,
         walk_nm_per_sqrt_s: f64,
+        rate_walk_nm_per_s_sqrt_s: f64,
         angle_noise_rad: f64,
         dt_s: f64,
     ) -> Self {
+        const N: usize = 4;
         let i = inertia_kgm2.max(1e-6);
-        let a = [[1.0, dt_s, 0.0], [0.0, 1.0, dt_s / i], [0.0, 0.0, 1.0]];
-        let qd = walk_nm_per_sqrt_s * walk_nm_per_sqrt_s * dt_s;
+        let a = [
+            [1.0, dt_s, 0.0, 0.0],
+            [0.0, 1.0, dt_s / i, 0.0],
+            [0.0, 0.0, 1.0, dt_s],
+            [0.0, 0.0, 0.0, 1.0],
+        ];
+        let q_walk = walk_nm_per_sqrt_s * walk_nm_per_sqrt_s * dt_s;
+        let q_rate = rate_walk_nm_per_s_sqrt_s * rate_walk_nm_per_s_sqrt_s * dt_s;
         let r = angle_noise_rad * angle_noise_rad;
-        let mut p = [[0.0; 3]; 3];
+        let mut p = [[0.0; N]; N];
         p[0][0] = r;
         p[1][1] = 1.0;
         p[2][2] = 1.0;
-        let mut k = [0.0; 3];
+        // Without a rate walk the rate state starts known (zero) and stays so: the
+        // three-state filter.
+        p[3][3] = if q_rate > 0.0 { 1.0 } else { 0.0 };
+        let mut k = [0.0; N];
         for _ in 0..20_000 {
             // Predict: P = A P Aᵀ + Q.
-            let mut ap = [[0.0; 3]; 3];
+            let mut ap = [[0.0; N]; N];
             for (r_, row) in ap.iter_mut().enumerate() {
                 for (c, v) in row.iter_mut().enumerate() {
-                    *v = (0..3).map(|m| a[r_][m] * p[m][c]).sum();
+                    *v = (0..N).map(|m| a[r_][m] * p[m][c]).sum();
                 }
             }
-            let mut pn = [[0.0; 3]; 3];
+            let mut pn = [[0.0; N]; N];
             for (r_, row) in pn.iter_mut().enumerate() {
                 for (c, v) in row.iter_mut().enumerate() {
-                    *v = (0..3).map(|m| ap[r_][m] * a[c][m]).sum();
+                    *v = (0..N).map(|m| ap[r_][m] * a[c][m]).sum();
                 }
             }
-            pn[2][2] += qd;
-            // Correct with H = [1 0 0].
+            pn[2][2] += q_walk;
+            pn[3][3] += q_rate;
+            // Correct with H = [1 0 0 0].
             let s = pn[0][0] + r;
             for (m, km) in k.iter_mut().enumerate() {
                 *km = pn[m][0] / s;
             }
-            for r_ in 0..3 {
-                for c in 0..3 {
+            for r_ in 0..N {
+                for c in 0..N {
                     p[r_][c] = pn[r_][c] - k[r_] * pn[0][c];
                 }
             }
@@ -160,7 +174,7 @@ impl LinkObserver {
             dt_s,
             inertia: i,
             gain: k,
-            x: [0.0; 3],
+            x: [0.0; N],
             started: false,
         }
     }
@@ -173,12 +187,17 @@ impl LinkObserver {
     /// gravity) over the last tick. Returns `(θ̇, θ̈, τh)`.
     pub fn step(&mut self, joint_rad: f64, known_nm: f64) -> (f64, f64, f64) {
         if !self.started {
-            self.x = [joint_rad, 0.0, -known_nm];
+            self.x = [joint_rad, 0.0, -known_nm, 0.0];
             self.started = true;
         }
-        let [q, qd, th] = self.x;
+        let [q, qd, th, thd] = self.x;
         let acc = (known_nm + th) / self.inertia;
-        let pred = [q + qd * self.dt_s, qd + acc * self.dt_s, th];
+        let pred = [
+            q + qd * self.dt_s,
+            qd + acc * self.dt_s,
+            th + thd * self.dt_s,
+            thd,
+        ];
         let e = joint_rad - pred[0];
         for (m, x) in self.x.iter_mut().enumerate() {
             *x = pred[m] + self.gain[m] * e;
@@ -219,6 +238,7 @@ impl TorqueEstimator {
                 LinkObserver::new(
                     c.nominal_link_inertia_kgm2,
                     w,
+                    c.link_observer_rate_nm_per_s_sqrt_s.unwrap_or(0.0),
                     c.link_observer_angle_noise_rad,
                     dt_s,
                 )
@@ -661,7 +681,7 @@ mod observer_tests {
     #[test]
     fn the_observer_finds_a_constant_hand_torque() {
         let (i, dt) = (0.046, 1e-3);
-        let mut o = LinkObserver::new(i, 30.0, 1.4e-4, dt);
+        let mut o = LinkObserver::new(i, 30.0, 0.0, 1.4e-4, dt);
         let (mut q, mut qd) = (0.3, 0.0);
         let mut last = (0.0, 0.0, 0.0);
         for _ in 0..3000 {

@@ -154,6 +154,11 @@ checked_params! {
         /// Rise time (raised cosine) of the catch and release edges per MAS level: a muscle
         /// cannot step its torque (electromechanical delay + twitch rise, tens of ms).
         pub edge_ms: [f64; 4] = every(0.0, 200.0),
+        /// The catch's onset and the release driven by the stretch: each edge is a raised
+        /// cosine over this many degrees of stretch past where it starts (0: time-driven, by
+        /// `edge_ms`). Absent in sets written before it: 0.
+        #[serde(default)]
+        pub onset_deg: [f64; 4] = every(0.0, 10.0),
         /// Triceps angles mirror the biceps ones: θ_triceps = mirror − θ_biceps.
         pub mirror_sum_deg: f64 = range(90.0, 300.0),
     }

@@ -132,6 +132,10 @@ checked_params! {
         /// The joint encoder's noise for that filter (quantisation and noise), rad.
         #[serde(default = "default_angle_noise")]
         pub link_observer_angle_noise_rad: f64 = range(1e-7, 1e-1),
+        /// With it, that filter also carries the hand torque's rate, a random walk of this
+        /// intensity (Nm/s/√s). Absent: the hand's torque alone walks.
+        #[serde(default)]
+        pub link_observer_rate_nm_per_s_sqrt_s: Option<f64> = optional(1e-3, 1e8),
     }
 }
 

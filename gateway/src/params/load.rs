@@ -297,7 +297,7 @@ mod tests {
         let arm = include_str!("../../params/arm-default.toml");
         let pvrm = arm
             .replace("name = \"arm-default\"", "name = \"pvrm-x\"")
-            .replace("version = 2", "version = 3");
+            .replace("version = 4", "version = 3");
         let set = selected_set(TrainerKind::Arm, Some("pvrm-x@3"), Some(&pvrm)).unwrap();
         assert_eq!(set.id().as_str(), "pvrm-x@3");
         assert_eq!(
@@ -323,7 +323,7 @@ mod tests {
                 .unwrap()
                 .id()
                 .as_str(),
-            "arm-default@3"
+            "arm-default@4"
         );
         assert!(matches!(
             selected_set(TrainerKind::Arm, Some("pvrm-x@3"), None),

@@ -222,7 +222,7 @@ mod builtin_tests {
     fn the_gateways_built_in_sets_are_known_by_label() {
         let day2 = builtin_params("ankle-day2@1").expect("ankle-day2@1");
         assert_eq!(day2["clonus"]["sustain_torque_nm"].as_f64(), Some(2.0));
-        let arm = builtin_params("arm-default@3").expect("arm-default@3");
+        let arm = builtin_params("arm-default@4").expect("arm-default@4");
         assert!(arm["spasticity"]["velocity_gate_dps"].as_f64().is_some());
         assert!(
             builtin_params("arm-default@1").is_none(),
