@@ -93,3 +93,37 @@ fn high_gain_meets_the_seed() {
         );
     }
 }
+
+/// The torque the trainee feels at the high gain, held where issue 19's work brought it (the
+/// link observer with the hand torque's rate, sim-arm v4; the catch onset over the stretch,
+/// arm-default v4). Before that work: lr-1..3 0.132 / 0.138 / 0.145, cr-1 0.174, sp-biceps-1..4
+/// 0.755 / 0.883 / 1.328 / 1.915 Nm. Still above table 4.4 (printed with each bound): the
+/// target, not met, is the seed's value.
+#[test]
+fn the_felt_torque_at_high_gain_is_held() {
+    let bounds = [
+        (ConditionId::LeadPipe(1), 0.12),
+        (ConditionId::LeadPipe(2), 0.12),
+        (ConditionId::LeadPipe(3), 0.12),
+        (ConditionId::Cogwheel(1), 0.17),
+        (ConditionId::SpBiceps(1), 0.60),
+        (ConditionId::SpBiceps(2), 0.60),
+        (ConditionId::SpBiceps(3), 1.00),
+        (ConditionId::SpBiceps(4), 1.50),
+    ];
+    let conditions: Vec<ConditionId> = bounds.iter().map(|(c, _)| *c).collect();
+    let rows = ablation(if full() { 3 } else { 1 }, Some(&conditions)).unwrap();
+    for (c, bound) in bounds {
+        let hg = cells(&rows, c)[3];
+        println!(
+            "{c}: felt {:.3} / estimate {:.3} / seed {:.3} Nm",
+            hg.rmse_mean_nm, hg.rmse_measured_mean_nm, hg.seed_rmse_nm
+        );
+        assert!(
+            hg.rmse_mean_nm <= bound,
+            "{c}: felt {:.3} Nm > {bound} (seed {})",
+            hg.rmse_mean_nm,
+            hg.seed_rmse_nm
+        );
+    }
+}

@@ -9,16 +9,20 @@
 //! The model runs in *stretch coordinates*: for the biceps the elbow angle itself (felt on
 //! extension), for the triceps the mirrored angle `mirror_sum − θ` (felt on flexion). The
 //! returned torque is limb on hand, positive toward flexion: positive for the biceps, negative
-//! for the triceps. **[choice]** H multiplies the catch speed in rad/s (models.md). The catch
-//! and the release are (4.5)'s steps (δ = 1, then Q) when `edge_ms` is 0, as the built-in set
-//! has it; a positive `edge_ms` makes each a raised cosine of that length (a diagnosis knob).
-//! The catch is reported where the rendered torque has reached 90 % of the catch, so the
-//! summary's catch angle is what the trainee was given, not the parameter.
+//! for the triceps. **[choice]** H multiplies the catch speed in rad/s (models.md). With
+//! `onset_deg` > 0, as the built-in set has it, δ rises to 1 as a raised cosine over that much
+//! stretch past θcatch and falls to Q over as much stretch after ΔT (the stretch-reflex
+//! threshold: reflex activity grows with the stretch past it; `arm-default.toml` cites it), so
+//! the catch arrives within 3° whatever the speed. With `onset_deg` 0 the edges are (4.5)'s
+//! steps in time when `edge_ms` is 0, and raised cosines of `edge_ms` otherwise (diagnosis).
+//! The catch is reported where the rendered torque has reached 90 % of the catch (the phase
+//! `CatchOnset` until then), so the summary's catch angle is what the trainee was given, not
+//! the parameter.
 
 use crate::params::SpasticityParams;
 
 /// **[choice]** A release driven by the stretch also runs on by time, over this many times the
-/// catch onset's own duration (`onset_deg` at the onset's speed: ~90 ms at 166 °/s, of the
+/// catch onset's own duration (`onset_deg` at the onset's speed: ~80 ms at 166 °/s, of the
 /// order of a muscle's relaxation), so a limb held still after ΔTcatch is released too. At 1×
 /// the release outran the limb it lets go (sp-biceps-2, high gain, felt: 0.61 Nm against 0.49
 /// at 4× and 0.49 with no time course at all).
@@ -131,8 +135,8 @@ impl Spasticity {
     /// The edge `ramp` driven by the stretch: a raised cosine over `onset_deg` of stretch past
     /// where it started, on the furthest stretch reached (a limb that yields back a little does
     /// not undo a reflex under way). With `t_s` (the release), the edge also runs on by time,
-    /// at the catch's onset speed, whichever is further: a release is an inhibition, and a
-    /// limb held still at the end of ΔTcatch is released too.
+    /// over RELEASE_TIME_FACTOR times the onset's duration at the catch's speed, whichever is
+    /// further: a release is an inhibition, and a limb held still after ΔTcatch is released.
     fn angle_ramp_at(&self, ramp: (f64, f64, f64), t_s: Option<f64>) -> f64 {
         let (from, to, t0) = ramp;
         let onset = self.p.onset_deg[self.level];
@@ -611,7 +615,7 @@ mod tests {
             .find(|(_, _, ph)| matches!(ph, SpPhase::CatchOnset | SpPhase::Catch))
             .unwrap()
             .0;
-        // 1° of the 3.7° onset: 0.5 (1 − cos(π / 3.7)) of the catch.
+        // 1° of the onset: 0.5 (1 − cos(π / onset_deg)) of the catch.
         let x = 1.0 / p.onset_deg[i];
         let edge = amplitude * 0.5 * (1.0 - (std::f64::consts::PI * x).cos());
         let partial = pre_end + edge;
