@@ -132,6 +132,17 @@ impl Spasticity {
         self.p.onset_deg[self.level] > 0.0
     }
 
+    /// The edge under way at stretch `s` and time `t_s`: driven by the stretch (`onset_deg` >
+    /// 0; the `release` also runs on by time) or by time. Moves the furthest stretch on.
+    fn edge_at(&mut self, s: f64, t_s: f64, release: bool) -> f64 {
+        self.edge_far_deg = self.edge_far_deg.max(s);
+        if self.angle_driven() {
+            self.angle_ramp_at(self.ramp, release.then_some(t_s))
+        } else {
+            self.ramp_at(self.ramp, t_s)
+        }
+    }
+
     /// The edge `ramp` driven by the stretch: a raised cosine over `onset_deg` of stretch past
     /// where it started, on the furthest stretch reached (a limb that yields back a little does
     /// not undo a reflex under way). With `t_s` (the release), the edge also runs on by time,
@@ -348,12 +359,7 @@ impl Spasticity {
                         self.step_now_nm = amplitude_nm;
                     }
                 }
-                self.edge_far_deg = self.edge_far_deg.max(s);
-                self.edge_nm = if self.angle_driven() {
-                    self.angle_ramp_at(self.ramp, None)
-                } else {
-                    self.ramp_at(self.ramp, t_s)
-                };
+                self.edge_nm = self.edge_at(s, t_s, false);
                 // The catch as rendered: reported where its torque has reached 90 %.
                 if !self.catch_reported && self.edge_nm >= 0.9 * amplitude_nm {
                     self.catch_reported = true;
@@ -379,12 +385,7 @@ impl Spasticity {
                     self.edge_start_deg = s;
                     self.edge_far_deg = s;
                 }
-                self.edge_far_deg = self.edge_far_deg.max(s);
-                self.edge_nm = if self.angle_driven() {
-                    self.angle_ramp_at(self.ramp, Some(t_s))
-                } else {
-                    self.ramp_at(self.ramp, t_s)
-                };
+                self.edge_nm = self.edge_at(s, t_s, true);
                 p.k_post_nm_per_deg[i] * (s - start_deg) + p.b_post_nm_per_dps * v + self.edge_nm
             }
             State::Reset {
@@ -510,10 +511,9 @@ mod tests {
     #[test]
     fn the_catch_and_release_arrive_within_3_degrees() {
         let p = params();
-        for (mas, speed_dps) in (1..=4u8).flat_map(|m| [(m, 100.0), (m, 150.0), (m, 250.0)]) {
+        for (mas, speed_dps) in (1..=4u8).flat_map(|m| [(m, 100.0_f64), (m, 150.0), (m, 250.0)]) {
             let i = usize::from(mas - 1);
             for muscle in [Muscle::Biceps, Muscle::Triceps] {
-                let speed_dps: f64 = speed_dps;
                 let mut m = Spasticity::new(p, muscle, mas, DT);
                 let sign = if muscle == Muscle::Biceps { 1.0 } else { -1.0 };
                 let (mut onset, mut catch_t, mut at_3deg, mut after_release) =
