@@ -64,7 +64,7 @@ fn controller_and_plant(c: &mut Criterion) {
             interaction_torque_nm: 1.4,
         };
         c.bench_function(&format!("controller/{kind}"), |b| {
-            b.iter(|| black_box(ctl.step(black_box(2.0), black_box(1.5), None, black_box(&e))))
+            b.iter(|| black_box(ctl.step(black_box(2.0), black_box(1.5), None, 0.0, black_box(&e))))
         });
     }
     let mut plant = SeaPlant::new(hw.plant, 1e-3, 90.0, true, 1);

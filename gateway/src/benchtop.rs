@@ -126,7 +126,7 @@ impl Rig {
             None => {
                 let u = self
                     .ctl
-                    .step(want, muscle, rate, &e)
+                    .step(want, muscle, rate, 0.0, &e) // the rig's models have no stretch-driven edges
                     .motor_torque_nm
                     .clamp(-limit, limit);
                 self.ctl.applied(u);

@@ -199,6 +199,12 @@ impl Safety {
         self.angle_sign * clinical
     }
 
+    /// Limits a desired (rendered) torque to what the trainee may be asked to feel.
+    pub fn limit_rendered(&self, desired_nm: f64) -> f64 {
+        let lim = self.p.rendered_limit_nm.unwrap_or(self.p.torque_limit_nm);
+        desired_nm.clamp(-lim, lim)
+    }
+
     /// Limits a motor torque command: zero when tripped, else clamped and slew-limited.
     pub fn limit(&mut self, torque_nm: f64) -> f64 {
         if self.tripped() || !torque_nm.is_finite() {
@@ -227,6 +233,27 @@ mod tests {
             1.0,
             1e-3,
         )
+    }
+
+    /// The rendered torque is held to what the trainee may be asked to feel, below the
+    /// motor's limit where the set gives one (the arm: 20 Nm felt, 30 Nm for the drive), and
+    /// to the motor's limit where it does not (the ankle).
+    #[test]
+    fn the_rendered_torque_has_its_own_limit() {
+        let arm = sim_hardware(TrainerKind::Arm).unwrap().hw.safety;
+        let mut s = Safety::new(arm, 1.0, 1e-3);
+        let felt = arm.rendered_limit_nm.expect("the arm sets one");
+        assert!(felt < arm.torque_limit_nm);
+        assert_eq!(s.limit_rendered(25.0), felt);
+        assert_eq!(s.limit_rendered(-25.0), -felt);
+        assert_eq!(s.limit_rendered(3.0), 3.0);
+        for _ in 0..10 {
+            s.limit(25.0);
+        }
+        assert_eq!(s.limit(25.0), 25.0, "the motor may use its headroom");
+        let ankle = safety();
+        let lim = ankle.p.torque_limit_nm;
+        assert_eq!(ankle.limit_rendered(lim + 5.0), lim);
     }
 
     fn ok(seq: u64, angle: f64) -> Observation {

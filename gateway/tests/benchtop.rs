@@ -6,7 +6,7 @@
 use gateway::benchtop::{BenchRow, benchtop};
 
 /// Met against the estimate.
-const MET: [&str; 13] = [
+const MET: [&str; 15] = [
     "chirp",
     "estimation-ankle",
     "estimation-arm",
@@ -14,6 +14,8 @@ const MET: [&str; 13] = [
     "dtr-3",
     "dtr-4",
     "actuation-lag",
+    "percent-sp-biceps-1",
+    "percent-sp-biceps-2",
     "percent-lr-1",
     "percent-lr-2",
     "percent-lr-3",
@@ -22,28 +24,28 @@ const MET: [&str; 13] = [
     "percent-cr-3",
 ];
 
-/// Not met against the estimate: the no-tap test (0.26 Nm against 0.18) and the spasticity
-/// percent errors (the catch inside 3°, which the spring cannot follow).
-const NOT_MET: [&str; 5] = [
-    "no-tap",
-    "percent-sp-biceps-1",
-    "percent-sp-biceps-2",
-    "percent-sp-biceps-3",
-    "percent-sp-biceps-4",
-];
+/// Not met against the estimate: the no-tap test (0.25 Nm against 0.18) and the percent
+/// errors of the strongest catches (MAS 3's estimate 2.5 %, MAS 4 3.8 %, against 2.3 %).
+const NOT_MET: [&str; 3] = ["no-tap", "percent-sp-biceps-3", "percent-sp-biceps-4"];
 
-/// Met against the truth as well; the rest of MET is not (DTR 4 felt by the holding hand,
-/// 0.34 Nm; the cogwheel's felt percent errors, 3.7–4.5 %).
-const TRUTH_MET: [&str; 9] = [
+/// Met against the truth as well (MAS 3's felt percent error among them); the rest is not
+/// (DTR 4 felt by the holding hand, 0.34 Nm; no-tap; MAS 4's felt percent error, 3.4 %).
+const TRUTH_MET: [&str; 15] = [
     "chirp",
     "estimation-ankle",
     "estimation-arm",
     "dtr-2",
     "dtr-3",
     "actuation-lag",
+    "percent-sp-biceps-1",
+    "percent-sp-biceps-2",
+    "percent-sp-biceps-3",
     "percent-lr-1",
     "percent-lr-2",
     "percent-lr-3",
+    "percent-cr-1",
+    "percent-cr-2",
+    "percent-cr-3",
 ];
 
 #[test]

@@ -48,6 +48,7 @@ impl ArmModel {
     pub fn step(&mut self, i: &ModelInput) -> (Rendered, Option<ModelEvent>) {
         let mut event = None;
         let mut time_rate = 0.0;
+        let mut stretch_rate = 0.0;
         let (muscle, phase) = match &mut self.tone {
             Tone::Healthy => (0.0, Phase::Passive),
             Tone::LeadPipe(m) => (m.torque_nm(i.velocity_dps), Phase::Rigid),
@@ -65,6 +66,13 @@ impl ArmModel {
                     });
                 }
                 time_rate = m.time_rate_at_nm_s(i.t_s + i.rate_lead_s);
+                stretch_rate = m.stretch_rate_at_nm_s(
+                    i.t_s,
+                    i.angle_deg,
+                    i.velocity_dps,
+                    i.stretch_lead_s,
+                    i.stretch_lead_s_per_nm,
+                );
                 let phase = match m.phase() {
                     SpPhase::PreCatch => Phase::PreCatch,
                     SpPhase::CatchOnset => Phase::CatchOnset,
@@ -81,6 +89,7 @@ impl ArmModel {
                 torque_nm: muscle + dyn_nm, // (4.8)
                 muscle_torque_nm: muscle,
                 time_rate_nm_s: Some(time_rate),
+                stretch_rate_nm_s: stretch_rate,
                 phase,
             },
             event,

@@ -149,6 +149,7 @@ impl Clonus {
                 torque_nm,
                 muscle_torque_nm: torque_nm,
                 time_rate_nm_s: None,
+                stretch_rate_nm_s: 0.0,
                 phase: if self.active {
                     Phase::Clonus
                 } else {

@@ -32,6 +32,11 @@ pub struct Rendered {
     /// knows it: fed forward as a spring deflection rate. `None` (the
     /// ankle models): the controller differentiates the whole muscle torque instead.
     pub time_rate_nm_s: Option<f64>,
+    /// Rate of the part of the muscle torque driven by the stretch that the model foresees at
+    /// the present stretch speed (the spasticity catch's onset and release), taken
+    /// `ModelInput::stretch_lead_s` (+ `stretch_lead_s_per_nm` per Nm of the edge) ahead: fed
+    /// forward with its own gain. Zero where there is none.
+    pub stretch_rate_nm_s: f64,
     pub phase: Phase,
 }
 
@@ -107,6 +112,11 @@ pub struct ModelInput {
     /// where a model knows its own future (a clock, an edge under way, a scheduled release, a
     /// decay), it reports the rate that far ahead.
     pub rate_lead_s: f64,
+    /// How far ahead the foreseen stretch-driven rate (`Rendered::stretch_rate_nm_s`) is
+    /// wanted, and how much further per Nm of the edge under way (a bigger edge takes the
+    /// drive longer to build).
+    pub stretch_lead_s: f64,
+    pub stretch_lead_s_per_nm: f64,
 }
 
 /// The active behaviour model of a trainer.

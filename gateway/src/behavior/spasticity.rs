@@ -199,6 +199,98 @@ impl Spasticity {
         }
     }
 
+    /// The rate, `lead_s` ahead, of the edges driven by the stretch (`onset_deg` > 0), as
+    /// far as the present state and the present stretch speed foresee them: the catch a
+    /// stretch fast enough for (4.4) is heading for, the catch's onset under way, the release
+    /// ΔTcatch schedules, the release under way. These move with the limb, so the rate is the
+    /// edge's slope over the stretch times the stretch speed; what `C_FF` feeds forward with
+    /// the time-driven rate, limb on hand. Zero with the edges in time.
+    pub(super) fn stretch_rate_at_nm_s(
+        &self,
+        t_s: f64,
+        elbow_deg: f64,
+        elbow_dps: f64,
+        lead_s: f64,
+        lead_s_per_nm: f64,
+    ) -> f64 {
+        if !self.angle_driven() {
+            return 0.0;
+        }
+        let (s, v) = self.stretch(elbow_deg, elbow_dps);
+        if v <= 0.0 {
+            return 0.0;
+        }
+        let p = &self.p;
+        let i = self.level;
+        let onset = p.onset_deg[i];
+        let lead = |size_nm: f64| lead_s + lead_s_per_nm * size_nm.abs();
+        // The raised cosine's slope (Nm per unit of progress) at progress x.
+        let slope = |from: f64, to: f64, x: f64| {
+            if (0.0..1.0).contains(&x) {
+                (to - from) * 0.5 * std::f64::consts::PI * (std::f64::consts::PI * x).sin()
+            } else {
+                0.0
+            }
+        };
+        let rate = match self.state {
+            State::Pre {
+                start_s,
+                start_deg,
+                gated_out: false,
+            } => {
+                let avg_dps = (s - start_deg) / (t_s - start_s).max(self.dt_s);
+                if avg_dps >= p.velocity_gate_dps {
+                    let amplitude_nm = p.h_nm_per_rad_s[i] * v.to_radians();
+                    let ahead = s + v * lead(amplitude_nm);
+                    slope(0.0, amplitude_nm, (ahead - p.catch_angle_deg[i]) / onset) * v / onset
+                } else {
+                    0.0
+                }
+            }
+            State::Catch {
+                start_s,
+                duration_s,
+                pre_end_nm,
+                ..
+            } => {
+                let (from, to, _) = self.ramp;
+                let ahead = s + v * lead(to - from);
+                let x = (self.edge_far_deg.max(ahead) - self.edge_start_deg) / onset;
+                let release_s = start_s + duration_s;
+                let edge = (
+                    pre_end_nm + self.edge_nm,
+                    pre_end_nm + p.q[i] * self.edge_nm,
+                );
+                let release_lead_s = lead(edge.1 - edge.0);
+                let release = if t_s + release_lead_s >= release_s {
+                    let x = v * (t_s + release_lead_s - release_s) / onset;
+                    slope(edge.0, edge.1, x) * v / onset
+                } else {
+                    0.0
+                };
+                slope(from, to, x) * v / onset + release
+            }
+            State::Post { .. } => {
+                let (from, to, t0) = self.ramp;
+                let lead_s = lead(to - from);
+                let ahead = s + v * lead_s;
+                let by_angle = (self.edge_far_deg.max(ahead) - self.edge_start_deg) / onset;
+                let by_time =
+                    (t_s + lead_s - t0) * self.edge_speed_dps / (RELEASE_TIME_FACTOR * onset);
+                if by_angle >= by_time {
+                    slope(from, to, by_angle) * v / onset
+                } else {
+                    slope(from, to, by_time) * self.edge_speed_dps / (RELEASE_TIME_FACTOR * onset)
+                }
+            }
+            State::Rest | State::Pre { .. } | State::Reset { .. } => 0.0,
+        };
+        match self.muscle {
+            Muscle::Biceps => rate,
+            Muscle::Triceps => -rate,
+        }
+    }
+
     /// The slope of the raised-cosine edge `ramp` at `t_s` (zero outside it). A step edge
     /// (`edge_ms` 0) is its whole size in the one tick that starts at its time, so a release
     /// scheduled ahead is fed forward on the tick the look-ahead reaches it.
@@ -760,5 +852,85 @@ mod tests {
             (release_ahead - drop).abs() < 0.02 * amplitude,
             "{release_ahead} vs {drop}"
         );
+    }
+
+    /// The stretch-driven rate `C_FF` feeds forward (arm-default's onset over the stretch): at
+    /// a constant stretch speed it adds up, over the stretch, to the catch's H θ̇ (4.5) and
+    /// then to the release down to Q of it; taken ahead it starts before θcatch (by the lead
+    /// at that speed: the drive must start building the catch before the limb gets there),
+    /// for the triceps with the opposite sign; a stretch too slow for (4.4) foresees nothing.
+    #[test]
+    fn the_stretch_driven_rate_adds_up_to_the_catch_and_comes_ahead() {
+        let p = params();
+        let mas = 2u8;
+        let i = usize::from(mas - 1);
+        let speed_dps = 150.0;
+        let lead_s = 0.010;
+        for muscle in [Muscle::Biceps, Muscle::Triceps] {
+            let sign = if muscle == Muscle::Biceps { 1.0 } else { -1.0 };
+            let mut m = Spasticity::new(p, muscle, mas, DT);
+            let (mut rise, mut fall, mut first_deg) = (0.0, 0.0, None);
+            let mut amplitude = None;
+            for k in 0..900 {
+                let t = k as f64 * DT;
+                let s = (45.0 + speed_dps * t).min(149.0);
+                let v = if s < 149.0 { speed_dps } else { 0.0 };
+                let (elbow, elbow_v) = match muscle {
+                    Muscle::Biceps => (s, v),
+                    Muscle::Triceps => (p.mirror_sum_deg - s, -v),
+                };
+                m.step(t, elbow, elbow_v);
+                let rate = sign * m.stretch_rate_at_nm_s(t, elbow, elbow_v, 0.0, 0.0);
+                let ahead = sign * m.stretch_rate_at_nm_s(t, elbow, elbow_v, lead_s, 0.0);
+                assert!(rate.is_finite() && ahead.is_finite());
+                if ahead != 0.0 && first_deg.is_none() {
+                    first_deg = Some(s);
+                }
+                if let State::Catch { amplitude_nm, .. } = m.state {
+                    amplitude = Some(amplitude_nm);
+                }
+                if rate > 0.0 {
+                    rise += rate * DT;
+                } else {
+                    fall += rate * DT;
+                }
+            }
+            let amplitude = amplitude.expect("a catch at 150 °/s");
+            // The raised cosine sampled once a tick: within a tick's share of the onset.
+            let tick_share = speed_dps * DT / p.onset_deg[i];
+            assert!(
+                (rise - amplitude).abs() <= tick_share * amplitude,
+                "{muscle:?}: rise {rise} vs the catch {amplitude}"
+            );
+            let drop = (p.q[i] - 1.0) * amplitude;
+            assert!(
+                (fall - drop).abs() <= tick_share * amplitude,
+                "{muscle:?}: fall {fall} vs the release {drop}"
+            );
+            let first = first_deg.expect("the catch foreseen");
+            let early = p.catch_angle_deg[i] - speed_dps * lead_s;
+            assert!(
+                (first - early).abs() <= speed_dps * DT + 1e-9,
+                "{muscle:?}: foreseen from {first}°, want {early}°"
+            );
+        }
+        // Too slow for (4.4): no catch coming, nothing foreseen.
+        let mut m = Spasticity::new(p, Muscle::Biceps, mas, DT);
+        for k in 0..6000 {
+            let t = k as f64 * DT;
+            let s = 45.0 + 20.0 * t;
+            m.step(t, s, 20.0);
+            assert_eq!(m.stretch_rate_at_nm_s(t, s, 20.0, lead_s, 1e-3), 0.0);
+        }
+        // Edges in time (`onset_deg` 0): nothing driven by the stretch.
+        let mut q = p;
+        q.onset_deg = [0.0; 4];
+        let mut m = Spasticity::new(q, Muscle::Biceps, mas, DT);
+        for k in 0..900 {
+            let t = k as f64 * DT;
+            let s = (45.0 + speed_dps * t).min(149.0);
+            m.step(t, s, speed_dps);
+            assert_eq!(m.stretch_rate_at_nm_s(t, s, speed_dps, lead_s, 1e-3), 0.0);
+        }
     }
 }

@@ -199,6 +199,7 @@ impl TendonReflex {
                 torque_nm,
                 muscle_torque_nm: torque_nm,
                 time_rate_nm_s: None,
+                stretch_rate_nm_s: 0.0,
                 phase: if active { Phase::Reflex } else { Phase::PreTap },
             },
             event,

@@ -111,70 +111,90 @@ pub struct Estimate {
 pub struct LinkObserver {
     dt_s: f64,
     inertia: f64,
+    /// The gain with the joint encoder as the measurement.
     gain: [f64; 4],
+    /// The gain with the drive-side angle ([`DriveSideAngle`]) as the measurement.
+    gain_fine: Option<[f64; 4]>,
     x: [f64; 4],
     started: bool,
 }
 
+/// Which angle the [`LinkObserver`] is given this tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LinkAngle {
+    /// The joint encoder's.
+    Joint(f64),
+    /// The drive side's, backlash removed: finer, when the spring is loaded.
+    Fine(f64),
+}
+
+/// The steady-state Kalman gain of the link filter (Riccati iteration) for a measurement of
+/// variance `r`.
+fn observer_gain(inertia: f64, q_walk: f64, q_rate: f64, r: f64, dt_s: f64) -> [f64; 4] {
+    const N: usize = 4;
+    let a = [
+        [1.0, dt_s, 0.0, 0.0],
+        [0.0, 1.0, dt_s / inertia, 0.0],
+        [0.0, 0.0, 1.0, dt_s],
+        [0.0, 0.0, 0.0, 1.0],
+    ];
+    let mut p = [[0.0; N]; N];
+    p[0][0] = r;
+    p[1][1] = 1.0;
+    p[2][2] = 1.0;
+    // Without a rate walk the rate state starts known (zero) and stays so: the three-state
+    // filter.
+    p[3][3] = if q_rate > 0.0 { 1.0 } else { 0.0 };
+    let mut k = [0.0; N];
+    for _ in 0..20_000 {
+        // Predict: P = A P Aᵀ + Q.
+        let mut ap = [[0.0; N]; N];
+        for (r_, row) in ap.iter_mut().enumerate() {
+            for (c, v) in row.iter_mut().enumerate() {
+                *v = (0..N).map(|m| a[r_][m] * p[m][c]).sum();
+            }
+        }
+        let mut pn = [[0.0; N]; N];
+        for (r_, row) in pn.iter_mut().enumerate() {
+            for (c, v) in row.iter_mut().enumerate() {
+                *v = (0..N).map(|m| ap[r_][m] * a[c][m]).sum();
+            }
+        }
+        pn[2][2] += q_walk;
+        pn[3][3] += q_rate;
+        // Correct with H = [1 0 0 0].
+        let s = pn[0][0] + r;
+        for (m, km) in k.iter_mut().enumerate() {
+            *km = pn[m][0] / s;
+        }
+        for r_ in 0..N {
+            for c in 0..N {
+                p[r_][c] = pn[r_][c] - k[r_] * pn[0][c];
+            }
+        }
+    }
+    k
+}
+
 impl LinkObserver {
+    /// `fine_noise_rad`: the drive-side angle's noise, if the filter is also given that angle.
     pub fn new(
         inertia_kgm2: f64,
         walk_nm_per_sqrt_s: f64,
         rate_walk_nm_per_s_sqrt_s: f64,
         angle_noise_rad: f64,
+        fine_noise_rad: Option<f64>,
         dt_s: f64,
     ) -> Self {
-        const N: usize = 4;
         let i = inertia_kgm2.max(1e-6);
-        let a = [
-            [1.0, dt_s, 0.0, 0.0],
-            [0.0, 1.0, dt_s / i, 0.0],
-            [0.0, 0.0, 1.0, dt_s],
-            [0.0, 0.0, 0.0, 1.0],
-        ];
         let q_walk = walk_nm_per_sqrt_s * walk_nm_per_sqrt_s * dt_s;
         let q_rate = rate_walk_nm_per_s_sqrt_s * rate_walk_nm_per_s_sqrt_s * dt_s;
-        let r = angle_noise_rad * angle_noise_rad;
-        let mut p = [[0.0; N]; N];
-        p[0][0] = r;
-        p[1][1] = 1.0;
-        p[2][2] = 1.0;
-        // Without a rate walk the rate state starts known (zero) and stays so: the
-        // three-state filter.
-        p[3][3] = if q_rate > 0.0 { 1.0 } else { 0.0 };
-        let mut k = [0.0; N];
-        for _ in 0..20_000 {
-            // Predict: P = A P Aᵀ + Q.
-            let mut ap = [[0.0; N]; N];
-            for (r_, row) in ap.iter_mut().enumerate() {
-                for (c, v) in row.iter_mut().enumerate() {
-                    *v = (0..N).map(|m| a[r_][m] * p[m][c]).sum();
-                }
-            }
-            let mut pn = [[0.0; N]; N];
-            for (r_, row) in pn.iter_mut().enumerate() {
-                for (c, v) in row.iter_mut().enumerate() {
-                    *v = (0..N).map(|m| ap[r_][m] * a[c][m]).sum();
-                }
-            }
-            pn[2][2] += q_walk;
-            pn[3][3] += q_rate;
-            // Correct with H = [1 0 0 0].
-            let s = pn[0][0] + r;
-            for (m, km) in k.iter_mut().enumerate() {
-                *km = pn[m][0] / s;
-            }
-            for r_ in 0..N {
-                for c in 0..N {
-                    p[r_][c] = pn[r_][c] - k[r_] * pn[0][c];
-                }
-            }
-        }
         Self {
             dt_s,
             inertia: i,
-            gain: k,
-            x: [0.0; N],
+            gain: observer_gain(i, q_walk, q_rate, angle_noise_rad * angle_noise_rad, dt_s),
+            gain_fine: fine_noise_rad.map(|n| observer_gain(i, q_walk, q_rate, n * n, dt_s)),
+            x: [0.0; 4],
             started: false,
         }
     }
@@ -183,11 +203,16 @@ impl LinkObserver {
         self.started = false;
     }
 
-    /// One tick: the joint angle measured now and the known torques on the link (spring +
-    /// gravity) over the last tick. Returns `(θ̇, θ̈, τh)`.
-    pub fn step(&mut self, joint_rad: f64, known_nm: f64) -> (f64, f64, f64) {
+    /// One tick: the link angle measured now and the known torques on the link (spring +
+    /// gravity) over the last tick. Returns `(θ̇, θ̈, τh)`. A fine angle given to a filter built
+    /// without its noise is taken as the joint encoder's.
+    pub fn step(&mut self, angle: LinkAngle, known_nm: f64) -> (f64, f64, f64) {
+        let (y, gain) = match (angle, self.gain_fine) {
+            (LinkAngle::Fine(y), Some(g)) => (y, g),
+            (LinkAngle::Fine(y) | LinkAngle::Joint(y), _) => (y, self.gain),
+        };
         if !self.started {
-            self.x = [joint_rad, 0.0, -known_nm, 0.0];
+            self.x = [y, 0.0, -known_nm, 0.0];
             self.started = true;
         }
         let [q, qd, th, thd] = self.x;
@@ -198,12 +223,70 @@ impl LinkObserver {
             th + thd * self.dt_s,
             thd,
         ];
-        let e = joint_rad - pred[0];
+        let e = y - pred[0];
         for (m, x) in self.x.iter_mut().enumerate() {
-            *x = pred[m] + self.gain[m] * e;
+            *x = pred[m] + gain[m] * e;
         }
         let qdd = (known_nm + self.x[2]) / self.inertia;
         (self.x[1], qdd, self.x[2])
+    }
+}
+
+/// The link angle seen from the drive side, the motor's angle less the spring's deflection
+/// (seed 4.2C), with the gearbox's backlash taken out. Between the motor and the spring the
+/// gear's gap puts the drive side ahead of the link by a fixed offset on whichever flank
+/// carries the load: `θm − Δ = θF ± b/2`. So while the spring is loaded the drive side is the
+/// link angle plus a constant, some 30× finer than the joint encoder (the rotor's encoder
+/// through the whole reduction, and the AS5311); with the spring unloaded the gear floats in
+/// its gap and says nothing of the link. Each flank's offset is learned against the joint
+/// encoder (a running mean: the encoder's quantisation averages out as the limb moves, and a
+/// constant error in it is a constant angle, which no torque depends on), so neither the gap
+/// nor its wear need a calibration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DriveSideAngle {
+    /// Deflections within ± this count as unloaded (the gear in its gap).
+    loaded_rad: f64,
+    alpha: f64,
+    /// The drive side less the joint encoder on the positive / negative flank.
+    offset_rad: [Option<f64>; 2],
+}
+
+/// The running mean of each flank's offset: long against the encoder's quantisation at any
+/// stretch speed, short against a trial.
+const FLANK_OFFSET_TAU_S: f64 = 0.2;
+
+impl DriveSideAngle {
+    pub fn new(fine_noise_rad: f64, dt_s: f64) -> Self {
+        Self {
+            // Three standard deviations of the deflection's own noise.
+            loaded_rad: 3.0 * fine_noise_rad,
+            alpha: 1.0 - (-dt_s / FLANK_OFFSET_TAU_S).exp(),
+            offset_rad: [None; 2],
+        }
+    }
+
+    pub fn reset(&mut self) {
+        self.offset_rad = [None; 2];
+    }
+
+    /// The link angle for the observer: the drive side's on a loaded flank, else the joint
+    /// encoder's.
+    pub fn step(&mut self, joint_rad: f64, motor_rad: f64, deflection_rad: f64) -> LinkAngle {
+        let flank = if deflection_rad > self.loaded_rad {
+            0
+        } else if deflection_rad < -self.loaded_rad {
+            1
+        } else {
+            return LinkAngle::Joint(joint_rad);
+        };
+        let drive = motor_rad - deflection_rad;
+        let raw = drive - joint_rad;
+        let offset = match self.offset_rad[flank] {
+            Some(c) => c + self.alpha * (raw - c),
+            None => raw,
+        };
+        self.offset_rad[flank] = Some(offset);
+        LinkAngle::Fine(drive - offset)
     }
 }
 
@@ -220,6 +303,7 @@ pub struct TorqueEstimator {
     motor_vel: FilteredDerivative,
     drive_side: bool,
     observer: Option<LinkObserver>,
+    fine_angle: Option<DriveSideAngle>,
 }
 
 impl TorqueEstimator {
@@ -240,9 +324,13 @@ impl TorqueEstimator {
                     w,
                     c.link_observer_rate_nm_per_s_sqrt_s.unwrap_or(0.0),
                     c.link_observer_angle_noise_rad,
+                    c.drive_side_angle_noise_rad,
                     dt_s,
                 )
             }),
+            fine_angle: c
+                .drive_side_angle_noise_rad
+                .map(|n| DriveSideAngle::new(n, dt_s)),
         }
     }
 
@@ -253,13 +341,19 @@ impl TorqueEstimator {
         if let Some(o) = &mut self.observer {
             o.reset();
         }
+        if let Some(f) = &mut self.fine_angle {
+            f.reset();
+        }
     }
 
     pub fn step(&mut self, joint_rad: f64, motor_rad: f64, deflection_rad: f64) -> Estimate {
-        let link_rad = if self.drive_side {
-            motor_rad - deflection_rad
-        } else {
-            joint_rad
+        let angle = match &mut self.fine_angle {
+            Some(f) => f.step(joint_rad, motor_rad, deflection_rad),
+            None => LinkAngle::Joint(joint_rad),
+        };
+        let link_rad = match angle {
+            _ if self.drive_side => motor_rad - deflection_rad,
+            LinkAngle::Fine(y) | LinkAngle::Joint(y) => y,
         };
         let qd = self.link_vel.step(link_rad);
         let qdd = self.link_acc.step(qd);
@@ -273,7 +367,7 @@ impl TorqueEstimator {
             // equation); the hand's torque on the link is the rest, and the limb-on-hand
             // interaction torque its negative (= spring + gravity − IT θ̈, (4.18)).
             Some(o) => {
-                let (w, a, hand_nm) = o.step(joint_rad, spring + gravity);
+                let (w, a, hand_nm) = o.step(angle, spring + gravity);
                 (w, a, -hand_nm)
             }
             None => (qd, qdd, spring + gravity - self.link_inertia * qdd),
@@ -392,6 +486,7 @@ pub struct Feedforward {
     prev_w_ref: Option<f64>,
     prev_muscle: Option<f64>,
     rate_gain: f64,
+    stretch_gain: f64,
     accel_lp: Biquad,
     rate_lp: Biquad,
 }
@@ -418,6 +513,7 @@ impl Feedforward {
             prev_w_ref: None,
             prev_muscle: None,
             rate_gain: c.ff_rate_gain,
+            stretch_gain: c.ff_stretch_gain,
             accel_lp: Biquad::lowpass(
                 c.motor_accel_filter_hz.unwrap_or(c.link_accel_filter_hz),
                 std::f64::consts::FRAC_1_SQRT_2,
@@ -446,9 +542,13 @@ impl Feedforward {
     /// when the motor moves at θ̇m = θ̇F + τ̇d/ks (τs = ks(θm − θF), limb on hand). Only the
     /// part of τ̇d driven by time (cogwheel modulation, catch and release edges, reset decay) is
     /// fed forward, from the model's own state: the part depending on the measured θ̇ and θ̈
-    /// would close a loop through the rendered damping, so it stays in feedback.
-    pub fn velocity_step(&mut self, time_rate_nm_s: f64) -> f64 {
-        self.rate_gain * self.rate_lp.step(time_rate_nm_s) / self.ks
+    /// would close a loop through the rendered damping, so it stays in feedback — except the
+    /// edges driven by the stretch that the model foresees (`stretch_rate_nm_s`, the catch's
+    /// onset and release): brief and bounded, and what the drive must start building before
+    /// the limb gets there. Each has its own gain.
+    pub fn velocity_step(&mut self, time_rate_nm_s: f64, stretch_rate_nm_s: f64) -> f64 {
+        let rate = self.rate_gain * time_rate_nm_s + self.stretch_gain * stretch_rate_nm_s;
+        self.rate_lp.step(rate) / self.ks
     }
 
     /// The ankle's form: the rate of the whole muscle torque, by finite difference.
@@ -578,12 +678,14 @@ impl SeaController {
 
     /// `muscle_nm` is the model's muscle-tone part of `desired_nm`; `time_rate_nm_s` the rate
     /// of its time-driven part (see [`Feedforward::velocity_step`]), `None` to differentiate
-    /// `muscle_nm` as a whole (the ankle models).
+    /// `muscle_nm` as a whole (the ankle models); `stretch_rate_nm_s` the foreseen rate of its
+    /// stretch-driven edges.
     pub fn step(
         &mut self,
         desired_nm: f64,
         muscle_nm: f64,
         time_rate_nm_s: Option<f64>,
+        stretch_rate_nm_s: f64,
         e: &Estimate,
     ) -> ControlOut {
         let err = desired_nm - e.interaction_torque_nm;
@@ -594,7 +696,7 @@ impl SeaController {
                     Some(r) => r,
                     None => self.ff.muscle_rate_nm_s(muscle_nm),
                 };
-                self.ff.velocity_step(rate)
+                self.ff.velocity_step(rate, stretch_rate_nm_s)
             }
         } else {
             0.0
@@ -640,7 +742,7 @@ mod tests {
         let limit_nm = hw.safety.torque_limit_nm;
         let e = Estimate::default();
         for _ in 0..300 {
-            let u = c.step(15.0, 0.0, Some(0.0), &e).motor_torque_nm;
+            let u = c.step(15.0, 0.0, Some(0.0), 0.0, &e).motor_torque_nm;
             c.applied(if clip_reported {
                 u.clamp(-limit_nm, limit_nm)
             } else {
@@ -649,7 +751,7 @@ mod tests {
         }
         (1..=1000)
             .find(|_| {
-                let u = c.step(-15.0, 0.0, Some(0.0), &e).motor_torque_nm;
+                let u = c.step(-15.0, 0.0, Some(0.0), 0.0, &e).motor_torque_nm;
                 c.applied(if clip_reported {
                     u.clamp(-limit_nm, limit_nm)
                 } else {
@@ -674,22 +776,119 @@ mod tests {
 
 #[cfg(test)]
 mod observer_tests {
-    use super::LinkObserver;
+    use super::{DriveSideAngle, LinkAngle, LinkObserver};
+    use std::f64::consts::PI;
 
     /// A link of 0.046 kg m² pushed by a known 1 Nm and a hand of −3 Nm, measured exactly:
     /// the observer finds the hand's torque.
     #[test]
     fn the_observer_finds_a_constant_hand_torque() {
         let (i, dt) = (0.046, 1e-3);
-        let mut o = LinkObserver::new(i, 30.0, 0.0, 1.4e-4, dt);
+        let mut o = LinkObserver::new(i, 30.0, 0.0, 1.4e-4, None, dt);
         let (mut q, mut qd) = (0.3, 0.0);
         let mut last = (0.0, 0.0, 0.0);
         for _ in 0..3000 {
-            last = o.step(q, 1.0);
+            last = o.step(LinkAngle::Joint(q), 1.0);
             let acc = (1.0 - 3.0) / i;
             qd += acc * dt;
             q += qd * dt;
         }
         assert!((last.2 + 3.0).abs() < 0.05, "{last:?}");
+    }
+
+    /// One stretch of a link of 0.046 kg m² with a hand torque that swings (the cogwheel's
+    /// 6 Hz) and the spring loaded, read by the 14-bit joint encoder and by the drive side
+    /// (finer, with the gear's 0.3° backlash on the loaded flank): the hand torque's RMS
+    /// error over the stretch, from the joint encoder alone or with the drive side.
+    fn hand_torque_error_nm(fine: bool) -> f64 {
+        let (i, dt) = (0.046, 1e-3);
+        let noise = 1.0e-5;
+        let mut o = LinkObserver::new(i, 1.0, 10.0, 1.4e-4, fine.then_some(noise), dt);
+        let mut drive = DriveSideAngle::new(noise, dt);
+        let step = 2.0 * PI / 16384.0;
+        let gap = 0.15_f64.to_radians();
+        let (mut q, mut qd) = (0.3, 2.0);
+        let (mut sum, mut n) = (0.0, 0);
+        for k in 0..2000 {
+            let t = k as f64 * dt;
+            // The spring pushes the link with 2 Nm and a swing; the hand's torque balances
+            // most of it, so the link keeps moving.
+            let spring = 2.0 + 0.5 * (2.0 * PI * 6.0 * t).sin();
+            let hand = -2.0 - 0.4 * (2.0 * PI * 6.0 * t + 0.3).sin();
+            let deflection = spring / 58.6;
+            let joint = (q / step).round() * step;
+            let motor = q + deflection + gap;
+            let angle = if fine {
+                drive.step(joint, motor, deflection)
+            } else {
+                LinkAngle::Joint(joint)
+            };
+            let (_, _, est) = o.step(angle, spring);
+            if t > 0.5 {
+                sum += (est - hand) * (est - hand);
+                n += 1;
+            }
+            qd += (spring + hand) / i * dt;
+            q += qd * dt;
+        }
+        (sum / f64::from(n)).sqrt()
+    }
+
+    /// The drive side, its backlash taken out, is the finer measurement: the observer's hand
+    /// torque error falls to less than half of the joint encoder's alone (measured: 0.048
+    /// against 0.126 Nm; what is left is the filter's lag on the 6 Hz swing).
+    #[test]
+    fn the_drive_side_angle_sharpens_the_hand_torque() {
+        let joint = hand_torque_error_nm(false);
+        let fine = hand_torque_error_nm(true);
+        assert!(fine < joint / 2.0, "fine {fine} Nm vs joint {joint} Nm");
+    }
+
+    /// The drive side's flank offsets are learned against the joint encoder: the angle it
+    /// gives is the link's within the encoder's quantisation averaged out, on either flank
+    /// (the gap moves the drive side by the whole backlash when the load turns round); with
+    /// the gear in its gap it hands over the joint encoder.
+    #[test]
+    fn the_drive_side_angle_takes_the_backlash_out() {
+        let dt = 1e-3;
+        let mut drive = DriveSideAngle::new(1.0e-5, dt);
+        let step = 2.0 * PI / 16384.0;
+        let gap = 0.15_f64.to_radians();
+        let mut worst = [0.0_f64; 2];
+        let mut handed_over = false;
+        for k in 0..4000 {
+            let t = k as f64 * dt;
+            let q = 0.5 + 0.3 * (2.0 * PI * 0.7 * t).sin();
+            let joint = (q / step).round() * step;
+            // The load turns round every second: 1 s on one flank, 1 s on the other, with a
+            // few ms in the gap between.
+            let phase = t % 2.0;
+            let (deflection, side) = if phase < 0.995 {
+                (0.02, 1.0)
+            } else if !(1.0..1.995).contains(&phase) {
+                (0.0, 0.0)
+            } else {
+                (-0.02, -1.0)
+            };
+            let motor = q + deflection + side * gap;
+            match drive.step(joint, motor, deflection) {
+                LinkAngle::Fine(y) => {
+                    // After a flank has been seen for a while.
+                    if t % 1.0 > 0.6 && t > 2.0 {
+                        let f = usize::from(side < 0.0);
+                        worst[f] = worst[f].max((y - q).abs());
+                    }
+                }
+                LinkAngle::Joint(y) => {
+                    assert_eq!(side, 0.0, "handed over only in the gap");
+                    assert_eq!(y, joint);
+                    handed_over = true;
+                }
+            }
+        }
+        assert!(handed_over);
+        for w in worst {
+            assert!(w < step / 4.0, "{w} rad against the encoder's {step}");
+        }
     }
 }

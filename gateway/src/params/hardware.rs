@@ -99,6 +99,16 @@ checked_params! {
         /// current loops, the computation delay); 0: the rate now.
         #[serde(default)]
         pub ff_lead_ms: f64 = range(0.0, 50.0),
+        /// Fraction of the ideal `τ̇d / ks` fed forward for the rate the model foresees of its
+        /// stretch-driven edges (`Rendered::stretch_rate_nm_s`); 0: none.
+        #[serde(default)]
+        pub ff_stretch_gain: f64 = range(0.0, 2.0),
+        /// How far ahead that stretch-driven rate is taken, and how much further per Nm of the
+        /// edge.
+        #[serde(default)]
+        pub ff_stretch_lead_ms: f64 = range(0.0, 50.0),
+        #[serde(default)]
+        pub ff_stretch_lead_ms_per_nm: f64 = range(0.0, 10.0),
         /// Low-pass on the motor reference acceleration of (4.13)'s `Im θ̈m_ref`; absent: the
         /// link acceleration filter's.
         #[serde(default)]
@@ -136,6 +146,13 @@ checked_params! {
         /// intensity (Nm/s/√s). Absent: the hand's torque alone walks.
         #[serde(default)]
         pub link_observer_rate_nm_per_s_sqrt_s: Option<f64> = optional(1e-3, 1e8),
+        /// With it, the link is also measured from the drive side (motor angle − spring
+        /// deflection, the gear's backlash taken out: `DriveSideAngle`) while the spring is
+        /// loaded, by that filter or, without it, by the velocity filter: that angle's noise,
+        /// rad. Absent: the joint encoder alone (or, with `drive_side_link_velocity`, the drive
+        /// side with its backlash).
+        #[serde(default)]
+        pub drive_side_angle_noise_rad: Option<f64> = optional(1e-8, 1e-2),
     }
 }
 
@@ -155,7 +172,13 @@ checked_params! {
     #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
     #[serde(deny_unknown_fields)]
     pub struct SafetyParams {
+        /// The motor torque command's limit (joint side).
         pub torque_limit_nm: f64 = range(0.0, 100.0),
+        /// The desired (rendered) torque's limit, what the trainee may be asked to feel;
+        /// absent: the motor's. Lower than the motor's where the drive needs its headroom to
+        /// move the spring (the motor's torque reaches the hand only through it).
+        #[serde(default)]
+        pub rendered_limit_nm: Option<f64> = optional(0.0, 100.0),
         pub slew_limit_nm_per_s: f64 = range(1.0, 1e6),
         pub stale_ticks: u32 = count(1, 1000),
         pub max_angle_step_deg: f64 = range(0.01, 90.0),

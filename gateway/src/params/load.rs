@@ -22,6 +22,7 @@ struct Header {
 
 /// What a file holds.
 #[derive(Debug, Clone, PartialEq)]
+#[allow(clippy::large_enum_variant)] // Read once when a set is loaded, never moved in the loop.
 pub enum Loaded {
     Behavior(ParamSet),
     Hardware(HwSet),

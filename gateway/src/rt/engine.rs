@@ -360,16 +360,21 @@ impl Engine {
                 tap_adc: s.tap_adc,
                 tap_position_mm: s.tap_position_mm,
                 rate_lead_s: self.cfg.hw.control.ff_lead_ms * 1e-3,
+                stretch_lead_s: self.cfg.hw.control.ff_stretch_lead_ms * 1e-3,
+                stretch_lead_s_per_nm: self.cfg.hw.control.ff_stretch_lead_ms_per_nm * 1e-3,
             };
             let (rendered, event) = self.model.step(&input);
             if let Some(ev) = event {
                 self.model_event(ev, sink);
             }
-            let desired = rendered.torque_nm + self.safety.bumper_nm(angle_deg);
+            let desired = self
+                .safety
+                .limit_rendered(rendered.torque_nm + self.safety.bumper_nm(angle_deg));
             let u = self.controller.step(
                 desired,
                 rendered.muscle_torque_nm,
                 rendered.time_rate_nm_s,
+                rendered.stretch_rate_nm_s,
                 &e,
             );
             let applied = self.safety.limit(u.motor_torque_nm);
