@@ -2,7 +2,9 @@
 //! credentials: the link admits it, the payloads are the attack): a zstd bomb (about 1 MiB that
 //! inflates to 4 GiB) and a million-deep CBOR nesting, each as a sealed trial offer and as a
 //! trace frame, and oversized or deeply nested HTTP bodies. Each is refused and counted, nothing
-//! is stored, and the server's peak resident memory stays under 200 MiB; the test prints it.
+//! is stored, and the server's peak resident memory stays under 150 MiB; the test prints it
+//! (measured 104-107 MiB, 52 before the attack; 176-210 MiB before the server kept large
+//! buffers out of glibc's arenas, `server/src/main.rs::map_large_buffers`).
 
 use e2e::{ApiClient, Server, credentials_dir, device_session, offer_trial as offer};
 use protocol::{ConditionId, SCHEMA_VERSION, TrainerKind, TrialRecord, TrialSummary};
@@ -171,7 +173,7 @@ async fn bombs_and_deep_nesting_are_refused_and_the_server_stays_small() -> anyh
         hwm_before / 1024,
         rss / 1024
     );
-    assert!(hwm < 200 * 1024, "peak RSS {} MiB", hwm / 1024);
+    assert!(hwm < 150 * 1024, "peak RSS {} MiB", hwm / 1024);
     assert_eq!(api.get_json("/api/health").await?["status"], "ok");
     let _ = session.close().await;
     Ok(())
