@@ -24,7 +24,7 @@ const MET: [&str; 15] = [
     "percent-cr-3",
 ];
 
-/// Not met against the estimate: the no-tap test (0.25 Nm against 0.18) and the percent
+/// Not met against the estimate: the no-tap test (0.26 Nm against 0.18) and the percent
 /// errors of the strongest catches (MAS 3's estimate 2.5 %, MAS 4 3.8 %, against 2.3 %).
 const NOT_MET: [&str; 3] = ["no-tap", "percent-sp-biceps-3", "percent-sp-biceps-4"];
 
