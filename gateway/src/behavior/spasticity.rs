@@ -28,6 +28,16 @@ use crate::params::SpasticityParams;
 /// at 4× and 0.49 with no time course at all).
 const RELEASE_TIME_FACTOR: f64 = 4.0;
 
+/// The slope of a raised cosine from `from` to `to`, per unit of its progress, at progress
+/// `x` (zero outside [0, 1)): the rate of an edge in time or over the stretch.
+fn raised_cosine_slope(from: f64, to: f64, x: f64) -> f64 {
+    if (0.0..1.0).contains(&x) {
+        (to - from) * 0.5 * std::f64::consts::PI * (std::f64::consts::PI * x).sin()
+    } else {
+        0.0
+    }
+}
+
 /// Which muscle is spastic.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum Muscle {
@@ -183,7 +193,7 @@ impl Spasticity {
                     } else {
                         // The release edge: from the catch edge's value to `pre_end + Q·H θ̇` (4.5).
                         let from = self.ramp_at(self.ramp, release_s);
-                        let to = pre_end_nm + p.q[self.level] * amplitude_nm;
+                        let to = self.released_nm(pre_end_nm, amplitude_nm);
                         self.ramp_rate((from, to, release_s), t_s)
                     }
                 }
@@ -197,6 +207,22 @@ impl Spasticity {
             Muscle::Biceps => rate,
             Muscle::Triceps => -rate,
         }
+    }
+
+    /// (4.4)'s mean pre-catch stretch speed of the stretch that started at `start_s`,
+    /// `start_deg`, at stretch `s` and time `t_s`.
+    fn pre_avg_dps(&self, s: f64, t_s: f64, start_s: f64, start_deg: f64) -> f64 {
+        (s - start_deg) / (t_s - start_s).max(self.dt_s)
+    }
+
+    /// (4.5)'s catch amplitude `H θ̇catch_init` at stretch speed `v_dps`.
+    fn amplitude_nm(&self, v_dps: f64) -> f64 {
+        self.p.h_nm_per_rad_s[self.level] * v_dps.to_radians()
+    }
+
+    /// (4.5) with δ = Q: the torque a catch that reached `catch_nm` is released to.
+    fn released_nm(&self, pre_end_nm: f64, catch_nm: f64) -> f64 {
+        pre_end_nm + self.p.q[self.level] * catch_nm
     }
 
     /// The rate, `lead_s` ahead, of the edges driven by the stretch (`onset_deg` > 0), as
@@ -224,23 +250,15 @@ impl Spasticity {
         let i = self.level;
         let onset = p.onset_deg[i];
         let lead = |size_nm: f64| lead_s + lead_s_per_nm * size_nm.abs();
-        // The raised cosine's slope (Nm per unit of progress) at progress x.
-        let slope = |from: f64, to: f64, x: f64| {
-            if (0.0..1.0).contains(&x) {
-                (to - from) * 0.5 * std::f64::consts::PI * (std::f64::consts::PI * x).sin()
-            } else {
-                0.0
-            }
-        };
+        let slope = raised_cosine_slope;
         let rate = match self.state {
             State::Pre {
                 start_s,
                 start_deg,
                 gated_out: false,
             } => {
-                let avg_dps = (s - start_deg) / (t_s - start_s).max(self.dt_s);
-                if avg_dps >= p.velocity_gate_dps {
-                    let amplitude_nm = p.h_nm_per_rad_s[i] * v.to_radians();
+                if self.pre_avg_dps(s, t_s, start_s, start_deg) >= p.velocity_gate_dps {
+                    let amplitude_nm = self.amplitude_nm(v);
                     let ahead = s + v * lead(amplitude_nm);
                     slope(0.0, amplitude_nm, (ahead - p.catch_angle_deg[i]) / onset) * v / onset
                 } else {
@@ -259,7 +277,7 @@ impl Spasticity {
                 let release_s = start_s + duration_s;
                 let edge = (
                     pre_end_nm + self.edge_nm,
-                    pre_end_nm + p.q[i] * self.edge_nm,
+                    self.released_nm(pre_end_nm, self.edge_nm),
                 );
                 let release_lead_s = lead(edge.1 - edge.0);
                 let release = if t_s + release_lead_s >= release_s {
@@ -304,11 +322,7 @@ impl Spasticity {
                 0.0
             };
         }
-        let x = (t_s - t0) / t_edge;
-        if !(0.0..1.0).contains(&x) {
-            return 0.0;
-        }
-        (to - from) * 0.5 * std::f64::consts::PI / t_edge * (std::f64::consts::PI * x).sin()
+        raised_cosine_slope(from, to, (t_s - t0) / t_edge) / t_edge
     }
 
     /// The edge: (4.5)'s step when `edge_ms` is 0, else a raised cosine over `edge_ms`.
@@ -386,7 +400,7 @@ impl Spasticity {
                 start_deg,
                 gated_out: false,
             } if s >= p.catch_angle_deg[i] => {
-                let avg_dps = (s - start_deg) / (t_s - start_s).max(self.dt_s);
+                let avg_dps = self.pre_avg_dps(s, t_s, start_s, start_deg);
                 if avg_dps >= p.velocity_gate_dps {
                     // (4.4): fast enough — catch.
                     self.catch_reported = false;
@@ -394,7 +408,7 @@ impl Spasticity {
                         start_s: t_s,
                         duration_s: p.d_deg[i] / avg_dps, // ΔTcatch = D / θ̇pre_avg
                         pre_end_nm: p.pre_damping_nm_per_dps * v,
-                        amplitude_nm: p.h_nm_per_rad_s[i] * v.to_radians(),
+                        amplitude_nm: self.amplitude_nm(v),
                     }
                 } else {
                     // Too slow: no catch on this stretch.
@@ -414,13 +428,14 @@ impl Spasticity {
                 start_deg: s,
                 // Q of the catch as it was reached: all of it, unless a catch driven by the
                 // stretch met a limb that stopped inside its onset.
-                catch_end_nm: pre_end_nm
-                    + p.q[i]
-                        * if self.angle_driven() {
-                            self.edge_nm
-                        } else {
-                            amplitude_nm
-                        },
+                catch_end_nm: self.released_nm(
+                    pre_end_nm,
+                    if self.angle_driven() {
+                        self.edge_nm
+                    } else {
+                        amplitude_nm
+                    },
+                ),
             },
             State::Reset { .. } if v > p.motion_start_dps => State::Pre {
                 start_s: t_s,
